@@ -1,0 +1,293 @@
+"""Validated robot, fluid, field and solver parameters (SI units inside).
+
+Every model is a frozen pydantic model that rejects unknown keys. Bounds are physical
+plausibility ranges; a value outside one is rejected with a message that names the field,
+its value and the allowed range (which also catches values given in the wrong unit scale,
+e.g. a length in micrometres where metres are expected). Defaults are those of
+``shared/design.md`` section 6.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+from pydantic import Field as PField
+
+__all__ = [
+    "Fluid",
+    "Cilium",
+    "Disk",
+    "Body",
+    "Robot",
+    "Field",
+    "SolverSettings",
+    "ConfigError",
+    "load_robot",
+    "load_config",
+    "load_toml",
+    "validate",
+    "robot_from_dict",
+    "set_dotted",
+    "get_dotted",
+]
+
+
+class ConfigError(ValueError):
+    """Invalid configuration; the message names the field, the value and the allowed range."""
+
+
+def _rng(lo: float, hi: float, unit: str, **kw: Any) -> Any:
+    """A float field constrained to [lo, hi] with the range recorded for error messages."""
+    return PField(ge=lo, le=hi, json_schema_extra={"unit": unit}, **kw)
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class Fluid(_Model):
+    """Newtonian fluid."""
+
+    viscosity_Pa_s: float = _rng(1e-5, 10.0, "Pa s", default=1.0e-3, description="dynamic viscosity")
+
+
+class Cilium(_Model):
+    """Elastic, inextensible, partly magnetized rod (the paddle's shaft)."""
+
+    length_m: float = _rng(1e-6, 1e-2, "m", default=60e-6, description="total length L")
+    magnetized_length_m: float = _rng(0.0, 1e-2, "m", default=2.5e-6, description="magnetized tip length L_m")
+    diameter_m: float = _rng(1e-8, 1e-3, "m", default=0.8e-6, description="diameter d")
+    youngs_modulus_Pa: float = _rng(1e3, 1e12, "Pa", default=0.3e6, description="Young's modulus E")
+    magnetization_A_per_m: float = _rng(0.0, 2e6, "A/m", default=2.0e4, description="magnetization M")
+    magnetization_angle_deg: float = _rng(
+        -180.0, 180.0, "deg", default=-55.0,
+        description="direction of M: the local tangent turned by this angle, counter-clockwise positive",
+    )
+    clamp_angle_deg: float = _rng(0.0, 180.0, "deg", default=90.0, description="base tangent angle alpha0 from +x")
+    rft_length_m: float | None = _rng(
+        1e-8, 1e-2, "m", default=None, description="RFT length q (default L/2); must satisfy d < q < L"
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> "Cilium":
+        if self.magnetized_length_m > self.length_m:
+            raise ValueError(
+                f"magnetized_length_m = {self.magnetized_length_m:g} must be <= length_m = {self.length_m:g} m"
+            )
+        if self.diameter_m >= self.length_m / 5:
+            raise ValueError(
+                f"diameter_m = {self.diameter_m:g} must be < length_m / 5 = {self.length_m / 5:g} m (slender rod)"
+            )
+        q = self.q_m
+        if not (self.diameter_m < q < self.length_m):
+            raise ValueError(
+                f"rft_length_m = {q:g} must lie in (diameter_m, length_m) = ({self.diameter_m:g}, {self.length_m:g}) m"
+            )
+        return self
+
+    @property
+    def q_m(self) -> float:
+        """RFT length q (m)."""
+        return self.length_m / 2 if self.rft_length_m is None else self.rft_length_m
+
+    @property
+    def bending_stiffness_N_m2(self) -> float:
+        """EI with I = pi d^4 / 64 (N m^2)."""
+        return self.youngs_modulus_Pa * math.pi * self.diameter_m**4 / 64.0
+
+    @property
+    def moment_per_length_A_m(self) -> float:
+        """Magnetic moment per unit length m = M pi d^2 / 4 (A m)."""
+        return self.magnetization_A_per_m * math.pi * self.diameter_m**2 / 4.0
+
+
+class Disk(_Model):
+    """The magnetic disk (paddle blade) at the cilium tip."""
+
+    radius_m: float = _rng(0.0, 1e-2, "m", default=15e-6, description="disk radius r_d (0: no disk)")
+    time_constant_s: float = _rng(1e-6, 1e3, "s", default=0.2, description="feathering time constant tau_d (lag mode)")
+    stop_min_deg: float = _rng(0.0, 90.0, "deg", default=5.0, description="lower stop (edge-on)")
+    stop_max_deg: float = _rng(0.0, 90.0, "deg", default=85.0, description="upper stop (square)")
+    mode: Literal["lag", "torque", "locked"] = PField(
+        default="lag", description="lag: first-order lag toward a stop; torque: Eq 20; locked: fixed angle"
+    )
+    locked_angle_deg: float = _rng(0.0, 90.0, "deg", default=45.0, description="disk angle in locked mode")
+    moment_A_m2: float = _rng(0.0, 1e-3, "A m^2", default=0.0, description="disk magnetic moment m_d (torque mode)")
+    joint_friction_N_m_s: float = _rng(0.0, 1.0, "N m s", default=0.0, description="viscous joint friction (torque mode)")
+    drag_law: Literal["stokes", "projected"] = PField(
+        default="stokes", description="stokes: exact thin-disk tensor (Eq 17); projected: heuristic effective area"
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> "Disk":
+        if not self.stop_min_deg < self.stop_max_deg:
+            raise ValueError(
+                f"stop_min_deg = {self.stop_min_deg:g} must be < stop_max_deg = {self.stop_max_deg:g} (allowed 0-90 deg)"
+            )
+        if self.mode == "torque" and self.radius_m > 0 and self.moment_A_m2 <= 0:
+            raise ValueError("moment_A_m2 must be > 0 in torque mode (allowed range (0, 1e-3] A m^2)")
+        return self
+
+
+class Body(_Model):
+    """The robot's main body."""
+
+    radius_m: float = _rng(1e-7, 1e-1, "m", default=100e-6, description="effective radius r_m")
+    drag_law: Literal["paper", "sphere", "fixed"] = PField(
+        default="paper", description="paper: 8.5 mu r_m (Eq 27); sphere: 6 pi mu r_m; fixed: body held (U = 0)"
+    )
+
+
+class Robot(_Model):
+    """A paddle robot: a body carrying ``n_paddles`` identical, symmetrically placed paddles."""
+
+    name: str = "default"
+    n_paddles: int = PField(default=40, ge=1, le=100000, description="number of paddles N")
+    fluid: Fluid = Fluid()
+    cilium: Cilium = Cilium()
+    disk: Disk = Disk()
+    body: Body = Body()
+
+
+class Field(_Model):
+    """Uniform drive field along the swim axis."""
+
+    waveform: Literal["square", "sine"] = "square"
+    amplitude_T: float = _rng(0.0, 1.0, "T", default=7e-3, description="amplitude B0")
+    frequency_Hz: float = _rng(1e-3, 1e4, "Hz", default=0.7, description="drive frequency f")
+    duty: float = _rng(0.01, 0.99, "", default=0.5, description="square wave: fraction of the period at +B0")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.frequency_Hz
+
+
+class SolverSettings(_Model):
+    """Numerical settings; the defaults give < 1 % error in the mean speed (tests/test_convergence.py)."""
+
+    segments: int = PField(default=50, ge=4, le=2000, description="cilium segments")
+    steps_per_stroke: int = PField(default=48, ge=4, le=100000, description="time steps per half period")
+    grading: float = _rng(1.0, 6.0, "", default=3.0, description="step grading exponent after each field switch")
+    method: Literal["shooting", "march"] = "shooting"
+    state_tol: float = _rng(1e-12, 1e-1, "", default=1e-6, description="period-start state repeat, relative to swing")
+    speed_rtol: float = _rng(1e-10, 1e-1, "", default=1e-4, description="mean speed repeat, relative")
+    max_periods: int = PField(default=2000, ge=1, le=10**7, description="most periods integrated before giving up")
+    transient_periods: int = PField(default=2, ge=0, le=10000, description="periods marched before shooting")
+
+
+_MODELS = {"robot": Robot, "field": Field, "solver": SolverSettings}
+
+
+def _format_error(err: ValidationError, model: type[BaseModel], prefix: str = "") -> str:
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"])
+        where = f"{prefix}{loc}" if loc else prefix.rstrip(".") or model.__name__
+        value = e.get("input")
+        ctx = e.get("ctx") or {}
+        if e["type"] == "extra_forbidden":
+            lines.append(f"{where}: unknown key (value {value!r})")
+        elif "ge" in ctx or "le" in ctx or e["type"] in ("greater_than_equal", "less_than_equal"):
+            unit = _unit_of(model, e["loc"])
+            lo, hi = _range_of(model, e["loc"])
+            lines.append(
+                f"{where} = {value!r} is outside the allowed range [{lo:g}, {hi:g}] {unit}".rstrip()
+                + (" (wrong unit scale? values are SI)" if unit in ("m", "T", "s", "Pa") else "")
+            )
+        else:
+            lines.append(f"{where}: {e['msg']} (value {value!r})")
+    return "; ".join(lines)
+
+
+def _field_info(model: type[BaseModel], loc: tuple) -> Any:
+    m: Any = model
+    info = None
+    for part in loc:
+        if not (isinstance(m, type) and issubclass(m, BaseModel)) or part not in m.model_fields:
+            return info
+        info = m.model_fields[part]
+        m = info.annotation
+    return info
+
+
+def _unit_of(model: type[BaseModel], loc: tuple) -> str:
+    info = _field_info(model, loc)
+    extra = getattr(info, "json_schema_extra", None) or {}
+    return extra.get("unit", "") if isinstance(extra, dict) else ""
+
+
+def _range_of(model: type[BaseModel], loc: tuple) -> tuple[float, float]:
+    info = _field_info(model, loc)
+    lo, hi = -math.inf, math.inf
+    for meta in getattr(info, "metadata", []):
+        lo = getattr(meta, "ge", lo) if getattr(meta, "ge", None) is not None else lo
+        hi = getattr(meta, "le", hi) if getattr(meta, "le", None) is not None else hi
+    return lo, hi
+
+
+def validate(model: type[BaseModel], data: dict, prefix: str = "") -> Any:
+    """Validate ``data`` into ``model``; raise :class:`ConfigError` with a readable message."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_error(err, model, prefix)) from None
+
+
+def robot_from_dict(data: dict) -> Robot:
+    return validate(Robot, data, "robot.")
+
+
+def load_toml(path: str | Path) -> dict:
+    with open(path, "rb") as fh:
+        return tomllib.load(fh)
+
+
+def load_robot(path: str | Path) -> Robot:
+    """Load a robot TOML file (top-level tables: ``robot`` with sub-tables fluid/cilium/disk/body)."""
+    data = load_toml(path)
+    unknown = set(data) - {"robot", "field", "solver"}
+    if unknown:
+        raise ConfigError(f"{path}: unknown top-level key(s) {sorted(unknown)}; allowed: robot, field, solver")
+    return robot_from_dict(data.get("robot", {}))
+
+
+def load_config(path: str | Path) -> tuple[Robot, Field, SolverSettings]:
+    """Load robot, field and solver settings from one TOML file (missing tables take defaults)."""
+    data = load_toml(path)
+    unknown = set(data) - set(_MODELS)
+    if unknown:
+        raise ConfigError(f"{path}: unknown top-level key(s) {sorted(unknown)}; allowed: robot, field, solver")
+    return (
+        validate(Robot, data.get("robot", {}), "robot."),
+        validate(Field, data.get("field", {}), "field."),
+        validate(SolverSettings, data.get("solver", {}), "solver."),
+    )
+
+
+def get_dotted(model: BaseModel, dotted: str) -> Any:
+    obj: Any = model
+    for part in dotted.split("."):
+        if not hasattr(obj, part):
+            raise ConfigError(f"unknown parameter {dotted!r} (no {part!r} in {type(obj).__name__})")
+        obj = getattr(obj, part)
+    return obj
+
+
+def set_dotted(model: BaseModel, dotted: str, value: Any) -> Any:
+    """Return a validated copy of ``model`` with the parameter at ``dotted`` (e.g. 'disk.radius_m') set."""
+    data = copy.deepcopy(model.model_dump(exclude_defaults=False))
+    parts = dotted.split(".")
+    node = data
+    for part in parts[:-1]:
+        if not isinstance(node.get(part), dict):
+            raise ConfigError(f"unknown parameter {dotted!r} for {type(model).__name__}")
+        node = node[part]
+    if parts[-1] not in node:
+        raise ConfigError(f"unknown parameter {dotted!r} for {type(model).__name__}")
+    node[parts[-1]] = value
+    return validate(type(model), data, "")
