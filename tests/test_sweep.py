@@ -240,18 +240,14 @@ def test_load_partial_store(tmp_path):
     assert not list((store / ".sweep" / "points").glob("*.tmp"))
 
 
-def test_sweep_command(client, tmp_path, capsys):
+def test_sweep_command(client, tmp_path, capsys, monkeypatch):
     study = tmp_path / "cmd.toml"
     study.write_text(f'[sweep]\nname = "cmd"\nbase = "{DEFAULT_TOML}"\n[sweep.axes]\n"field.frequency_Hz" = [0.5, 1.0]\n')
     # the CLI uses the real point function; check the wiring with a scheduler and the default store path
     import paddlebot.studies.sweep as sw
 
-    orig = sw.default_point_fn
-    sw.default_point_fn = SyntheticPoint()
-    try:
-        ds = sweep_command(study, out=tmp_path / "out", scheduler=client.scheduler.address, workers=None)
-    finally:
-        sw.default_point_fn = orig
+    monkeypatch.setattr(sw, "default_point_fn", SyntheticPoint())
+    ds = sweep_command(study, out=tmp_path / "out", scheduler=client.scheduler.address, workers=None)
     assert (tmp_path / "out" / "cmd.zarr" / ".sweep" / "sweep.json").is_file()
     assert (ds.status == "ok").all()
     out = capsys.readouterr().out
@@ -302,15 +298,17 @@ def test_kill_and_resume(tmp_path):
     points = store / ".sweep" / "points"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
 
-    proc = subprocess.Popen([sys.executable, str(driver), str(study), str(store), str(m1)],
-                            start_new_session=True, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    log = tmp_path / "run1.log"
+    with open(log, "wb") as fh:
+        proc = subprocess.Popen([sys.executable, str(driver), str(study), str(store), str(m1)],
+                                start_new_session=True, env=env, stdout=fh, stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and proc.poll() is None:
             if points.is_dir() and len(list(points.glob("p*.json"))) >= 2:
                 break
             time.sleep(0.01)
-        assert proc.poll() is None, proc.stdout.read().decode()
+        assert proc.poll() is None, log.read_text()
         os.kill(proc.pid, signal.SIGKILL)  # the driver only, as a crash would
         proc.wait(10)
     finally:
@@ -337,3 +335,18 @@ def test_kill_and_resume(tmp_path):
     assert (final.status == "ok").all()
     xr.testing.assert_equal(_values(final)[list(ref.data_vars.keys() - {"compute_time_s"})], _values(ref))
     np.testing.assert_array_equal(final.mean_speed.values, ref.mean_speed.values)
+
+
+def _warning_point(robot, field, settings):
+    import warnings
+
+    if field.frequency_Hz < 1.0:
+        warnings.warn("the cilium tip leaves (0, 180) deg", RuntimeWarning)
+    return SyntheticPoint()(robot, field, settings)
+
+
+def test_point_warnings_recorded():
+    spec = SweepSpec(name="w", axes={"field.frequency_Hz": [0.5, 2.0]})
+    ds = run_sweep(spec, client="serial", point_fn=_warning_point, progress=False)
+    assert ds.warnings.values.tolist() == ["RuntimeWarning: the cilium tip leaves (0, 180) deg", ""]
+    assert (ds.status == "ok").all() and ds.displacement_per_cycle.isnull().all()  # synthetic: not provided

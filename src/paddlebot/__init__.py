@@ -1,0 +1,18 @@
+"""paddlebot: simulate magnetic paddle microrobots and plan independent control of several."""
+
+__version__ = "0.1.0"
+
+from .params import Body, Cilium, ConfigError, Disk, Field, Fluid, Robot, SolverSettings, load_config, load_robot  # noqa: E402
+
+__all__ = [
+    "__version__", "Robot", "Fluid", "Cilium", "Disk", "Body", "Field", "SolverSettings",
+    "ConfigError", "load_robot", "load_config", "simulate", "steady_state", "mean_speed",
+]
+
+
+def __getattr__(name: str):
+    # the simulator pulls in numba; import it lazily so parameter handling stays light
+    if name in ("simulate", "steady_state", "mean_speed"):
+        from . import simulate as _sim
+        return getattr(_sim, name)
+    raise AttributeError(name)

@@ -278,16 +278,19 @@ def get_dotted(model: BaseModel, dotted: str) -> Any:
     return obj
 
 
-def set_dotted(model: BaseModel, dotted: str, value: Any) -> Any:
-    """Return a validated copy of ``model`` with the parameter at ``dotted`` (e.g. 'disk.radius_m') set."""
+def set_dotted(model: BaseModel, dotted: str | dict[str, Any], value: Any = None) -> Any:
+    """Return a validated copy of ``model`` with the parameter at ``dotted`` (e.g. 'disk.radius_m')
+    set to ``value``; ``dotted`` may instead be a mapping {dotted name: value} applied together."""
+    changes = dotted if isinstance(dotted, dict) else {dotted: value}
     data = copy.deepcopy(model.model_dump(exclude_defaults=False))
-    parts = dotted.split(".")
-    node = data
-    for part in parts[:-1]:
-        if not isinstance(node.get(part), dict):
-            raise ConfigError(f"unknown parameter {dotted!r} for {type(model).__name__}")
-        node = node[part]
-    if parts[-1] not in node:
-        raise ConfigError(f"unknown parameter {dotted!r} for {type(model).__name__}")
-    node[parts[-1]] = value
+    for name, val in changes.items():
+        parts = name.split(".")
+        node = data
+        for part in parts[:-1]:
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(f"unknown parameter {name!r} for {type(model).__name__}")
+            node = node[part]
+        if parts[-1] not in node:
+            raise ConfigError(f"unknown parameter {name!r} for {type(model).__name__}")
+        node[parts[-1]] = val
     return validate(type(model), data, "")

@@ -67,6 +67,7 @@ HETEROGENEITY_WARN_BELOW = 0.02
 
 _ZERO_DISP_M = 1e-15  # |e| below this (m) counts as "no motion needed"
 _MILP_NEIGHBOURS = 3  # grid neighbours added on each side of an LP-active frequency
+_CENTERING = 1e-2  # whole cycles: using the full tolerance band on every robot costs 1 % of plan time
 
 
 class InfeasiblePlanError(ValueError):
@@ -369,37 +370,59 @@ def _lp_band(A: np.ndarray, b: np.ndarray, c: np.ndarray, tol: float, robot_of_r
 
 def _solve_milp(D: np.ndarray, b: np.ndarray, cost: np.ndarray, tol: float | None, integer: bool,
                 ub: np.ndarray, max_phases: int | None, time_limit: float,
-                obj_scale: float = 1.0, mip_rel_gap: float = 1e-4) -> tuple[np.ndarray | None, int, str]:
+                obj_scale: float = 1.0, mip_rel_gap: float = 1e-4,
+                centering: float = 0.0) -> tuple[np.ndarray | None, int, str]:
     """min cost.x s.t. |D x - b| <= tol per row (equality if tol is None), 0 <= x <= ub,
     x integer if ``integer``, and at most ``max_phases`` nonzero x (binary indicators, big-M = ub).
+
+    ``centering`` > 0 adds error variables ``s_i >= |D x - b|_i`` (``s_i <= tol``) with objective
+    weight ``centering * obj_scale / (rows * tol)`` each: using the whole band on every row costs
+    ``centering`` of the plan time, so the solver stops undershooting the targets to save a few
+    cycles when aiming at the centre is almost free.
 
     Rows are scaled by 1/tol (or by the row's largest |D| for equalities) so HiGHS sees O(1)
     feasibility margins; returns (x, status, message) with x None when no solution was found.
     """
-    K = D.shape[1]
+    m, K = D.shape
     if tol is not None:
-        s = 1.0 / tol
-        lo, hi = (b - tol) * s, (b + tol) * s
+        rs = np.full(m, 1.0 / tol)
     else:
-        m = np.abs(D).max(axis=1)
-        m[m == 0] = 1.0
-        s = 1.0 / m
-        lo = hi = b * s
-    Ds = D * np.atleast_1d(s)[:, None] if np.ndim(s) else D * s
-    c = cost / (obj_scale or 1.0)
-    cons = [LinearConstraint(Ds, lo, hi)]
-    if max_phases is not None and max_phases < K:
-        c = np.concatenate([c, np.zeros(K)])
-        link = np.hstack([np.eye(K), -np.diag(ub)])  # x_k - ub_k z_k <= 0
-        cons = [LinearConstraint(np.hstack([Ds, np.zeros((Ds.shape[0], K))]), lo, hi),
-                LinearConstraint(link, -np.inf, 0.0),
-                LinearConstraint(np.concatenate([np.zeros(K), np.ones(K)])[None, :], 0, max_phases)]
-        integrality = np.concatenate([np.full(K, 1 if integer else 0), np.ones(K)])
-        bounds = Bounds(np.zeros(2 * K), np.concatenate([ub, np.ones(K)]))
+        mx = np.abs(D).max(axis=1)
+        mx[mx == 0] = 1.0
+        rs = 1.0 / mx
+    Ds, bs = D * rs[:, None], b * rs
+    use_z = max_phases is not None and max_phases < K
+    use_s = tol is not None and centering > 0
+    nz, ns = (K if use_z else 0), (m if use_s else 0)
+    nv = K + nz + ns
+    c = np.zeros(nv)
+    c[:K] = cost / (obj_scale or 1.0)
+    lb, vub = np.zeros(nv), np.concatenate([ub, np.ones(nz), np.ones(ns)])  # s in units of tol
+    integrality = np.concatenate([np.full(K, 1 if integer else 0), np.ones(nz), np.zeros(ns)])
+    cons = []
+
+    def row(block_x, block_z=None, block_s=None):
+        r = np.zeros((block_x.shape[0], nv))
+        r[:, :K] = block_x
+        if block_z is not None:
+            r[:, K:K + nz] = block_z
+        if block_s is not None:
+            r[:, K + nz:] = block_s
+        return r
+
+    if use_s:
+        c[K + nz:] = centering / m
+        I = np.eye(m)
+        cons.append(LinearConstraint(row(Ds, block_s=-I), -np.inf, bs))  # D x - s <= b
+        cons.append(LinearConstraint(row(Ds, block_s=I), bs, np.inf))  # D x + s >= b
+    elif tol is not None:
+        cons.append(LinearConstraint(row(Ds), bs - 1.0, bs + 1.0))
     else:
-        integrality = np.full(K, 1 if integer else 0)
-        bounds = Bounds(np.zeros(K), ub)
-    res = milp(c, constraints=cons, integrality=integrality, bounds=bounds,
+        cons.append(LinearConstraint(row(Ds), bs, bs))
+    if use_z:
+        cons.append(LinearConstraint(row(np.eye(K), block_z=-np.diag(ub)), -np.inf, 0.0))  # x_k <= ub_k z_k
+        cons.append(LinearConstraint(row(np.zeros((1, K)), block_z=np.ones((1, K))), 0, max_phases))
+    res = milp(c, constraints=cons, integrality=integrality, bounds=Bounds(lb, vub),
                options={"time_limit": max(time_limit, 0.05), "mip_rel_gap": mip_rel_gap, "disp": False})
     if res.x is None:
         return None, res.status, res.message
@@ -518,7 +541,8 @@ def _solve_block(label: str, names: list[str], f: np.ndarray, A: np.ndarray, b: 
             D = A[:, cand] * per
             remaining = deadline - time.perf_counter()
             x, status, msg = _solve_milp(D, b, cost[cand] * per, tol_row if integer else None, integer,
-                                         ub, max_phases, remaining, obj_scale=info["lp_objective"])
+                                         ub, max_phases, remaining, obj_scale=info["lp_objective"],
+                                         centering=_CENTERING if integer else 0.0)
             if x is not None:
                 info["solver"] = "milp"
                 info["candidates"] = int(cand.size)

@@ -71,7 +71,7 @@ def pack(robot: Robot, segments: int) -> np.ndarray:
     return P
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def stiffness_matrix(P):
     """Bending stiffness K (n x n) and clamp load b: elastic generalized force = b - K theta (N m)."""
     n = int(P[I_N])
@@ -88,7 +88,7 @@ def stiffness_matrix(P):
     return K, b
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def magnetized_lengths(P):
     """Length of each link inside the magnetized region [L - L_m, L] (m)."""
     n = int(P[I_N])
@@ -102,7 +102,7 @@ def magnetized_lengths(P):
     return ell
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def disk_tensor(P, tip_angle, phi):
     """In-plane disk resistance mu K (2x2, N s/m); see resistance.disk_translational_tensor."""
     r = P[I_RD]
@@ -128,7 +128,7 @@ def disk_tensor(P, tip_angle, phi):
     return K
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def end_angle(th):
     """Tangent angle at s = L (rad), extrapolated from the last two link midpoints (second order)."""
     n = th.shape[0]
@@ -137,7 +137,7 @@ def end_angle(th):
     return 1.5 * th[n - 1] - 0.5 * th[n - 2]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _tail_sums(P, th, phi):
     """W_j = S_j + ds/2 C_j and S_j (2x2 each, flattened) with S_j = mu K_disk + sum_{k>j} ds C_k."""
     n = th.shape[0]
@@ -165,7 +165,7 @@ def _tail_sums(P, th, phi):
     return S, W, sxx  # sxx is now R_UU (total x-x resistance of one paddle)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def resistance_matrix(P, th, phi):
     """Effective resistance of one paddle with U eliminated (n x n, N m s) and the body-speed row a.
 
@@ -214,7 +214,7 @@ def resistance_matrix(P, th, phi):
     return R, a
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def body_speed_row(P, th, phi):
     """Only the row a of :func:`resistance_matrix` (U = a . theta_dot), O(n)."""
     n = th.shape[0]
@@ -231,7 +231,7 @@ def body_speed_row(P, th, phi):
     return a
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def magnetic_torques(P, th, bx, ell):
     """Distributed magnetic torque on each link (N m) and its derivative d tau_k / d theta_k."""
     n = th.shape[0]
@@ -247,7 +247,7 @@ def magnetic_torques(P, th, bx, ell):
     return tq, dtq
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def generalized_forces(P, th, phi, bx, K, b, ell):
     """Q = b - K theta + magnetic torques (+ disk in-plane magnetic torque in torque mode), N m.
 
@@ -265,7 +265,7 @@ def generalized_forces(P, th, phi, bx, K, b, ell):
     return Q, dmag
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def disk_rate(P, tip_angle, phi, bx):
     """d phi / dt (rad/s) and d(rate)/d phi, with the stops enforced (design.md 3)."""
     mode = P[I_DMODE]
@@ -292,7 +292,7 @@ def disk_rate(P, tip_angle, phi, bx):
     return rate, drate
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def rates(P, th, phi, bx, K, b, ell):
     """Full right-hand side: (theta_dot, phi_dot, U) at one state."""
     R, a = resistance_matrix(P, th, phi)
@@ -302,7 +302,7 @@ def rates(P, th, phi, bx, K, b, ell):
     return thd, phd, a @ thd
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def tip_velocity(P, th, thd, U):
     """Lab-frame velocity of the tip (m/s), 2-vector."""
     ds = P[I_DS]

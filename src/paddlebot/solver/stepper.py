@@ -41,7 +41,7 @@ GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 S_T0, S_T1, S_C0, S_C1, S_OMEGA, S_PSI, S_SGN = range(7)
 
 
-@nb.njit(cache=True, fastmath=True, boundscheck=False)
+@nb.njit(cache=True, fastmath={"reassoc", "contract", "nsz", "arcp"}, boundscheck=False, error_model="numpy")
 def lu_factor(A):
     """In-place LU with partial pivoting; returns (LU, piv)."""
     n = A.shape[0]
@@ -69,7 +69,7 @@ def lu_factor(A):
     return A, piv
 
 
-@nb.njit(cache=True, fastmath=True, boundscheck=False)
+@nb.njit(cache=True, fastmath={"reassoc", "contract", "nsz", "arcp"}, boundscheck=False, error_model="numpy")
 def lu_solve(LU, piv, rhs):
     n = LU.shape[0]
     x = np.empty(n)
@@ -88,18 +88,18 @@ def lu_solve(LU, piv, rhs):
     return x
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def field_at(seg, t):
     return seg[S_C0] + seg[S_C1] * math.sin(seg[S_OMEGA] * t + seg[S_PSI])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _disk(P, tip, phi, bx, sgn):
     # lag mode reads only the sign of the field; torque mode its value
     return disk_rate(P, tip, phi, bx if P[I_DMODE] == 1.0 else sgn)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def ros2_step(P, th, phi, t, h, seg, K, b, ell):
     """One ROS2 step; returns (theta, phi, dX)."""
     n = th.shape[0]
@@ -135,7 +135,7 @@ def ros2_step(P, th, phi, t, h, seg, K, b, ell):
     return th_new, phi_new, dX
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def integrate_segment(P, th, phi, X, seg, steps, grading, K, b, ell, rec_t, rec_th, rec_phi, rec_X, rec_i):
     """Integrate over one smooth field segment with a graded mesh.
 
@@ -161,7 +161,7 @@ def integrate_segment(P, th, phi, X, seg, steps, grading, K, b, ell, rec_t, rec_
     return th, phi, X, True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def integrate_segments(P, th, phi, X, segs, steps, grading, K, b, ell):
     """Integrate through consecutive segments without recording; returns (theta, phi, X, ok)."""
     dummy1 = np.zeros(1)

@@ -20,7 +20,6 @@ import contextlib
 import copy
 import datetime as _dt
 import hashlib
-import itertools
 import json
 import math
 import os
@@ -80,6 +79,7 @@ OUTPUT_VARS: dict[str, tuple[str, str, str, str]] = {
     "disk_angle_max_deg": ("disk_angle_max_deg", "deg", "maximum disk angle", "float"),
     "residual": ("residual", "1", "periodic-orbit residual reported by the solver", "float"),
     "speed_change": ("speed_change", "1", "cycle-to-cycle mean speed change reported by the solver", "float"),
+    "displacement_per_cycle": ("displacement_per_cycle_m", "m", "net forward displacement per drive period", "float"),
     "periods": ("periods", "1", "periods integrated (-1: not available)", "int"),
     "method": ("method", "", "steady-state method (shooting/march)", "str"),
 }
@@ -511,21 +511,25 @@ def _result_dict(res: Any) -> dict[str, Any]:
 
 def _evaluate(point_fn: Callable[..., Any], payload: dict[str, Any]) -> dict[str, Any]:
     """Run one point (on a worker): rebuild the models from the serialized config, call the point
-    function and return a JSON-able record. Exceptions become a 'failed' record."""
+    function and return a JSON-able record. Exceptions become a 'failed' record; warnings the
+    point function raises are recorded (deduplicated) in ``warnings``."""
     t0 = time.perf_counter()
     rec: dict[str, Any] = {"index": payload["index"], "coords": payload["coords"], "host": socket.gethostname(), "pid": os.getpid()}
-    try:
-        cfg = payload["config"]
-        robot = Robot.model_validate(cfg["robot"])
-        fld = Field.model_validate(cfg["field"])
-        settings = SolverSettings.model_validate(cfg["solver"])
-        result = _result_dict(point_fn(robot, fld, settings))
-        speed = result.get("mean_speed_m_s")
-        if not isinstance(speed, (int, float)) or not math.isfinite(speed):
-            raise ValueError(f"point function returned a non-finite or missing mean_speed_m_s ({speed!r})")
-        rec.update(status="ok", error="", result=result)
-    except Exception as err:  # noqa: BLE001 - every failure is recorded, the sweep goes on
-        rec.update(status="failed", error=f"{type(err).__name__}: {err}", result={})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            cfg = payload["config"]
+            robot = Robot.model_validate(cfg["robot"])
+            fld = Field.model_validate(cfg["field"])
+            settings = SolverSettings.model_validate(cfg["solver"])
+            result = _result_dict(point_fn(robot, fld, settings))
+            speed = result.get("mean_speed_m_s")
+            if not isinstance(speed, (int, float)) or not math.isfinite(speed):
+                raise ValueError(f"point function returned a non-finite or missing mean_speed_m_s ({speed!r})")
+            rec.update(status="ok", error="", result=result)
+        except Exception as err:  # noqa: BLE001 - every failure is recorded, the sweep goes on
+            rec.update(status="failed", error=f"{type(err).__name__}: {err}", result={})
+    rec["warnings"] = "; ".join(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))
     rec["compute_time_s"] = time.perf_counter() - t0
     rec["finished"] = _now()
     return rec
@@ -712,10 +716,12 @@ def _assemble(spec: SweepSpec, records: Mapping[int, dict[str, Any]], created: s
             arrays[name] = np.full(n, "", dtype=object)
     status = np.full(n, "missing", dtype=object)
     error = np.full(n, "", dtype=object)
+    warns = np.full(n, "", dtype=object)
     ctime = np.full(n, np.nan)
     for i, rec in records.items():
         status[i] = rec["status"]
         error[i] = rec.get("error", "")
+        warns[i] = rec.get("warnings", "")
         ctime[i] = rec.get("compute_time_s", np.nan)
         res = rec.get("result") or {}
         for name, (key, _, _, kind) in OUTPUT_VARS.items():
@@ -736,6 +742,7 @@ def _assemble(spec: SweepSpec, records: Mapping[int, dict[str, Any]], created: s
         data_vars[name] = (dims, arrays[name].reshape(shape), attrs)
     data_vars["status"] = (dims, status.reshape(shape), {"long_name": "point status: ok, failed or missing"})
     data_vars["error"] = (dims, error.reshape(shape), {"long_name": "error message of a failed point"})
+    data_vars["warnings"] = (dims, warns.reshape(shape), {"long_name": "warnings raised by the point function"})
     data_vars["compute_time_s"] = (dims, ctime.reshape(shape), {"units": "s", "long_name": "wall time of the point function"})
     if spec.mode == "grid":
         coords = {name: (name, np.asarray(vals), _param_meta(name)) for name, vals in spec.axes.items()}
@@ -899,6 +906,12 @@ def _run_jobs(
     total = sum(len(j.pending) for j in jobs)
     if total == 0:
         return
+    if getattr(point_fn, "__module__", None) == __name__ and getattr(point_fn, "__name__", "") == "default_point_fn":
+        # fail fast instead of recording every point as failed (failed points count as done)
+        try:
+            import paddlebot.simulate  # noqa: F401
+        except ImportError as err:
+            raise RuntimeError(f"the default point function needs paddlebot.simulate, which does not import: {err}") from err
 
     def accept(job: _Job, rec: dict[str, Any]) -> None:
         if job.store is not None:

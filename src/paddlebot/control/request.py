@@ -1,0 +1,260 @@
+"""PLAN_REQUEST files: which robots go where, planner options, export options (TOML).
+
+Format (all keys optional except ``robots``; positions in mm, everything else SI)::
+
+    [[robots]]
+    name = "robot1"
+    config = "../robots/robot1.toml"   # robot TOML, relative to this file
+    start_mm = [0.0, 1.0, 0.0]
+    target_mm = [7.0, 11.0, 15.0]
+
+    [planner]
+    directions = "axes"          # "axes" | "signed-axes" | "any"
+    whole_cycles = true
+    position_tol_m = 10e-6
+    max_phases = 3               # per axis (axes modes) / in total ("any"); omit for no cap
+    travel_penalty = 0.0         # s/m
+    n_directions = 8             # "any" mode: initial sphere grid
+    waveform = "square"
+    amplitude_T = 7e-3
+    time_limit_s = 5.0           # MILP budget
+    [planner.frequencies_Hz]
+    min = 0.3
+    max = 25.0
+    count = 200
+    spacing = "log"              # "log" | "linear"
+
+    [export]
+    sample_rate_Hz = 1000.0
+    calibration_T_per_A = [1e-3, 1e-3, 1e-3]   # omit for no currents
+    write_samples = true
+    max_samples = 20000000
+
+:func:`run_plan_request` plans it with speed maps from an injected ``speed_map_fn`` and writes
+plan.toml/json, the field program, figures and a summary table.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any, Callable, Literal
+
+import numpy as np
+import xarray as xr
+from pydantic import BaseModel, ConfigDict, model_validator
+from pydantic import Field as PField
+
+from ..params import ConfigError, load_toml, validate
+from .export import DEFAULT_MAX_SAMPLES, n_samples, write_field_program, write_phase_table
+from .figures import piecewise_linear_trajectories, plot_field_program, plot_speed_maps, plot_trajectories_3d
+from .plan import Plan
+from .planner import InfeasiblePlanError, PlanResult, plan_motion
+
+__all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_frequencies", "SpeedMapFn"]
+
+#: ``speed_map_fn(robot_config_path, frequencies_Hz) -> mean_speed DataArray`` (see planner docs)
+SpeedMapFn = Callable[[Path, np.ndarray], xr.DataArray]
+
+
+def _rng(lo: float, hi: float, unit: str, **kw: Any) -> Any:
+    return PField(ge=lo, le=hi, json_schema_extra={"unit": unit}, **kw)
+
+
+class _M(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FrequencyGrid(_M):
+    min: float = _rng(1e-3, 1e4, "Hz", default=0.3)
+    max: float = _rng(1e-3, 1e4, "Hz", default=25.0)
+    count: int = PField(default=200, ge=2, le=100000)
+    spacing: Literal["log", "linear"] = "log"
+
+    @model_validator(mode="after")
+    def _order(self) -> "FrequencyGrid":
+        if not self.min < self.max:
+            raise ValueError(f"min = {self.min:g} Hz must be < max = {self.max:g} Hz")
+        return self
+
+    def values(self) -> np.ndarray:
+        if self.spacing == "log":
+            return np.geomspace(self.min, self.max, self.count)
+        return np.linspace(self.min, self.max, self.count)
+
+
+class PlannerSection(_M):
+    directions: Literal["axes", "signed-axes", "any"] = "axes"
+    whole_cycles: bool = True
+    position_tol_m: float = _rng(1e-9, 1e-2, "m", default=10e-6)
+    max_phases: int | None = PField(default=None, ge=1, le=1000)
+    travel_penalty: float = _rng(0.0, 1e12, "s/m", default=0.0)
+    n_directions: int = PField(default=8, ge=0, le=2000)
+    waveform: Literal["square", "sine"] = "square"
+    amplitude_T: float = _rng(1e-6, 1.0, "T", default=7e-3)
+    time_limit_s: float = _rng(0.1, 3600.0, "s", default=5.0)
+    frequencies_Hz: FrequencyGrid = FrequencyGrid()
+
+
+class ExportSection(_M):
+    sample_rate_Hz: float = _rng(1.0, 1e6, "Hz", default=1000.0)
+    calibration_T_per_A: tuple[float, float, float] | None = None
+    write_samples: bool = True
+    max_samples: int = PField(default=DEFAULT_MAX_SAMPLES, ge=1, le=10**9)
+
+    @model_validator(mode="after")
+    def _cal(self) -> "ExportSection":
+        if self.calibration_T_per_A is not None and not all(c > 0 and math.isfinite(c) for c in self.calibration_T_per_A):
+            raise ValueError(f"calibration_T_per_A = {list(self.calibration_T_per_A)} must be three positive "
+                             f"coil constants (T/A)")
+        return self
+
+
+class RobotEntry(_M):
+    name: str = PField(min_length=1)
+    config: str = PField(min_length=1)
+    start_mm: tuple[float, float, float]
+    target_mm: tuple[float, float, float]
+
+
+class PlanRequest(_M):
+    robots: list[RobotEntry] = PField(min_length=1)
+    planner: PlannerSection = PlannerSection()
+    export: ExportSection = ExportSection()
+
+    @model_validator(mode="after")
+    def _check(self) -> "PlanRequest":
+        names = [r.name for r in self.robots]
+        if len(set(names)) != len(names):
+            raise ValueError(f"robots: names must be unique, got {names}")
+        fmax = self.planner.frequencies_Hz.max
+        if self.export.sample_rate_Hz <= 2 * fmax:
+            raise ValueError(f"export.sample_rate_Hz = {self.export.sample_rate_Hz:g} must exceed 2 x "
+                             f"planner.frequencies_Hz.max = {2 * fmax:g} Hz")
+        return self
+
+    def starts_m(self) -> np.ndarray:
+        return np.array([r.start_mm for r in self.robots], dtype=float) * 1e-3
+
+    def targets_m(self) -> np.ndarray:
+        return np.array([r.target_mm for r in self.robots], dtype=float) * 1e-3
+
+
+def load_plan_request(path: str | Path) -> tuple[PlanRequest, list[Path]]:
+    """Load and validate a PLAN_REQUEST; returns (request, resolved robot config paths).
+
+    Raises :class:`paddlebot.params.ConfigError` naming the key, its value and the allowed range,
+    or a missing config file.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"plan request {path} does not exist")
+    req = validate(PlanRequest, load_toml(path), "")
+    configs = []
+    for i, r in enumerate(req.robots):
+        cp = (path.parent / r.config).resolve()
+        if not cp.exists():
+            raise ConfigError(f"robots[{i}].config = {r.config!r} ({r.name}): no such file {cp} "
+                              f"(paths are relative to the request file)")
+        configs.append(cp)
+    return req, configs
+
+
+def request_frequencies(req: PlanRequest) -> np.ndarray:
+    """The planner's frequency grid (Hz)."""
+    return req.planner.frequencies_Hz.values()
+
+
+def _as_speed_map(da: Any, name: str, config: Path, freqs: np.ndarray) -> xr.DataArray:
+    if not isinstance(da, xr.DataArray) or da.dims != ("frequency",):
+        raise ValueError(f"speed_map_fn({config}) must return a DataArray with dims ('frequency',), "
+                         f"got {type(da).__name__} {getattr(da, 'dims', '')}")
+    da = da.copy()
+    da.name = "mean_speed"
+    da.attrs.update({"robot": name, "units": da.attrs.get("units", "m/s"), "config": str(config)})
+    return da
+
+
+def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn: SpeedMapFn) -> dict[str, Any]:
+    """Plan a PLAN_REQUEST and write everything a user needs into ``out_dir``.
+
+    ``speed_map_fn(robot_config_path, frequencies_Hz)`` returns that robot's ``mean_speed`` map on
+    the requested grid (the sweep engine's cached speed maps in production; synthetic maps in tests).
+
+    Writes: plan.toml, plan.json, field_program.csv/.npz (unless too many samples, see
+    ``[export]``), phase_table.csv, field_program.png, trajectories.png/.html (predicted from the
+    speed maps: piecewise linear), speed_maps.png, speed_maps.csv and summary.md (predicted final
+    positions; no simulator verification). On an infeasible request summary.md holds the
+    explanation and :class:`InfeasiblePlanError` is re-raised.
+
+    Returns ``{"result": PlanResult, "plan": Plan, "files": {kind: Path}, "summary": str, "notes": [...]}``.
+    """
+    request_path = Path(request_path)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    req, configs = load_plan_request(request_path)
+    freqs = request_frequencies(req)
+    maps = [_as_speed_map(speed_map_fn(cp, freqs), r.name, cp, freqs) for r, cp in zip(req.robots, configs)]
+    files: dict[str, Path] = {}
+    files["speed_maps_csv"] = _write_speed_maps(maps, out / "speed_maps.csv")
+    P = req.planner
+    try:
+        result: PlanResult = plan_motion(
+            maps, req.starts_m(), req.targets_m(), directions=P.directions, whole_cycles=P.whole_cycles,
+            position_tol_m=P.position_tol_m, max_phases=P.max_phases, travel_penalty=P.travel_penalty,
+            n_directions=P.n_directions, waveform=P.waveform, amplitude_T=P.amplitude_T, time_limit_s=P.time_limit_s,
+        )
+    except InfeasiblePlanError as err:
+        (out / "summary.md").write_text(f"# Plan request {request_path.name}: infeasible\n\n{err}\n")
+        raise
+    plan = Plan(phases=result.plan.phases, robots=result.plan.robots,
+                meta={**result.plan.meta, "request": str(request_path),
+                      "robot_configs": {r.name: str(cp) for r, cp in zip(req.robots, configs)}})
+    result.plan = plan
+    files["plan_toml"] = out / "plan.toml"
+    plan.to_toml(files["plan_toml"])
+    files["plan_json"] = out / "plan.json"
+    plan.to_json(files["plan_json"])
+    notes = list(result.warnings)
+    E = req.export
+    N = n_samples(plan, E.sample_rate_Hz)
+    if E.write_samples and N <= E.max_samples:
+        fp = write_field_program(plan, out, E.sample_rate_Hz, E.calibration_T_per_A, max_samples=E.max_samples)
+        files.update({"field_program_csv": fp["csv"], "field_program_npz": fp["npz"], "phase_table": fp["phase_table"]})
+    else:
+        files["phase_table"] = write_phase_table(plan, out / "phase_table.csv")
+        if E.write_samples:
+            notes.append(f"sampled field program not written: {N} samples at {E.sample_rate_Hz:g} Hz exceed "
+                         f"export.max_samples = {E.max_samples}; phase_table.csv describes the program")
+    files["field_program_png"] = plot_field_program(plan, out / "field_program.png")
+    traj = piecewise_linear_trajectories(plan, maps, result.starts_m)
+    tg = {r: result.targets_m[i] for i, r in enumerate(result.robots)}
+    png, html = plot_trajectories_3d(traj, out / "trajectories.png", out / "trajectories.html", targets_m=tg,
+                                     title="predicted trajectories (speed maps, piecewise linear)")
+    files["trajectories_png"], files["trajectories_html"] = png, html
+    files["speed_maps_png"] = plot_speed_maps(maps, out / "speed_maps.png", plan)
+    lines = [f"# Plan request {request_path.name}", "",
+             "Predicted from the speed maps only (not verified by simulation).", "",
+             result.summary_markdown().rstrip(), ""]
+    lines += [f"- note: {n}" for n in notes if n not in result.warnings]
+    lines += ["", "## Phases", "", "| # | axis | frequency (Hz) | cycles | start (s) | duration (s) |", "|---|---|---|---|---|---|"]
+    for i, (p, s) in enumerate(zip(plan.phases, plan.start_times_s)):
+        cyc = str(p.n_cycles) if p.n_cycles is not None else f"{p.cycles:.4g}"
+        lines.append(f"| {i} | {p.label} | {p.frequency_Hz:.4g} | {cyc} | {s:.6g} | {p.duration_s:.6g} |")
+    lines += ["", "## Files", ""] + [f"- {k}: {v.name}" for k, v in files.items()]
+    summary = "\n".join(lines) + "\n"
+    files["summary"] = out / "summary.md"
+    files["summary"].write_text(summary)
+    return {"result": result, "plan": plan, "files": files, "summary": summary, "notes": notes}
+
+
+def _write_speed_maps(maps: list[xr.DataArray], path: Path) -> Path:
+    f = np.asarray(maps[0]["frequency"].values)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["frequency_Hz"] + [f"{m.attrs['robot']}_m_per_s" for m in maps])
+        for k in range(f.size):
+            w.writerow([repr(float(f[k]))] + [repr(float(np.interp(f[k], m["frequency"].values, m.values)))
+                                               for m in maps])
+    return path

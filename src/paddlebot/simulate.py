@@ -1,0 +1,240 @@
+"""The entry point: simulate a robot under a field and report its periodic steady motion.
+
+Sign convention (design.md 6): the robot's forward axis points against the tip's motion in the
++B (propulsive) stroke. With the clamp at 90 deg and any magnetization angle in (-90, 90) deg a +x
+field turns the cilium toward +x, so forward is -x in the body frame; every reported position and
+speed is along forward, and a negative speed means the robot swims backward.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import xarray as xr
+
+from . import __version__
+from .field import period_segments
+from .params import Field, Robot, SolverSettings
+from .physics import cilium as kern
+from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, periodic_orbit, tip_angle
+
+__all__ = ["simulate", "steady_state", "mean_speed", "SteadyState", "Result", "SimulationError", "FORWARD"]
+
+#: Forward axis of the robot in body coordinates (the swim direction of a positive speed).
+FORWARD = -1.0
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    """Summary of the periodic steady state (SI; angles in degrees)."""
+
+    mean_speed_m_s: float
+    tip_swing_deg: float
+    tip_angle_min_deg: float
+    tip_angle_max_deg: float
+    disk_angle_min_deg: float
+    disk_angle_max_deg: float
+    residual: float
+    speed_change: float
+    periods: int
+    method: str
+    displacement_per_cycle_m: float
+
+    @property
+    def direction(self) -> str:
+        return "forward" if self.mean_speed_m_s >= 0 else "backward"
+
+    def as_dict(self) -> dict[str, float | int | str]:
+        return asdict(self)
+
+
+@dataclass
+class Result:
+    """A simulation: the steady-state summary and its time series as an ``xarray.Dataset``."""
+
+    steady: SteadyState
+    dataset: xr.Dataset
+    orbit: PeriodicOrbit
+
+    @property
+    def mean_speed_m_s(self) -> float:
+        return self.steady.mean_speed_m_s
+
+    def to_netcdf(self, path: str) -> None:
+        self.dataset.to_netcdf(path, engine="h5netcdf")
+
+
+def _summarize(system: PaddleSystem, orbit: PeriodicOrbit, rec: dict) -> SteadyState:
+    tip = np.degrees(tip_angle(rec["theta"]))
+    phi = np.degrees(rec["phi"])
+    disp = FORWARD * orbit.displacement_m
+    if tip.min() <= 0.0 or tip.max() >= 180.0:
+        warnings.warn(
+            f"robot {system.robot.name!r}: the cilium tip leaves (0, 180) deg "
+            f"({tip.min():.1f} to {tip.max():.1f} deg), so it would touch the body; contact is not modelled",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return SteadyState(
+        mean_speed_m_s=disp * system.field.frequency_Hz,
+        tip_swing_deg=float(tip.max() - tip.min()),
+        tip_angle_min_deg=float(tip.min()),
+        tip_angle_max_deg=float(tip.max()),
+        disk_angle_min_deg=float(phi.min()),
+        disk_angle_max_deg=float(phi.max()),
+        residual=float(orbit.residual),
+        speed_change=float(orbit.speed_change),
+        periods=int(orbit.periods),
+        method=orbit.method,
+        displacement_per_cycle_m=disp,
+    )
+
+
+def steady_state(robot: Robot, field: Field, settings: SolverSettings | None = None) -> SteadyState:
+    """Periodic steady state of ``robot`` under ``field``: mean speed (m/s) and stroke summary."""
+    settings = settings or SolverSettings()
+    system = PaddleSystem(robot, field, settings)
+    orbit = periodic_orbit(system)
+    rec = system.record(orbit.y0)
+    return _summarize(system, orbit, rec)
+
+
+def mean_speed(robot: Robot, frequency_Hz: float, field: Field | None = None,
+               settings: SolverSettings | None = None) -> float:
+    """Steady mean speed (m/s, forward positive) of ``robot`` at ``frequency_Hz``."""
+    field = (field or Field()).model_copy(update={"frequency_Hz": float(frequency_Hz)})
+    field = Field.model_validate(field.model_dump())
+    return steady_state(robot, field, settings).mean_speed_m_s
+
+
+def _series(system: PaddleSystem, rec: dict, t_offset: float, x_offset: float) -> dict[str, np.ndarray]:
+    """Derived quantities at every recorded step: forward speed, disk drag, field."""
+    P, K, b, ell = system.P, system.K, system.b, system.ell
+    n_rows = rec["t"].shape[0]
+    U = np.zeros(n_rows)
+    drag = np.zeros((n_rows, 2))
+    segs = period_segments(system.field)
+    bx = np.zeros(n_rows)
+    for i in range(n_rows):
+        k = min(int(rec["segment"][i]), segs.shape[0] - 1)
+        if i + 1 < n_rows:  # the field of the step that starts here (right limit at a switch)
+            k = int(rec["segment"][i + 1])
+        seg = segs[k]
+        bx[i] = seg[2] + seg[3] * math.sin(seg[4] * rec["t"][i] + seg[5])
+        th = rec["theta"][i]
+        thd, _phd, u = kern.rates(P, th, rec["phi"][i], bx[i], K, b, ell)
+        U[i] = u
+        v = kern.tip_velocity(P, th, thd, u)
+        Kd = kern.disk_tensor(P, kern.end_angle(th), rec["phi"][i])
+        drag[i] = -(Kd @ v)
+    return {
+        "time": rec["t"] + t_offset,
+        "position": FORWARD * rec["X"] + x_offset,
+        "speed": FORWARD * U,
+        "drag": drag,
+        "field": bx,
+    }
+
+
+def simulate(
+    robot: Robot,
+    field: Field,
+    settings: SolverSettings | None = None,
+    periods: int = 1,
+    shapes_per_stroke: int = 8,
+) -> Result:
+    """Simulate ``robot`` under ``field`` and return ``periods`` cycles of its periodic steady state.
+
+    The dataset holds, against time (s, from the start of a steady period): body position and
+    speed along the forward axis, tip angle alpha(L), disk angle, disk drag (in-plane, N) and the
+    field; and cilium shapes (relative to the base) at ``shapes_per_stroke`` instants of each stroke.
+    """
+    settings = settings or SolverSettings()
+    system = PaddleSystem(robot, field, settings)
+    orbit = periodic_orbit(system)
+    recs = []
+    y = orbit.y0
+    x0 = 0.0
+    for k in range(periods):
+        rec = system.record(y)
+        recs.append(_series(system, rec, k * field.period_s, x0) | {"rec": rec})
+        x0 = recs[-1]["position"][-1]
+        y = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
+    steady = _summarize(system, orbit, recs[0]["rec"])
+
+    def cat(key: str) -> np.ndarray:
+        parts = [r[key] if i == 0 else r[key][1:] for i, r in enumerate(recs)]
+        return np.concatenate(parts)
+
+    theta = np.concatenate([r["rec"]["theta"] if i == 0 else r["rec"]["theta"][1:] for i, r in enumerate(recs)])
+    phi = np.concatenate([r["rec"]["phi"] if i == 0 else r["rec"]["phi"][1:] for i, r in enumerate(recs)])
+    t = cat("time")
+    drag = cat("drag")
+    ds = xr.Dataset(
+        {
+            "body_position": ("time", cat("position"), {"units": "m", "long_name": "body displacement along forward axis"}),
+            "body_speed": ("time", cat("speed"), {"units": "m/s", "long_name": "body speed along forward axis"}),
+            "tip_angle": ("time", np.degrees(tip_angle(theta)), {"units": "deg", "long_name": "cilium end angle alpha(L) from +x"}),
+            "disk_angle": ("time", np.degrees(phi), {"units": "deg", "long_name": "disk angle (85 square, 5 edge-on)"}),
+            "disk_drag_x": ("time", drag[:, 0], {"units": "N", "long_name": "disk drag force, x component (body frame)"}),
+            "disk_drag_y": ("time", drag[:, 1], {"units": "N", "long_name": "disk drag force, y component (body frame)"}),
+            "disk_drag": ("time", np.hypot(drag[:, 0], drag[:, 1]), {"units": "N", "long_name": "disk drag force magnitude"}),
+            "field": ("time", cat("field"), {"units": "T", "long_name": "applied field B_x"}),
+        },
+        coords={"time": ("time", t, {"units": "s"})},
+    )
+    ds = ds.merge(_shapes(system, recs[0]["rec"], shapes_per_stroke))
+    ds.attrs.update(
+        {
+            "mean_speed_m_s": steady.mean_speed_m_s,
+            "direction": steady.direction,
+            "residual": steady.residual,
+            "speed_change": steady.speed_change,
+            "periods_integrated": steady.periods,
+            "method": steady.method,
+            "frequency_Hz": field.frequency_Hz,
+            "robot": json.dumps(robot.model_dump()),
+            "field_config": json.dumps(field.model_dump()),
+            "solver": json.dumps(settings.model_dump()),
+            "paddlebot_version": __version__,
+            "forward_axis": "-x (body frame)",
+        }
+    )
+    return Result(steady=steady, dataset=ds, orbit=orbit)
+
+
+def _shapes(system: PaddleSystem, rec: dict, per_stroke: int) -> xr.Dataset:
+    """Cilium shapes at evenly spaced instants of the propulsive (+B) and recovery (-B) strokes."""
+    t = rec["t"]
+    T = system.field.period_s
+    duty = system.field.duty if system.field.waveform == "square" else 0.5
+    inst = np.concatenate([
+        np.linspace(0.0, duty * T, per_stroke, endpoint=False),
+        np.linspace(duty * T, T, per_stroke, endpoint=False),
+    ])
+    stroke = np.array(["propulsive"] * per_stroke + ["recovery"] * per_stroke)
+    n = system.n
+    xs = np.zeros((inst.size, n + 1))
+    ys = np.zeros((inst.size, n + 1))
+    for i, ti in enumerate(inst):
+        j = int(np.clip(np.searchsorted(t, ti), 1, t.size - 1))
+        w = (ti - t[j - 1]) / max(t[j] - t[j - 1], 1e-300)
+        th = (1 - w) * rec["theta"][j - 1] + w * rec["theta"][j]
+        xy = kern.shape(system.P, th)
+        xs[i], ys[i] = xy[:, 0], xy[:, 1]
+    s = np.linspace(0.0, system.robot.cilium.length_m, n + 1)
+    return xr.Dataset(
+        {
+            "shape_x": (("instant", "node"), xs, {"units": "m", "long_name": "cilium x (body frame, from base)"}),
+            "shape_y": (("instant", "node"), ys, {"units": "m", "long_name": "cilium y (body frame, from base)"}),
+        },
+        coords={
+            "instant": ("instant", inst, {"units": "s"}),
+            "stroke": ("instant", stroke),
+            "arc_length": ("node", s, {"units": "m"}),
+        },
+    )
