@@ -8,7 +8,9 @@ parallel efficiency.
 The synthetic point function (:class:`paddlebot.studies.sweep.SyntheticPoint`) sleeps ``--sleep``
 seconds per point, so the ideal wall time with n workers is points * sleep / n; what is left is
 the engine's overhead (scheduling, serialization, one atomic file write per point). Cluster
-start-up is timed separately and is not included in the wall time. Each run writes to a fresh
+start-up is timed separately and is not included in the wall time. With ``--real`` each fresh
+worker process pays the simulator's JIT compilation on its first point (inside the wall time),
+which the warmed-up serial run does not. Each run writes to a fresh
 store (``--store-dir``, default a temp dir), as a real sweep would.
 """
 
@@ -51,6 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     t1 = None
     try:
+        # warm-up (one-time imports of the Zarr backend etc., and the JIT of the real simulator)
+        warm = SweepSpec(name="warm", axes={"field.frequency_Hz": spec.axes["field.frequency_Hz"][:1]})
+        run_sweep(warm, store=tmp / "warm.zarr", client="serial", point_fn=point_fn, progress=False, overwrite=True)
         # serial reference: the same point function in-process, no dask
         t0 = time.perf_counter()
         run_sweep(spec, store=tmp / "serial.zarr", client="serial", point_fn=point_fn, progress=False, overwrite=True)

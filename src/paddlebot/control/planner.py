@@ -484,6 +484,9 @@ def _diagnose_axis(names: list[str], f: np.ndarray, A: np.ndarray, b: np.ndarray
                   "or change the targets")
     else:
         advice = f"{fix_axes}widen the frequency grid (the cone of speed columns is too narrow), or change the targets"
+    if abs(need) <= 1e-6 * np.abs(b).max():
+        advice += ("; the violation is tiny compared with the displacements, so it may be round-off: the speed maps "
+                   "are nearly linearly dependent (see heterogeneity_index)")
     return InfeasiblePlanError(
         f"along {axis}, no combination of phases reaches the targets of {', '.join(names[i] for i in inv)}: "
         f"the weighted position {combo} {never} at every frequency on the grid {grid}, but the targets need it "
@@ -546,7 +549,7 @@ def _solve_block(label: str, names: list[str], f: np.ndarray, A: np.ndarray, b: 
             if x is not None:
                 info["solver"] = "milp"
                 info["candidates"] = int(cand.size)
-                info["status"] = "optimal" if status == 0 else f"time limit, best found ({msg})"
+                info["status"] = "optimal" if status == 0 else "time limit (best found)"
                 if status != 0:
                     notes.append(f"{label}: MILP stopped at its time limit; the plan is the best found, not "
                                  f"proven optimal ({msg})")

@@ -292,12 +292,312 @@ def disk_rate(P, tip_angle, phi, bx):
     return rate, drate
 
 
+# ---------------------------------------------------------------------------------------------
+# O(n) structured linear algebra.
+#
+# R_eff has the form  SSS(u, v) + tridiag(lo, dg, up)  where SSS is the symmetric semiseparable
+# matrix of generator rank 3,  SSS[m, j] = u_m . v_j for m <= j and u_j . v_m for m > j:
+#   u_m = (px_m, py_m, wx_m),  v_j = (ds^2 wx_j, ds^2 wy_j, ds a_j)
+# (the first two columns are the link-link drag ds^2 p_m . W_j p_j, the third the body-speed
+# Schur complement ds wx_m a_j), dg_j = -ds^3 C_N / 6 is the difference between the true diagonal
+# ds^2 p.S p + ds^3 C_N / 3 and u_j . v_j (W_j = S_j + ds/2 C_j, p.C p = C_N), and the disk's
+# rotational drag puts 1.5 zeta_r on dg_{n-1} and -0.5 zeta_r on lo_{n-1}. The stepper adds
+# c (K + K_mag), which is tridiagonal. Such a matrix is factored in O(n) by eliminating the
+# unknowns from the tip backwards (a structured UL factorization: the pivots D_m are those of
+# Gaussian elimination in reverse order, which for the SPD resistance matrix need no pivoting),
+# carrying the 3x3 tail response M: g_m = sum_{j>=m} v_j x_j = M_m f_m + b_m x_{m-1} + c_m with
+# f_m = sum_{j<m} u_j x_j.
+# ---------------------------------------------------------------------------------------------
+
+
 @nb.njit(cache=True, error_model="numpy")
-def rates(P, th, phi, bx, K, b, ell):
-    """Full right-hand side: (theta_dot, phi_dot, U) at one state."""
+def stiffness_bands(K):
+    """Diagonal, sub- and super-diagonal of the tridiagonal stiffness matrix K (lo[0] = up[n-1] = 0)."""
+    n = K.shape[0]
+    kd = np.empty(n)
+    kl = np.zeros(n)
+    ku = np.zeros(n)
+    for i in range(n):
+        kd[i] = K[i, i]
+        if i > 0:
+            kl[i] = K[i, i - 1]
+        if i < n - 1:
+            ku[i] = K[i, i + 1]
+    return kd, kl, ku
+
+
+@nb.njit(cache=True, error_model="numpy")
+def resistance_generators_into(P, th, phi, u, v, dg, lo):
+    """Fill the structured form of :func:`resistance_matrix` (see above); returns R_UU, the
+    x-x resistance of one paddle (a_j = v_j[2] / ds for a free body, 0 for a fixed one)."""
+    n = th.shape[0]
+    ds = P[I_DS]
+    ct = P[I_CT]
+    cn = P[I_CN]
+    ds2 = ds * ds
+    Kd = disk_tensor(P, end_angle(th), phi)
+    sxx, sxy, syy = Kd[0, 0], Kd[0, 1], Kd[1, 1]
+    for j in range(n - 1, -1, -1):
+        c = math.cos(th[j])
+        s = math.sin(th[j])
+        cxx = ct * c * c + cn * s * s
+        cxy = (ct - cn) * c * s
+        cyy = ct * s * s + cn * c * c
+        w0 = sxx + 0.5 * ds * cxx
+        w1 = sxy + 0.5 * ds * cxy
+        w2 = syy + 0.5 * ds * cyy
+        px = -s
+        py = c
+        wx = w0 * px + w1 * py
+        wy = w1 * px + w2 * py
+        u[j, 0] = px
+        u[j, 1] = py
+        u[j, 2] = wx
+        v[j, 0] = ds2 * wx
+        v[j, 1] = ds2 * wy
+        sxx += ds * cxx
+        sxy += ds * cxy
+        syy += ds * cyy
+    dcorr = -ds * ds * ds * cn / 6.0
+    for j in range(n):
+        dg[j] = dcorr
+        lo[j] = 0.0
+    if P[I_BFIXED] == 0.0:
+        npad = P[I_NPAD]
+        denom = P[I_ZETA] + npad * sxx
+        for j in range(n):
+            v[j, 2] = ds * (-npad * ds * u[j, 2] / denom)
+    else:
+        for j in range(n):
+            v[j, 2] = 0.0
+    if n >= 2:
+        dg[n - 1] += 1.5 * P[I_ROT]
+        lo[n - 1] = -0.5 * P[I_ROT]
+    else:
+        dg[0] += P[I_ROT]
+    return sxx
+
+
+@nb.njit(cache=True, error_model="numpy")
+def resistance_generators(P, th, phi):
+    """(u, v, dg, lo, a): R_eff = SSS(u, v) + tridiag(lo, dg, 0) and U = a . theta_dot, O(n)."""
+    n = th.shape[0]
+    u = np.empty((n, 3))
+    v = np.empty((n, 3))
+    dg = np.empty(n)
+    lo = np.empty(n)
+    ruu = resistance_generators_into(P, th, phi, u, v, dg, lo)
+    a = np.zeros(n)
+    if P[I_BFIXED] == 0.0:
+        npad = P[I_NPAD]
+        denom = P[I_ZETA] + npad * ruu
+        for j in range(n):
+            a[j] = -npad * P[I_DS] * u[j, 2] / denom
+    return u, v, dg, lo, a
+
+
+@nb.njit(cache=True, error_model="numpy")
+def sss_dense(u, v, dg, lo, up):
+    """The dense matrix SSS(u, v) + tridiag(lo, dg, up) (for tests)."""
+    n = u.shape[0]
+    A = np.empty((n, n))
+    for m in range(n):
+        for j in range(m, n):
+            x = u[m, 0] * v[j, 0] + u[m, 1] * v[j, 1] + u[m, 2] * v[j, 2]
+            A[m, j] = x
+            A[j, m] = x
+        A[m, m] += dg[m]
+        if m > 0:
+            A[m, m - 1] += lo[m]
+        if m < n - 1:
+            A[m, m + 1] += up[m]
+    return A
+
+
+@nb.njit(cache=True, fastmath={"contract"}, boundscheck=False, error_model="numpy")
+def sss_factor(u, v, dg, lo, up, al, be, D, q):
+    """O(n) factorization of SSS(u, v) + tridiag(lo, dg, up) into al (n,3), be, D, q (n,3).
+
+    up[n-1] and lo[0] are ignored. Returns the smallest |pivot| relative to the largest.
+    """
+    n = u.shape[0]
+    m00 = m01 = m02 = m10 = m11 = m12 = m20 = m21 = m22 = 0.0
+    b0 = b1 = b2 = 0.0
+    a0 = a1 = a2 = 0.0
+    bep = 0.0
+    dmin = math.inf
+    dmax = 0.0
+    for m in range(n - 1, -1, -1):
+        u0 = u[m, 0]
+        u1 = u[m, 1]
+        u2 = u[m, 2]
+        e = up[m] if m < n - 1 else 0.0
+        # coefficient of f_m in row m (after substituting the tail), and of x_m in g_m
+        t0 = m00 * u0 + m10 * u1 + m20 * u2 + v[m, 0] + e * a0
+        t1 = m01 * u0 + m11 * u1 + m21 * u2 + v[m, 1] + e * a1
+        t2 = m02 * u0 + m12 * u1 + m22 * u2 + v[m, 2] + e * a2
+        q0 = m00 * u0 + m01 * u1 + m02 * u2 + b0 + v[m, 0]
+        q1 = m10 * u0 + m11 * u1 + m12 * u2 + b1 + v[m, 1]
+        q2 = m20 * u0 + m21 * u1 + m22 * u2 + b2 + v[m, 2]
+        Dm = u0 * q0 + u1 * q1 + u2 * q2 + dg[m] + e * (a0 * u0 + a1 * u1 + a2 * u2 + bep)
+        a0 = -t0 / Dm
+        a1 = -t1 / Dm
+        a2 = -t2 / Dm
+        bep = -lo[m] / Dm if m > 0 else 0.0
+        m00 += q0 * a0
+        m01 += q0 * a1
+        m02 += q0 * a2
+        m10 += q1 * a0
+        m11 += q1 * a1
+        m12 += q1 * a2
+        m20 += q2 * a0
+        m21 += q2 * a1
+        m22 += q2 * a2
+        b0 = q0 * bep
+        b1 = q1 * bep
+        b2 = q2 * bep
+        al[m, 0] = a0
+        al[m, 1] = a1
+        al[m, 2] = a2
+        be[m] = bep
+        D[m] = Dm
+        q[m, 0] = q0
+        q[m, 1] = q1
+        q[m, 2] = q2
+        ad = abs(Dm)
+        dmin = min(dmin, ad)
+        dmax = max(dmax, ad)
+    return dmin / dmax if dmax > 0.0 else 0.0
+
+
+@nb.njit(cache=True, fastmath={"contract"}, boundscheck=False, error_model="numpy")
+def sss_solve(u, up, al, be, D, q, r, x):
+    """Solve with a :func:`sss_factor` factorization: x = A^{-1} r (x must not alias r)."""
+    n = u.shape[0]
+    c0 = c1 = c2 = 0.0
+    gp = 0.0
+    for m in range(n - 1, -1, -1):
+        e = up[m] if m < n - 1 else 0.0
+        g = (r[m] - (u[m, 0] * c0 + u[m, 1] * c1 + u[m, 2] * c2) - e * gp) / D[m]
+        c0 += q[m, 0] * g
+        c1 += q[m, 1] * g
+        c2 += q[m, 2] * g
+        x[m] = g
+        gp = g
+    f0 = f1 = f2 = 0.0
+    xp = 0.0
+    for m in range(n):
+        xm = al[m, 0] * f0 + al[m, 1] * f1 + al[m, 2] * f2 + be[m] * xp + x[m]
+        x[m] = xm
+        f0 += u[m, 0] * xm
+        f1 += u[m, 1] * xm
+        f2 += u[m, 2] * xm
+        xp = xm
+    return x
+
+
+@nb.njit(cache=True, fastmath={"contract"}, boundscheck=False, error_model="numpy")
+def sss_matvec(u, v, dg, lo, up, x, y):
+    """y = (SSS(u, v) + tridiag(lo, dg, up)) x in O(n)."""
+    n = u.shape[0]
+    f0 = f1 = f2 = 0.0
+    for m in range(n):
+        s = v[m, 0] * f0 + v[m, 1] * f1 + v[m, 2] * f2 + dg[m] * x[m]
+        if m > 0:
+            s += lo[m] * x[m - 1]
+        if m < n - 1:
+            s += up[m] * x[m + 1]
+        y[m] = s
+        f0 += u[m, 0] * x[m]
+        f1 += u[m, 1] * x[m]
+        f2 += u[m, 2] * x[m]
+    g0 = g1 = g2 = 0.0
+    for m in range(n - 1, -1, -1):
+        g0 += v[m, 0] * x[m]
+        g1 += v[m, 1] * x[m]
+        g2 += v[m, 2] * x[m]
+        y[m] += u[m, 0] * g0 + u[m, 1] * g1 + u[m, 2] * g2
+    return y
+
+
+@nb.njit(cache=True, error_model="numpy")
+def sss_solve_dense_free(u, v, dg, lo, up, r):
+    """Factor and solve once (allocating): x = (SSS(u, v) + tridiag(lo, dg, up))^{-1} r."""
+    n = u.shape[0]
+    al = np.empty((n, 3))
+    q = np.empty((n, 3))
+    be = np.empty(n)
+    D = np.empty(n)
+    sss_factor(u, v, dg, lo, up, al, be, D, q)
+    x = np.empty(n)
+    return sss_solve(u, up, al, be, D, q, r, x)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def body_speed_dot(P, th, phi, dth):
+    """a(theta, phi) . dth without forming a (one backward pass, no allocation but the disk tensor)."""
+    if P[I_BFIXED] != 0.0:
+        return 0.0
+    n = th.shape[0]
+    ds = P[I_DS]
+    ct = P[I_CT]
+    cn = P[I_CN]
+    Kd = disk_tensor(P, end_angle(th), phi)
+    sxx, sxy, syy = Kd[0, 0], Kd[0, 1], Kd[1, 1]
+    acc = 0.0
+    for j in range(n - 1, -1, -1):
+        c = math.cos(th[j])
+        s = math.sin(th[j])
+        cxx = ct * c * c + cn * s * s
+        cxy = (ct - cn) * c * s
+        wx = (sxx + 0.5 * ds * cxx) * (-s) + (sxy + 0.5 * ds * cxy) * c
+        acc += wx * dth[j]
+        sxx += ds * cxx
+        sxy += ds * cxy
+    npad = P[I_NPAD]
+    denom = P[I_ZETA] + npad * sxx
+    return -npad * ds * acc / denom
+
+
+@nb.njit(cache=True, error_model="numpy")
+def generalized_forces_banded(P, th, phi, bx, kd, kl, ku, b, ell, Q, dmag):
+    """:func:`generalized_forces` with K given by its bands, written into Q and dmag (O(n))."""
+    n = th.shape[0]
+    m = P[I_MLINE]
+    g = P[I_GAMMA]
+    for k in range(n):
+        kt = kd[k] * th[k]
+        if k > 0:
+            kt += kl[k] * th[k - 1]
+        if k < n - 1:
+            kt += ku[k] * th[k + 1]
+        Q[k] = b[k] - kt
+        dmag[k] = 0.0
+        if ell[k] > 0.0:
+            Q[k] += -m * ell[k] * bx * math.sin(th[k] + g)
+            dmag[k] = m * ell[k] * bx * math.cos(th[k] + g)
+    if P[I_DMODE] == 1.0 and P[I_RD] > 0.0:
+        aL = end_angle(th)
+        Q[n - 1] += P[I_MD] * bx * math.sin(phi) * math.cos(aL)
+        dmag[n - 1] += 1.5 * P[I_MD] * bx * math.sin(phi) * math.sin(aL)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def rates_dense(P, th, phi, bx, K, b, ell):
+    """:func:`rates` with the dense resistance matrix and LAPACK (reference path)."""
     R, a = resistance_matrix(P, th, phi)
     Q, _ = generalized_forces(P, th, phi, bx, K, b, ell)
     thd = np.linalg.solve(R, Q)
+    phd, _ = disk_rate(P, end_angle(th), phi, bx)
+    return thd, phd, a @ thd
+
+
+@nb.njit(cache=True, error_model="numpy")
+def rates(P, th, phi, bx, K, b, ell):
+    """Full right-hand side: (theta_dot, phi_dot, U) at one state (O(n) structured solve)."""
+    u, v, dg, lo, a = resistance_generators(P, th, phi)
+    Q, _ = generalized_forces(P, th, phi, bx, K, b, ell)
+    thd = sss_solve_dense_free(u, v, dg, lo, np.zeros(th.shape[0]), Q)
     phd, _ = disk_rate(P, end_angle(th), phi, bx)
     return thd, phd, a @ thd
 

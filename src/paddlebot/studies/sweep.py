@@ -100,7 +100,7 @@ def package_version() -> str:
 
         v = getattr(paddlebot, "__version__", None)
         if v:
-            return str(v)
+            return f"{v}+{paddlebot.MODEL_REVISION}"
     except Exception:  # pragma: no cover
         pass
     try:

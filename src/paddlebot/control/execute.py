@@ -1,0 +1,150 @@
+"""Verify a plan by simulation: run every phase of the field program through the simulator.
+
+Each robot keeps its cilium and disk state across phase switches, so the transient after a
+frequency change is simulated, not assumed. Plans last hours of robot time (speeds ~1 um/s,
+targets in mm), so a phase is executed smartly (design.md 7): the periodic orbit of the phase's
+field is found by shooting; cycles are then simulated one by one from the state the previous
+phase left until the state is on that orbit (to ``settle_tol`` of the tip swing) or until the
+transient is a single slow mode decaying at a steady ratio, whose geometric tail is then summed in
+closed form; every remaining whole cycle adds the orbit's displacement per cycle. ``mode="brute"`` simulates every cycle
+(tests compare the two). The body turns to the phase's field axis at each phase switch (the
+steering input, design.md 4) keeping its cilium shape; it swims along that axis.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Literal, Sequence
+
+import numpy as np
+import xarray as xr
+
+from ..params import Field, Robot, SolverSettings
+from ..simulate import FORWARD
+from ..solver.periodic import PaddleSystem, periodic_orbit
+from .plan import Plan
+
+__all__ = ["execute", "Execution"]
+
+
+@dataclass
+class Execution:
+    """Simulated execution of a plan: trajectories and final positions (m)."""
+
+    dataset: xr.Dataset
+
+    @property
+    def final_positions_m(self) -> np.ndarray:
+        return self.dataset.position.isel(point=-1).values
+
+    def errors_m(self, targets_m: np.ndarray) -> np.ndarray:
+        """Euclidean distance of each robot's final position from its target (m)."""
+        return np.linalg.norm(self.final_positions_m - np.asarray(targets_m, dtype=float), axis=1)
+
+    def trajectories(self) -> dict[str, np.ndarray]:
+        ds = self.dataset
+        return {str(r): ds.position.sel(robot=r).values for r in ds.robot.values}
+
+
+def _phase_field(phase) -> Field:
+    return Field(waveform=phase.waveform, amplitude_T=phase.amplitude_T, frequency_Hz=phase.frequency_Hz)
+
+
+def _run_phase(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray, n_cycles: int,
+               mode: str, settle_tol: float) -> tuple[np.ndarray, float, int]:
+    """Advance one robot through ``n_cycles`` of ``field`` from state y.
+
+    Returns (state after the phase, forward displacement in m, cycles actually simulated).
+    """
+    system = PaddleSystem(robot, field, settings)
+    total = 0.0
+    if mode == "brute":
+        for _ in range(n_cycles):
+            y, d = system.period(y)
+            total += d
+        return y, FORWARD * total, n_cycles
+    orbit = periodic_orbit(system, y_start=None)
+    tol = settle_tol * orbit.swing_rad
+    d_star = orbit.displacement_m
+    done = 0
+    ratios: list[float] = []
+    prev_dev = None
+    while done < n_cycles:
+        if np.max(np.abs(y - orbit.y0)) <= tol:
+            break  # on the orbit
+        y, d = system.period(y)
+        total += d
+        done += 1
+        dev = d - d_star
+        if prev_dev is not None and prev_dev != 0.0:
+            ratios.append(dev / prev_dev)
+        prev_dev = dev
+        # once the transient is a single slow mode (the per-cycle excess displacement decays
+        # geometrically at a steady ratio), sum its geometric tail instead of marching it out
+        if (len(ratios) >= 3 and 0.0 < ratios[-1] < 1.0
+                and max(ratios[-3:]) - min(ratios[-3:]) < 1e-3 * ratios[-1]
+                and np.max(np.abs(y - orbit.y0)) < 1e-2 * orbit.swing_rad):
+            r = ratios[-1]
+            m = n_cycles - done
+            total += dev * r * (1.0 - r**m) / (1.0 - r)
+            break
+    rest = n_cycles - done
+    if rest:
+        total += rest * d_star
+        y = orbit.y0.copy()
+    return y, FORWARD * total, done
+
+
+def execute(
+    plan: Plan,
+    robots: Sequence[Robot],
+    starts_m: np.ndarray,
+    settings: SolverSettings | None = None,
+    mode: Literal["smart", "brute"] = "smart",
+    settle_tol: float = 1e-5,
+) -> Execution:
+    """Simulate ``plan`` for ``robots`` (in ``plan.robots`` order) starting at ``starts_m`` (n, 3).
+
+    Every phase must have whole cycles. Before the first phase each robot is pre-bent by half a
+    period of -B0 (as in a single simulation). Returns positions at every phase boundary.
+    """
+    settings = settings or SolverSettings()
+    starts = np.asarray(starts_m, dtype=float).reshape(len(robots), 3)
+    if [r.name for r in robots] != list(plan.robots):
+        raise ValueError(f"robots {[r.name for r in robots]} do not match the plan's {plan.robots}")
+    if not plan.is_whole_cycle:
+        raise ValueError("execute needs a whole-cycle plan (plan with whole_cycles=True)")
+    n_pts = plan.n_phases + 1
+    pos = np.zeros((len(robots), n_pts, 3))
+    pos[:, 0] = starts
+    simulated = np.zeros((len(robots), plan.n_phases), dtype=int)
+    disp = np.zeros((len(robots), plan.n_phases))
+    for i, robot in enumerate(robots):
+        y = None
+        for k, phase in enumerate(plan.phases):
+            field = _phase_field(phase)
+            if y is None:
+                system = PaddleSystem(robot, field, settings)
+                y = system.prebend(system.initial_state())
+            y, d, done = _run_phase(robot, field, settings, y, int(phase.n_cycles), mode, settle_tol)
+            disp[i, k] = d
+            simulated[i, k] = done
+            pos[i, k + 1] = pos[i, k] + d * phase.axis_vector
+    t = np.concatenate([[0.0], np.cumsum(plan.durations_s)])
+    ds = xr.Dataset(
+        {
+            "position": (("robot", "point", "xyz"), pos, {"units": "m", "long_name": "robot position at phase boundaries"}),
+            "phase_displacement": (("robot", "phase"), disp, {"units": "m", "long_name": "forward displacement in each phase"}),
+            "cycles_simulated": (("robot", "phase"), simulated,
+                                 {"long_name": "cycles simulated before the periodic orbit took over"}),
+        },
+        coords={
+            "robot": list(plan.robots),
+            "time": ("point", t, {"units": "s"}),
+            "xyz": ["x", "y", "z"],
+            "phase": np.arange(plan.n_phases),
+        },
+        attrs={"mode": mode, "settle_tol": settle_tol, "solver": json.dumps(settings.model_dump())},
+    )
+    return Execution(ds)
