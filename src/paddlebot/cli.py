@@ -77,5 +77,89 @@ def simulate(
     console.print(f"wrote {f3}, {f4}, {out / f'simulation_{tag}.nc'}")
 
 
+@app.command()
+def sweep(
+    study_toml: Path = typer.Argument(..., exists=True, dir_okay=False, help="study config (TOML)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="directory of the store DIR/<name>.zarr (default out)"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address, e.g. tcp://host:8786"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes (default: all cores)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="discard a store holding a different sweep"),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="recompute points stored as failed"),
+) -> None:
+    """Run a parameter sweep (resumable: re-run the same command to finish an interrupted sweep)."""
+    from .studies.sweep import StoreMismatchError, sweep_command
+
+    try:
+        sweep_command(study_toml, out=out, scheduler=scheduler, workers=workers, overwrite=overwrite,
+                      retry_failed=retry_failed)
+    except (ConfigError, StoreMismatchError) as e:
+        _fail(str(e))
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(Path("out"), "--out", help="output directory"),
+    quick: bool = typer.Option(False, "--quick", help="coarser grids (a few minutes on 2 cores)"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
+) -> None:
+    """Reproduce the paper: Figs 3-8, Table 2 and the Sec 2.5 plan; writes figures and report.md."""
+    from .report.reproduce import reproduce as run
+
+    path = run(out, quick=quick, scheduler=scheduler, workers=workers, log=lambda m: console.log(m))
+    console.print(f"[green]done:[/green] {path} (figures beside it)")
+
+
+@app.command()
+def plan(
+    request_toml: Path = typer.Argument(..., exists=True, dir_okay=False, help="plan request (TOML)"),
+    out: Path = typer.Option(Path("out/plan"), "--out", help="output directory"),
+    verify: bool = typer.Option(True, "--verify/--no-verify", help="simulate the whole plan"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
+) -> None:
+    """Plan independent control of several robots; write the plan, field program, figures, verification."""
+    import numpy as np
+
+    from .control.execute import execute
+    from .control.figures import plot_trajectories_3d
+    from .control.planner import InfeasiblePlanError
+    from .control.request import load_plan_request, run_plan_request
+    from .params import load_robot
+    from .report.reproduce import dask_client
+    from .studies.speedmap import speed_map
+
+    try:
+        _, configs = load_plan_request(request_toml)
+    except ConfigError as e:
+        _fail(str(e))
+    with dask_client(scheduler, workers) as client:
+        try:
+            outcome = run_plan_request(request_toml, out, lambda cp, f: speed_map(load_robot(cp), f, client=client,
+                                                                                  progress=True))
+        except (InfeasiblePlanError, ConfigError) as e:
+            _fail(str(e))
+        console.print(outcome["summary"])
+        if verify:
+            result = outcome["result"]
+            with console.status("verifying: simulating the whole plan..."):
+                ex = execute(outcome["plan"], [load_robot(c) for c in configs], result.starts_m, client=client)
+            err = ex.errors_m(result.targets_m)
+            disp = np.linalg.norm(result.targets_m - result.starts_m, axis=1)
+            t = Table(title="verification by simulation")
+            for c in ("robot", "final (mm)", "error (um)", "error / displacement"):
+                t.add_column(c)
+            for i, r in enumerate(result.robots):
+                t.add_row(r, ", ".join(f"{v * 1e3:.3f}" for v in ex.final_positions_m[i]), f"{err[i] * 1e6:.1f}",
+                          f"{err[i] / disp[i]:.2%}")
+            console.print(t)
+            plot_trajectories_3d(ex.trajectories(), out / "trajectories_simulated.png",
+                                 out / "trajectories_simulated.html",
+                                 targets_m={r: result.targets_m[i] for i, r in enumerate(result.robots)},
+                                 title="simulated trajectories")
+            ex.dataset.to_netcdf(out / "execution.nc", engine="h5netcdf")
+    console.print(f"wrote {out}")
+
+
 def main() -> None:  # pragma: no cover
     app()

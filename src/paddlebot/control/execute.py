@@ -96,6 +96,22 @@ def _run_phase(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarr
     return y, FORWARD * total, done
 
 
+def _execute_robot(robot: Robot, plan: Plan, settings: SolverSettings, mode: str,
+                   settle_tol: float) -> tuple[list[float], list[int]]:
+    """One robot through every phase: forward displacement and cycles simulated per phase."""
+    y = None
+    disp, simulated = [], []
+    for phase in plan.phases:
+        field = _phase_field(phase)
+        if y is None:
+            system = PaddleSystem(robot, field, settings)
+            y = system.prebend(system.initial_state())
+        y, d, done = _run_phase(robot, field, settings, y, int(phase.n_cycles), mode, settle_tol)
+        disp.append(d)
+        simulated.append(done)
+    return disp, simulated
+
+
 def execute(
     plan: Plan,
     robots: Sequence[Robot],
@@ -103,11 +119,13 @@ def execute(
     settings: SolverSettings | None = None,
     mode: Literal["smart", "brute"] = "smart",
     settle_tol: float = 1e-5,
+    client=None,
 ) -> Execution:
     """Simulate ``plan`` for ``robots`` (in ``plan.robots`` order) starting at ``starts_m`` (n, 3).
 
     Every phase must have whole cycles. Before the first phase each robot is pre-bent by half a
     period of -B0 (as in a single simulation). Returns positions at every phase boundary.
+    With a ``dask.distributed.Client`` the robots run in parallel, one task each.
     """
     settings = settings or SolverSettings()
     starts = np.asarray(starts_m, dtype=float).reshape(len(robots), 3)
@@ -115,22 +133,16 @@ def execute(
         raise ValueError(f"robots {[r.name for r in robots]} do not match the plan's {plan.robots}")
     if not plan.is_whole_cycle:
         raise ValueError("execute needs a whole-cycle plan (plan with whole_cycles=True)")
-    n_pts = plan.n_phases + 1
-    pos = np.zeros((len(robots), n_pts, 3))
-    pos[:, 0] = starts
-    simulated = np.zeros((len(robots), plan.n_phases), dtype=int)
-    disp = np.zeros((len(robots), plan.n_phases))
-    for i, robot in enumerate(robots):
-        y = None
-        for k, phase in enumerate(plan.phases):
-            field = _phase_field(phase)
-            if y is None:
-                system = PaddleSystem(robot, field, settings)
-                y = system.prebend(system.initial_state())
-            y, d, done = _run_phase(robot, field, settings, y, int(phase.n_cycles), mode, settle_tol)
-            disp[i, k] = d
-            simulated[i, k] = done
-            pos[i, k + 1] = pos[i, k] + d * phase.axis_vector
+    if client is not None:  # robots are independent: one task each
+        futures = [client.submit(_execute_robot, r, plan, settings, mode, settle_tol, pure=False) for r in robots]
+        per_robot = client.gather(futures)
+    else:
+        per_robot = [_execute_robot(r, plan, settings, mode, settle_tol) for r in robots]
+    disp = np.array([d for d, _ in per_robot]).reshape(len(robots), plan.n_phases)
+    simulated = np.array([c for _, c in per_robot], dtype=int).reshape(len(robots), plan.n_phases)
+    axes = np.array([p.axis_vector for p in plan.phases]).reshape(plan.n_phases, 3)
+    steps = disp[:, :, None] * axes[None, :, :]
+    pos = np.concatenate([starts[:, None, :], starts[:, None, :] + np.cumsum(steps, axis=1)], axis=1)
     t = np.concatenate([[0.0], np.cumsum(plan.durations_s)])
     ds = xr.Dataset(
         {

@@ -418,6 +418,7 @@ def sss_dense(u, v, dg, lo, up):
 def sss_factor(u, v, dg, lo, up, al, be, D, q):
     """O(n) factorization of SSS(u, v) + tridiag(lo, dg, up) into al (n,3), be, D, q (n,3).
 
+    D holds the reciprocals of the pivots.
     up[n-1] and lo[0] are ignored. Returns the smallest |pivot| relative to the largest.
     """
     n = u.shape[0]
@@ -440,10 +441,11 @@ def sss_factor(u, v, dg, lo, up, al, be, D, q):
         q1 = m10 * u0 + m11 * u1 + m12 * u2 + b1 + v[m, 1]
         q2 = m20 * u0 + m21 * u1 + m22 * u2 + b2 + v[m, 2]
         Dm = u0 * q0 + u1 * q1 + u2 * q2 + dg[m] + e * (a0 * u0 + a1 * u1 + a2 * u2 + bep)
-        a0 = -t0 / Dm
-        a1 = -t1 / Dm
-        a2 = -t2 / Dm
-        bep = -lo[m] / Dm if m > 0 else 0.0
+        di = 1.0 / Dm
+        a0 = -t0 * di
+        a1 = -t1 * di
+        a2 = -t2 * di
+        bep = -lo[m] * di if m > 0 else 0.0
         m00 += q0 * a0
         m01 += q0 * a1
         m02 += q0 * a2
@@ -460,7 +462,7 @@ def sss_factor(u, v, dg, lo, up, al, be, D, q):
         al[m, 1] = a1
         al[m, 2] = a2
         be[m] = bep
-        D[m] = Dm
+        D[m] = di
         q[m, 0] = q0
         q[m, 1] = q1
         q[m, 2] = q2
@@ -478,7 +480,7 @@ def sss_solve(u, up, al, be, D, q, r, x):
     gp = 0.0
     for m in range(n - 1, -1, -1):
         e = up[m] if m < n - 1 else 0.0
-        g = (r[m] - (u[m, 0] * c0 + u[m, 1] * c1 + u[m, 2] * c2) - e * gp) / D[m]
+        g = (r[m] - (u[m, 0] * c0 + u[m, 1] * c1 + u[m, 2] * c2) - e * gp) * D[m]
         c0 += q[m, 0] * g
         c1 += q[m, 1] * g
         c2 += q[m, 2] * g
@@ -565,14 +567,16 @@ def generalized_forces_banded(P, th, phi, bx, kd, kl, ku, b, ell, Q, dmag):
     n = th.shape[0]
     m = P[I_MLINE]
     g = P[I_GAMMA]
+    if n == 1:
+        Q[0] = b[0] - kd[0] * th[0]
+    else:
+        Q[0] = b[0] - (kd[0] * th[0] + ku[0] * th[1])
+        for k in range(1, n - 1):
+            Q[k] = b[k] - (kl[k] * th[k - 1] + kd[k] * th[k] + ku[k] * th[k + 1])
+        Q[n - 1] = b[n - 1] - (kl[n - 1] * th[n - 2] + kd[n - 1] * th[n - 1])
     for k in range(n):
-        kt = kd[k] * th[k]
-        if k > 0:
-            kt += kl[k] * th[k - 1]
-        if k < n - 1:
-            kt += ku[k] * th[k + 1]
-        Q[k] = b[k] - kt
         dmag[k] = 0.0
+    for k in range(n):
         if ell[k] > 0.0:
             Q[k] += -m * ell[k] * bx * math.sin(th[k] + g)
             dmag[k] = m * ell[k] * bx * math.cos(th[k] + g)

@@ -1,0 +1,193 @@
+"""`paddlebot reproduce`: every result of the paper, its figures and a report.md that compares them.
+
+Steps: (1) the default robot's steady cycle (Figs 3-4) and N = 1 vs 40; (2) Table 2 and the
+Fig 5-7 sweeps; (3) the Fig 8 speed maps; (4) the Sec 2.5 control plan from those maps, verified
+by simulating the whole plan. Sweeps and maps run in parallel on a Dask cluster (local processes
+by default) and are stored/cached, so a re-run (or an interrupted run) only computes what is missing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import warnings
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from .. import __version__
+from ..params import Field, Robot, load_robot, load_toml, set_dotted
+
+PAPER_PLAN = {  # Sec 2.5 as printed: axis -> [(frequency Hz, duration s)]
+    "x": [(3.2, 2.80), (17.6, 2.60), (19.4, 1.51)],
+    "y": [(4.9, 1.12), (10.2, 22.90), (11.7, 13.32)],
+    "z": [(2.32, 2.32), (15.69, 15.69), (22.16, 22.16)],
+}
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
+    """A client on ``scheduler``, or on a new local process cluster (one worker per core)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        with Client(scheduler) as c:
+            yield c
+        return
+    import os
+
+    n = workers or os.cpu_count() or 1
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster) as c:
+        yield c
+
+
+def single_robot(out: Path) -> tuple[str, dict]:
+    """Figs 3-4 of the default robot and the N = 1 / N = 40 speeds."""
+    from ..simulate import simulate, steady_state
+    from .figures import plot_cycle, plot_shapes
+
+    robot, field = Robot(), Field()
+    res = simulate(robot, field)
+    plot_cycle(res.dataset, out / "fig3_cycle.png", f"default robot, 0.7 Hz: mean speed {res.mean_speed_m_s * 1e6:.3g} um/s")
+    plot_shapes(res.dataset, out / "fig4_shapes.png", "default robot, 0.7 Hz: cilium shapes")
+    st = res.steady
+    one = steady_state(set_dotted(robot, "n_paddles", 1), field)
+    facts = {"v40": st.mean_speed_m_s, "v1": one.mean_speed_m_s, "st": st}
+    md = [
+        "## Default robot (Sec 2.4, Figs 3-4)", "",
+        "| quantity | paper | model |", "|---|---|---|",
+        f"| cilium end angle swing | 130 <-> 100 deg | {st.tip_angle_max_deg:.1f} <-> {st.tip_angle_min_deg:.1f} deg |",
+        f"| disk angle range | 5 <-> 85 deg (stops) | {st.disk_angle_min_deg:.1f} <-> {st.disk_angle_max_deg:.1f} deg |",
+        f"| mean speed, N = 1 | 13 (13.13) um/s | {one.mean_speed_m_s * 1e6:.3f} um/s |",
+        f"| mean speed, N = 40 | 520 um/s | {st.mean_speed_m_s * 1e6:.3f} um/s |",
+        f"| steady state | 'initial periods ignored' | {st.method}, {st.periods} periods, residual {st.residual:.1g} |",
+        "",
+        "- The swing **differs**: a straight cilium clamped at 90 deg straddles 90 deg (the +B equilibrium "
+        "turns the magnetization toward +x, the -B one toward -x), so 130 <-> 100 deg would need a tilted clamp "
+        "(alpha0 ~ 117 deg) or rest curvature, which the paper does not give (design.md 6).",
+        "- The speeds **differ** by ~20-800x: the exact Stokes drag of a thin disk is only 1.5x larger broadside "
+        "(16 mu r_d) than edgewise (32/3 mu r_d) and the shaft does not feather, which bounds the net displacement "
+        f"per cycle to ~10 % of the tip travel (here {st.displacement_per_cycle_m * 1e6:.2f} um per cycle). "
+        "The paper's 520 = 40 x 13 counts N twice (Eqs 26 + 29): the force balance has N on both the thrust and "
+        f"the paddles' own drag, so 40 paddles are only {st.mean_speed_m_s / one.mean_speed_m_s:.1f}x faster "
+        "than one, not 40x. The heuristic `projected` disk law (design.md 3) raises speeds ~5x; it is an option, "
+        "not the default.",
+        "", "![Fig 3](fig3_cycle.png) ![Fig 4](fig4_shapes.png)", "",
+    ]
+    return "\n".join(md), facts
+
+
+def plan_section(out: Path, client: Any, quick: bool) -> str:
+    """Plan the Sec 2.5 example from the cached speed maps and verify it by simulation."""
+    from ..control.execute import execute
+    from ..control.figures import plot_trajectories_3d
+    from ..control.planner import InfeasiblePlanError
+    from ..control.request import run_plan_request
+    from ..studies.paper import EXAMPLES
+    from ..studies.speedmap import speed_map
+
+    req_path = EXAMPLES / "plans" / "paper_sec25.toml"
+    plan_dir = out / "plan"
+    plan_dir.mkdir(parents=True, exist_ok=True)
+    if quick:  # a coarser frequency grid; the configs are made absolute
+        text = req_path.read_text().replace("count = 200", "count = 40")
+        text = text.replace('config = "../robots/', f'config = "{(EXAMPLES / "robots").as_posix()}/')
+        req_path = plan_dir / "request_quick.toml"
+        req_path.write_text(text)
+
+    def maps(config_path: Path, freqs: np.ndarray):
+        return speed_map(load_robot(config_path), freqs, client=client)
+
+    preface = []
+    try:
+        outcome = run_plan_request(req_path, plan_dir, maps)
+    except InfeasiblePlanError as err:
+        # the paper steers along +x, +y, +z only; on the model's maps that cone is too narrow, so
+        # re-plan with the robots turned round when needed (design.md 4: the body direction steers)
+        preface = [f"With the paper's +x/+y/+z phases only, the request is **infeasible** on the model's speed "
+                   f"maps: {err}", "", "So the robots are also turned round (signed axes, `directions = "
+                   "\"signed-axes\"`): a -y phase moves every robot backward along y by its own speed.", ""]
+        text = req_path.read_text().replace('directions = "axes"', 'directions = "signed-axes"')
+        text = text.replace('config = "../robots/', f'config = "{(EXAMPLES / "robots").as_posix()}/')
+        req_path = plan_dir / "request_signed_axes.toml"
+        req_path.write_text(text)
+        try:
+            outcome = run_plan_request(req_path, plan_dir, maps)
+        except InfeasiblePlanError as err2:
+            return "\n".join(["## Sec 2.5 control plan", "", *preface, f"Still infeasible: {err2}", ""])
+    result, plan = outcome["result"], outcome["plan"]
+    req = load_toml(req_path)
+    cfg_paths = [(req_path.parent / r["config"]).resolve() for r in req["robots"]]
+    robots = [load_robot(p) for p in cfg_paths]
+    ex = execute(plan, robots, result.starts_m, client=None if isinstance(client, str) else client)
+    final = ex.final_positions_m
+    err_sim = ex.errors_m(result.targets_m)
+    disp = np.linalg.norm(result.targets_m - result.starts_m, axis=1)
+    traj = ex.trajectories()
+    plot_trajectories_3d(traj, plan_dir / "trajectories_simulated.png", plan_dir / "trajectories_simulated.html",
+                         targets_m={r: result.targets_m[i] for i, r in enumerate(result.robots)},
+                         title="simulated trajectories (whole plan through the simulator)")
+    ex.dataset.to_netcdf(plan_dir / "execution.nc", engine="h5netcdf")
+    lines = ["## Sec 2.5: independent control of three robots (Figs 9-11)", "", *preface,
+             f"Plan from the model's speed maps ({len(result.plan.phases)} phases, whole cycles, "
+             f"{result.total_time_s / 3600:.2f} h of robot time; heterogeneity index {result.heterogeneity_index:.3g}).", "",
+             "| axis | f (Hz) | cycles | duration (s) |", "|---|---|---|---|"]
+    for p in plan.phases:
+        lines.append(f"| {p.label} | {p.frequency_Hz:.3g} | {p.n_cycles} | {p.duration_s:.1f} |")
+    lines += ["", "The paper's printed phases, for comparison (its z durations equal its z frequencies, a slip; "
+              "its durations are not whole cycles):", "", "| axis | f (Hz) | duration (s) |", "|---|---|---|"]
+    for ax, rows in PAPER_PLAN.items():
+        for f, d in rows:
+            lines.append(f"| {ax} | {f:g} | {d:g} |")
+    lines += ["", f"Ours last hours, not seconds: the paper's durations would need speeds of ~1 mm/s, 100x its own "
+              "13 um/s; ours follow from the model's ~0.1-1.5 um/s speed maps.", "",
+              "Verification by simulating the whole plan (transients at every phase switch included):", "",
+              "| robot | target (mm) | predicted by maps (mm) | simulated (mm) | error (um) | error / displacement |",
+              "|---|---|---|---|---|---|"]
+    for i, r in enumerate(result.robots):
+        fmt = lambda v: "(" + ", ".join(f"{x * 1e3:.3f}" for x in v) + ")"
+        lines.append(f"| {r} | {fmt(result.targets_m[i])} | {fmt(result.predicted_final_m[i])} | {fmt(final[i])} | "
+                     f"{err_sim[i] * 1e6:.1f} | {err_sim[i] / disp[i]:.2%} |")
+    worst = float(np.max(err_sim / disp))
+    lines += ["", (f"Every robot ends within {worst:.2%} of its displacement: **within the 1 % goal**." if worst <= 0.01
+                   else f"The worst robot ends {worst:.2%} of its displacement away: the speed maps are steady-state "
+                        "values, while each phase switch starts with a transient (the cilium's slow mode, ~1 s) that "
+                        "moves a robot by several um differently from the map; summed over the phases this exceeds 1 %. "
+                        "Closing the loop (re-planning from the simulated/observed positions) would remove it."),
+              "", "![field program](plan/field_program.png) ![trajectories](plan/trajectories_simulated.png)", ""]
+    (plan_dir / "verification.md").write_text("\n".join(lines))
+    plan_section.last = {"result": result, "execution": ex, "relative_errors": err_sim / disp, "preface": preface}
+    return "\n".join(lines)
+
+
+def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, workers: int | None = None,
+              progress: bool = True, log=print) -> Path:
+    """Run everything and write ``out/report.md``; returns its path."""
+    from ..studies import paper
+
+    out.mkdir(parents=True, exist_ok=True)
+    warnings.filterwarnings("ignore", category=RuntimeWarning, message=".*leaves.*")
+    log("1/4 default robot: steady cycle (Figs 3-4)")
+    single_md, _ = single_robot(out)
+    with dask_client(scheduler, workers) as client:
+        log("2/4 Table 2 and Figs 5-7 sweeps" + (" (quick grids)" if quick else ""))
+        results = paper.run_studies(out, quick=quick, client=client, progress=progress)
+        paper.plot_studies(results, out)
+        log("3/4 Fig 8 speed maps")
+        maps = paper.fig8_maps(quick=quick, client=client, progress=progress)
+        paper.plot_fig8(maps, out)
+        log("4/4 Sec 2.5 control plan, verified by simulation")
+        plan_md = plan_section(out, client, quick)
+    text = "\n".join([
+        f"# paddlebot {__version__}: the paper's results, reproduced", "",
+        "Each section puts the paper's value or trend beside the model's and says whether they match and why. "
+        "Model decisions: ../shared/design.md and docs/model.md. " + ("**Quick run (coarse grids).**" if quick else ""), "",
+        single_md, paper.report_sections(results, maps), "",
+        "![Table 2](table2.png) ![Fig 5](fig5.png) ![Fig 6](fig6.png) ![Fig 7](fig7.png) ![Fig 8](fig8.png)", "",
+        plan_md,
+    ])
+    path = out / "report.md"
+    path.write_text(text)
+    return path

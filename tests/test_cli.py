@@ -1,0 +1,38 @@
+"""The command line: simulate writes its figures and dataset; bad input exits with the message."""
+
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from paddlebot.cli import app
+
+EX = Path(__file__).resolve().parents[1] / "examples"
+runner = CliRunner()
+
+
+def test_simulate_writes_fig3_fig4_and_netcdf(tmp_path):
+    res = runner.invoke(app, ["simulate", str(EX / "robots" / "default.toml"), "--frequency", "2", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "mean speed" in res.output and "um/s" in res.output
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["fig3_cycle_default_2Hz.png", "fig4_shapes_default_2Hz.png", "simulation_default_2Hz.nc"]
+
+
+def test_simulate_rejects_bad_values_with_the_allowed_range(tmp_path):
+    res = runner.invoke(app, ["simulate", str(EX / "robots" / "default.toml"), "--field-mT", "-3", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "amplitude_T = -0.003 is outside the allowed range [0, 1] T" in res.output
+
+
+def test_sweep_command_runs_a_study_serially_and_resumes(tmp_path):
+    study = tmp_path / "s.toml"
+    study.write_text(
+        f'[sweep]\nname = "tiny"\nbase = "{(EX / "robots" / "default.toml").as_posix()}"\n'
+        '[sweep.axes]\n"field.frequency_Hz" = [2.0, 4.0]\n'
+    )
+    store = tmp_path / "tiny.zarr"
+    res = runner.invoke(app, ["sweep", str(study), "--out", str(tmp_path), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert (store / ".sweep" / "points").is_dir() and len(list((store / ".sweep" / "points").iterdir())) == 2
+    res2 = runner.invoke(app, ["sweep", str(study), "--out", str(tmp_path), "--workers", "1"])
+    assert res2.exit_code == 0, res2.output
