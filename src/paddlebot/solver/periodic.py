@@ -41,6 +41,7 @@ class PaddleSystem:
     ell: np.ndarray = field(init=False)
     segs: np.ndarray = field(init=False)
     periods_integrated: int = field(init=False, default=0)
+    _last_record: tuple | None = field(init=False, default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n = self.settings.segments
@@ -94,8 +95,21 @@ class PaddleSystem:
         return self.run(y, prebend_segment(self.field, 0.5 * self.field.period_s))[0]
 
     def record(self, y: np.ndarray, segs: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Integrate one period (or ``segs``) from y and return every step's state."""
-        segs = self.segs if segs is None else segs
+        """Integrate one period (or ``segs``) from y and return every step's state.
+
+        The last one-period record is kept: recording the same period again (the steady state
+        recorded right after the shooting's check period) returns a copy without integrating.
+        """
+        if segs is None:
+            cached = self._last_record
+            if cached is not None and np.array_equal(cached[0], y):
+                return {k: v.copy() for k, v in cached[1].items()}
+            rec = self._record(y, self.segs)
+            self._last_record = (np.array(y, dtype=float, copy=True), {k: v.copy() for k, v in rec.items()})
+            return rec
+        return self._record(y, segs)
+
+    def _record(self, y: np.ndarray, segs: np.ndarray) -> dict[str, np.ndarray]:
         m = self.settings.steps_per_stroke
         rows = 1 + m * segs.shape[0]
         t = np.zeros(rows)
@@ -191,8 +205,12 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
         if not np.isfinite(gnorm):
             raise SimulationError("shooting produced a non-finite state")
         if gnorm <= tol:
-            # the state repeats; one more period checks that the mean speed repeats too
-            y2, d2 = system.period(y1)
+            # the state repeats; one more period checks that the mean speed repeats too. It is
+            # recorded, so that recording the steady state afterwards costs nothing.
+            rec = system.record(y1)
+            system.periods_integrated += 1
+            y2 = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
+            d2 = float(rec["X"][-1])
             res = max(gnorm, float(np.max(np.abs(y2 - y1)))) / scale
             dchange = _speed_change(system, d2, d1, scale)
             if res <= s.state_tol and dchange <= s.speed_rtol:

@@ -227,7 +227,10 @@ def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
             ax.set_xlabel(st.label)
             ax.set_ylabel("mean speed (um/s)")
             if st.key == "fig7_disk_time_constant" or st.key == "fig5_body_radius":
+                from matplotlib.ticker import NullFormatter
+
                 ax.set_xscale("log")
+                ax.xaxis.set_minor_formatter(NullFormatter())
             ax.grid(alpha=0.3)
         fig.suptitle(titles[g])
         fig.tight_layout()
