@@ -523,7 +523,7 @@ def sss_matvec(u, v, dg, lo, up, x, y):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def sss_solve_dense_free(u, v, dg, lo, up, r):
+def sss_factor_solve(u, v, dg, lo, up, r):
     """Factor and solve once (allocating): x = (SSS(u, v) + tridiag(lo, dg, up))^{-1} r."""
     n = u.shape[0]
     al = np.empty((n, 3))
@@ -601,7 +601,7 @@ def rates(P, th, phi, bx, K, b, ell):
     """Full right-hand side: (theta_dot, phi_dot, U) at one state (O(n) structured solve)."""
     u, v, dg, lo, a = resistance_generators(P, th, phi)
     Q, _ = generalized_forces(P, th, phi, bx, K, b, ell)
-    thd = sss_solve_dense_free(u, v, dg, lo, np.zeros(th.shape[0]), Q)
+    thd = sss_factor_solve(u, v, dg, lo, np.zeros(th.shape[0]), Q)
     phd, _ = disk_rate(P, end_angle(th), phi, bx)
     return thd, phd, a @ thd
 
