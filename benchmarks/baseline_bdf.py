@@ -14,8 +14,12 @@ from paddlebot.simulate import FORWARD
 
 
 def steady_speed_bdf(robot: Robot, field: Field, settings: SolverSettings | None = None,
-                     rtol: float = 1e-6, max_periods: int = 2000) -> tuple[float, int]:
-    """Mean forward speed (m/s) and periods marched, by solve_ivp(BDF) through each half period."""
+                     rtol: float = 1e-6, max_periods: int = 2000, kernel: str = "dense") -> tuple[float, int]:
+    """Mean forward speed (m/s) and periods marched, by solve_ivp(BDF) through each half period.
+
+    ``kernel="dense"`` evaluates the right-hand side with a dense LU of the resistance matrix (the
+    plain implementation); ``"fast"`` with the package's O(n) structured solve."""
+    rates = kern.rates_dense if kernel == "dense" else kern.rates
     s = settings or SolverSettings()
     n = s.segments
     P = kern.pack(robot, n)
@@ -28,7 +32,7 @@ def steady_speed_bdf(robot: Robot, field: Field, settings: SolverSettings | None
             bx = seg[2] + seg[3] * np.sin(seg[4] * t + seg[5])
             phi = min(max(y[n], lo), hi)
             th = np.ascontiguousarray(y[:n])
-            thd, _, U = kern.rates(P, th, phi, bx, K, b, ell)
+            thd, _, U = rates(P, th, phi, bx, K, b, ell)
             # lag-mode disk target from the segment's sign, as in the package
             phd, _ = kern.disk_rate(P, kern.end_angle(th), phi, bx if P[kern.I_DMODE] == 1.0 else seg[6])
             out = np.empty(n + 2)

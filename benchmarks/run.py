@@ -34,9 +34,11 @@ def main() -> None:
     args = ap.parse_args()
     robot, settings = Robot(), SolverSettings()
     steady_state(robot, Field(), settings)  # compile (or load the cache)
+    for kernel in ("dense", "fast"):  # compile the baseline's kernels too
+        steady_speed_bdf(robot, Field(frequency_Hz=50.0), settings, max_periods=1, kernel=kernel)
     table = Table(title="steady-state mean speed, default robot (1 core)")
-    for col in ("f (Hz)", "paddlebot (ms)", "periods", "speed (um/s)", "BDF baseline (s)", "BDF periods",
-                "BDF speed (um/s)", "speed-up", "rel. diff"):
+    for col in ("f (Hz)", "paddlebot (ms)", "periods", "speed (um/s)", "BDF dense (s)", "BDF periods",
+                "BDF speed (um/s)", "speed-up", "rel. diff", "BDF+O(n) rhs (s)", "speed-up vs it"):
         table.add_column(col, justify="right")
     for f in args.frequencies:
         field = Field(frequency_Hz=f)
@@ -48,15 +50,18 @@ def main() -> None:
         t_pkg = statistics.median(times)
         row = [f"{f:g}", f"{t_pkg * 1e3:.1f}", str(st.periods), f"{st.mean_speed_m_s * 1e6:.5f}"]
         if args.no_baseline:
-            row += ["-"] * 5
+            row += ["-"] * 7
         else:
             t0 = time.perf_counter()
-            v_bdf, k_bdf = steady_speed_bdf(robot, field, settings)
+            v_bdf, k_bdf = steady_speed_bdf(robot, field, settings, kernel="dense")
             t_bdf = time.perf_counter() - t0
-            row += [f"{t_bdf:.1f}", str(k_bdf), f"{v_bdf * 1e6:.5f}", f"{t_bdf / t_pkg:.0f}x",
-                    f"{abs(v_bdf - st.mean_speed_m_s) / abs(v_bdf):.2%}"]
+            t0 = time.perf_counter()
+            steady_speed_bdf(robot, field, settings, kernel="fast")
+            t_fast = time.perf_counter() - t0
+            row += [f"{t_bdf:.2f}", str(k_bdf), f"{v_bdf * 1e6:.5f}", f"{t_bdf / t_pkg:.0f}x",
+                    f"{abs(v_bdf - st.mean_speed_m_s) / abs(v_bdf):.2%}", f"{t_fast:.2f}", f"{t_fast / t_pkg:.0f}x"]
         table.add_row(*row)
-    Console().print(table)
+    Console(width=170).print(table)
 
 
 if __name__ == "__main__":

@@ -157,9 +157,29 @@ def plan_section(out: Path, client: Any, quick: bool) -> str:
                         "moves a robot by several um differently from the map; summed over the phases this exceeds 1 %. "
                         "Closing the loop (re-planning from the simulated/observed positions) would remove it."),
               "", "![field program](plan/field_program.png) ![trajectories](plan/trajectories_simulated.png)", ""]
+    lines += _any_direction_line(req_path, client, result)
     (plan_dir / "verification.md").write_text("\n".join(lines))
     plan_section.last = {"result": result, "execution": ex, "relative_errors": err_sim / disp, "preface": preface}
     return "\n".join(lines)
+
+
+def _any_direction_line(req_path: Path, client: Any, result: Any) -> list[str]:
+    """How much time steering along arbitrary directions (all 3 coordinates together) saves."""
+    from ..control.planner import InfeasiblePlanError, plan_motion
+    from ..control.request import load_plan_request, request_frequencies
+    from ..studies.speedmap import speed_map
+
+    req, configs = load_plan_request(req_path)
+    freqs = request_frequencies(req)
+    maps = [speed_map(load_robot(c), freqs, client=client) for c in configs]
+    try:
+        axes = plan_motion(maps, result.starts_m, result.targets_m, directions="signed-axes")
+        anyd = plan_motion(maps, result.starts_m, result.targets_m, directions="any")
+    except InfeasiblePlanError as err:
+        return [f"Arbitrary directions: infeasible ({err}).", ""]
+    return [f"Steering along arbitrary directions (one LP over all three coordinates, continuous durations) "
+            f"takes {anyd.total_time_s / 3600:.2f} h against {axes.total_time_s / 3600:.2f} h axis by axis "
+            f"(signed axes): it saves {1 - anyd.total_time_s / axes.total_time_s:.0%}.", ""]
 
 
 def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, workers: int | None = None,
