@@ -172,11 +172,12 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
     n_newton = 0
     if s.method == "shooting":
         try:
-            orbit = _shoot(system, y, tol, scale)
+            orbit, y_best = _shoot(system, y, tol, scale)
             if orbit is not None:
                 return orbit
+            y = y_best  # fall back to plain time marching from the best state found
         except SimulationError:
-            pass  # fall back to plain time marching from the last good state
+            pass  # fall back to plain time marching from the transient state
     prev_disp = None
     res = math.inf
     while system.periods_integrated < s.max_periods:
@@ -195,15 +196,23 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
     )
 
 
-def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_newton: int = 10) -> PeriodicOrbit | None:
-    """Newton-GMRES on G(y) = P(y) - y; returns None if it does not converge."""
+def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float,
+           max_newton: int = 10) -> tuple[PeriodicOrbit | None, np.ndarray]:
+    """Newton-GMRES on G(y) = P(y) - y.
+
+    Returns (orbit or None, best state found). When the state repeats but the per-period
+    displacement does not yet (a robot whose net motion is a tiny difference of large strokes),
+    the state tolerance is tightened and Newton goes on instead of giving up.
+    """
     s = system.settings
     y1, d1 = system.period(y)
+    best = y
     for it in range(1, max_newton + 1):
         G = y1 - y
         gnorm = float(np.max(np.abs(G)))
         if not np.isfinite(gnorm):
             raise SimulationError("shooting produced a non-finite state")
+        best = y1
         if gnorm <= tol:
             # the state repeats; one more period checks that the mean speed repeats too. It is
             # recorded, so that recording the steady state afterwards costs nothing.
@@ -214,8 +223,10 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
             res = max(gnorm, float(np.max(np.abs(y2 - y1)))) / scale
             dchange = _speed_change(system, d2, d1, scale)
             if res <= s.state_tol and dchange <= s.speed_rtol:
-                return PeriodicOrbit(y1, d2, res, dchange, "shooting", system.periods_integrated, it - 1, scale)
-            return None
+                return PeriodicOrbit(y1, d2, res, dchange, "shooting", system.periods_integrated, it - 1, scale), y1
+            tol = max(tol * 1e-2, 1e-13 * scale)
+            y, y1, d1 = y1, y2, d2
+            continue
         base = y1
 
         def matvec(v: np.ndarray, y=y, base=base) -> np.ndarray:
@@ -232,4 +243,4 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
         y = y + delta
         y[-1] = min(max(y[-1], system.lo), system.hi)
         y1, d1 = system.period(y)
-    return None
+    return None, best
