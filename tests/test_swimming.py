@@ -112,3 +112,14 @@ def test_tip_touching_body_warns():
     r = set_dotted(Robot(), {"cilium.magnetized_length_m": 7.5e-6, "disk.radius_m": 25e-6, "cilium.youngs_modulus_Pa": 0.05e6})
     with pytest.warns(RuntimeWarning, match="leaves"):
         steady_state(r, Field(frequency_Hz=0.3))
+
+
+def test_shapes_at_chosen_instants_have_the_cilium_length():
+    T = 1 / 0.7
+    res = simulate(Robot(), Field(), shape_times_s=[0.0, 0.25 * T, 0.75 * T])
+    ds = res.dataset
+    assert ds.stroke.values.tolist() == ["propulsive", "propulsive", "recovery"]
+    seg = np.hypot(np.diff(ds.shape_x.values, axis=1), np.diff(ds.shape_y.values, axis=1)).sum(axis=1)
+    np.testing.assert_allclose(seg, Robot().cilium.length_m, rtol=1e-12)  # inextensible
+    with pytest.raises(ValueError, match="shape_times_s"):
+        simulate(Robot(), Field(), shape_times_s=[2 * T])

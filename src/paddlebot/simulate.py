@@ -12,6 +12,7 @@ import json
 import math
 import warnings
 from dataclasses import asdict, dataclass
+from typing import Sequence
 
 import numpy as np
 import xarray as xr
@@ -146,6 +147,7 @@ def simulate(
     settings: SolverSettings | None = None,
     periods: int = 1,
     shapes_per_stroke: int = 8,
+    shape_times_s: Sequence[float] | None = None,
 ) -> Result:
     """Simulate ``robot`` under ``field`` and return ``periods`` cycles of its periodic steady state.
 
@@ -154,6 +156,12 @@ def simulate(
     field; and cilium shapes (relative to the base) at ``shapes_per_stroke`` instants of each stroke.
     """
     settings = settings or SolverSettings()
+    if shape_times_s is not None:
+        st = np.asarray(shape_times_s, dtype=float)
+        if st.ndim != 1 or np.any(st < 0) or np.any(st > field.period_s):
+            raise ValueError(f"shape_times_s must lie in [0, {field.period_s:g}] s (one period), got {shape_times_s!r}")
+    if periods < 1:
+        raise ValueError(f"periods = {periods} must be >= 1")
     system = PaddleSystem(robot, field, settings)
     orbit = periodic_orbit(system)
     recs = []
@@ -187,7 +195,7 @@ def simulate(
         },
         coords={"time": ("time", t, {"units": "s"})},
     )
-    ds = ds.merge(_shapes(system, recs[0]["rec"], shapes_per_stroke))
+    ds = ds.merge(_shapes(system, recs[0]["rec"], shapes_per_stroke, shape_times_s))
     ds.attrs.update(
         {
             "mean_speed_m_s": steady.mean_speed_m_s,
@@ -207,16 +215,20 @@ def simulate(
     return Result(steady=steady, dataset=ds, orbit=orbit)
 
 
-def _shapes(system: PaddleSystem, rec: dict, per_stroke: int) -> xr.Dataset:
-    """Cilium shapes at evenly spaced instants of the propulsive (+B) and recovery (-B) strokes."""
+def _shapes(system: PaddleSystem, rec: dict, per_stroke: int, times: Sequence[float] | None = None) -> xr.Dataset:
+    """Cilium shapes at evenly spaced instants of the propulsive (+B) and recovery (-B) strokes,
+    or at the given instants (s from the period start)."""
     t = rec["t"]
     T = system.field.period_s
     duty = system.field.duty if system.field.waveform == "square" else 0.5
-    inst = np.concatenate([
-        np.linspace(0.0, duty * T, per_stroke, endpoint=False),
-        np.linspace(duty * T, T, per_stroke, endpoint=False),
-    ])
-    stroke = np.array(["propulsive"] * per_stroke + ["recovery"] * per_stroke)
+    if times is None:
+        inst = np.concatenate([
+            np.linspace(0.0, duty * T, per_stroke, endpoint=False),
+            np.linspace(duty * T, T, per_stroke, endpoint=False),
+        ])
+    else:
+        inst = np.asarray(times, dtype=float)
+    stroke = np.where(np.mod(inst, T) < duty * T, "propulsive", "recovery")
     n = system.n
     xs = np.zeros((inst.size, n + 1))
     ys = np.zeros((inst.size, n + 1))
