@@ -172,7 +172,7 @@ class SolverSettings(_Model):
 
     segments: int = PField(default=50, ge=4, le=2000, description="cilium segments")
     steps_per_stroke: int = PField(default=48, ge=4, le=100000, description="time steps per half period")
-    grading: float = _rng(1.0, 6.0, "", default=3.0, description="step grading exponent after each field switch")
+    grading: float = _rng(1.0, 6.0, "", default=2.0, description="step grading exponent after each field switch")
     method: Literal["shooting", "march"] = "shooting"
     state_tol: float = _rng(1e-12, 1e-1, "", default=1e-6, description="period-start state repeat, relative to swing")
     speed_rtol: float = _rng(1e-10, 1e-1, "", default=1e-4, description="mean speed repeat, relative")

@@ -167,17 +167,20 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
     system.periods_integrated += 1
     tip = tip_angle(rec["theta"])
     scale = max(float(tip.max() - tip.min()), 1e-3)
-    y = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
+    y_rec = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
     tol = s.state_tol * scale
     n_newton = 0
+    y_start_march = y_rec
     if s.method == "shooting":
         try:
-            orbit, y_best = _shoot(system, y, tol, scale)
+            # the recorded period is Newton's first evaluation of the period map
+            orbit, y_best = _shoot(system, y, tol, scale, first=(y_rec, float(rec["X"][-1])))
             if orbit is not None:
                 return orbit
-            y = y_best  # fall back to plain time marching from the best state found
+            y_start_march = y_best  # fall back to plain time marching from the best state found
         except SimulationError:
             pass  # fall back to plain time marching from the transient state
+    y = y_start_march
     prev_disp = None
     res = math.inf
     while system.periods_integrated < s.max_periods:
@@ -196,8 +199,8 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
     )
 
 
-def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float,
-           max_newton: int = 10) -> tuple[PeriodicOrbit | None, np.ndarray]:
+def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_newton: int = 10,
+           first: tuple[np.ndarray, float] | None = None) -> tuple[PeriodicOrbit | None, np.ndarray]:
     """Newton-GMRES on G(y) = P(y) - y.
 
     Returns (orbit or None, best state found). When the state repeats but the per-period
@@ -205,7 +208,7 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float,
     the state tolerance is tightened and Newton goes on instead of giving up.
     """
     s = system.settings
-    y1, d1 = system.period(y)
+    y1, d1 = first if first is not None else system.period(y)
     best = y
     for it in range(1, max_newton + 1):
         G = y1 - y
