@@ -132,8 +132,8 @@ def test_write_field_program(tmp_path):
         rows = list(csv.reader(fh))
     assert rows[0] == ["time_s", "Bx_T", "By_T", "Bz_T", "Ix_A", "Iy_A", "Iz_A", "phase", "frequency_Hz"]
     assert len(rows) == 1 + 1100
-    npz = np.load(paths["npz"])
-    assert npz["Bx"].shape == (1100,) and float(npz["sample_rate_Hz"]) == 200.0
+    with np.load(paths["npz"]) as npz:
+        assert npz["Bx"].shape == (1100,) and float(npz["sample_rate_Hz"]) == 200.0
     with open(paths["phase_table"]) as fh:
         table = list(csv.DictReader(fh))
     assert [r["axis"] for r in table] == ["+x", "+y", "-z"]
@@ -206,8 +206,8 @@ def test_run_plan_request(tmp_path):
     assert res.error_norms_m.max() <= 10e-6 + 1e-12
     summary = files["summary"].read_text()
     assert "| robot1 |" in summary and "predicted final" in summary and "not verified" in summary
-    npz = np.load(files["field_program_npz"])
-    assert "Ix" in npz and npz["time"].size == math.ceil(round(plan.total_duration_s * 60.0, 6))
+    with np.load(files["field_program_npz"]) as npz:
+        assert "Ix" in npz and npz["time"].size == math.ceil(round(plan.total_duration_s * 60.0, 6))
 
 
 def test_request_validation_messages(tmp_path):

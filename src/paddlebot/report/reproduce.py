@@ -54,6 +54,8 @@ def single_robot(out: Path) -> tuple[str, dict]:
     plot_shapes(res.dataset, out / "fig4_shapes.png", "default robot, 0.7 Hz: cilium shapes")
     st = res.steady
     one = steady_state(set_dotted(robot, "n_paddles", 1), field)
+    proj = steady_state(set_dotted(robot, "disk.drag_law", "projected"), field)
+    proj1 = steady_state(set_dotted(robot, {"disk.drag_law": "projected", "n_paddles": 1}), field)
     facts = {"v40": st.mean_speed_m_s, "v1": one.mean_speed_m_s, "st": st}
     md = [
         "## Default robot (Sec 2.4, Figs 3-4)", "",
@@ -63,6 +65,8 @@ def single_robot(out: Path) -> tuple[str, dict]:
         f"| mean speed, N = 1 | 13 (13.13) um/s | {one.mean_speed_m_s * 1e6:.3f} um/s |",
         f"| mean speed, N = 40 | 520 um/s | {st.mean_speed_m_s * 1e6:.3f} um/s |",
         f"| steady state | 'initial periods ignored' | {st.method}, {st.periods} periods, residual {st.residual:.1g} |",
+        f"| heuristic `projected` disk law, N = 1 / 40 | 13.13 / 520 um/s | {proj1.mean_speed_m_s * 1e6:.3f} / "
+        f"{proj.mean_speed_m_s * 1e6:.3f} um/s |",
         "",
         "- The swing **differs**: a straight cilium clamped at 90 deg straddles 90 deg (the +B equilibrium "
         "turns the magnetization toward +x, the -B one toward -x), so 130 <-> 100 deg would need a tilted clamp "
@@ -72,8 +76,8 @@ def single_robot(out: Path) -> tuple[str, dict]:
         f"per cycle to ~10 % of the tip travel (here {st.displacement_per_cycle_m * 1e6:.2f} um per cycle). "
         "The paper's 520 = 40 x 13 counts N twice (Eqs 26 + 29): the force balance has N on both the thrust and "
         f"the paddles' own drag, so 40 paddles are only {st.mean_speed_m_s / one.mean_speed_m_s:.1f}x faster "
-        "than one, not 40x. The heuristic `projected` disk law (design.md 3) raises speeds ~5x; it is an option, "
-        "not the default.",
+        "than one, not 40x. The heuristic `projected` disk law (design.md 3: only the blade-normal force, scaled by "
+        "the projected area) raises speeds ~5x; it is an option, labelled as a heuristic, not the default.",
         "", "![Fig 3](fig3_cycle.png) ![Fig 4](fig4_shapes.png)", "",
     ]
     return "\n".join(md), facts
