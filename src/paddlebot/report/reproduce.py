@@ -71,7 +71,8 @@ def single_robot(out: Path) -> tuple[str, dict]:
         "- The swing **differs**: a straight cilium clamped at 90 deg straddles 90 deg (the +B equilibrium "
         "turns the magnetization toward +x, the -B one toward -x), so 130 <-> 100 deg would need a tilted clamp "
         "(alpha0 ~ 117 deg) or rest curvature, which the paper does not give (design.md 6).",
-        "- The speeds **differ** by ~20-800x: the exact Stokes drag of a thin disk is only 1.5x larger broadside "
+        f"- The speeds **differ** by {13.13e-6 / one.mean_speed_m_s:.0f}x (N = 1) and {520e-6 / st.mean_speed_m_s:.0f}x "
+        "(N = 40): the exact Stokes drag of a thin disk is only 1.5x larger broadside "
         "(16 mu r_d) than edgewise (32/3 mu r_d) and the shaft does not feather, which bounds the net displacement "
         f"per cycle to ~10 % of the tip travel (here {st.displacement_per_cycle_m * 1e6:.2f} um per cycle). "
         "The paper's 520 = 40 x 13 counts N twice (Eqs 26 + 29): the force balance has N on both the thrust and "

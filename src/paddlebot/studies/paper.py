@@ -297,6 +297,7 @@ def report_sections(results: dict[str, xr.Dataset], maps: list[xr.DataArray]) ->
         p = TABLE2_PAPER.get(float(b), UNALIGNED_PAPER if b == 55 else np.nan)
         name = f"{b:g}" + (" (default, 'unaligned' in the paper)" if b == 55 else "")
         lines.append(f"| {name} | {p * 1e6:.2f} | {vi * 1e6:.4f} |")
+    ratios = [TABLE2_PAPER.get(float(b), UNALIGNED_PAPER if b == 55 else np.nan) / vi for b, vi in zip(beta, v)]
     order = np.argsort(beta)
     tr = trend(beta[order], v[order])
     lines += ["", f"Paper: speed falls as beta grows (10.21, 6.16, 1.53 um/s) and the unaligned design is fastest "
@@ -305,7 +306,7 @@ def report_sections(results: dict[str, xr.Dataset], maps: list[xr.DataArray]) ->
               + "differs on the unaligned design: in `lag` mode (the paper's own assumption, tau_d = 0.2 s for every "
               "row) the disk's magnetization plays no role, so 'aligned vs unaligned' reduces to the cilium's "
               "magnetization angle and the default (-55 deg) is simply beta = 55 deg, continuing the trend. "
-              "Magnitudes are ~10-20x below the paper's: a Stokes disk's broadside drag is only 1.5x its "
+              f"Magnitudes are {min(ratios):.0f}-{max(ratios):.0f}x below the paper's: a Stokes disk's broadside drag is only 1.5x its "
               "edgewise drag and the shaft does not feather (design.md 6).", ""]
     for st in STUDIES:
         ds = results[st.key]
