@@ -249,7 +249,11 @@ def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
     ax.set_xticks(xs, [f"beta={b:g}" + (" (default)" if b == 55 else "") for b in beta])
     ax.set_ylabel("model mean speed (um/s)")
     ax2.set_ylabel("paper mean speed (um/s)")
-    fig.legend(loc="upper right", fontsize=8)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax2.legend(h1 + h2, l1 + l2, loc="upper center", fontsize=8)
+    ax.set_ylim(0, 1.3 * np.nanmax(ds.mean_speed.values * 1e6))
+    ax2.set_ylim(0, 1.3 * np.nanmax(paper))
     ax.set_title("Table 2: mean speed vs magnetization angle")
     fig.tight_layout()
     p = out / "table2.png"
