@@ -173,6 +173,9 @@ class SolverSettings(_Model):
     segments: int = PField(default=50, ge=4, le=2000, description="cilium segments")
     steps_per_stroke: int = PField(default=48, ge=4, le=100000, description="time steps per half period")
     grading: float = _rng(1.0, 6.0, "", default=2.0, description="step grading exponent after each field switch")
+    stepper: Literal["ros2", "ros34pw2"] = PField(
+        default="ros2", description="time stepper: ros2 (2nd-order W-method) or ros34pw2 (3rd-order W-method)"
+    )
     method: Literal["shooting", "march"] = "shooting"
     state_tol: float = _rng(1e-12, 1e-1, "", default=1e-6, description="period-start state repeat, relative to swing")
     speed_rtol: float = _rng(1e-10, 1e-1, "", default=1e-4, description="mean speed repeat, relative")

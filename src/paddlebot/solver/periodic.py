@@ -55,6 +55,11 @@ class PaddleSystem:
         return self.settings.segments
 
     @property
+    def method(self) -> int:
+        """The compiled stepper's code for ``settings.stepper``."""
+        return stepper.METHODS[self.settings.stepper]
+
+    @property
     def lo(self) -> float:
         return float(self.P[kern.I_SMIN])
 
@@ -75,6 +80,7 @@ class PaddleSystem:
         th, phi, X, ok = stepper.integrate_segments(
             self.P, y[: self.n].copy(), float(y[self.n]), 0.0, segs,
             self.settings.steps_per_stroke, self.settings.grading, self.K, self.b, self.ell,
+            self.method,
         )
         if not ok:
             raise SimulationError(
@@ -123,7 +129,7 @@ class PaddleSystem:
         for k in range(segs.shape[0]):
             thc, phc, Xc, ok = stepper.integrate_segment(
                 self.P, thc, phc, Xc, segs[k], m, self.settings.grading,
-                self.K, self.b, self.ell, t, th, phi, X, k * m,
+                self.K, self.b, self.ell, t, th, phi, X, k * m, self.method,
             )
             if not ok:
                 raise SimulationError("integration produced a non-finite state while recording")
