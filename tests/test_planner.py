@@ -95,7 +95,7 @@ def test_milp_whole_cycles(case3):
     f = maps[0].frequency.values
     for ax in "xyz":
         info, lpi = wc.per_axis[ax], lp.per_axis[ax]
-        assert info["solver"] == "milp" and info["status"] == "optimal"
+        assert (info["solver"], info["status"][:7]) in (("milp", "optimal"), ("rounded lp", "rounded"))
         # lower bound: the LP with the same tolerance band relaxes the MILP, and the exact LP is
         # feasible for it, so LB <= T_lp; no whole-cycle plan beats LB
         assert info["lower_bound_s"] <= lpi["time_s"] * (1 + 1e-9)
@@ -300,3 +300,22 @@ def test_bad_inputs():
     # nothing to do: empty plan
     res = plan_motion(maps, np.ones((2, 3)) * 1e-3, np.ones((2, 3)) * 1e-3)
     assert res.plan.n_phases == 0 and res.total_time_s == 0
+
+
+def test_rounding_shortcut_equals_the_milp(case3):
+    """Where the LP's phases rounded to whole cycles meet the tolerance, the shortcut's plan is as
+    short as the MILP's own (gap 1e-4); a phase cap below the LP's active count still needs the MILP."""
+    maps, starts, targets = case3
+    wc = plan_motion(maps, starts, targets, whole_cycles=True, position_tol_m=10e-6)
+    assert any(info["solver"] == "rounded lp" for info in wc.per_axis.values())
+    import paddlebot.control.planner as pl
+
+    orig = pl._MIP_GAP
+    try:
+        pl._MIP_GAP = -1.0  # disable the shortcut: force branch and bound
+        ref = plan_motion(maps, starts, targets, whole_cycles=True, position_tol_m=10e-6)
+    finally:
+        pl._MIP_GAP = orig
+    assert all(info["solver"] == "milp" for info in ref.per_axis.values())
+    assert wc.total_time_s <= ref.total_time_s * (1 + 2e-4)
+    assert wc.error_norms_m.max() <= 10e-6

@@ -68,6 +68,7 @@ HETEROGENEITY_WARN_BELOW = 0.02
 _ZERO_DISP_M = 1e-15  # |e| below this (m) counts as "no motion needed"
 _MILP_NEIGHBOURS = 3  # grid neighbours added on each side of an LP-active frequency
 _CENTERING = 1e-2  # whole cycles: using the full tolerance band on every robot costs 1 % of plan time
+_MIP_GAP = 1e-4  # relative optimality gap of the whole-cycle MILP (and of the rounding shortcut)
 
 
 class InfeasiblePlanError(ValueError):
@@ -370,7 +371,7 @@ def _lp_band(A: np.ndarray, b: np.ndarray, c: np.ndarray, tol: float, robot_of_r
 
 def _solve_milp(D: np.ndarray, b: np.ndarray, cost: np.ndarray, tol: float | None, integer: bool,
                 ub: np.ndarray, max_phases: int | None, time_limit: float,
-                obj_scale: float = 1.0, mip_rel_gap: float = 1e-4,
+                obj_scale: float = 1.0, mip_rel_gap: float = _MIP_GAP,
                 centering: float = 0.0) -> tuple[np.ndarray | None, int, str]:
     """min cost.x s.t. |D x - b| <= tol per row (equality if tol is None), 0 <= x <= ub,
     x integer if ``integer``, and at most ``max_phases`` nonzero x (binary indicators, big-M = ub).
@@ -530,14 +531,37 @@ def _solve_block(label: str, names: list[str], f: np.ndarray, A: np.ndarray, b: 
         if integer and np.all(cost == 1.0):  # LP with the same tolerance band: no whole-cycle plan is faster
             info["lower_bound_s"] = _lp_band(A, b, cost, tol_row, robot_of_row)
         tries = []
-        if max_phases is None or not integer:
+        rounded = None
+        if integer and active.size and (max_phases is None or active.size <= max_phases):
+            # Rounding the LP's phases to whole cycles moves each robot by at most half a cycle per
+            # phase (~0.1 um at these speeds). When that stays inside the tolerance band and costs
+            # at most the MILP's relative gap over the exact-target LP, the plan aims at the targets
+            # themselves and needs no branch and bound (10 robots: ms instead of the time limit).
+            # A plan that lands robots near the edge of their tolerance band can be up to
+            # (time - lower_bound_s) shorter (~0.1-0.3 %); the MILP's centering term already
+            # prices such plans, so the shortcut is the behaviour users want for open-loop steering.
+            per_a = 1.0 / freqs[active]
+            n_r = np.round(t[active] / per_a)
+            t_r = n_r * per_a
+            if (np.all(np.abs(A[:, active] @ t_r - b) <= tol_row) and np.all(n_r[t[active] > 0] >= 1)
+                    and float(cost[active] @ t_r) - info["lp_objective"] <= _MIP_GAP * info["lp_objective"]):
+                rounded = t_r
+        if rounded is not None:
+            t = np.zeros(A.shape[1])
+            t[active] = rounded
+            info["solver"] = "rounded lp"
+            info["status"] = "rounded lp (within the MILP gap of the exact-target LP)"
+            info["cycles"] = {int(k): int(round(v * freqs[k])) for k, v in zip(active, rounded) if v > 0}
+            notes.append(f"{label}: the LP's phases rounded to whole cycles meet the tolerance within the "
+                         f"MILP gap ({_MIP_GAP:g} of the LP time); no branch and bound needed")
+        elif max_phases is None or not integer:
             cand = np.arange(A.shape[1]) if not integer else _neighbour_candidates(active, group, colfreq, _MILP_NEIGHBOURS)
             tries.append((cand, 2.0))
         else:
             tries.append((_neighbour_candidates(active, group, colfreq, _MILP_NEIGHBOURS), 2.0))
         tries.append((np.arange(A.shape[1]), 8.0))
-        x = None
-        for cand, factor in tries:
+        x = None if rounded is None else rounded
+        for cand, factor in ([] if rounded is not None else tries):
             T_cap = factor * T_lp + 4.0 / freqs[cand].min()
             per = 1.0 / freqs[cand] if integer else np.ones(cand.size)  # seconds per unit of x
             ub = np.ceil(T_cap / per) + (1 if integer else 0)
