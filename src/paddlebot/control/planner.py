@@ -552,8 +552,6 @@ def _solve_block(label: str, names: list[str], f: np.ndarray, A: np.ndarray, b: 
             info["solver"] = "rounded lp"
             info["status"] = "rounded lp (within the MILP gap of the exact-target LP)"
             info["cycles"] = {int(k): int(round(v * freqs[k])) for k, v in zip(active, rounded) if v > 0}
-            notes.append(f"{label}: the LP's phases rounded to whole cycles meet the tolerance within the "
-                         f"MILP gap ({_MIP_GAP:g} of the LP time); no branch and bound needed")
         elif max_phases is None or not integer:
             cand = np.arange(A.shape[1]) if not integer else _neighbour_candidates(active, group, colfreq, _MILP_NEIGHBOURS)
             tries.append((cand, 2.0))
