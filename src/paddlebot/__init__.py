@@ -3,7 +3,7 @@
 __version__ = "0.1.0"
 #: Bumped whenever a change alters computed numbers (physics or numerics): it is part of every
 #: sweep-store and speed-map cache key, so stale cached results are never reused.
-MODEL_REVISION = "m3"
+MODEL_REVISION = "m4"
 
 from .params import Body, Cilium, ConfigError, Disk, Field, Fluid, Robot, SolverSettings, load_config, load_robot  # noqa: E402
 

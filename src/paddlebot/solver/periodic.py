@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse.linalg import LinearOperator, gmres
 
 from ..field import period_segments, prebend_segment
 from ..params import Field, Robot, SolverSettings
@@ -205,9 +204,62 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
     )
 
 
+def _gmres(matvec, b: np.ndarray, rtol: float, atol: float, kmax: int = 20):
+    """GMRES from x0 = 0 keeping its Arnoldi basis: returns (x, V, Hbar) with A V[:, :k] = V Hbar."""
+    n = b.size
+    beta = float(np.linalg.norm(b))
+    if beta == 0.0:
+        return np.zeros(n), np.zeros((n, 1)), np.zeros((1, 0))
+    V = np.zeros((n, kmax + 1))
+    H = np.zeros((kmax + 1, kmax))
+    V[:, 0] = b / beta
+    k = 0
+    yls = np.zeros(0)
+    for j in range(kmax):
+        w = matvec(V[:, j])
+        for _ in range(2):  # Gram-Schmidt twice: the basis is reused by later Newton steps
+            h = V[:, : j + 1].T @ w
+            w = w - V[:, : j + 1] @ h
+            H[: j + 1, j] += h
+        H[j + 1, j] = float(np.linalg.norm(w))
+        e1 = np.zeros(j + 2)
+        e1[0] = beta
+        yls = np.linalg.lstsq(H[: j + 2, : j + 1], e1, rcond=None)[0]
+        res = float(np.linalg.norm(H[: j + 2, : j + 1] @ yls - e1))
+        k = j + 1
+        breakdown = H[j + 1, j] <= 1e-14 * beta
+        if not breakdown:
+            V[:, j + 1] = w / H[j + 1, j]
+        if breakdown or res <= max(rtol * beta, atol):
+            break
+    x = V[:, :k] @ yls
+    return x, V[:, : k + 1], H[: k + 1, :k]
+
+
+def _picard_step(V: np.ndarray, Hbar: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """Approximate Newton step for (M - I) delta = -G from an earlier Arnoldi basis (Newton-Picard).
+
+    On the Krylov space the stored A V_k = V_{k+1} Hbar is used; off it the period map's fast
+    modes are taken as fully decayed (M ~ 0, so A ~ -I). Costs no period integrations.
+    """
+    k = Hbar.shape[1]
+    Vk = V[:, :k]
+    c = Vk.T @ G
+    r = G - Vk @ c
+    if V.shape[1] > k:
+        vk1 = V[:, k]
+        rho = float(vk1 @ r)
+        r_perp = r - rho * vk1
+        Msys = np.hstack([Hbar, -np.eye(k + 1)[:, k:]])
+        sol = np.linalg.solve(Msys, -np.concatenate([c, [rho]]))
+        return Vk @ sol[:k] + r_perp + sol[k] * vk1
+    y = np.linalg.solve(Hbar[:k, :k], -c)
+    return Vk @ y + r
+
+
 def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_newton: int = 10,
            first: tuple[np.ndarray, float] | None = None) -> tuple[PeriodicOrbit | None, np.ndarray]:
-    """Newton-GMRES on G(y) = P(y) - y.
+    """Newton-GMRES on G(y) = P(y) - y, with Newton-Picard steps that reuse the last Krylov basis.
 
     Returns (orbit or None, best state found). When the state repeats but the per-period
     displacement does not yet (a robot whose net motion is a tiny difference of large strokes),
@@ -216,39 +268,58 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
     s = system.settings
     y1, d1 = first if first is not None else system.period(y)
     best = y
+    basis = None  # (V, Hbar) of the last GMRES solve
+    prev_gnorm = math.inf
     for it in range(1, max_newton + 1):
         G = y1 - y
         gnorm = float(np.max(np.abs(G)))
         if not np.isfinite(gnorm):
             raise SimulationError("shooting produced a non-finite state")
         best = y1
-        if gnorm <= tol:
-            # the state repeats; one more period checks that the mean speed repeats too. It is
-            # recorded, so that recording the steady state afterwards costs nothing.
-            rec = system.record(y1)
+        # distance to the orbit: |G| underestimates it by 1 / (1 - rho) when a slow mode contracts
+        # by rho ~ 1 per period (high frequency), so estimate it from the last Krylov basis
+        dist = gnorm if basis is None else float(np.max(np.abs(_picard_step(*basis, G))))
+        if max(gnorm, dist) <= tol:
+            # The state is on the orbit to tol. One more period, from the state corrected by the
+            # (free) Newton-Picard step, checks the speed: its displacement minus that of the period
+            # from y measures the speed error of y itself, which a plain period-to-period change
+            # underestimates by 1 / (1 - rho) when the slow mode contracts by rho ~ 1 per period.
+            # It is recorded, so that recording the steady state afterwards costs nothing.
+            if basis is None:
+                y_new = y1
+            else:
+                y_new = y + _picard_step(*basis, G)
+                y_new[-1] = min(max(y_new[-1], system.lo), system.hi)
+            rec = system.record(y_new)
             system.periods_integrated += 1
             y2 = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
             d2 = float(rec["X"][-1])
-            res = max(gnorm, float(np.max(np.abs(y2 - y1)))) / scale
+            res = max(gnorm, float(np.max(np.abs(y2 - y_new)))) / scale
             dchange = _speed_change(system, d2, d1, scale)
             if res <= s.state_tol and dchange <= s.speed_rtol:
-                return PeriodicOrbit(y1, d2, res, dchange, "shooting", system.periods_integrated, it - 1, scale), y1
+                return PeriodicOrbit(y_new, d2, res, dchange, "shooting", system.periods_integrated, it - 1, scale), y_new
             tol = max(tol * 1e-2, 1e-13 * scale)
-            y, y1, d1 = y1, y2, d2
+            y, y1, d1 = y_new, y2, d2
+            prev_gnorm = math.inf
             continue
-        base = y1
+        if basis is not None and (gnorm <= 0.2 * prev_gnorm or gnorm <= tol):
+            # the last step contracted well: take a Newton-Picard step on the old basis (no matvecs)
+            delta = _picard_step(*basis, G)
+        else:
+            base = y1
 
-        def matvec(v: np.ndarray, y=y, base=base) -> np.ndarray:
-            nv = float(np.linalg.norm(v))
-            if nv == 0.0:
-                return np.zeros_like(v)
-            eps = 1e-7 / nv
-            yp, _ = system.period(y + eps * v)
-            return (yp - base) / eps - v
+            def matvec(v: np.ndarray, y=y, base=base) -> np.ndarray:
+                nv = float(np.linalg.norm(v))
+                if nv == 0.0:
+                    return np.zeros_like(v)
+                eps = 1e-7 / nv
+                yp, _ = system.period(y + eps * v)
+                return (yp - base) / eps - v
 
-        op = LinearOperator((y.size, y.size), matvec=matvec, dtype=float)
-        # solve to a fraction of the tolerance: more GMRES iterations are cheaper than another Newton step
-        delta, _info = gmres(op, -G, rtol=1e-3, atol=0.05 * tol, restart=20, maxiter=1)
+            # solve to a fraction of the tolerance: more GMRES iterations are cheaper than another Newton step
+            delta, V, Hbar = _gmres(matvec, -G, rtol=1e-3, atol=0.05 * tol)
+            basis = (V, Hbar)
+        prev_gnorm = gnorm
         y = y + delta
         y[-1] = min(max(y[-1], system.lo), system.hi)
         y1, d1 = system.period(y)
