@@ -535,17 +535,29 @@ def _evaluate(point_fn: Callable[..., Any], payload: dict[str, Any]) -> dict[str
     return rec
 
 
+def _evaluate_many(point_fn: Callable[..., Any], payloads: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Evaluate a chunk of points on one worker (see :func:`_evaluate`)."""
+    return [_evaluate(point_fn, p) for p in payloads]
+
+
 # --------------------------------------------------------------------------------------------
 # Store
 # --------------------------------------------------------------------------------------------
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def _atomic_write(path: Path, text: str, durable: bool = False) -> None:
+    """Write-to-temp then rename: a killed process leaves either the old file or the new one.
+
+    Point records are not fsynced (``durable=False``): a process kill cannot lose data that the
+    OS has accepted, and fsync on every point cost ~2 ms of the driver's time per point (the
+    driver shares the cores with the workers). After an OS crash a torn record fails to parse and
+    is recomputed. The store's metadata is written durably."""
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
     with open(tmp, "w", encoding="utf-8") as fh:
         fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
+        if durable:
+            fh.flush()
+            os.fsync(fh.fileno())
     os.replace(tmp, path)
 
 
@@ -626,7 +638,7 @@ class SweepStore:
             "created": _now(),
             "complete": False,
         }
-        _atomic_write(meta_file, json.dumps(meta, indent=1))
+        _atomic_write(meta_file, json.dumps(meta, indent=1), durable=True)
         return cls(path, spec, meta)
 
     def _point_file(self, index: int) -> Path:
@@ -654,7 +666,7 @@ class SweepStore:
         return recs
 
     def write_record(self, rec: dict[str, Any]) -> None:
-        """Durably store one finished point (write to a temp file, fsync, rename)."""
+        """Store one finished point atomically (write to a temp file, rename)."""
         _atomic_write(self._point_file(int(rec["index"])), json.dumps(rec))
 
     def drop_records(self, indices: Iterator[int] | Sequence[int]) -> None:
@@ -666,7 +678,7 @@ class SweepStore:
         if all(self.meta.get(k) == v for k, v in kw.items()):
             return
         self.meta.update(kw)
-        _atomic_write(self.meta_dir / "sweep.json", json.dumps(self.meta, indent=1))
+        _atomic_write(self.meta_dir / "sweep.json", json.dumps(self.meta, indent=1), durable=True)
 
     def write_result(self, ds: xr.Dataset) -> None:
         """Write the assembled dataset as a consolidated Zarr group at the store root."""
@@ -930,27 +942,34 @@ def _run_jobs(
         from dask.distributed import as_completed
 
         token = uuid.uuid4().hex[:8]
-        futures: dict[Any, tuple[_Job, int]] = {}
+        futures: dict[Any, list[tuple[_Job, int]]] = {}
+        items = [(job, i, tab) for job, tab in zip(jobs, tables) for i in job.pending]
+        # A steady state takes ~10 ms; dask's per-task cost is of that order, so points go in
+        # chunks of up to 16 (about 4 chunks per worker), each stored as soon as its chunk returns.
+        n_workers = max(1, len(ex.scheduler_info().get("workers", {})))
+        chunk = max(1, min(16, math.ceil(len(items) / (4 * n_workers))))
         try:
-            for job, tab in zip(jobs, tables):
-                for i in job.pending:
-                    fut = ex.submit(
-                        _evaluate, point_fn, _payload(job.spec, i, tab),
-                        key=f"paddlebot-{job.spec.name}-{i}-{token}", pure=False,
-                    )
-                    futures[fut] = (job, i)
+            for c0 in range(0, len(items), chunk):
+                group = items[c0:c0 + chunk]
+                job0, i0, _ = group[0]
+                fut = ex.submit(
+                    _evaluate_many, point_fn, [_payload(job.spec, i, tab) for job, i, tab in group],
+                    key=f"paddlebot-{job0.spec.name}-{i0}-{len(group)}-{token}", pure=False,
+                )
+                futures[fut] = [(job, i) for job, i, _ in group]
             for fut in as_completed(list(futures)):
-                job, i = futures.pop(fut)
+                members = futures.pop(fut)
                 try:
-                    rec = fut.result()
+                    recs = fut.result()
                 except Exception as err:  # worker lost repeatedly (KilledWorker), cancelled...
-                    rec = {
+                    recs = [{
                         "index": i, "coords": json.loads(canonical_json(job.spec.point_coords(i))),
                         "status": "failed", "error": f"{type(err).__name__}: {err}", "result": {},
                         "finished": _now(),
-                    }
-                accept(job, rec)
-                bar.advance(rec["status"] != "ok")
+                    } for job, i in members]
+                for (job, _), rec in zip(members, recs):
+                    accept(job, rec)
+                    bar.advance(rec["status"] != "ok")
                 fut.release()
         finally:
             if futures:
