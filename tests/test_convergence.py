@@ -1,6 +1,5 @@
 """Mesh and time-step convergence of the default robot's mean speed (design.md 5)."""
 
-import pytest
 
 from paddlebot.params import Field, Robot, SolverSettings
 from paddlebot.simulate import steady_state

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from paddlebot.field import period_segments
-from paddlebot.params import Field, Robot, SolverSettings, set_dotted
+from paddlebot.params import Field, Robot, set_dotted
 from paddlebot.physics import cilium as kern
 from paddlebot.physics.resistance import disk_normal, disk_rotational_drag, disk_translational_tensor
 from paddlebot.solver import stepper

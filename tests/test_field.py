@@ -1,6 +1,5 @@
 """Drive waveforms, field programs, and the mechanism under the other drive and disk modes."""
 
-import math
 
 import numpy as np
 import pytest

@@ -1,15 +1,13 @@
 """The paper's Sec 2.5 example end to end: speed maps -> plan -> simulated execution."""
 
 import numpy as np
-import pytest
 
 from paddlebot.report.reproduce import plan_section
 
 
 def test_paper_example_reaches_every_target_within_one_percent(tmp_path, monkeypatch):
     monkeypatch.setenv("PADDLEBOT_CACHE_DIR", str(tmp_path / "cache"))
-    md = plan_section(tmp_path, client="serial", quick=True)
-    info = plan_section.last
+    md, info = plan_section(tmp_path, client="serial", quick=True)
     # the paper's +x/+y/+z-only plan is infeasible on the model's maps (robot 1 is faster than
     # robot 2 at every frequency, yet both must move 10 mm along y): the diagnostic says so
     assert "infeasible" in md and "along y" in info["preface"][0]

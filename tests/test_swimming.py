@@ -1,7 +1,6 @@
 """Swimming: scallop symmetry, the self-consistent force balance, the paper's mechanism, errors."""
 
 import math
-import warnings
 
 import numpy as np
 import pytest

@@ -9,7 +9,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .params import ConfigError, Field, load_config, set_dotted
+from .params import ConfigError, load_config, set_dotted
 
 app = typer.Typer(add_completion=False, help="Simulate magnetic paddle microrobots and plan their control.")
 console = Console()

@@ -42,7 +42,7 @@ import numpy as np
 import xarray as xr
 from scipy.optimize import Bounds, LinearConstraint, linprog, milp
 
-from .plan import Phase, Plan, axis_label
+from .plan import Phase, Plan
 
 __all__ = [
     "plan_motion",

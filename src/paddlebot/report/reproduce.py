@@ -9,7 +9,6 @@ by default) and are stored/cached, so a re-run (or an interrupted run) only comp
 from __future__ import annotations
 
 import contextlib
-import math
 import warnings
 from pathlib import Path
 from typing import Any, Iterator
@@ -84,8 +83,11 @@ def single_robot(out: Path) -> tuple[str, dict]:
     return "\n".join(md), facts
 
 
-def plan_section(out: Path, client: Any, quick: bool) -> str:
-    """Plan the Sec 2.5 example from the cached speed maps and verify it by simulation."""
+def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
+    """Plan the Sec 2.5 example from the cached speed maps and verify it by simulation.
+
+    Returns the report's markdown and a dict with the plan result, the execution, each robot's
+    final error relative to its displacement and the infeasibility preface (empty if none)."""
     from ..control.execute import execute
     from ..control.figures import plot_trajectories_3d
     from ..control.planner import InfeasiblePlanError
@@ -121,7 +123,7 @@ def plan_section(out: Path, client: Any, quick: bool) -> str:
         try:
             outcome = run_plan_request(req_path, plan_dir, maps)
         except InfeasiblePlanError as err2:
-            return "\n".join(["## Sec 2.5 control plan", "", *preface, f"Still infeasible: {err2}", ""])
+            return "\n".join(["## Sec 2.5 control plan", "", *preface, f"Still infeasible: {err2}", ""]), {}
     result, plan = outcome["result"], outcome["plan"]
     req = load_toml(req_path)
     cfg_paths = [(req_path.parent / r["config"]).resolve() for r in req["robots"]]
@@ -146,7 +148,7 @@ def plan_section(out: Path, client: Any, quick: bool) -> str:
     for ax, rows in PAPER_PLAN.items():
         for f, d in rows:
             lines.append(f"| {ax} | {f:g} | {d:g} |")
-    lines += ["", f"Ours last hours, not seconds: the paper's durations would need speeds of ~1 mm/s, 100x its own "
+    lines += ["", "Ours last hours, not seconds: the paper's durations would need speeds of ~1 mm/s, 100x its own "
               "13 um/s; ours follow from the model's ~0.1-1.5 um/s speed maps.", "",
               "Verification by simulating the whole plan (transients at every phase switch included):", "",
               "| robot | target (mm) | predicted by maps (mm) | simulated (mm) | error (um) | error / displacement |",
@@ -164,8 +166,8 @@ def plan_section(out: Path, client: Any, quick: bool) -> str:
               "", "![field program](plan/field_program.png) ![trajectories](plan/trajectories_simulated.png)", ""]
     lines += _any_direction_line(req_path, client, result)
     (plan_dir / "verification.md").write_text("\n".join(lines))
-    plan_section.last = {"result": result, "execution": ex, "relative_errors": err_sim / disp, "preface": preface}
-    return "\n".join(lines)
+    info = {"result": result, "execution": ex, "relative_errors": err_sim / disp, "preface": preface}
+    return "\n".join(lines), info
 
 
 def _any_direction_line(req_path: Path, client: Any, result: Any) -> list[str]:
@@ -204,7 +206,7 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
         maps = paper.fig8_maps(quick=quick, client=client, progress=progress)
         paper.plot_fig8(maps, out)
         log("4/4 Sec 2.5 control plan, verified by simulation")
-        plan_md = plan_section(out, client, quick)
+        plan_md, _ = plan_section(out, client, quick)
     text = "\n".join([
         f"# paddlebot {__version__}: the paper's results, reproduced", "",
         "Each section puts the paper's value or trend beside the model's and says whether they match and why. "
