@@ -7,15 +7,11 @@ MODEL_REVISION = "m4"
 
 from .params import Body, Cilium, ConfigError, Disk, Field, Fluid, Robot, SolverSettings, load_config, load_robot  # noqa: E402
 
+# The function names win over the submodule `paddlebot.simulate` as package attributes; the
+# submodule stays importable as `paddlebot.simulate` through sys.modules.
+from .simulate import mean_speed, simulate, steady_state  # noqa: E402
+
 __all__ = [
     "__version__", "Robot", "Fluid", "Cilium", "Disk", "Body", "Field", "SolverSettings",
     "ConfigError", "load_robot", "load_config", "simulate", "steady_state", "mean_speed",
 ]
-
-
-def __getattr__(name: str):
-    # the simulator pulls in numba; import it lazily so parameter handling stays light
-    if name in ("simulate", "steady_state", "mean_speed"):
-        from . import simulate as _sim
-        return getattr(_sim, name)
-    raise AttributeError(name)
