@@ -197,6 +197,22 @@ def make_workspace(n):
     return np.empty((8, n, 3)), np.empty((24, n))
 
 
+@nb.njit(cache=True, fastmath={"contract"}, boundscheck=False, error_model="numpy")
+def _factor_w(P, th, phi, bx0, c, kd, kl, ku, b, ell, W3, W1):
+    """At y_n: R_n's structured form, Q(y_n) and the factored W = R_n + c (K + K_mag), in the workspace."""
+    n = th.shape[0]
+    u, v, al, q = W3[0], W3[1], W3[2], W3[3]
+    dg, lo, dgA, loA, upA, be, D = W1[0], W1[1], W1[2], W1[3], W1[4], W1[5], W1[6]
+    Q, dmag = W1[7], W1[8]
+    resistance_generators_into(P, th, phi, u, v, dg, lo)
+    generalized_forces_banded(P, th, phi, bx0, kd, kl, ku, b, ell, Q, dmag)
+    for i in range(n):
+        dgA[i] = dg[i] + c * kd[i] + c * dmag[i]
+        loA[i] = lo[i] + c * kl[i]
+        upA[i] = c * ku[i]
+    sss_factor(u, v, dgA, loA, upA, al, be, D, q)
+
+
 @nb.njit(cache=True, error_model="numpy")
 def ros2_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
     """One ROS2 step in O(n); th is overwritten with the new angles. Returns (phi, dX).
@@ -209,19 +225,13 @@ def ros2_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
     sgn = seg[S_SGN]
     c = GAMMA * h
     u, v, al, q, u2, v2, al2, q2 = W3[0], W3[1], W3[2], W3[3], W3[4], W3[5], W3[6], W3[7]
-    dg, lo, dgA, loA, upA, be, D = W1[0], W1[1], W1[2], W1[3], W1[4], W1[5], W1[6]
+    dg, lo, upA, be, D = W1[0], W1[1], W1[4], W1[5], W1[6]
     Q, dmag, k1, th2, z, k2 = W1[7], W1[8], W1[9], W1[10], W1[11], W1[12]
     dg2, lo2, zero, be2, D2, f2 = W1[13], W1[14], W1[15], W1[16], W1[17], W1[18]
 
     bx0 = field_at(seg, t)
-    resistance_generators_into(P, th, phi, u, v, dg, lo)
-    generalized_forces_banded(P, th, phi, bx0, kd, kl, ku, b, ell, Q, dmag)
-    for i in range(n):
-        dgA[i] = dg[i] + c * kd[i] + c * dmag[i]
-        loA[i] = lo[i] + c * kl[i]
-        upA[i] = c * ku[i]
-        zero[i] = 0.0
-    sss_factor(u, v, dgA, loA, upA, al, be, D, q)
+    _factor_w(P, th, phi, bx0, c, kd, kl, ku, b, ell, W3, W1)
+    zero[:] = 0.0
     sss_solve(u, upA, al, be, D, q, Q, k1)
     r1, d1 = _disk(P, end_angle(th), phi, bx0, sgn)
     k1p = r1 / (1.0 - c * d1)
@@ -265,7 +275,7 @@ def _ros34_stage(P, t, h, seg, kd, kl, ku, b, ell, W3, W1, Y, phiY, ci, s, sp, d
     c = G34 * h
     sgn = seg[S_SGN]
     u, v, al, q, u2, v2, al2, q2 = W3[0], W3[1], W3[2], W3[3], W3[4], W3[5], W3[6], W3[7]
-    dg, lo, dgA, loA, upA, be, D = W1[0], W1[1], W1[2], W1[3], W1[4], W1[5], W1[6]
+    dg, lo, upA, be, D = W1[0], W1[1], W1[4], W1[5], W1[6]
     Q, dmag, zero, dg2, lo2, be2, D2 = W1[7], W1[8], W1[9], W1[10], W1[11], W1[12], W1[13]
     f, z, dmag2 = W1[14], W1[15], W1[23]
     bx = field_at(seg, t + ci * h)
@@ -313,21 +323,15 @@ def ros34_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
     hi_s = P[I_SMAX]
     sgn = seg[S_SGN]
     c = G34 * h
-    u, v, al, q = W3[0], W3[1], W3[2], W3[3]
-    dg, lo, dgA, loA, upA, be, D = W1[0], W1[1], W1[2], W1[3], W1[4], W1[5], W1[6]
-    Q, dmag, zero = W1[7], W1[8], W1[9]
+    u, al, q = W3[0], W3[2], W3[3]
+    upA, be, D = W1[4], W1[5], W1[6]
+    Q, zero = W1[7], W1[9]
     Y, s, k1, k2, k3, k4 = W1[16], W1[17], W1[18], W1[19], W1[20], W1[21]
 
     bx0 = field_at(seg, t)
-    resistance_generators_into(P, th, phi, u, v, dg, lo)
-    generalized_forces_banded(P, th, phi, bx0, kd, kl, ku, b, ell, Q, dmag)
-    for i in range(n):
-        dgA[i] = dg[i] + c * kd[i] + c * dmag[i]
-        loA[i] = lo[i] + c * kl[i]
-        upA[i] = c * ku[i]
-        zero[i] = 0.0
-        Q[i] *= h
-    sss_factor(u, v, dgA, loA, upA, al, be, D, q)
+    _factor_w(P, th, phi, bx0, c, kd, kl, ku, b, ell, W3, W1)
+    zero[:] = 0.0
+    Q *= h
     sss_solve(u, upA, al, be, D, q, Q, k1)  # stage 1: W k1 = h Q(y_n)
     r1, d1 = _disk(P, end_angle(th), phi, bx0, sgn)
     kp1 = h * r1 / (1.0 - c * d1)
