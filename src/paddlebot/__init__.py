@@ -1,9 +1,6 @@
 """paddlebot: simulate magnetic paddle microrobots and plan independent control of several."""
 
-__version__ = "0.1.0"
-#: Bumped whenever a change alters computed numbers (physics or numerics): it is part of every
-#: sweep-store and speed-map cache key, so stale cached results are never reused.
-MODEL_REVISION = "m4"
+from ._version import MODEL_REVISION, VERSION_STAMP, __version__
 
 from .params import Body, Cilium, ConfigError, Disk, Field, Fluid, Robot, SolverSettings, load_config, load_robot  # noqa: E402
 
@@ -12,6 +9,6 @@ from .params import Body, Cilium, ConfigError, Disk, Field, Fluid, Robot, Solver
 from .simulate import mean_speed, simulate, steady_state  # noqa: E402
 
 __all__ = [
-    "__version__", "Robot", "Fluid", "Cilium", "Disk", "Body", "Field", "SolverSettings",
+    "__version__", "MODEL_REVISION", "VERSION_STAMP", "Robot", "Fluid", "Cilium", "Disk", "Body", "Field", "SolverSettings",
     "ConfigError", "load_robot", "load_config", "simulate", "steady_state", "mean_speed",
 ]

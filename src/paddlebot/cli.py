@@ -126,7 +126,7 @@ def plan(
     from .control.planner import InfeasiblePlanError
     from .control.request import load_plan_request, run_plan_request
     from .params import load_robot
-    from .report.reproduce import dask_client
+    from .cluster import dask_client
     from .studies.speedmap import speed_map
 
     try:

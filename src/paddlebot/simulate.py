@@ -17,7 +17,7 @@ from typing import Sequence
 import numpy as np
 import xarray as xr
 
-from . import __version__
+from ._version import VERSION_STAMP
 from .field import period_segments
 from .params import Field, Robot, SolverSettings
 from .physics import cilium as kern
@@ -208,7 +208,7 @@ def simulate(
             "robot": json.dumps(robot.model_dump()),
             "field_config": json.dumps(field.model_dump()),
             "solver": json.dumps(settings.model_dump()),
-            "paddlebot_version": __version__,
+            "paddlebot_version": VERSION_STAMP,
             "forward_axis": "-x (body frame)",
         }
     )

@@ -8,14 +8,14 @@ by default) and are stored/cached, so a re-run (or an interrupted run) only comp
 
 from __future__ import annotations
 
-import contextlib
 import warnings
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
-from .. import __version__
+from .._version import VERSION_STAMP
+from ..cluster import dask_client
 from ..params import Field, Robot, load_robot, load_toml, set_dotted
 
 PAPER_PLAN = {  # Sec 2.5 as printed: axis -> [(frequency Hz, duration s)]
@@ -23,23 +23,6 @@ PAPER_PLAN = {  # Sec 2.5 as printed: axis -> [(frequency Hz, duration s)]
     "y": [(4.9, 1.12), (10.2, 22.90), (11.7, 13.32)],
     "z": [(2.32, 2.32), (15.69, 15.69), (22.16, 22.16)],
 }
-
-
-@contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
-    """A client on ``scheduler``, or on a new local process cluster (one worker per core)."""
-    from dask.distributed import Client, LocalCluster
-
-    if scheduler:
-        with Client(scheduler) as c:
-            yield c
-        return
-    import os
-
-    n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as c:
-        yield c
 
 
 def single_robot(out: Path) -> tuple[str, dict]:
@@ -208,7 +191,7 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
         log("4/4 Sec 2.5 control plan, verified by simulation")
         plan_md, _ = plan_section(out, client, quick)
     text = "\n".join([
-        f"# paddlebot {__version__}: the paper's results, reproduced", "",
+        f"# paddlebot {VERSION_STAMP}: the paper's results, reproduced", "",
         "Each section puts the paper's value or trend beside the model's and says whether they match and why. "
         "Model decisions: ../shared/design.md and docs/model.md. " + ("**Quick run (coarse grids).**" if quick else ""), "",
         single_md, paper.report_sections(results, maps), "",

@@ -38,6 +38,7 @@ import xarray as xr
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
 from pydantic import Field as PField
 
+from paddlebot._version import VERSION_STAMP
 from paddlebot.params import (
     ConfigError,
     Field,
@@ -94,21 +95,8 @@ class StoreMismatchError(ValueError):
 
 
 def package_version() -> str:
-    """``paddlebot.__version__`` if defined, else the installed distribution's version."""
-    try:
-        import paddlebot
-
-        v = getattr(paddlebot, "__version__", None)
-        if v:
-            return f"{v}+{paddlebot.MODEL_REVISION}"
-    except Exception:  # pragma: no cover
-        pass
-    try:
-        from importlib.metadata import version
-
-        return version("paddlebot")
-    except Exception:  # pragma: no cover
-        return "unknown"
+    """The version stamp of results and stores (package version + model revision)."""
+    return VERSION_STAMP
 
 
 def canonical_json(obj: Any) -> str:
