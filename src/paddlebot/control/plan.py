@@ -24,6 +24,8 @@ from typing import Any, Literal, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ..speedmap_format import read_speed_map
+
 __all__ = ["Phase", "Plan", "axis_label", "AXIS_VECTORS"]
 
 #: Named field axes accepted by :class:`Phase` (``"x"`` is the same as ``"+x"``).
@@ -206,10 +208,7 @@ class Plan(BaseModel):
         f = np.array([p.frequency_Hz for p in self.phases], dtype=float)
         out = np.zeros((len(self.robots), f.size))
         for i, da in enumerate(maps):
-            grid = np.asarray(da["frequency"].values, dtype=float)
-            vals = np.asarray(da.values, dtype=float)
-            order = np.argsort(grid)
-            grid, vals = grid[order], vals[order]
+            _, grid, vals = read_speed_map(da, i)
             if f.size and (f.min() < grid[0] * (1 - 1e-12) or f.max() > grid[-1] * (1 + 1e-12)):
                 raise ValueError(
                     f"{self.robots[i]}: plan frequencies {f.min():g}-{f.max():g} Hz leave the speed map's "

@@ -42,6 +42,7 @@ import numpy as np
 import xarray as xr
 from scipy.optimize import Bounds, LinearConstraint, linprog, milp
 
+from ..speedmap_format import make_speed_map, read_speed_map
 from .plan import Phase, Plan
 
 __all__ = [
@@ -91,22 +92,6 @@ class PlannerWarning(UserWarning):
 
 
 # ---------------------------------------------------------------------------- speed maps
-def make_speed_map(robot: str, frequencies_Hz: Sequence[float], speeds_m_s: Sequence[float]) -> xr.DataArray:
-    """Build a speed map in the project's interface format.
-
-    Returns a DataArray named ``mean_speed``, dims ``("frequency",)``, coordinate ``frequency`` (Hz),
-    values the steady mean speed along the robot's forward axis (m/s, may be negative).
-    """
-    f = np.asarray(frequencies_Hz, dtype=float)
-    u = np.asarray(speeds_m_s, dtype=float)
-    if f.ndim != 1 or u.shape != f.shape:
-        raise ValueError(f"frequencies ({f.shape}) and speeds ({u.shape}) must be 1-D of equal length")
-    return xr.DataArray(
-        u, dims=("frequency",), coords={"frequency": ("frequency", f, {"units": "Hz"})},
-        name="mean_speed", attrs={"units": "m/s", "robot": str(robot)},
-    )
-
-
 def synthetic_speed_maps(n_robots: int = 3, frequencies_Hz: Sequence[float] | None = None,
                          seed: int = 0, speed_scale_m_s: float = 5e-6) -> list[xr.DataArray]:
     """Smooth, crossing speed maps shaped like the paper's Fig 8 (for tests and benchmarks).
@@ -140,21 +125,8 @@ def speed_matrix(speed_maps: Sequence[xr.DataArray]) -> tuple[list[str], np.ndar
         raise ValueError("plan_motion needs at least one speed map")
     names, grids, vals, notes = [], [], [], []
     for i, da in enumerate(maps):
-        if not isinstance(da, xr.DataArray) or da.dims != ("frequency",) or "frequency" not in da.coords:
-            raise ValueError(
-                f"speed map {i} must be an xarray.DataArray with dims ('frequency',) and a 'frequency' "
-                f"coordinate in Hz; got {type(da).__name__} with dims {getattr(da, 'dims', None)}"
-            )
-        names.append(str(da.attrs.get("robot", da.name if da.name not in (None, "mean_speed") else f"robot{i + 1}")))
-        g = np.asarray(da["frequency"].values, dtype=float)
-        v = np.asarray(da.values, dtype=float)
-        order = np.argsort(g)
-        g, v = g[order], v[order]
-        if np.any(g <= 0) or np.any(np.diff(g) <= 0):
-            raise ValueError(f"{names[-1]}: frequencies must be positive and distinct")
-        ok = np.isfinite(v)
-        if not ok.any():
-            raise ValueError(f"{names[-1]}: speed map is all NaN")
+        name, g, v = read_speed_map(da, i)
+        names.append(name)
         grids.append(g)
         vals.append(v)
     if len(set(names)) != len(names):

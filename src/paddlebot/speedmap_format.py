@@ -1,0 +1,65 @@
+"""The speed-map data format, written and read in this one place.
+
+A speed map is an ``xarray.DataArray`` named ``mean_speed``: dim and coordinate ``frequency`` (Hz,
+positive, distinct), values the steady mean speed along the robot's forward axis (m/s, signed),
+``attrs["robot"]`` the robot's name and ``attrs["units"] = "m/s"``. Producers (the speed-map
+cache, synthetic maps, plan requests) build it with :func:`make_speed_map`; consumers (the
+planner, plans, figures) read it with :func:`read_speed_map`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["make_speed_map", "read_speed_map", "speed_map_name"]
+
+NAME = "mean_speed"
+DIM = "frequency"
+
+
+def make_speed_map(robot: str, frequencies_Hz: Sequence[float], speeds_m_s: Sequence[float],
+                   **attrs: Any) -> xr.DataArray:
+    """A speed map of ``robot``: speeds (m/s) at ``frequencies_Hz`` (Hz); extra ``attrs`` are kept."""
+    f = np.asarray(frequencies_Hz, dtype=float)
+    u = np.asarray(speeds_m_s, dtype=float)
+    if f.ndim != 1 or u.shape != f.shape:
+        raise ValueError(f"frequencies ({f.shape}) and speeds ({u.shape}) must be 1-D of equal length")
+    return xr.DataArray(
+        u, dims=(DIM,), coords={DIM: (DIM, f, {"units": "Hz", "long_name": "drive frequency"})},
+        name=NAME, attrs={"units": "m/s", "long_name": "steady mean speed along the robot's forward axis",
+                          **attrs, "robot": str(robot)},
+    )
+
+
+def speed_map_name(da: xr.DataArray, index: int) -> str:
+    """The robot a map belongs to: ``attrs["robot"]``, else its name, else ``robot<index + 1>``."""
+    if "robot" in da.attrs:
+        return str(da.attrs["robot"])
+    return str(da.name) if da.name not in (None, NAME) else f"robot{index + 1}"
+
+
+def read_speed_map(da: Any, index: int = 0) -> tuple[str, np.ndarray, np.ndarray]:
+    """Check a speed map and return ``(robot name, frequencies_Hz, speeds_m_s)`` sorted by frequency.
+
+    Raises ValueError naming the map for a wrong type or dims, non-positive or repeated
+    frequencies, or a map that is all NaN.
+    """
+    if not isinstance(da, xr.DataArray) or da.dims != (DIM,) or DIM not in da.coords:
+        raise ValueError(
+            f"speed map {index} must be an xarray.DataArray with dims ('{DIM}',) and a '{DIM}' "
+            f"coordinate in Hz; got {type(da).__name__} with dims {getattr(da, 'dims', None)}"
+        )
+    name = speed_map_name(da, index)
+    g = np.asarray(da[DIM].values, dtype=float)
+    v = np.asarray(da.values, dtype=float)
+    order = np.argsort(g)
+    g, v = g[order], v[order]
+    if np.any(~np.isfinite(g)) or np.any(g <= 0) or np.any(np.diff(g) <= 0):
+        raise ValueError(f"{name}: speed-map frequencies must be finite, positive and distinct")
+    if not np.isfinite(v).any():
+        raise ValueError(f"{name}: speed map is all NaN")
+    return name, g, v
