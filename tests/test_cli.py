@@ -21,7 +21,8 @@ def test_simulate_writes_fig3_fig4_and_netcdf(tmp_path):
 def test_simulate_rejects_bad_values_with_the_allowed_range(tmp_path):
     res = runner.invoke(app, ["simulate", str(EX / "robots" / "default.toml"), "--field-mT", "-3", "--out", str(tmp_path)])
     assert res.exit_code == 2
-    assert "amplitude_T = -0.003 is outside the allowed range [0, 1] T" in res.output
+    # reported in the unit the user typed (mT), not in the SI value it becomes
+    assert "--field-mT = -3 is outside the allowed range [0, 1000] mT" in res.output
 
 
 def test_sweep_command_runs_a_study_serially_and_resumes(tmp_path):

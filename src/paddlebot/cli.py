@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from .params import ConfigError, load_config, set_dotted
 
@@ -21,13 +22,39 @@ def _root() -> None:
 
 
 def _fail(msg: str) -> None:
-    console.print(f"[red]error:[/red] {msg}")
+    # soft_wrap: the message stays one line however long (paths, value lists); no markup parsing of it
+    console.print(Text.assemble(("error: ", "red"), msg), soft_wrap=True, highlight=False)
     raise typer.Exit(2)
+
+
+def _out_dir(out: Path, option: str = "--out") -> Path:
+    """Create the output directory before any computing; a path that is (or lies under) a file,
+    or cannot be created, ends the command with one line."""
+    for p in [out, *out.parents]:
+        if p.exists():
+            if not p.is_dir():
+                what = "is a file" if p == out else f"lies under {p}, which is a file"
+                _fail(f"{option} {out}: {what}; give a directory")
+            break
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        _fail(f"{option} {out}: cannot create the directory ({err.strerror})")
+    return out
+
+
+def _in_range_of(model: type, field_name: str, value: float, scale: float, option: str, unit: str) -> None:
+    """Check a CLI value given in the user's unit (value * scale is SI) against the model field's range."""
+    from .params import _range_of
+
+    lo, hi = _range_of(model, (field_name,))
+    if not (lo <= value * scale <= hi):  # also rejects NaN
+        _fail(f"{option} = {value:g} is outside the allowed range [{lo / scale:g}, {hi / scale:g}] {unit}")
 
 
 @app.command()
 def simulate(
-    robot_toml: Path = typer.Argument(..., exists=True, dir_okay=False, help="robot config (TOML)"),
+    robot_toml: Path = typer.Argument(..., help="robot config (TOML)"),
     frequency: Optional[float] = typer.Option(None, "--frequency", help="drive frequency (Hz)"),
     field_mt: Optional[float] = typer.Option(None, "--field-mT", help="field amplitude (mT)"),
     waveform: Optional[str] = typer.Option(None, "--waveform", help="square | sine"),
@@ -39,8 +66,17 @@ def simulate(
     from .simulate import SimulationError
     from .simulate import simulate as run
 
+    from .params import Field, defaults_used, load_robot_tables
+
+    if field_mt is not None:
+        _in_range_of(Field, "amplitude_T", field_mt, 1e-3, "--field-mT", "mT")
+    if frequency is not None:
+        _in_range_of(Field, "frequency_Hz", frequency, 1.0, "--frequency", "Hz")
+    _out_dir(out)
     try:
         robot, field, solver = load_config(robot_toml)
+        tables = load_robot_tables(robot_toml)
+        defaulted = defaults_used(tables["robot"])
         changes = {}
         if frequency is not None:
             changes["frequency_Hz"] = frequency
@@ -59,7 +95,6 @@ def simulate(
             res = run(robot, field, solver, periods=2)
         except SimulationError as e:
             _fail(str(e))
-    out.mkdir(parents=True, exist_ok=True)
     st = res.steady
     tag = f"{robot.name}_{field.frequency_Hz:g}Hz"
     one = res.dataset.where(res.dataset.time <= field.period_s + 1e-12, drop=True)
@@ -74,12 +109,15 @@ def simulate(
     t.add_row("disk angle", f"{st.disk_angle_min_deg:.1f} <-> {st.disk_angle_max_deg:.1f} deg")
     t.add_row("steady state", f"{st.method}, {st.periods} periods, residual {st.residual:.2g}, speed change {st.speed_change:.2g}")
     console.print(t)
+    if defaulted or not tables["field"]:
+        used = defaulted + ([] if tables["field"] else ["[field]: the paper's base case (square, 7 mT, 50 % duty, 0.7 Hz)"])
+        console.print(f"defaults used (not in {robot_toml.name}): " + "; ".join(used), soft_wrap=True)
     console.print(f"wrote {f3}, {f4}, {out / f'simulation_{tag}.nc'}")
 
 
 @app.command()
 def sweep(
-    study_toml: Path = typer.Argument(..., exists=True, dir_okay=False, help="study config (TOML)"),
+    study_toml: Path = typer.Argument(..., help="study config (TOML)"),
     out: Optional[Path] = typer.Option(None, "--out", help="directory of the store DIR/<name>.zarr (default out)"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address, e.g. tcp://host:8786"),
     workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes (default: all cores)"),
@@ -106,58 +144,57 @@ def reproduce(
     """Reproduce the paper: Figs 3-8, Table 2 and the Sec 2.5 plan; writes figures and report.md."""
     from .report.reproduce import reproduce as run
 
+    _out_dir(out)
     path = run(out, quick=quick, scheduler=scheduler, workers=workers, log=lambda m: console.log(m))
     console.print(f"[green]done:[/green] {path} (figures beside it)")
 
 
 @app.command()
 def plan(
-    request_toml: Path = typer.Argument(..., exists=True, dir_okay=False, help="plan request (TOML)"),
+    request_toml: Path = typer.Argument(..., help="plan request (TOML)"),
     out: Path = typer.Option(Path("out/plan"), "--out", help="output directory"),
     verify: bool = typer.Option(True, "--verify/--no-verify", help="simulate the whole plan"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
     workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
 ) -> None:
     """Plan independent control of several robots; write the plan, field program, figures, verification."""
-    import numpy as np
-
-    from .control.execute import execute
+    from .cluster import dask_client
     from .control.figures import plot_trajectories_3d
     from .control.planner import InfeasiblePlanError
-    from .control.request import load_plan_request, run_plan_request
+    from .control.request import load_plan_request, request_robots, run_plan_request
+    from .control.verify import verify_plan
     from .params import load_robot
-    from .cluster import dask_client
-    from .studies.speedmap import speed_map
+    from .studies.speedmap import SpeedMapError, speed_map
 
     try:
-        _, configs = load_plan_request(request_toml)
+        req, configs = load_plan_request(request_toml)
     except ConfigError as e:
         _fail(str(e))
+    _out_dir(out)
     with dask_client(scheduler, workers) as client:
         try:
             outcome = run_plan_request(request_toml, out, lambda cp, f: speed_map(load_robot(cp), f, client=client,
                                                                                   progress=True))
-        except (InfeasiblePlanError, ConfigError) as e:
+        except (InfeasiblePlanError, ConfigError, SpeedMapError) as e:
             _fail(str(e))
         console.print(outcome["summary"])
         if verify:
             result = outcome["result"]
             with console.status("verifying: simulating the whole plan..."):
-                ex = execute(outcome["plan"], [load_robot(c) for c in configs], result.starts_m, client=client)
-            err = ex.errors_m(result.targets_m)
-            disp = np.linalg.norm(result.targets_m - result.starts_m, axis=1)
-            t = Table(title="verification by simulation")
-            for c in ("robot", "final (mm)", "error (um)", "error / displacement"):
+                ver = verify_plan(result, request_robots(req, configs), req.planner.position_tol_m, out=out,
+                                  client=client)
+            t = Table(title=f"verification by simulation (request tolerance {ver.tolerance_m * 1e6:.3g} um)")
+            for c in ("robot", "final (mm)", "error (um)", "met", "error / displacement"):
                 t.add_column(c)
-            for i, r in enumerate(result.robots):
-                t.add_row(r, ", ".join(f"{v * 1e3:.3f}" for v in ex.final_positions_m[i]), f"{err[i] * 1e6:.1f}",
-                          f"{err[i] / disp[i]:.2%}")
+            for r in ver.rows(result.starts_m):
+                t.add_row(r["robot"], ", ".join(f"{v:.3f}" for v in r["simulated_mm"]), f"{r['error_um']:.1f}",
+                          "yes" if r["met"] else "[red]no[/red]", f"{r['error_over_displacement']:.2%}")
             console.print(t)
-            plot_trajectories_3d(ex.trajectories(), out / "trajectories_simulated.png",
+            console.print(ver.verdict(), soft_wrap=True, markup=False)
+            plot_trajectories_3d(ver.execution.trajectories(), out / "trajectories_simulated.png",
                                  out / "trajectories_simulated.html",
                                  targets_m={r: result.targets_m[i] for i, r in enumerate(result.robots)},
                                  title="simulated trajectories")
-            ex.dataset.to_netcdf(out / "execution.nc", engine="h5netcdf")
     console.print(f"wrote {out}")
 
 

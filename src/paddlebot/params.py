@@ -30,6 +30,10 @@ __all__ = [
     "load_robot",
     "load_config",
     "load_toml",
+    "load_robot_tables",
+    "REQUIRED_ROBOT_KEYS",
+    "check_robot_table",
+    "defaults_used",
     "validate",
     "robot_from_dict",
     "set_dotted",
@@ -47,7 +51,9 @@ def _rng(lo: float, hi: float, unit: str, **kw: Any) -> Any:
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    # strict: a number given as a string ("60e-6") is an error, not silently converted;
+    # allow_inf_nan=False: NaN and inf are rejected like any other value out of range.
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, strict=True, allow_inf_nan=False)
 
 
 class Fluid(_Model):
@@ -202,9 +208,24 @@ def _format_error(err: ValidationError, model: type[BaseModel], prefix: str = ""
                 f"{where} = {value!r} is outside the allowed range [{lo:g}, {hi:g}] {unit}".rstrip()
                 + (" (wrong unit scale? values are SI)" if unit in ("m", "T", "s", "Pa") else "")
             )
+        elif e["type"] in _TYPE_ERRORS:
+            unit = _unit_of(model, e["loc"])
+            lo, hi = _range_of(model, e["loc"])
+            rng = f" in [{lo:g}, {hi:g}] {unit}".rstrip() if math.isfinite(lo) or math.isfinite(hi) else ""
+            lines.append(f"{where} = {value!r} must be {_TYPE_ERRORS[e['type']]}{rng}")
         else:
             lines.append(f"{where}: {e['msg']} (value {value!r})")
     return "; ".join(lines)
+
+
+_TYPE_ERRORS = {
+    "float_type": "a number (not a string or other type)",
+    "int_type": "a whole number (not a string or other type)",
+    "bool_type": "true or false",
+    "string_type": "a string",
+    "finite_number": "a finite number (not NaN or inf)",
+    "int_from_float": "a whole number",
+}
 
 
 def _field_info(model: type[BaseModel], loc: tuple) -> Any:
@@ -246,29 +267,127 @@ def robot_from_dict(data: dict) -> Robot:
 
 
 def load_toml(path: str | Path) -> dict:
-    with open(path, "rb") as fh:
-        return tomllib.load(fh)
+    """Parse a TOML file; a missing, unreadable or malformed file raises :class:`ConfigError`
+    naming the file (and, for a syntax error, the line and column)."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a TOML file") from None
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read ({err.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a text (UTF-8) TOML file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: invalid TOML: {err}") from None
 
 
-def load_robot(path: str | Path) -> Robot:
-    """Load a robot TOML file (top-level tables: ``robot`` with sub-tables fluid/cilium/disk/body)."""
-    data = load_toml(path)
-    unknown = set(data) - {"robot", "field", "solver"}
-    if unknown:
-        raise ConfigError(f"{path}: unknown top-level key(s) {sorted(unknown)}; allowed: robot, field, solver")
-    return robot_from_dict(data.get("robot", {}))
+#: Physical parameters a robot file must give (dotted, under [robot]); model choices (drag laws,
+#: disk mode, RFT length, name) may be left out and take the defaults of ``shared/design.md``,
+#: which :func:`defaults_used` lists so that outputs can say so.
+REQUIRED_ROBOT_KEYS = (
+    "n_paddles",
+    "fluid.viscosity_Pa_s",
+    "cilium.length_m", "cilium.magnetized_length_m", "cilium.diameter_m", "cilium.youngs_modulus_Pa",
+    "cilium.magnetization_A_per_m", "cilium.magnetization_angle_deg", "cilium.clamp_angle_deg",
+    "disk.radius_m", "disk.stop_min_deg", "disk.stop_max_deg",
+    "body.radius_m",
+)
+#: Disk parameters required only in one disk mode (and only when the robot has a disk).
+_MODE_KEYS = {"lag": "disk.time_constant_s", "torque": "disk.moment_A_m2", "locked": "disk.locked_angle_deg"}
 
 
-def load_config(path: str | Path) -> tuple[Robot, Field, SolverSettings]:
-    """Load robot, field and solver settings from one TOML file (missing tables take defaults)."""
+def _has(table: dict, dotted: str) -> bool:
+    node: Any = table
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return False
+        node = node[part]
+    return True
+
+
+def _leaves(model: type[BaseModel], prefix: str = "") -> list[str]:
+    out = []
+    for name, info in model.model_fields.items():
+        ann = info.annotation
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            out += _leaves(ann, f"{prefix}{name}.")
+        else:
+            out.append(f"{prefix}{name}")
+    return out
+
+
+def required_robot_keys(table: dict) -> list[str]:
+    """The physical keys a ``[robot]`` table must give, for its disk mode."""
+    keys = list(REQUIRED_ROBOT_KEYS)
+    disk = table.get("disk", {}) if isinstance(table.get("disk"), dict) else {}
+    if disk.get("radius_m", 1.0) != 0:
+        keys.append(_MODE_KEYS.get(disk.get("mode", "lag"), _MODE_KEYS["lag"]))
+    return keys
+
+
+def check_robot_table(table: dict, where: str) -> None:
+    """Raise :class:`ConfigError` when a ``[robot]`` table from ``where`` lacks a physical key."""
+    missing = [k for k in required_robot_keys(table) if not _has(table, k)]
+    if missing:
+        raise ConfigError(
+            f"{where}: missing required key(s) " + ", ".join(f"robot.{k}" for k in missing)
+            + " (a robot file gives every physical parameter, in SI units; see examples/robots/default.toml)"
+        )
+
+
+def defaults_used(table: dict) -> list[str]:
+    """Dotted keys of :class:`Robot` that ``table`` (a ``[robot]`` table) leaves at their defaults,
+    with the default value (e.g. ``"disk.drag_law = 'stokes'"``); only keys that apply."""
+    default = Robot().model_dump()
+    disk_mode = table.get("disk", {}).get("mode", "lag") if isinstance(table.get("disk"), dict) else "lag"
+    skip = {k for m, k in _MODE_KEYS.items() if m != disk_mode}
+    out = []
+    for k in _leaves(Robot):
+        if k in skip or _has(table, k):
+            continue
+        v: Any = default
+        for part in k.split("."):
+            v = v[part]
+        out.append(f"{k} = {'L/2' if k == 'cilium.rft_length_m' and v is None else repr(v)}")
+    return out
+
+
+def load_robot_tables(path: str | Path) -> dict[str, dict]:
+    """The ``robot``, ``field`` and ``solver`` tables of a robot file, checked for unknown tables
+    and missing physical keys (:data:`REQUIRED_ROBOT_KEYS`); ``field``/``solver`` may be absent."""
     data = load_toml(path)
     unknown = set(data) - set(_MODELS)
     if unknown:
         raise ConfigError(f"{path}: unknown top-level key(s) {sorted(unknown)}; allowed: robot, field, solver")
+    for k in _MODELS:
+        if k in data and not isinstance(data[k], dict):
+            raise ConfigError(f"{path}: {k} must be a table ([{k}]), got {data[k]!r}")
+    if "robot" not in data:
+        raise ConfigError(f"{path}: no [robot] table (a robot file gives every physical parameter, in SI units; "
+                          "see examples/robots/default.toml)")
+    robot = dict(data["robot"])
+    check_robot_table(robot, str(path))
+    robot.setdefault("name", Path(path).stem)
+    return {"robot": robot, "field": data.get("field", {}), "solver": data.get("solver", {})}
+
+
+def load_robot(path: str | Path) -> Robot:
+    """Load a robot TOML file (``[robot]`` with sub-tables fluid/cilium/disk/body; every physical
+    key required, see :data:`REQUIRED_ROBOT_KEYS`; the name defaults to the file's stem)."""
+    return robot_from_dict(load_robot_tables(path)["robot"])
+
+
+def load_config(path: str | Path) -> tuple[Robot, Field, SolverSettings]:
+    """Load robot, field and solver settings from one TOML file (a missing [field] is the paper's
+    base case, a missing [solver] the default settings)."""
+    t = load_robot_tables(path)
     return (
-        validate(Robot, data.get("robot", {}), "robot."),
-        validate(Field, data.get("field", {}), "field."),
-        validate(SolverSettings, data.get("solver", {}), "solver."),
+        validate(Robot, t["robot"], "robot."),
+        validate(Field, t["field"], "field."),
+        validate(SolverSettings, t["solver"], "solver."),
     )
 
 

@@ -43,16 +43,21 @@ from typing import Any, Callable, Literal
 
 import numpy as np
 import xarray as xr
-from pydantic import BaseModel, ConfigDict, model_validator
+from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
-from ..params import ConfigError, load_toml, validate
+from ..params import ConfigError, Robot, load_robot, load_toml, validate
 from .export import DEFAULT_MAX_SAMPLES, n_samples, write_field_program, write_phase_table
 from .figures import piecewise_linear_trajectories, plot_field_program, plot_speed_maps, plot_trajectories_3d
+from ..speedmap_format import make_speed_map, read_speed_map
 from .plan import Plan
 from .planner import InfeasiblePlanError, PlanResult, plan_motion
 
-__all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_frequencies", "SpeedMapFn"]
+__all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_frequencies", "request_robots",
+           "SpeedMapFn", "UNVERIFIED_LINE"]
+
+#: The line summary.md carries until the plan is verified by simulation (control.verify replaces it).
+UNVERIFIED_LINE = "Predicted from the speed maps only (not verified by simulation)."
 
 #: ``speed_map_fn(robot_config_path, frequencies_Hz) -> mean_speed DataArray`` (see planner docs)
 SpeedMapFn = Callable[[Path, np.ndarray], xr.DataArray]
@@ -63,7 +68,8 @@ def _rng(lo: float, hi: float, unit: str, **kw: Any) -> Any:
 
 
 class _M(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # as the robot models: no numbers as strings, no NaN/inf (e.g. in a target)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class FrequencyGrid(_M):
@@ -100,6 +106,11 @@ class PlannerSection(_M):
 class ExportSection(_M):
     sample_rate_Hz: float = _rng(1.0, 1e6, "Hz", default=1000.0)
     calibration_T_per_A: tuple[float, float, float] | None = None
+
+    @field_validator("calibration_T_per_A", mode="before")
+    @classmethod
+    def _tuple(cls, v: Any) -> Any:
+        return tuple(v) if isinstance(v, list) else v
     write_samples: bool = True
     max_samples: int = PField(default=DEFAULT_MAX_SAMPLES, ge=1, le=10**9)
 
@@ -116,6 +127,11 @@ class RobotEntry(_M):
     config: str = PField(min_length=1)
     start_mm: tuple[float, float, float]
     target_mm: tuple[float, float, float]
+
+    @field_validator("start_mm", "target_mm", mode="before")
+    @classmethod
+    def _tuple(cls, v: Any) -> Any:
+        return tuple(v) if isinstance(v, list) else v  # TOML arrays are lists
 
 
 class PlanRequest(_M):
@@ -148,17 +164,26 @@ def load_plan_request(path: str | Path) -> tuple[PlanRequest, list[Path]]:
     or a missing config file.
     """
     path = Path(path)
-    if not path.exists():
-        raise ConfigError(f"plan request {path} does not exist")
-    req = validate(PlanRequest, load_toml(path), "")
+    try:
+        req = validate(PlanRequest, load_toml(path), "")
+    except ConfigError as err:
+        msg = str(err)
+        raise ConfigError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
     configs = []
     for i, r in enumerate(req.robots):
         cp = (path.parent / r.config).resolve()
-        if not cp.exists():
-            raise ConfigError(f"robots[{i}].config = {r.config!r} ({r.name}): no such file {cp} "
+        if not cp.is_file():
+            raise ConfigError(f"{path}: robots[{i}].config = {r.config!r} ({r.name}): no such file {cp} "
                               f"(paths are relative to the request file)")
+        load_robot(cp)  # a broken robot file fails here, before any computing
         configs.append(cp)
     return req, configs
+
+
+def request_robots(req: PlanRequest, configs: list[Path]) -> list[Robot]:
+    """The request's robots, loaded from their configs and named as in the request (two entries
+    may share one config; the plan and its verification know each robot by its request name)."""
+    return [load_robot(cp).model_copy(update={"name": r.name}) for r, cp in zip(req.robots, configs)]
 
 
 def request_frequencies(req: PlanRequest) -> np.ndarray:
@@ -167,13 +192,12 @@ def request_frequencies(req: PlanRequest) -> np.ndarray:
 
 
 def _as_speed_map(da: Any, name: str, config: Path, freqs: np.ndarray) -> xr.DataArray:
-    if not isinstance(da, xr.DataArray) or da.dims != ("frequency",):
-        raise ValueError(f"speed_map_fn({config}) must return a DataArray with dims ('frequency',), "
-                         f"got {type(da).__name__} {getattr(da, 'dims', '')}")
-    da = da.copy()
-    da.name = "mean_speed"
-    da.attrs.update({"robot": name, "units": da.attrs.get("units", "m/s"), "config": str(config)})
-    return da
+    try:
+        _, f, u = read_speed_map(da)
+    except ValueError as err:
+        raise ValueError(f"speed_map_fn({config}): {err}") from None
+    attrs = {k: v for k, v in da.attrs.items() if k not in ("robot", "units", "long_name")}
+    return make_speed_map(name, f, u, **{**attrs, "config": str(config)})
 
 
 def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn: SpeedMapFn) -> dict[str, Any]:
@@ -235,7 +259,7 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
     files["trajectories_png"], files["trajectories_html"] = png, html
     files["speed_maps_png"] = plot_speed_maps(maps, out / "speed_maps.png", plan)
     lines = [f"# Plan request {request_path.name}", "",
-             "Predicted from the speed maps only (not verified by simulation).", "",
+             UNVERIFIED_LINE, "",
              result.summary_markdown().rstrip(), ""]
     lines += [f"- note: {n}" for n in notes if n not in result.warnings]
     lines += ["", "## Phases", "", "| # | axis | frequency (Hz) | cycles | start (s) | duration (s) |", "|---|---|---|---|---|---|"]

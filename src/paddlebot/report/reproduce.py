@@ -16,7 +16,7 @@ import numpy as np
 
 from .._version import VERSION_STAMP
 from ..cluster import dask_client
-from ..params import Field, Robot, load_robot, load_toml, set_dotted
+from ..params import Field, Robot, load_robot, set_dotted
 
 PAPER_PLAN = {  # Sec 2.5 as printed: axis -> [(frequency Hz, duration s)]
     "x": [(3.2, 2.80), (17.6, 2.60), (19.4, 1.51)],
@@ -66,60 +66,67 @@ def single_robot(out: Path) -> tuple[str, dict]:
     return "\n".join(md), facts
 
 
+def _quick_request(req_path: Path, plan_dir: Path) -> Path:
+    """A copy of a request with a coarser frequency grid and absolute robot configs (quick runs)."""
+    from ..studies.paper import EXAMPLES
+
+    text = req_path.read_text().replace("count = 200", "count = 40")
+    text = text.replace('config = "../robots/', f'config = "{(EXAMPLES / "robots").as_posix()}/')
+    quick_path = plan_dir / f"{req_path.stem}_quick.toml"
+    quick_path.write_text(text)
+    return quick_path
+
+
 def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
     """Plan the Sec 2.5 example from the cached speed maps and verify it by simulation.
 
-    Returns the report's markdown and a dict with the plan result, the execution, each robot's
-    final error relative to its displacement and the infeasibility preface (empty if none)."""
-    from ..control.execute import execute
+    The paper's request (+x/+y/+z only, ``examples/plans/paper_sec25.toml``) is tried first; when
+    it is infeasible on the model's maps the shipped signed-axes request (``paper_sec25_signed.toml``)
+    is planned instead. Returns the report's markdown and a dict with the plan result, the
+    verification, each robot's final error relative to its displacement and the infeasibility
+    preface (empty if none)."""
     from ..control.figures import plot_trajectories_3d
     from ..control.planner import InfeasiblePlanError
-    from ..control.request import run_plan_request
+    from ..control.request import load_plan_request, request_robots, run_plan_request
+    from ..control.verify import verify_plan
     from ..studies.paper import EXAMPLES
     from ..studies.speedmap import speed_map
 
-    req_path = EXAMPLES / "plans" / "paper_sec25.toml"
     plan_dir = out / "plan"
     plan_dir.mkdir(parents=True, exist_ok=True)
-    if quick:  # a coarser frequency grid; the configs are made absolute
-        text = req_path.read_text().replace("count = 200", "count = 40")
-        text = text.replace('config = "../robots/', f'config = "{(EXAMPLES / "robots").as_posix()}/')
-        req_path = plan_dir / "request_quick.toml"
-        req_path.write_text(text)
+
+    def request(name: str) -> Path:
+        path = EXAMPLES / "plans" / name
+        return _quick_request(path, plan_dir) if quick else path
 
     def maps(config_path: Path, freqs: np.ndarray):
         return speed_map(load_robot(config_path), freqs, client=client)
 
     preface = []
+    req_path = request("paper_sec25.toml")
     try:
         outcome = run_plan_request(req_path, plan_dir, maps)
     except InfeasiblePlanError as err:
         # the paper steers along +x, +y, +z only; on the model's maps that cone is too narrow, so
         # re-plan with the robots turned round when needed (design.md 4: the body direction steers)
         preface = [f"With the paper's +x/+y/+z phases only, the request is **infeasible** on the model's speed "
-                   f"maps: {err}", "", "So the robots are also turned round (signed axes, `directions = "
-                   "\"signed-axes\"`): a -y phase moves every robot backward along y by its own speed.", ""]
-        text = req_path.read_text().replace('directions = "axes"', 'directions = "signed-axes"')
-        text = text.replace('config = "../robots/', f'config = "{(EXAMPLES / "robots").as_posix()}/')
-        req_path = plan_dir / "request_signed_axes.toml"
-        req_path.write_text(text)
+                   f"maps: {err}", "", "So the robots are also turned round (signed axes, "
+                   "`examples/plans/paper_sec25_signed.toml`): a -y phase moves every robot backward along y by "
+                   "its own speed.", ""]
+        req_path = request("paper_sec25_signed.toml")
         try:
             outcome = run_plan_request(req_path, plan_dir, maps)
         except InfeasiblePlanError as err2:
             return "\n".join(["## Sec 2.5 control plan", "", *preface, f"Still infeasible: {err2}", ""]), {}
     result, plan = outcome["result"], outcome["plan"]
-    req = load_toml(req_path)
-    cfg_paths = [(req_path.parent / r["config"]).resolve() for r in req["robots"]]
-    robots = [load_robot(p) for p in cfg_paths]
-    ex = execute(plan, robots, result.starts_m, client=None if isinstance(client, str) else client)
-    final = ex.final_positions_m
-    err_sim = ex.errors_m(result.targets_m)
-    disp = np.linalg.norm(result.targets_m - result.starts_m, axis=1)
-    traj = ex.trajectories()
-    plot_trajectories_3d(traj, plan_dir / "trajectories_simulated.png", plan_dir / "trajectories_simulated.html",
+    req, configs = load_plan_request(req_path)
+    ver = verify_plan(result, request_robots(req, configs), req.planner.position_tol_m, out=plan_dir,
+                      client=None if isinstance(client, str) else client)
+    plot_trajectories_3d(ver.execution.trajectories(), plan_dir / "trajectories_simulated.png",
+                         plan_dir / "trajectories_simulated.html",
                          targets_m={r: result.targets_m[i] for i, r in enumerate(result.robots)},
                          title="simulated trajectories (whole plan through the simulator)")
-    ex.dataset.to_netcdf(plan_dir / "execution.nc", engine="h5netcdf")
+    disp = np.linalg.norm(result.targets_m - result.starts_m, axis=1)
     lines = ["## Sec 2.5: independent control of three robots (Figs 9-11)", "", *preface,
              f"Plan from the model's speed maps ({len(result.plan.phases)} phases, whole cycles, "
              f"{result.total_time_s / 3600:.2f} h of robot time; heterogeneity index {result.heterogeneity_index:.3g}).", "",
@@ -133,23 +140,13 @@ def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
             lines.append(f"| {ax} | {f:g} | {d:g} |")
     lines += ["", "Ours last hours, not seconds: the paper's durations would need speeds of ~1 mm/s, 100x its own "
               "13 um/s; ours follow from the model's ~0.1-1.5 um/s speed maps.", "",
-              "Verification by simulating the whole plan (transients at every phase switch included):", "",
-              "| robot | target (mm) | predicted by maps (mm) | simulated (mm) | error (um) | error / displacement |",
-              "|---|---|---|---|---|---|"]
-    for i, r in enumerate(result.robots):
-        fmt = lambda v: "(" + ", ".join(f"{x * 1e3:.3f}" for x in v) + ")"
-        lines.append(f"| {r} | {fmt(result.targets_m[i])} | {fmt(result.predicted_final_m[i])} | {fmt(final[i])} | "
-                     f"{err_sim[i] * 1e6:.1f} | {err_sim[i] / disp[i]:.2%} |")
-    worst = float(np.max(err_sim / disp))
-    lines += ["", (f"Every robot ends within {worst:.2%} of its displacement: **within the 1 % goal**." if worst <= 0.01
-                   else f"The worst robot ends {worst:.2%} of its displacement away: the speed maps are steady-state "
-                        "values, while each phase switch starts with a transient (the cilium's slow mode, ~1 s) that "
-                        "moves a robot by several um differently from the map; summed over the phases this exceeds 1 %. "
-                        "Closing the loop (re-planning from the simulated/observed positions) would remove it."),
-              "", "![field program](plan/field_program.png) ![trajectories](plan/trajectories_simulated.png)", ""]
+              "Verification by simulating the whole plan (transients at every phase switch included), against the "
+              "request's own tolerance (`position_tol_m`; table also in `plan/verification.csv`):", "",
+              ver.markdown(result.starts_m), "",
+              "![field program](plan/field_program.png) ![trajectories](plan/trajectories_simulated.png)", ""]
     lines += _any_direction_line(req_path, client, result)
-    (plan_dir / "verification.md").write_text("\n".join(lines))
-    info = {"result": result, "execution": ex, "relative_errors": err_sim / disp, "preface": preface}
+    info = {"result": result, "verification": ver, "execution": ver.execution,
+            "relative_errors": ver.errors_m / disp, "preface": preface}
     return "\n".join(lines), info
 
 

@@ -1,0 +1,122 @@
+"""Verify a planned request by simulating the whole plan, and report it against the request's tolerance.
+
+One home for what ``paddlebot plan`` and ``paddlebot reproduce`` say about a verified plan: each
+robot's simulated final position and its distance from the target, set against the request's own
+``planner.position_tol_m`` (met or not), written to ``verification.csv`` and ``verification.md`` in
+the output folder, and into ``summary.md`` in place of the "not verified" line.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..params import Robot
+from .execute import Execution, execute
+from .planner import PlanResult
+from .request import UNVERIFIED_LINE
+
+__all__ = ["Verification", "verify_plan"]
+
+#: Why simulated positions differ from the speed-map prediction (stated wherever a tolerance is missed).
+WHY_MISSED = (
+    "the planner uses steady-state speed maps, while at every phase switch the cilia settle into the new "
+    "frequency's stroke, a transient that moves each robot by up to a few tens of um whatever the phase's "
+    "length (docs/control.md); closing the loop on tracked positions removes it"
+)
+
+
+@dataclass
+class Verification:
+    """A simulated plan beside its targets: errors (m) against the request's tolerance (m)."""
+
+    robots: list[str]
+    targets_m: np.ndarray
+    predicted_m: np.ndarray
+    simulated_m: np.ndarray
+    tolerance_m: float
+    execution: Execution
+
+    @property
+    def errors_m(self) -> np.ndarray:
+        """Euclidean distance of each robot's simulated final position from its target (m)."""
+        return np.linalg.norm(self.simulated_m - self.targets_m, axis=1)
+
+    @property
+    def met(self) -> np.ndarray:
+        return self.errors_m <= self.tolerance_m
+
+    @property
+    def all_met(self) -> bool:
+        return bool(np.all(self.met))
+
+    def rows(self, starts_m: np.ndarray) -> list[dict[str, Any]]:
+        disp = np.linalg.norm(self.targets_m - starts_m, axis=1)
+        return [
+            {"robot": r,
+             "target_mm": self.targets_m[i] * 1e3, "predicted_mm": self.predicted_m[i] * 1e3,
+             "simulated_mm": self.simulated_m[i] * 1e3, "error_um": self.errors_m[i] * 1e6,
+             "tolerance_um": self.tolerance_m * 1e6, "met": bool(self.met[i]),
+             "error_over_displacement": self.errors_m[i] / disp[i] if disp[i] > 0 else 0.0}
+            for i, r in enumerate(self.robots)
+        ]
+
+    def markdown(self, starts_m: np.ndarray) -> str:
+        fmt = lambda v: "(" + ", ".join(f"{x:.3f}" for x in v) + ")"  # noqa: E731
+        lines = ["| robot | target (mm) | predicted by maps (mm) | simulated (mm) | error (um) | tolerance (um) "
+                 "| met | error / displacement |", "|---|---|---|---|---|---|---|---|"]
+        for r in self.rows(starts_m):
+            lines.append(f"| {r['robot']} | {fmt(r['target_mm'])} | {fmt(r['predicted_mm'])} | {fmt(r['simulated_mm'])} "
+                         f"| {r['error_um']:.1f} | {r['tolerance_um']:.3g} | {'yes' if r['met'] else '**no**'} "
+                         f"| {r['error_over_displacement']:.2%} |")
+        lines += ["", self.verdict()]
+        return "\n".join(lines)
+
+    def verdict(self) -> str:
+        tol = self.tolerance_m * 1e6
+        if self.all_met:
+            return f"Every robot ends within the request's tolerance of {tol:.3g} um."
+        missed = [r for r, m in zip(self.robots, self.met) if not m]
+        return (f"{len(missed)} of {len(self.robots)} robots ({', '.join(missed)}) end outside the request's tolerance "
+                f"of {tol:.3g} um (worst {self.errors_m.max() * 1e6:.1f} um): {WHY_MISSED}.")
+
+    def write(self, out: Path, starts_m: np.ndarray) -> dict[str, Path]:
+        """verification.csv (one row per robot) and verification.md in ``out``."""
+        out.mkdir(parents=True, exist_ok=True)
+        csv_path, md_path = out / "verification.csv", out / "verification.md"
+        with open(csv_path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["robot", "target_x_mm", "target_y_mm", "target_z_mm", "simulated_x_mm", "simulated_y_mm",
+                        "simulated_z_mm", "error_um", "tolerance_um", "met"])
+            for r in self.rows(starts_m):
+                w.writerow([r["robot"], *(f"{v:.6g}" for v in r["target_mm"]), *(f"{v:.6g}" for v in r["simulated_mm"]),
+                            f"{r['error_um']:.6g}", f"{r['tolerance_um']:.6g}", "yes" if r["met"] else "no"])
+        md_path.write_text("# Verification by simulating the whole plan\n\n" + self.markdown(starts_m) + "\n")
+        return {"verification_csv": csv_path, "verification_md": md_path}
+
+
+def verify_plan(result: PlanResult, robots: Sequence[Robot], tolerance_m: float, out: Path | None = None,
+                client: Any = None) -> Verification:
+    """Simulate ``result.plan`` for ``robots`` (in the plan's order) and compare with the targets.
+
+    With ``out``: writes verification.csv/.md, execution.nc and, if ``out/summary.md`` exists,
+    replaces its "not verified" line with the verification table.
+    """
+    ex = execute(result.plan, robots, result.starts_m, client=client)
+    v = Verification(robots=list(result.robots), targets_m=result.targets_m, predicted_m=result.predicted_final_m,
+                     simulated_m=ex.final_positions_m, tolerance_m=float(tolerance_m), execution=ex)
+    if out is not None:
+        v.write(out, result.starts_m)
+        ex.dataset.to_netcdf(out / "execution.nc", engine="h5netcdf")
+        summary = out / "summary.md"
+        if summary.is_file():
+            text = summary.read_text()
+            section = ("Verified by simulating the whole plan (transients at every phase switch included):\n\n"
+                       + v.markdown(result.starts_m))
+            summary.write_text(text.replace(UNVERIFIED_LINE, section) if UNVERIFIED_LINE in text
+                               else text + "\n## Verification\n\n" + section + "\n")
+    return v
