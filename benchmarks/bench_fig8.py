@@ -12,10 +12,11 @@ import tempfile
 import time
 
 import numpy as np
-from dask.distributed import Client, LocalCluster
+from dask.distributed import Client
 from rich.console import Console
 from rich.table import Table
 
+from paddlebot.cluster import dask_client
 from paddlebot.params import Field
 from paddlebot.studies.paper import fig8_config
 from paddlebot.studies.speedmap import speed_maps
@@ -34,8 +35,7 @@ def _warm(client: Client) -> None:
 
 def run(workers: int) -> tuple[float, list]:
     robots, freqs = fig8_config(quick=False)
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    with dask_client(workers=workers) as client:
         _warm(client)
         with tempfile.TemporaryDirectory() as cache:
             t0 = time.perf_counter()

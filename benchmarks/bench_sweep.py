@@ -5,7 +5,7 @@ parallel efficiency.
     .venv/bin/python benchmarks/bench_sweep.py --points 24 --sleep 0.2 --workers 1 2
     .venv/bin/python benchmarks/bench_sweep.py --real --points 8    # the simulator (once wired)
 
-The synthetic point function (:class:`paddlebot.studies.sweep.SyntheticPoint`) sleeps ``--sleep``
+The synthetic point function (:class:`paddlebot.testing.SyntheticPoint`) sleeps ``--sleep``
 seconds per point, so the ideal wall time with n workers is points * sleep / n; what is left is
 the engine's overhead (scheduling, serialization, one atomic file write per point). Cluster
 start-up is timed separately and is not included in the wall time. With ``--real`` each fresh
@@ -36,11 +36,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--store-dir", type=Path, default=None, help="where to put the stores (default: temp)")
     args = ap.parse_args(argv)
 
-    from dask.distributed import Client, LocalCluster
     from rich.console import Console
     from rich.table import Table
 
-    from paddlebot.studies.sweep import SweepSpec, SyntheticPoint, default_point_fn, run_sweep
+    from paddlebot.cluster import dask_client
+    from paddlebot.studies import SweepSpec, run_sweep
+    from paddlebot.studies.engine import default_point_fn
+    from paddlebot.testing import SyntheticPoint
 
     spec = SweepSpec(
         name="bench",
@@ -63,19 +65,13 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(("serial", "-", ts, args.points / ts, None))
         for n in args.workers:
             t0 = time.perf_counter()
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None)
-            client = Client(cluster)
-            client.wait_for_workers(n)
-            startup = time.perf_counter() - t0
-            try:
+            with dask_client(workers=n) as client:
+                client.wait_for_workers(n)
+                startup = time.perf_counter() - t0
                 t0 = time.perf_counter()
                 ds = run_sweep(spec, store=tmp / f"w{n}.zarr", client=client, point_fn=point_fn,
                                progress=False, overwrite=True)
                 wall = time.perf_counter() - t0
-            finally:
-                client.close()
-                cluster.close()
             assert ds.attrs["n_missing"] == 0
             if t1 is None and n == 1:
                 t1 = wall

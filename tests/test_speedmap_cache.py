@@ -11,7 +11,7 @@ import xarray as xr
 
 from paddlebot.params import Field, Robot, SolverSettings, load_robot, set_dotted
 from paddlebot.studies.speedmap import SpeedMapError, default_cache_dir, speed_map, speed_map_key, speed_maps
-from paddlebot.studies.sweep import SyntheticPoint
+from paddlebot.testing import SyntheticPoint
 
 ROOT = Path(__file__).resolve().parents[1]
 FREQS = np.linspace(0.2, 3.0, 8)

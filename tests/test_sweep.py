@@ -15,16 +15,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from paddlebot.studies.sweep import (
-    StoreMismatchError,
-    SweepSpec,
-    SweepSpecError,
-    SyntheticPoint,
-    load_sweep,
-    package_version,
-    run_sweep,
-    sweep_command,
-)
+from paddlebot._version import VERSION_STAMP
+from paddlebot.studies import StoreMismatchError, SweepSpec, SweepSpecError, load_sweep, run_sweep
+from paddlebot.testing import SyntheticPoint
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_TOML = ROOT / "examples" / "robots" / "default.toml"
@@ -162,7 +155,7 @@ def test_cluster_equals_serial(client, tmp_path):
     assert ds.mean_speed.attrs["units"] == "m/s" and ds.tip_swing_deg.attrs["units"] == "deg"
     assert ds["robot.disk.radius_m"].attrs["units"] == "m" and ds["field.frequency_Hz"].attrs["units"] == "Hz"
     assert json.loads(ds.attrs["sweep_config"]) == json.loads(json.dumps(spec.config_dict()))
-    assert ds.attrs["paddlebot_version"] == package_version() and ds.attrs["created"]
+    assert ds.attrs["paddlebot_version"] == VERSION_STAMP and ds.attrs["created"]
     # the store holds one point file per point and the consolidated result
     assert len(list((store / ".sweep" / "points").glob("p*.json"))) == 9
     on_disk = xr.open_zarr(store).load()
@@ -240,18 +233,22 @@ def test_load_partial_store(tmp_path):
     assert not list((store / ".sweep" / "points").glob("*.tmp"))
 
 
-def test_sweep_command(client, tmp_path, capsys, monkeypatch):
+def test_sweep_cli_with_scheduler(client, tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    import paddlebot.studies.engine as engine
+    from paddlebot.cli import app
+
     study = tmp_path / "cmd.toml"
     study.write_text(f'[sweep]\nname = "cmd"\nbase = "{DEFAULT_TOML}"\n[sweep.axes]\n"field.frequency_Hz" = [0.5, 1.0]\n')
     # the CLI uses the real point function; check the wiring with a scheduler and the default store path
-    import paddlebot.studies.sweep as sw
-
-    monkeypatch.setattr(sw, "default_point_fn", SyntheticPoint())
-    ds = sweep_command(study, out=tmp_path / "out", scheduler=client.scheduler.address, workers=None)
-    assert (tmp_path / "out" / "cmd.zarr" / ".sweep" / "sweep.json").is_file()
+    monkeypatch.setattr(engine, "default_point_fn", SyntheticPoint())
+    res = CliRunner().invoke(app, ["sweep", str(study), "--out", str(tmp_path / "out"),
+                                   "--scheduler", client.scheduler.address])
+    assert res.exit_code == 0, res.output
+    ds = load_sweep(tmp_path / "out" / "cmd.zarr")
     assert (ds.status == "ok").all()
-    out = capsys.readouterr().out
-    assert "sweep cmd" in out and "points" in out and "mean_speed" in out
+    assert "sweep cmd" in res.output and "points" in res.output and "mean_speed" in res.output
 
 
 # ------------------------------------------------------------------------------------------
@@ -260,7 +257,8 @@ def test_sweep_command(client, tmp_path, capsys, monkeypatch):
 
 DRIVER = """
 import sys
-from paddlebot.studies.sweep import SweepSpec, SyntheticPoint, run_sweep
+from paddlebot.studies import SweepSpec, run_sweep
+from paddlebot.testing import SyntheticPoint
 
 if __name__ == "__main__":
     spec = SweepSpec.from_toml(sys.argv[1])

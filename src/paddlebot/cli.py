@@ -125,13 +125,55 @@ def sweep(
     retry_failed: bool = typer.Option(False, "--retry-failed", help="recompute points stored as failed"),
 ) -> None:
     """Run a parameter sweep (resumable: re-run the same command to finish an interrupted sweep)."""
-    from .studies.sweep import StoreMismatchError, sweep_command
+    import time
+
+    from .studies.spec import SweepSpec
+    from .studies.store import StoreMismatchError
+    from .studies.sweep import run_sweep
+
+    def fmt(v: object) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
 
     try:
-        sweep_command(study_toml, out=out, scheduler=scheduler, workers=workers, overwrite=overwrite,
-                      retry_failed=retry_failed)
+        spec = SweepSpec.from_toml(study_toml)
+        store = (out or Path("out")) / f"{spec.name}.zarr"
+        t0 = time.perf_counter()
+        ds = run_sweep(spec, store=store, scheduler=scheduler, workers=workers, overwrite=overwrite,
+                       retry_failed=retry_failed)
+        wall = time.perf_counter() - t0
     except (ConfigError, StoreMismatchError) as e:
         _fail(str(e))
+
+    summary = Table(title=f"sweep {spec.name}", show_header=False)
+    for k, v in [
+        ("store", str(store)), ("mode", spec.mode),
+        ("axes", ", ".join(f"{n} ({len(v)})" for n, v in spec.axes.items())),
+        ("points", ds.attrs["n_points"]), ("ok", ds.attrs["n_ok"]), ("failed", ds.attrs["n_failed"]),
+        ("wall time", f"{wall:.1f} s"), ("paddlebot", ds.attrs["paddlebot_version"]),
+    ]:
+        summary.add_row(k, str(v))
+    console.print(summary)
+
+    flat = ds.stack(_p=spec.dims) if spec.mode == "grid" and len(spec.dims) > 1 else ds
+    dim = "_p" if "_p" in flat.dims else spec.dims[0]
+    n = flat.sizes[dim]
+    if n <= 40:
+        t = Table(title="results")
+        for name in spec.axes:
+            t.add_column(name)
+        for c in ("mean_speed (um/s)", "tip_swing_deg", "periods", "status"):
+            t.add_column(c)
+        for j in range(n):
+            p = flat.isel({dim: j})
+            t.add_row(*[fmt(p[name].item()) for name in spec.axes], fmt(float(p.mean_speed) * 1e6),
+                      fmt(float(p.tip_swing_deg)), str(int(p.periods)), str(p.status.item()))
+        console.print(t)
+    failed = [flat.isel({dim: j}) for j in range(n) if flat.status.isel({dim: j}).item() == "failed"]
+    for p in failed[:10]:
+        coords = ", ".join(f"{name}={fmt(p[name].item())}" for name in spec.axes)
+        console.print(f"[red]failed[/red] {coords}: {p.error.item()}")
+    if len(failed) > 10:
+        console.print(f"... and {len(failed) - 10} more failed points (see the 'error' variable)")
 
 
 @app.command()

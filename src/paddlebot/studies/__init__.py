@@ -1,15 +1,9 @@
 """Parameter sweeps and speed maps (parallel on dask.distributed, resumable stores)."""
 
 from paddlebot.studies.speedmap import SpeedMapError, speed_map, speed_map_key, speed_maps
-from paddlebot.studies.sweep import (
-    StoreMismatchError,
-    SweepSpec,
-    SweepSpecError,
-    SyntheticPoint,
-    load_sweep,
-    run_sweep,
-    sweep_command,
-)
+from paddlebot.studies.spec import SweepSpec, SweepSpecError
+from paddlebot.studies.store import StoreMismatchError
+from paddlebot.studies.sweep import load_sweep, run_sweep
 
 __all__ = [
     "SweepSpec",
@@ -17,8 +11,6 @@ __all__ = [
     "StoreMismatchError",
     "run_sweep",
     "load_sweep",
-    "sweep_command",
-    "SyntheticPoint",
     "speed_map",
     "speed_maps",
     "speed_map_key",

@@ -17,7 +17,8 @@ import xarray as xr
 
 from ..params import load_robot, load_toml
 from .speedmap import speed_maps
-from .sweep import SweepSpec, run_sweep
+from .spec import SweepSpec
+from .sweep import run_sweep
 
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
 if not EXAMPLES.is_dir():  # installed non-editable: fall back to the working directory

@@ -1,19 +1,19 @@
 """Speed maps U_i(f): steady mean speed of a robot versus drive frequency, cached on disk.
 
 A speed map is a one-axis sweep over ``field.frequency_Hz`` run by the sweep engine
-(:mod:`paddlebot.studies.sweep`) into a store inside the cache directory, keyed by a SHA-256 of
+(:func:`paddlebot.studies.engine.run_batch`) into a store inside the cache directory, keyed by a SHA-256 of
 the canonical JSON of (robot, field without its frequency, solver settings, package version,
 frequency grid). A complete cached map is returned without computing anything; a partial one
 (an interrupted run) resumes, computing only its missing points. :func:`speed_maps` runs the
 points of several robots as one parallel batch.
 
 Cache directory: ``cache_dir`` argument, else ``$PADDLEBOT_CACHE_DIR``, else ``~/.cache/paddlebot``;
-maps live in ``<cache>/speedmaps/<key>.zarr``.
+maps live in ``<cache>/speedmaps/<key>.zarr``. The DataArray format is
+:mod:`paddlebot.speedmap_format`'s.
 """
 
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 from collections.abc import Callable, Sequence
@@ -23,16 +23,11 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from paddlebot._version import VERSION_STAMP
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
-from paddlebot.studies.sweep import (
-    SweepSpec,
-    _finish,
-    _make_job,
-    _run_jobs,
-    canonical_json,
-    default_point_fn,
-    package_version,
-)
+from paddlebot.speedmap_format import make_speed_map
+from paddlebot.studies.engine import run_batch
+from paddlebot.studies.spec import SweepSpec, json_sha256
 
 __all__ = ["speed_map", "speed_maps", "speed_map_key", "default_cache_dir", "SpeedMapError"]
 
@@ -77,10 +72,10 @@ def speed_map_key(robot: Robot, frequencies: Sequence[float], field: Field | Non
         "robot": robot.model_dump(mode="json"),
         "field": fd,
         "solver": settings.model_dump(mode="json"),
-        "paddlebot_version": package_version(),
+        "paddlebot_version": VERSION_STAMP,
         "frequencies_Hz": _frequencies(frequencies),
     }
-    return hashlib.sha256(canonical_json(doc).encode()).hexdigest()
+    return json_sha256(doc)
 
 
 def _safe(name: str) -> str:
@@ -114,36 +109,25 @@ def speed_maps(
     # the swept axis overrides the field's own frequency: pin it so it cannot split the cache
     field = set_dotted(field, "frequency_Hz", freqs[0])
     root = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    jobs, keys = [], []
+    sweeps, keys = [], []
     for robot in robots:
         key = speed_map_key(robot, freqs, field, settings)
         spec = SweepSpec(
             name=f"speedmap-{_safe(robot.name)}", mode="grid", robot=robot, field=field, solver=settings,
             axes={"field.frequency_Hz": freqs},
         )
-        jobs.append(_make_job(spec, root / "speedmaps" / f"{key}.zarr", overwrite=False, retry_failed=retry_failed))
+        sweeps.append((spec, root / "speedmaps" / f"{key}.zarr"))
         keys.append(key)
-    _run_jobs(jobs, client, scheduler, workers, point_fn or default_point_fn, progress, "speed maps")
+    datasets = run_batch(sweeps, client=client, scheduler=scheduler, workers=workers, point_fn=point_fn,
+                         progress=progress, label="speed maps", retry_failed=retry_failed)
 
     maps, failures = [], []
-    for robot, job, key in zip(robots, jobs, keys):
-        ds = _finish(job)
+    for robot, ds, key, (_, store) in zip(robots, datasets, keys, sweeps):
         for f, st, err in zip(freqs, ds.status.values, ds.error.values):
             if st != "ok":
                 failures.append((robot.name, f, str(err) or str(st)))
-        da = ds["mean_speed"].rename({"field.frequency_Hz": "frequency"})
-        da = da.reset_coords(drop=True)
-        da = da.assign_coords(frequency=("frequency", np.asarray(freqs), {"units": "Hz", "long_name": "drive frequency"}))
-        da.name = "mean_speed"
-        da.attrs = {
-            "units": "m/s",
-            "long_name": "steady mean speed along the robot's forward axis",
-            "robot": robot.name,
-            "cache_key": key,
-            "store": str(job.store.path) if job.store else "",
-            "paddlebot_version": package_version(),
-        }
-        maps.append(da)
+        maps.append(make_speed_map(robot.name, freqs, ds["mean_speed"].values, cache_key=key, store=str(store),
+                                   paddlebot_version=VERSION_STAMP))
     if failures:
         lines = [f"robot {r!r} at f = {f:g} Hz: {e}" for r, f, e in failures]
         raise SpeedMapError(
