@@ -113,15 +113,17 @@ def test_milp_whole_cycles(case3):
     assert abs(wc.total_time_s - lp.total_time_s) <= 0.01 * lp.total_time_s
 
 
-def test_milp_fast_on_200_frequencies():
-    import time
-
+def test_milp_on_200_frequencies_is_solved_not_cut_off():
+    # The plan must be proven (optimal MILP, or the LP rounded within the MILP gap), not the best
+    # found when the time limit struck: a plan that only passes on its own limit would pass anyway.
+    # Its speed is a benchmark (benchmarks/bench_planner.py), not a test.
     maps = synthetic_speed_maps(3, np.geomspace(0.3, 25, 200), seed=0, speed_scale_m_s=2e-6)
     rng = np.random.default_rng(3)
     e = _feasible_targets(_U(maps), rng, scale_s=3000.0)
-    t0 = time.perf_counter()
-    res = plan_motion(maps, np.zeros((3, 3)), e, whole_cycles=True)
-    assert time.perf_counter() - t0 < 5.0
+    res = plan_motion(maps, np.zeros((3, 3)), e, whole_cycles=True, time_limit_s=60.0)
+    for ax in "xyz":
+        info = res.per_axis[ax]
+        assert info["status"] == "optimal" or info["status"].startswith("rounded lp"), info["status"]
     assert res.error_norms_m.max() <= 10e-6 + 1e-12
 
 
@@ -310,12 +312,21 @@ def test_rounding_shortcut_equals_the_milp(case3):
     assert any(info["solver"] == "rounded lp" for info in wc.per_axis.values())
     import paddlebot.control.planner as pl
 
-    orig = pl._MIP_GAP
+    orig = pl.MIP_GAP
     try:
-        pl._MIP_GAP = -1.0  # disable the shortcut: force branch and bound
+        pl.MIP_GAP = -1.0  # disable the shortcut (the planner's own copy; the MILP keeps its gap)
         ref = plan_motion(maps, starts, targets, whole_cycles=True, position_tol_m=10e-6)
     finally:
-        pl._MIP_GAP = orig
+        pl.MIP_GAP = orig
     assert all(info["solver"] == "milp" for info in ref.per_axis.values())
     assert wc.total_time_s <= ref.total_time_s * (1 + 2e-4)
     assert wc.error_norms_m.max() <= 10e-6
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_positions_are_rejected(case3, bad):
+    maps, starts, targets = case3
+    t = targets.copy()
+    t[1, 2] = bad
+    with pytest.raises(ValueError, match="must be finite"):
+        plan_motion(maps, starts, t)

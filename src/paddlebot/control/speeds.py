@@ -1,0 +1,122 @@
+"""The robots' speed maps side by side: one speed matrix on one frequency grid, and how separable it is.
+
+:func:`speed_matrix` stacks speed maps (the format of :mod:`paddlebot.speedmap_format`) on a common
+grid; :func:`heterogeneity_index` says how different the robots' maps are (0: they cannot be
+steered apart), the quantity the planner warns on.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+import xarray as xr
+
+from ..speedmap_format import make_speed_map, read_speed_map
+
+__all__ = ["speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW", "synthetic_speed_maps"]
+
+#: ``heterogeneity_index`` below this triggers a warning: the robots' speed maps are so nearly
+#: proportional that separating them needs gross travel of order 1/index times the net
+#: displacement (and small speed-map errors are amplified by the same factor).
+HETEROGENEITY_WARN_BELOW = 0.02
+
+
+def speed_matrix(speed_maps: Sequence[xr.DataArray]) -> tuple[list[str], np.ndarray, np.ndarray, list[str]]:
+    """Stack speed maps on one frequency grid.
+
+    Returns ``(names, frequencies_Hz (K,), U (n_robots, K) in m/s, notes)``. Maps on different
+    grids are linearly interpolated onto the union of their grid points inside the common range
+    (a note says so); no overlap, duplicate names, wrong dims or all-NaN maps raise ValueError.
+    Frequencies where any map is NaN are dropped (noted).
+    """
+    maps = list(speed_maps)
+    if not maps:
+        raise ValueError("plan_motion needs at least one speed map")
+    names, grids, vals, notes = [], [], [], []
+    for i, da in enumerate(maps):
+        name, g, v = read_speed_map(da, i)
+        names.append(name)
+        grids.append(g)
+        vals.append(v)
+    if len(set(names)) != len(names):
+        raise ValueError(f"robot names in the speed maps must be unique, got {names}")
+    same = all(g.shape == grids[0].shape and np.allclose(g, grids[0], rtol=1e-12, atol=0) for g in grids)
+    if same:
+        f = grids[0]
+        U = np.vstack(vals)
+    else:
+        lo, hi = max(g[0] for g in grids), min(g[-1] for g in grids)
+        if lo > hi:
+            raise ValueError(
+                "speed maps do not share a frequency range: "
+                + ", ".join(f"{n} {g[0]:g}-{g[-1]:g} Hz" for n, g in zip(names, grids))
+            )
+        f = np.unique(np.concatenate([g[(g >= lo) & (g <= hi)] for g in grids]))
+        U = np.vstack([np.interp(f, g, v) for g, v in zip(grids, vals)])
+        notes.append(
+            f"speed maps were on different frequency grids; interpolated linearly onto {f.size} points "
+            f"in their common range {lo:g}-{hi:g} Hz"
+        )
+    bad = ~np.all(np.isfinite(U), axis=0)
+    if bad.any():
+        notes.append(f"dropped {int(bad.sum())} frequencies where a speed map is NaN: {np.round(f[bad], 4).tolist()}")
+        f, U = f[~bad], U[:, ~bad]
+    if f.size == 0:
+        raise ValueError("no frequency has a finite speed for every robot")
+    return names, f, U, notes
+
+
+def heterogeneity_index(speed_maps: Sequence[xr.DataArray] | np.ndarray) -> float:
+    """How different the robots' speed maps are, in [0, 1]; 0 means they cannot be separated.
+
+    Let ``W`` be the (n_robots, K) speed matrix with each row divided by that robot's largest
+    ``|U_i(f)|`` (so all robots count equally whatever their speed). The index is the smallest
+    singular value of ``W / sqrt(K)``: the ``1/sqrt(K)`` makes it independent of how finely the
+    grid samples the same curves (it is the smallest singular value of the RMS-normalised
+    matrix), and it is at most 1. It is 0 when some combination of robots' speeds vanishes at
+    every frequency (e.g. two robots with proportional speed maps), in which case some relative
+    displacement can never be produced. A small index means separating the robots needs gross
+    travel ~ 1/index times the net displacement and amplifies speed-map errors by the same factor;
+    :data:`HETEROGENEITY_WARN_BELOW` is the warning threshold. For ``n_robots > K`` it is 0.
+
+    Accepts a list of speed maps or a ready (n_robots, K) array (m/s).
+    """
+    U = speed_matrix(speed_maps)[2] if not isinstance(speed_maps, np.ndarray) else np.asarray(speed_maps, float)
+    n, K = U.shape
+    if n > K:
+        return 0.0
+    m = np.abs(U).max(axis=1, keepdims=True)
+    W = np.divide(U, m, out=np.zeros_like(U), where=m > 0)
+    return float(np.linalg.svd(W / math.sqrt(K), compute_uv=False)[-1])
+
+
+def condition(U: np.ndarray) -> float:
+    """sigma_max / sigma_min of the row-normalised speed matrix (inf when singular)."""
+    m = np.abs(U).max(axis=1, keepdims=True)
+    W = np.divide(U, m, out=np.zeros_like(U), where=m > 0)
+    s = np.linalg.svd(W, compute_uv=False)
+    if U.shape[0] > U.shape[1] or s[-1] <= s[0] * 1e-15:
+        return math.inf
+    return float(s[0] / s[-1])
+
+
+def synthetic_speed_maps(n_robots: int = 3, frequencies_Hz: Sequence[float] | None = None,
+                         seed: int = 0, speed_scale_m_s: float = 5e-6) -> list[xr.DataArray]:
+    """Smooth, crossing speed maps shaped like the paper's Fig 8 (for tests and benchmarks).
+
+    ``U_i(f) = V_i [ (f/p_i) exp(1 - f/p_i) - c_i (f/f_max)^2 ]``: a rise to a peak near ``p_i``
+    and a reversal (negative speed) at high frequency, with ``p_i`` log-spaced in 1.5-8 Hz and
+    ``V_i``, ``c_i`` drawn from ``seed``. Deterministic. Units: Hz in, m/s out.
+    """
+    f = np.geomspace(0.3, 25.0, 200) if frequencies_Hz is None else np.asarray(frequencies_Hz, float)
+    rng = np.random.default_rng(seed)
+    p = np.geomspace(1.5, 8.0, n_robots) if n_robots > 1 else np.array([4.0])
+    V = speed_scale_m_s * rng.uniform(0.6, 1.4, n_robots)
+    c = rng.uniform(0.15, 0.6, n_robots)
+    fmax = f.max()
+    return [
+        make_speed_map(f"robot{i + 1}", f, V[i] * ((f / p[i]) * np.exp(1 - f / p[i]) - c[i] * (f / fmax) ** 2))
+        for i in range(n_robots)
+    ]
