@@ -37,3 +37,13 @@ def test_sweep_command_runs_a_study_serially_and_resumes(tmp_path):
     assert (store / ".sweep" / "points").is_dir() and len(list((store / ".sweep" / "points").iterdir())) == 2
     res2 = runner.invoke(app, ["sweep", str(study), "--out", str(tmp_path), "--workers", "1"])
     assert res2.exit_code == 0, res2.output
+
+
+def test_simulate_says_which_defaults_it_used(tmp_path):
+    text = (EX / "robots" / "default.toml").read_text()
+    robot = tmp_path / "r.toml"
+    robot.write_text(text[: text.index("[field]")].replace('drag_law = "paper"\n', ""))  # no [field], no drag law
+    res = runner.invoke(app, ["simulate", str(robot), "--frequency", "2", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    line = next(ln for ln in res.output.splitlines() if ln.startswith("defaults used"))
+    assert "body.drag_law = 'paper'" in line and "[field]: the paper's base case" in line

@@ -43,3 +43,51 @@ def test_unknown_top_level_table_and_dotted_name(tmp_path):
         load_config(p)
     with pytest.raises(ConfigError, match="unknown parameter 'disk.radius'"):
         set_dotted(Robot(), "disk.radius", 1e-5)
+
+
+def test_robot_file_must_give_every_physical_key(tmp_path):
+    text = (EXAMPLES / "default.toml").read_text()
+    p = tmp_path / "r.toml"
+    p.write_text("")
+    with pytest.raises(ConfigError, match=r"r\.toml: no \[robot\] table"):
+        load_robot(p)
+    p.write_text("[robot]\nname = 'x'\n")
+    with pytest.raises(ConfigError, match=r"missing required key\(s\) robot\.n_paddles, robot\.fluid\.viscosity_Pa_s"):
+        load_robot(p)
+    p.write_text(text.replace("time_constant_s = 0.2\n", ""))  # lag mode needs tau_d
+    with pytest.raises(ConfigError, match=r"missing required key\(s\) robot\.disk\.time_constant_s"):
+        load_robot(p)
+    # in torque mode the disk moment is required instead of tau_d
+    p.write_text(text.replace("time_constant_s = 0.2\n", "").replace('mode = "lag"', 'mode = "torque"'))
+    with pytest.raises(ConfigError, match=r"missing required key\(s\) robot\.disk\.moment_A_m2"):
+        load_robot(p)
+
+
+def test_model_choices_may_be_left_out_and_are_reported(tmp_path):
+    from paddlebot.params import defaults_used, load_robot_tables
+
+    text = (EXAMPLES / "default.toml").read_text().replace('drag_law = "paper"\n', "").replace('name = "default"\n', "")
+    p = tmp_path / "mine.toml"
+    p.write_text(text)
+    r = load_robot(p)
+    assert r.name == "mine" and r.body.drag_law == "paper"  # name from the file, choice from design.md
+    used = defaults_used(load_robot_tables(p)["robot"])
+    assert "body.drag_law = 'paper'" in used and "cilium.rft_length_m = L/2" in used
+    assert not any(u.startswith(("disk.moment_A_m2", "disk.locked_angle_deg")) for u in used)  # not lag-mode keys
+
+
+@pytest.mark.parametrize("value, pattern", [
+    ('"60e-6"', r"robot\.cilium\.length_m = '60e-6' must be a number"),
+    ("nan", r"robot\.cilium\.length_m = nan must be a finite number"),
+    ("inf", r"robot\.cilium\.length_m = inf must be a finite number"),
+    ("true", r"robot\.cilium\.length_m = True must be a number"),
+])
+def test_numbers_are_strict(tmp_path, value, pattern):
+    p = tmp_path / "r.toml"
+    p.write_text((EXAMPLES / "default.toml").read_text().replace("length_m = 60e-6", f"length_m = {value}"))
+    with pytest.raises(ConfigError, match=pattern):
+        load_robot(p)
+
+
+def test_integers_are_accepted_for_floats():
+    assert Robot.model_validate({"cilium": {"youngs_modulus_Pa": 300000}}).cilium.youngs_modulus_Pa == 3e5

@@ -110,8 +110,9 @@ def simulate(
     t.add_row("steady state", f"{st.method}, {st.periods} periods, residual {st.residual:.2g}, speed change {st.speed_change:.2g}")
     console.print(t)
     if defaulted or not tables["field"]:
-        used = defaulted + ([] if tables["field"] else ["[field]: the paper's base case (square, 7 mT, 50 % duty, 0.7 Hz)"])
-        console.print(f"defaults used (not in {robot_toml.name}): " + "; ".join(used), soft_wrap=True)
+        used = defaulted + ([] if tables["field"] else
+                            ["[field]: the paper's base case (square, 7 mT, 50 % duty, 0.7 Hz) where no option is given"])
+        console.print(f"defaults used (not in {robot_toml.name}): " + "; ".join(used), soft_wrap=True, markup=False)
     console.print(f"wrote {f3}, {f4}, {out / f'simulation_{tag}.nc'}")
 
 
@@ -128,7 +129,7 @@ def sweep(
     import time
 
     from .studies.spec import SweepSpec
-    from .studies.store import StoreMismatchError
+    from .studies.store import StoreError
     from .studies.sweep import run_sweep
 
     def fmt(v: object) -> str:
@@ -141,7 +142,7 @@ def sweep(
         ds = run_sweep(spec, store=store, scheduler=scheduler, workers=workers, overwrite=overwrite,
                        retry_failed=retry_failed)
         wall = time.perf_counter() - t0
-    except (ConfigError, StoreMismatchError) as e:
+    except (ConfigError, StoreError) as e:
         _fail(str(e))
 
     summary = Table(title=f"sweep {spec.name}", show_header=False)
