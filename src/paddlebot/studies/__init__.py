@@ -2,13 +2,16 @@
 
 from paddlebot.studies.speedmap import SpeedMapError, speed_map, speed_map_key, speed_maps
 from paddlebot.studies.spec import SweepSpec, SweepSpecError
-from paddlebot.studies.store import StoreMismatchError
+from paddlebot.studies.store import StoreError, StoreLockedError, StoreMismatchError, StoreRepairWarning
 from paddlebot.studies.sweep import load_sweep, run_sweep
 
 __all__ = [
     "SweepSpec",
     "SweepSpecError",
+    "StoreError",
     "StoreMismatchError",
+    "StoreLockedError",
+    "StoreRepairWarning",
     "run_sweep",
     "load_sweep",
     "speed_map",

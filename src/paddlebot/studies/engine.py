@@ -27,7 +27,7 @@ from paddlebot.cluster import dask_client
 from paddlebot.params import Field, Robot, SolverSettings
 from paddlebot.studies.assemble import assemble
 from paddlebot.studies.spec import SweepSpec, canonical_json
-from paddlebot.studies.store import SweepStore, utc_now
+from paddlebot.studies.store import StoreMismatchError, SweepStore, utc_now
 
 __all__ = ["run_batch", "default_point_fn"]
 
@@ -100,16 +100,16 @@ class _Job:
 
 
 def _open_job(spec: SweepSpec, store: str | Path | None, overwrite: bool, retry_failed: bool) -> _Job:
-    """Open (or create) the sweep's store and list the points still to compute."""
+    """Open (or create) the sweep's store and list the points still to compute; the store's lock
+    is held when anything is to be written (release it with ``job.store.release()``)."""
     if store is None:
         return _Job(spec, None, {}, list(range(spec.n_points)), utc_now())
     st = SweepStore.open(store, spec, overwrite=overwrite)
-    records = st.load_records()
-    if retry_failed:
-        failed = [i for i, r in records.items() if r["status"] != "ok"]
-        st.drop_records(failed)
-        for i in failed:
-            del records[i]
+    try:
+        records = st.resume(retry_failed)
+    except BaseException:
+        st.release()
+        raise
     pending = [i for i in range(spec.n_points) if i not in records]
     return _Job(spec, st, records, pending, st.meta["created"])
 
@@ -272,10 +272,31 @@ def run_batch(
 ) -> list[xr.Dataset]:
     """Run the pending points of several sweeps as one batch; one dataset per ``(spec, store)``.
 
-    ``store`` None keeps the results in memory only. ``client``, ``scheduler``, ``workers``,
-    ``point_fn`` (default :func:`default_point_fn`), ``progress`` (bar titled ``label``),
-    ``overwrite`` and ``retry_failed`` are as in :func:`paddlebot.studies.sweep.run_sweep`.
+    ``store`` None keeps the results in memory only; the same store given twice (the same sweep)
+    is run once. ``client``, ``scheduler``, ``workers``, ``point_fn`` (default
+    :func:`default_point_fn`), ``progress`` (bar titled ``label``), ``overwrite`` and
+    ``retry_failed`` are as in :func:`paddlebot.studies.sweep.run_sweep`. Every store written
+    is locked from opening to the export of its dataset.
     """
-    jobs = [_open_job(spec, store, overwrite, retry_failed) for spec, store in sweeps]
-    _run_jobs(jobs, client, scheduler, workers, point_fn or default_point_fn, progress, label)
-    return [_finish(job) for job in jobs]
+    jobs: list[_Job] = []  # one per distinct store
+    order: list[_Job] = []  # one per entry of ``sweeps``
+    by_store: dict[Path, _Job] = {}
+    try:
+        for spec, store in sweeps:
+            where = Path(store).resolve() if store is not None else None
+            job = by_store.get(where) if where is not None else None
+            if job is None:
+                job = _open_job(spec, store, overwrite, retry_failed)
+                jobs.append(job)
+                if where is not None:
+                    by_store[where] = job
+            elif job.spec.config_hash() != spec.config_hash():
+                raise StoreMismatchError(f"store {str(store)!r} is given twice in one batch, for two different sweeps")
+            order.append(job)
+        _run_jobs(jobs, client, scheduler, workers, point_fn or default_point_fn, progress, label)
+        results = {id(job): _finish(job) for job in jobs}
+    finally:
+        for job in jobs:
+            if job.store is not None:
+                job.store.release()
+    return [results[id(job)] for job in order]

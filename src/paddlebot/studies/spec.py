@@ -318,11 +318,14 @@ class SweepSpec(BaseModel):
         return json_sha256(self.config_dict())
 
     @classmethod
-    def from_config(cls, config: Mapping[str, Any]) -> "SweepSpec":
-        """Rebuild a spec from its :meth:`config_dict` (as stored in a sweep store)."""
-        cfg = dict(config)
-        return cls(name=cfg["name"], mode=cfg["mode"], axes=cfg["axes"],
-                   robot=cfg["robot"], field=cfg["field"], solver=cfg["solver"])
+    def from_config(cls, config: Mapping[str, Any], axis_order: Sequence[str] | None = None) -> "SweepSpec":
+        """Rebuild a spec from its :meth:`config_dict` (as stored in a sweep store, where the axes'
+        keys are sorted) with the axes in ``axis_order`` (default: as they come)."""
+        axes = dict(config["axes"])
+        if axis_order is not None:
+            axes = {name: axes[name] for name in axis_order}
+        return cls(name=config["name"], mode=config["mode"], axes=axes,
+                   robot=config["robot"], field=config["field"], solver=config["solver"])
 
     # -- loading -------------------------------------------------------------------------
     @classmethod

@@ -13,7 +13,7 @@ and resume semantics: ``docs/sweeps.md``.
 
 from __future__ import annotations
 
-import json
+import contextlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -23,7 +23,13 @@ import xarray as xr
 from paddlebot.studies.assemble import assemble
 from paddlebot.studies.engine import run_batch
 from paddlebot.studies.spec import SweepSpec
-from paddlebot.studies.store import META_DIR, StoreMismatchError, SweepStore
+from paddlebot.studies.store import (
+    META_DIR,
+    StoreError,
+    StoreLockedError,
+    SweepStore,
+    read_meta,
+)
 
 __all__ = ["run_sweep", "load_sweep"]
 
@@ -63,13 +69,28 @@ def run_sweep(
 
 
 def load_sweep(store: str | Path) -> xr.Dataset:
-    """Assemble the dataset of a (possibly incomplete) store from its point log; points not yet
-    computed have status 'missing'."""
+    """Assemble the dataset of a (possibly incomplete, or still running) store from its point log;
+    points not yet computed have status 'missing'.
+
+    Point files that fail their checksum count as missing (with a warning; the next run
+    recomputes them). The Zarr export of a finished store that does not read back or does not
+    match the records is rewritten from them (with a warning), unless another driver holds the
+    store. Raises :class:`StoreError` naming the file for a store with corrupt metadata."""
     path = Path(store)
-    meta_file = path / META_DIR / "sweep.json"
-    if not meta_file.is_file():
-        raise StoreMismatchError(f"{str(path)!r} is not a paddlebot sweep store (no {META_DIR}/sweep.json)")
-    meta = json.loads(meta_file.read_text())
-    spec = SweepSpec.from_config(meta["config"])
+    meta = read_meta(path)
+    config = meta["config"]
+    if "axis_order" not in meta and len(config["axes"]) > 1:
+        raise StoreError(
+            f"{path / META_DIR / 'sweep.json'}: written by an older paddlebot that did not record the order of "
+            f"the axes {sorted(config['axes'])}; run the sweep again to rebuild the store"
+        )
+    spec = SweepSpec.from_config(config, meta.get("axis_order"))
     st = SweepStore(path, spec, meta)
-    return assemble(spec, st.load_records(), meta["created"])
+    records, bad = st.load_records()
+    st.warn_bad(bad, "count as missing until the sweep is run again")
+    ds = assemble(spec, records, meta["created"])
+    if not bad and meta.get("complete") and ds.attrs["n_missing"] == 0 and not st.export_ok(records):
+        with contextlib.suppress(StoreLockedError):  # the driver holding it rewrites the export itself
+            with st.locked():
+                st.write_result(ds)
+    return ds
