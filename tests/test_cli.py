@@ -25,18 +25,50 @@ def test_simulate_rejects_bad_values_with_the_allowed_range(tmp_path):
     assert "--field-mT = -3 is outside the allowed range [0, 1000] mT" in res.output
 
 
-def test_sweep_command_runs_a_study_serially_and_resumes(tmp_path):
+def test_sweep_command_resumes_an_interrupted_study(tmp_path):
+    import json
+    import os
+
+    import pytest
+    import xarray as xr
+
+    from paddlebot.simulate import steady_state
+    from paddlebot.studies import SweepSpec, run_sweep
+
     study = tmp_path / "s.toml"
     study.write_text(
         f'[sweep]\nname = "tiny"\nbase = "{(EX / "robots" / "default.toml").as_posix()}"\n'
-        '[sweep.axes]\n"field.frequency_Hz" = [2.0, 4.0]\n'
+        '[sweep.axes]\n"field.frequency_Hz" = [2.0, 3.0, 4.0]\n'
     )
+    spec = SweepSpec.from_toml(study)
     store = tmp_path / "tiny.zarr"
+    points = store / ".sweep" / "points"
+
+    class Interrupt(BaseException):  # like Ctrl-C: not recorded as a failed point
+        pass
+
+    def until_4hz(robot, field, settings):
+        if field.frequency_Hz == 4.0:
+            raise Interrupt
+        return steady_state(robot, field, settings)
+
+    with pytest.raises(Interrupt):  # the same study, stopped before its last point
+        run_sweep(spec, store=store, client="serial", point_fn=until_4hz, progress=False)
+    before = {p.name: p.read_text() for p in points.glob("p*.json")}
+    assert sorted(before) == ["p000000000.json", "p000000001.json"]
+
     res = runner.invoke(app, ["sweep", str(study), "--out", str(tmp_path), "--workers", "1"])
     assert res.exit_code == 0, res.output
-    assert (store / ".sweep" / "points").is_dir() and len(list((store / ".sweep" / "points").iterdir())) == 2
-    res2 = runner.invoke(app, ["sweep", str(study), "--out", str(tmp_path), "--workers", "1"])
-    assert res2.exit_code == 0, res2.output
+    after = {p.name: p.read_text() for p in points.glob("p*.json")}
+    assert sorted(after) == ["p000000000.json", "p000000001.json", "p000000002.json"]
+    assert all(after[name] == text for name, text in before.items())  # stored points are not recomputed
+    assert json.loads(after["p000000002.json"])["pid"] != os.getpid()  # the missing one: by the CLI's worker
+    assert "tiny" in res.output and "ok" in res.output
+
+    resumed = xr.open_zarr(store).load()
+    uninterrupted = run_sweep(spec, client="serial", progress=False)
+    assert (resumed.status == "ok").all()
+    xr.testing.assert_equal(resumed.drop_vars("compute_time_s"), uninterrupted.drop_vars("compute_time_s"))
 
 
 def test_simulate_says_which_defaults_it_used(tmp_path):
