@@ -1,80 +1,83 @@
-"""Drive waveforms as smooth segments for the integrator, and phase-continuous field programs.
+"""The drive waveform: one period as a table of smooth segments, and its one evaluator.
 
 A period of a waveform is split at the field's sign changes into segments on which the field is
-smooth: ``bx(t) = c0 + c1 sin(omega t + psi)`` with t measured from the period start, and a sign
-``sgn`` (the disk's lag target). Square wave (bipolar, duty D): +B0 on [0, D T), -B0 on [D T, T).
-Sine: B0 sin(2 pi f t), positive on the first half period.
+smooth: ``bx(t) = c0 + c1 sin(omega t + psi)`` with t (s) measured from the period start, and a
+sign ``sgn`` (the disk's lag target). Square wave (bipolar, duty D): +B0 on [0, D T), -B0 on
+[D T, T). Sine: B0 sin(2 pi f t), positive on the first half period.
+
+The table's columns are named once here (``S_T0`` ... ``S_SGN``); the compiled integrator
+(``solver.stepper.field_at``) reads a row through the same names, and every Python-side value of
+the field (the simulator's time series, the coil-driver export) comes from :func:`segment_value`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from .params import Field
 
-__all__ = ["period_segments", "field_value", "prebend_segment", "FieldPhase", "FieldProgram"]
+__all__ = [
+    "S_T0", "S_T1", "S_C0", "S_C1", "S_OMEGA", "S_PSI", "S_SGN", "N_COLUMNS", "SWITCH_TOL_CYCLES",
+    "waveform_segments", "period_segments", "prebend_segment", "segment_value", "value_at_phase", "field_value",
+]
+
+#: Segment table columns: start and end time (s), c0 (T), c1 (T), omega (rad/s), psi (rad), and
+#: the sign of the field on the whole segment (+1 / -1; segments end at field zero crossings).
+S_T0, S_T1, S_C0, S_C1, S_OMEGA, S_PSI, S_SGN = range(7)
+N_COLUMNS = 7
+
+#: A cycle phase within this many cycles before a segment start counts as in that segment: phases
+#: accumulated in floating point land a few ulps short of a switch (control.export samples).
+SWITCH_TOL_CYCLES = 1e-9
+
+
+def waveform_segments(waveform: str, amplitude_T: float, frequency_Hz: float, duty: float) -> np.ndarray:
+    """Segment table (k, N_COLUMNS) for one period of a ``square`` (duty ``duty``) or ``sine`` wave."""
+    T = 1.0 / frequency_Hz
+    B0 = amplitude_T
+    if waveform == "square":
+        tD = duty * T
+        return np.array([[0.0, tD, B0, 0.0, 0.0, 0.0, 1.0], [tD, T, -B0, 0.0, 0.0, 0.0, -1.0]])
+    if waveform == "sine":
+        w = 2.0 * math.pi * frequency_Hz
+        return np.array([[0.0, T / 2, 0.0, B0, w, 0.0, 1.0], [T / 2, T, 0.0, B0, w, 0.0, -1.0]])
+    raise ValueError(f"waveform {waveform!r}: allowed 'square', 'sine'")
 
 
 def period_segments(field: Field) -> np.ndarray:
-    """Segment table (k, 7) for one period of ``field`` (columns: t0, t1, c0, c1, omega, psi, sgn)."""
-    T = field.period_s
-    B0 = field.amplitude_T
-    if field.waveform == "square":
-        tD = field.duty * T
-        return np.array([[0.0, tD, B0, 0.0, 0.0, 0.0, 1.0], [tD, T, -B0, 0.0, 0.0, 0.0, -1.0]])
-    w = 2.0 * math.pi * field.frequency_Hz
-    return np.array([[0.0, T / 2, 0.0, B0, w, 0.0, 1.0], [T / 2, T, 0.0, B0, w, 0.0, -1.0]])
+    """Segment table (k, N_COLUMNS) for one period of ``field``."""
+    return waveform_segments(field.waveform, field.amplitude_T, field.frequency_Hz, field.duty)
 
 
 def prebend_segment(field: Field, duration_s: float) -> np.ndarray:
     """A constant -x field of the drive's amplitude that pre-bends the cilium (design.md 4)."""
-    return np.array([[0.0, duration_s, -field.amplitude_T, 0.0, 0.0, 0.0, -1.0]])
+    seg = np.zeros((1, N_COLUMNS))
+    seg[0, S_T1] = duration_s
+    seg[0, S_C0] = -field.amplitude_T
+    seg[0, S_SGN] = -1.0
+    return seg
+
+
+def segment_value(rows: np.ndarray, t_s: np.ndarray | float) -> np.ndarray:
+    """B_x (T) of segment row(s) ``rows`` ((7,) or (m, 7)) at times ``t_s`` (s from the period start)."""
+    rows = np.asarray(rows, dtype=float)
+    return rows[..., S_C0] + rows[..., S_C1] * np.sin(rows[..., S_OMEGA] * t_s + rows[..., S_PSI])
+
+
+def value_at_phase(segs: np.ndarray, cycle_phase: np.ndarray) -> np.ndarray:
+    """B_x (T) of the periodic waveform ``segs`` at cycle phases (cycles from a period start, any real).
+
+    A phase within :data:`SWITCH_TOL_CYCLES` before a segment start is evaluated in that segment.
+    """
+    theta = np.asarray(cycle_phase, dtype=float)
+    T = segs[-1, S_T1]
+    frac = np.mod(theta + SWITCH_TOL_CYCLES, 1.0) - SWITCH_TOL_CYCLES  # in [-tol, 1 - tol)
+    k = np.searchsorted(segs[:, S_T0] / T, frac + SWITCH_TOL_CYCLES, side="right") - 1
+    return segment_value(segs[np.clip(k, 0, segs.shape[0] - 1)], frac * T)
 
 
 def field_value(field: Field, t_s: np.ndarray) -> np.ndarray:
-    """B_x(t) in T for times measured from a period start (any t, periodic)."""
-    t = np.asarray(t_s, dtype=float)
-    frac = np.mod(t * field.frequency_Hz, 1.0)
-    if field.waveform == "square":
-        return np.where(frac < field.duty, field.amplitude_T, -field.amplitude_T)
-    return field.amplitude_T * np.sin(2.0 * math.pi * frac)
-
-
-@dataclass(frozen=True)
-class FieldPhase:
-    """A phase of a field program: ``field`` applied for ``n_cycles`` whole periods."""
-
-    field: Field
-    n_cycles: int
-
-    @property
-    def duration_s(self) -> float:
-        return self.n_cycles * self.field.period_s
-
-
-@dataclass(frozen=True)
-class FieldProgram:
-    """Consecutive phases. Each phase holds whole cycles, so each starts at phase 0 of its waveform
-    and the field's phase is continuous across frequency changes (a square wave switches on at
-    the boundary exactly as it would have at the end of a cycle)."""
-
-    phases: tuple[FieldPhase, ...]
-
-    @property
-    def duration_s(self) -> float:
-        return sum(p.duration_s for p in self.phases)
-
-    def value(self, t_s: np.ndarray) -> np.ndarray:
-        """B_x(t) in T over the whole program (0 after its end)."""
-        t = np.asarray(t_s, dtype=float)
-        out = np.zeros_like(t)
-        start = 0.0
-        for ph in self.phases:
-            end = start + ph.duration_s
-            m = (t >= start) & (t < end)
-            out[m] = field_value(ph.field, t[m] - start)
-            start = end
-        return out
+    """B_x(t) in T for times (s) measured from a period start (any t, periodic)."""
+    return value_at_phase(period_segments(field), np.asarray(t_s, dtype=float) * field.frequency_Hz)

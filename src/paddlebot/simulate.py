@@ -9,7 +9,6 @@ speed is along forward, and a negative speed means the robot swims backward.
 from __future__ import annotations
 
 import json
-import math
 import warnings
 from dataclasses import asdict, dataclass
 from typing import Sequence
@@ -18,7 +17,7 @@ import numpy as np
 import xarray as xr
 
 from ._version import VERSION_STAMP
-from .field import period_segments
+from .field import segment_value
 from .params import Field, Robot, SolverSettings
 from .physics import cilium as kern
 from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, periodic_orbit, tip_angle
@@ -118,14 +117,11 @@ def _series(system: PaddleSystem, rec: dict, t_offset: float, x_offset: float) -
     n_rows = rec["t"].shape[0]
     U = np.zeros(n_rows)
     drag = np.zeros((n_rows, 2))
-    segs = period_segments(system.field)
-    bx = np.zeros(n_rows)
+    # the field of the step that starts at each row (the right limit at a switch; the last row
+    # closes the last step)
+    seg_of_row = np.append(rec["segment"][1:], rec["segment"][-1])
+    bx = segment_value(system.segs[seg_of_row], rec["t"])
     for i in range(n_rows):
-        k = min(int(rec["segment"][i]), segs.shape[0] - 1)
-        if i + 1 < n_rows:  # the field of the step that starts here (right limit at a switch)
-            k = int(rec["segment"][i + 1])
-        seg = segs[k]
-        bx[i] = seg[2] + seg[3] * math.sin(seg[4] * rec["t"][i] + seg[5])
         th = rec["theta"][i]
         thd, _phd, u = kern.rates(P, th, rec["phi"][i], bx[i], K, b, ell)
         U[i] = u

@@ -25,6 +25,7 @@ from typing import Sequence
 import numpy as np
 import xarray as xr
 
+from ..field import value_at_phase, waveform_segments
 from .plan import Plan
 
 __all__ = ["sample_field", "write_field_program", "phase_table", "write_phase_table", "DEFAULT_MAX_SAMPLES"]
@@ -91,10 +92,10 @@ def sample_field(plan: Plan, sample_rate_Hz: float, calibration_T_per_A: Sequenc
     cyc0 = np.concatenate([[0.0], np.cumsum([p.cycles for p in plan.phases])[:-1]]) if plan.phases else np.zeros(0)
     if N:
         theta = cyc0[idx] + freq[idx] * (t - starts[idx])
-        amp = np.array([p.amplitude_T for p in plan.phases])[idx]
-        square = np.array([p.waveform == "square" for p in plan.phases])[idx]
-        half = np.floor(2.0 * theta + 1e-9)
-        b = np.where(square, np.where(half % 2 == 0, 1.0, -1.0), np.sin(2 * np.pi * theta)) * amp
+        b = np.empty(N)
+        for k, p in enumerate(plan.phases):  # the waveform's one home: paddlebot.field
+            segs = waveform_segments(p.waveform, p.amplitude_T, p.frequency_Hz, getattr(p, "duty", 0.5))
+            b[bnd[k]:bnd[k + 1]] = value_at_phase(segs, theta[bnd[k]:bnd[k + 1]])
         axes = np.array([p.axis for p in plan.phases])[idx]
         B = b[:, None] * axes
     else:

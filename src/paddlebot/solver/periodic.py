@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..field import period_segments, prebend_segment
+from ..field import S_T0, period_segments, prebend_segment
 from ..params import Field, Robot, SolverSettings
 from ..physics import cilium as kern
 from . import stepper
@@ -121,7 +121,7 @@ class PaddleSystem:
         th = np.zeros((rows, self.n))
         phi = np.zeros(rows)
         X = np.zeros(rows)
-        t[0] = segs[0, stepper.S_T0]
+        t[0] = segs[0, S_T0]
         th[0] = y[: self.n]
         phi[0] = y[self.n]
         thc, phc, Xc = y[: self.n].copy(), float(y[self.n]), 0.0

@@ -28,6 +28,7 @@ import math
 import numba as nb
 import numpy as np
 
+from ..field import S_C0, S_C1, S_OMEGA, S_PSI, S_SGN, S_T0, S_T1
 from ..physics.cilium import (
     I_DMODE,
     I_SMAX,
@@ -91,10 +92,6 @@ DW_4 = B34_4 - DU_4
 GAUSS_S1 = 0.5 - math.sqrt(3.0) / 6.0
 GAUSS_S2 = 0.5 + math.sqrt(3.0) / 6.0
 
-# Segment descriptor: bx(t) = C0 + C1 sin(OMEGA t + PSI) on [T0, T1]; SGN = sign of the field for
-# the disk's lag target on the whole segment (segments end at field zero crossings).
-S_T0, S_T1, S_C0, S_C1, S_OMEGA, S_PSI, S_SGN = range(7)
-
 
 @nb.njit(cache=True, fastmath={"reassoc", "contract", "nsz", "arcp"}, boundscheck=False, error_model="numpy")
 def lu_factor(A):
@@ -145,6 +142,7 @@ def lu_solve(LU, piv, rhs):
 
 @nb.njit(cache=True, error_model="numpy")
 def field_at(seg, t):
+    """B_x (T) of one segment row of :func:`paddlebot.field.period_segments` at time t (s)."""
     return seg[S_C0] + seg[S_C1] * math.sin(seg[S_OMEGA] * t + seg[S_PSI])
 
 
