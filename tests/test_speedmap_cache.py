@@ -131,3 +131,12 @@ def test_speed_maps_batch_on_cluster(tmp_path, markers):
     assert _calls(markers) == []
     for a, b in zip(again, maps):
         xr.testing.assert_identical(a, b)
+
+
+def test_same_robot_twice_is_computed_once(tmp_path, markers):
+    robot = Robot(name="twin")
+    a, b = speed_maps([robot, robot], FREQS, cache_dir=tmp_path, client="serial",
+                      point_fn=SyntheticPoint(marker_dir=str(markers)))
+    assert len(_calls(markers)) == len(FREQS)  # one store, one computation (and no lock clash)
+    xr.testing.assert_identical(a, b)
+    assert np.isfinite(a.values).all()
