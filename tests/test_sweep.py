@@ -132,6 +132,11 @@ def test_spec_toml_errors_name_the_file(tmp_path):
     p.write_text('[sweep]\nname = "s"\n[sweep.axes]\n"field.frequency_Hz" = [1.0]\n[oops]\nx = 1\n')
     with pytest.raises(SweepSpecError, match=r"unknown top-level key.*oops"):
         SweepSpec.from_toml(p)
+    p.write_text('[sweep\nname = "s"\n')
+    with pytest.raises(SweepSpecError, match=r"^.*s\.toml: invalid TOML: .*line 1, column 7"):
+        SweepSpec.from_toml(p)
+    with pytest.raises(SweepSpecError, match=r"^.*nope\.toml: no such file$"):
+        SweepSpec.from_toml(tmp_path / "nope.toml")
 
 
 # ------------------------------------------------------------------------------------------

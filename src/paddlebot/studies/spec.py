@@ -336,10 +336,8 @@ class SweepSpec(BaseModel):
         path = Path(path)
         try:
             raw = load_toml(path)
-        except FileNotFoundError:
-            raise SweepSpecError(f"study file {str(path)!r} not found") from None
-        except Exception as err:
-            raise SweepSpecError(f"{path}: cannot parse TOML: {err}") from None
+        except ConfigError as err:  # names the file: missing, unreadable or invalid TOML
+            raise SweepSpecError(str(err)) from None
         unknown = set(raw) - {"sweep", "robot", "field", "solver"}
         if unknown:
             raise SweepSpecError(f"{path}: unknown top-level key(s) {sorted(unknown)}; allowed: sweep, robot, field, solver")
