@@ -380,7 +380,7 @@ class SweepStore:
         records, bad = self.load_records()
         failed = [i for i, r in records.items() if r["status"] != "ok"] if retry_failed else []
         if not bad and not failed and self.meta.get("complete") and len(records) == self.spec.n_points:
-            if self.export_ok(records):
+            if self.export_ok(assemble(self.spec, records, self.meta["created"])):
                 return records
         self.acquire()
         records, bad = self.load_records(clean=True)  # again: another driver may have written meanwhile
@@ -401,10 +401,9 @@ class SweepStore:
         self.meta.update(kw)
         atomic_write(self.meta_dir / "sweep.json", json.dumps(self.meta, indent=1), durable=True)
 
-    def export_ok(self, records: dict[int, dict[str, Any]]) -> bool:
-        """Whether the Zarr export reads back and equals the dataset of ``records``; warns
-        (:class:`StoreRepairWarning`, naming the store) when it does not."""
-        ds = assemble(self.spec, records, self.meta["created"])
+    def export_ok(self, ds: xr.Dataset) -> bool:
+        """Whether the Zarr export reads back and equals ``ds`` (assembled from the records);
+        warns (:class:`StoreRepairWarning`, naming the store) when it does not."""
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")

@@ -89,7 +89,7 @@ def load_sweep(store: str | Path) -> xr.Dataset:
     records, bad = st.load_records()
     st.warn_bad(bad, "count as missing until the sweep is run again")
     ds = assemble(spec, records, meta["created"])
-    if not bad and meta.get("complete") and ds.attrs["n_missing"] == 0 and not st.export_ok(records):
+    if not bad and meta.get("complete") and ds.attrs["n_missing"] == 0 and not st.export_ok(ds):
         with contextlib.suppress(StoreLockedError):  # the driver holding it rewrites the export itself
             with st.locked():
                 st.write_result(ds)
