@@ -110,12 +110,11 @@ def test_failed_point_raises_after_computing_the_rest(tmp_path, markers):
 
 
 def test_speed_maps_batch_on_cluster(tmp_path, markers):
-    from dask.distributed import Client, LocalCluster
+    from paddlebot.cluster import dask_client
 
     robots = [load_robot(ROOT / "examples" / "robots" / f"robot{i}.toml") for i in (1, 2, 3)]
     fn = SyntheticPoint(marker_dir=str(markers), sleep_s=0.01)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    with dask_client(workers=2) as client:
         maps = speed_maps(robots, FREQS, cache_dir=tmp_path / "c", client=client, point_fn=fn)
         assert len(_calls(markers)) == 3 * len(FREQS)
         assert len({c["pid"] for c in _calls(markers)}) == 2  # spread over both worker processes

@@ -25,15 +25,10 @@ DEFAULT_TOML = ROOT / "examples" / "robots" / "default.toml"
 
 @pytest.fixture(scope="module")
 def client():
-    from dask.distributed import Client, LocalCluster
+    from paddlebot.cluster import dask_client
 
-    cluster = LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-    )
-    c = Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
+    with dask_client(workers=2) as c:
+        yield c
 
 
 def _markers(d: Path) -> list[dict]:

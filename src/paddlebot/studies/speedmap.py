@@ -1,9 +1,9 @@
 """Speed maps U_i(f): steady mean speed of a robot versus drive frequency, cached on disk.
 
 A speed map is a one-axis sweep over ``field.frequency_Hz`` run by the sweep engine
-(:func:`paddlebot.studies.engine.run_batch`) into a store inside the cache directory, keyed by a SHA-256 of
-the canonical JSON of (robot, field without its frequency, solver settings, package version,
-frequency grid). A complete cached map is returned without computing anything; a partial one
+(:func:`paddlebot.studies.engine.run_batch`) into a store inside the cache directory, keyed by a
+SHA-256 of the canonical JSON of (robot, field without its frequency, solver settings, package
+version, frequency grid). A complete cached map is returned without computing anything; a partial one
 (an interrupted run) resumes, computing only its missing points. :func:`speed_maps` runs the
 points of several robots as one parallel batch.
 

@@ -127,6 +127,7 @@ def read_meta(path: str | Path) -> dict[str, Any]:
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this host."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -177,6 +178,7 @@ class _Lock:
             moved.unlink(missing_ok=True)
 
     def acquire(self) -> None:
+        """Create the lock file (held until :meth:`release`); :class:`StoreLockedError` if held."""
         if self.token is not None:
             return
         token = uuid.uuid4().hex
@@ -202,6 +204,7 @@ class _Lock:
         raise StoreLockedError(f"store {str(self.store_path)!r}: could not take its lock {self.file} (contended)")
 
     def release(self) -> None:
+        """Remove the lock file if it is still this holder's."""
         if self.token is None:
             return
         with contextlib.suppress(OSError, ValueError):
