@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from paddlebot.field import period_segments, prebend_segment
+from paddlebot.field import S_SGN, S_T0, S_T1, period_segments, prebend_segment, segment_value
 from paddlebot.params import Field, Robot, SolverSettings
 from paddlebot.physics import cilium as kern
 from paddlebot.simulate import FORWARD
@@ -29,12 +29,12 @@ def steady_speed_bdf(robot: Robot, field: Field, settings: SolverSettings | None
 
     def rhs_for(seg):
         def rhs(t, y):
-            bx = seg[2] + seg[3] * np.sin(seg[4] * t + seg[5])
+            bx = float(segment_value(seg, t))
             phi = min(max(y[n], lo), hi)
             th = np.ascontiguousarray(y[:n])
             thd, _, U = rates(P, th, phi, bx, K, b, ell)
             # lag-mode disk target from the segment's sign, as in the package
-            phd, _ = kern.disk_rate(P, kern.end_angle(th), phi, bx if P[kern.I_DMODE] == 1.0 else seg[6])
+            phd, _ = kern.disk_rate(P, kern.end_angle(th), phi, bx if P[kern.I_DMODE] == kern.DISK_TORQUE else seg[S_SGN])
             out = np.empty(n + 2)
             out[:n] = thd
             out[n] = phd
@@ -44,7 +44,7 @@ def steady_speed_bdf(robot: Robot, field: Field, settings: SolverSettings | None
 
     def run(y, segs):
         for seg in segs:
-            sol = solve_ivp(rhs_for(seg), (seg[0], seg[1]), y, method="BDF", rtol=rtol, atol=rtol * 1e-3)
+            sol = solve_ivp(rhs_for(seg), (seg[S_T0], seg[S_T1]), y, method="BDF", rtol=rtol, atol=rtol * 1e-3)
             if not sol.success:
                 raise RuntimeError(sol.message)
             y = sol.y[:, -1].copy()

@@ -8,7 +8,7 @@ import pytest
 from paddlebot.field import period_segments
 from paddlebot.params import Field, Robot, set_dotted
 from paddlebot.physics import cilium as kern
-from paddlebot.physics.resistance import disk_normal, disk_rotational_drag, disk_translational_tensor
+from paddlebot.physics.resistance import PROJECTED_FLOOR, disk_normal, disk_rotational_drag, disk_translational_tensor
 from paddlebot.solver import stepper
 
 R_D = 15e-6
@@ -42,8 +42,26 @@ def test_projected_law_is_normal_area_plus_floor():
     p = np.array([-math.sin(a), math.cos(a)])
     t = np.array([math.cos(a), math.sin(a)])
     K = disk_translational_tensor(R_D, a, phi, law="projected")
-    assert p @ K @ p == pytest.approx(16 * R_D * (math.sin(phi) + 0.02), rel=1e-14)
-    assert t @ K @ t == pytest.approx(16 * R_D * 0.02, rel=1e-14)
+    assert p @ K @ p == pytest.approx(16 * R_D * (math.sin(phi) + PROJECTED_FLOOR), rel=1e-14)
+    assert t @ K @ t == pytest.approx(16 * R_D * PROJECTED_FLOOR, rel=1e-14)
+
+
+@pytest.mark.parametrize("tip_deg, phi_deg", [(90.0, 85.0), (120.0, 30.0), (37.0, 5.0), (160.0, 60.0)])
+def test_compiled_projected_law_is_normal_force_on_the_projected_area_plus_floor(tip_deg, phi_deg):
+    """design.md 3: the heuristic law resists only motion normal to the blade, 16 mu r_d sin(phi)
+    along the in-plane tip normal e_perp, plus an isotropic floor of 2 % of 16 mu r_d."""
+    assert PROJECTED_FLOOR == 0.02  # the value design.md 3 prescribes
+    mu = 1e-3
+    a, phi = math.radians(tip_deg), math.radians(phi_deg)
+    p = np.array([-math.sin(a), math.cos(a)])  # e_perp
+    t = np.array([math.cos(a), math.sin(a)])  # the shaft, in the blade
+    P = kern.pack(set_dotted(Robot(), "disk.drag_law", "projected"), 10)
+    assert P[kern.I_DLAW] == kern.DRAG_PROJECTED
+    K = kern.disk_tensor(P, a, phi)
+    assert p @ K @ p == pytest.approx(16 * mu * R_D * (math.sin(phi) + PROJECTED_FLOOR), rel=1e-13)
+    assert t @ K @ t == pytest.approx(16 * mu * R_D * PROJECTED_FLOOR, rel=1e-13)
+    assert abs(p @ K @ t) < 1e-13 * 16 * mu * R_D
+    np.testing.assert_allclose(K, mu * disk_translational_tensor(R_D, a, phi, law="projected"), rtol=1e-13)
 
 
 def test_torque_mode_disk_angle_follows_tan_half_angle_law():

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..params import Robot
 from . import resistance
+from .resistance import PROJECTED_FLOOR
 
 # Parameter vector layout.
 I_N, I_DS, I_CT, I_CN, I_EI, I_ALPHA0, I_MLINE, I_SMAG, I_GAMMA, I_NPAD = range(10)
@@ -35,8 +36,11 @@ I_ZETA, I_MU, I_RD, I_DLAW, I_ROT, I_TAUD, I_SMIN, I_SMAX, I_DMODE, I_MD = range
 I_ZFEATHER, I_BFIXED, I_LOCKED = range(20, 23)
 N_PARAMS = 23
 
-DISK_MODES = {"lag": 0.0, "torque": 1.0, "locked": 2.0}
-DRAG_LAWS = {"stokes": 0.0, "projected": 1.0}
+# Codes stored in P[I_DMODE] and P[I_DLAW] (floats, as the whole parameter vector).
+DISK_LAG, DISK_TORQUE, DISK_LOCKED = 0.0, 1.0, 2.0
+DISK_MODES = {"lag": DISK_LAG, "torque": DISK_TORQUE, "locked": DISK_LOCKED}
+DRAG_STOKES, DRAG_PROJECTED = 0.0, 1.0
+DRAG_LAWS = {"stokes": DRAG_STOKES, "projected": DRAG_PROJECTED}
 
 
 def pack(robot: Robot, segments: int) -> np.ndarray:
@@ -113,14 +117,14 @@ def disk_tensor(P, tip_angle, phi):
     if r <= 0.0:
         return K
     s = math.sin(phi)
-    if P[I_DLAW] == 0.0:
+    if P[I_DLAW] == DRAG_STOKES:
         a = 16.0 / 3.0 * r * mu
         K[0, 0] = a * (2.0 + s * s * px * px)
         K[1, 1] = a * (2.0 + s * s * py * py)
         K[0, 1] = a * s * s * px * py
     else:
         a = 16.0 * r * mu
-        fl = 0.02
+        fl = PROJECTED_FLOOR
         K[0, 0] = a * (s * px * px + fl)
         K[1, 1] = a * (s * py * py + fl)
         K[0, 1] = a * s * px * py
@@ -257,7 +261,7 @@ def generalized_forces(P, th, phi, bx, K, b, ell):
     tq, dtq = magnetic_torques(P, th, bx, ell)
     Q = b - K @ th + tq
     dmag = -dtq
-    if P[I_DMODE] == 1.0 and P[I_RD] > 0.0:
+    if P[I_DMODE] == DISK_TORQUE and P[I_RD] > 0.0:
         # disk moment -m_d n: in-plane torque m_d B_x sin(phi) cos(alpha_L) on the tip link
         aL = end_angle(th)
         Q[n - 1] += P[I_MD] * bx * math.sin(phi) * math.cos(aL)
@@ -269,11 +273,11 @@ def generalized_forces(P, th, phi, bx, K, b, ell):
 def disk_rate(P, tip_angle, phi, bx):
     """d phi / dt (rad/s) and d(rate)/d phi, with the stops enforced (design.md 3)."""
     mode = P[I_DMODE]
-    if mode == 2.0 or P[I_RD] <= 0.0:
+    if mode == DISK_LOCKED or P[I_RD] <= 0.0:
         return 0.0, 0.0
     lo = P[I_SMIN]
     hi = P[I_SMAX]
-    if mode == 0.0:
+    if mode == DISK_LAG:
         tau = P[I_TAUD]
         if bx > 0.0:
             target = hi
@@ -580,7 +584,7 @@ def generalized_forces_banded(P, th, phi, bx, kd, kl, ku, b, ell, Q, dmag):
         if ell[k] > 0.0:
             Q[k] += -m * ell[k] * bx * math.sin(th[k] + g)
             dmag[k] = m * ell[k] * bx * math.cos(th[k] + g)
-    if P[I_DMODE] == 1.0 and P[I_RD] > 0.0:
+    if P[I_DMODE] == DISK_TORQUE and P[I_RD] > 0.0:
         aL = end_angle(th)
         Q[n - 1] += P[I_MD] * bx * math.sin(phi) * math.cos(aL)
         dmag[n - 1] += 1.5 * P[I_MD] * bx * math.sin(phi) * math.sin(aL)

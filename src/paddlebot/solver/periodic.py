@@ -71,7 +71,7 @@ class PaddleSystem:
         y = np.empty(self.n + 1)
         y[: self.n] = self.P[kern.I_ALPHA0]
         d = self.robot.disk
-        y[self.n] = math.radians(d.locked_angle_deg) if d.mode == "locked" else self.lo
+        y[self.n] = self.P[kern.I_LOCKED] if self.P[kern.I_DMODE] == kern.DISK_LOCKED else self.lo
         return y
 
     def run(self, y: np.ndarray, segs: np.ndarray) -> tuple[np.ndarray, float]:

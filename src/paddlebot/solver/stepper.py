@@ -30,6 +30,7 @@ import numpy as np
 
 from ..field import S_C0, S_C1, S_OMEGA, S_PSI, S_SGN, S_T0, S_T1
 from ..physics.cilium import (
+    DISK_TORQUE,
     I_DMODE,
     I_SMAX,
     I_SMIN,
@@ -149,7 +150,7 @@ def field_at(seg, t):
 @nb.njit(cache=True, error_model="numpy")
 def _disk(P, tip, phi, bx, sgn):
     # lag mode reads only the sign of the field; torque mode its value
-    return disk_rate(P, tip, phi, bx if P[I_DMODE] == 1.0 else sgn)
+    return disk_rate(P, tip, phi, bx if P[I_DMODE] == DISK_TORQUE else sgn)
 
 
 @nb.njit(cache=True, error_model="numpy")
