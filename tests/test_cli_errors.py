@@ -78,3 +78,15 @@ def test_bad_input_ends_in_one_clear_line(tmp_path, argv, pattern):
     assert len(lines) == 1, res.output
     assert lines[0].startswith("error: ")
     assert re.search(pattern, lines[0]), lines[0]
+
+
+def test_sweep_base_follows_the_robot_file_rules(tmp_path):
+    base = tmp_path / "partial.toml"
+    base.write_text("[robot.cilium]\nlength_m = 60e-6\n")
+    study = _write(tmp_path, "study.toml", f'[sweep]\nname = "s"\nbase = "{base.as_posix()}"\n'
+                                           '[sweep.axes]\n"field.frequency_Hz" = [1.0]\n')
+    res = runner.invoke(app, ["sweep", study, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    line = res.output.strip()
+    assert line.startswith("error: ") and "\n" not in line
+    assert "partial.toml: missing required key(s) robot.n_paddles" in line

@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
 from pydantic import Field as PField
 
-from paddlebot.params import ConfigError, Field, Robot, SolverSettings, load_toml, validate
+from paddlebot.params import ConfigError, Field, Robot, SolverSettings, load_robot_tables, load_toml, validate
 
 __all__ = ["SweepSpec", "SweepSpecError", "Scalar", "MODELS", "canonical_json", "json_sha256"]
 
@@ -182,11 +182,8 @@ class SweepSpec(BaseModel):
             path = Path(base)
             if not path.is_file():
                 raise ValueError(f"base config {str(path)!r} not found")
-            raw = load_toml(path)
-            unknown = set(raw) - set(tables)
-            if unknown:
-                raise ValueError(f"base config {str(path)!r}: unknown top-level key(s) {sorted(unknown)}")
-            tables = {k: dict(raw.get(k, {})) for k in tables}
+            # a base is a robot file: the same rules (every physical key, unknown tables refused)
+            tables = {k: dict(v) for k, v in load_robot_tables(path).items()}
             data.setdefault("base_path", str(path))
         elif isinstance(base, (tuple, list)):
             for obj in base:
