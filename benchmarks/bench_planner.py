@@ -19,7 +19,8 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from paddlebot.control import PlannerWarning, make_speed_map, plan_motion, synthetic_speed_maps
+from paddlebot.control import PlannerWarning, make_speed_map, plan_motion
+from paddlebot.testing import synthetic_speed_maps
 
 
 def _targets(maps, seed: int, scale_s: float = 3000.0) -> np.ndarray:

@@ -20,8 +20,8 @@ from paddlebot.control import (
     heterogeneity_index,
     make_speed_map,
     plan_motion,
-    synthetic_speed_maps,
 )
+from paddlebot.testing import synthetic_speed_maps
 
 F40 = np.geomspace(0.3, 25.0, 40)  # small grid: brute force over all triples is 9880 solves
 

@@ -7,14 +7,20 @@ import math
 import os
 import time
 import uuid
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
+
+import numpy as np
+import xarray as xr
 
 from paddlebot.params import Field, Robot, SolverSettings, get_dotted
+from paddlebot.speedmap_format import make_speed_map
 from paddlebot.studies.spec import Scalar
 
-__all__ = ["SyntheticPoint", "SyntheticFailure"]
+__all__ = ["SyntheticPoint", "SyntheticFailure", "synthetic_speed_maps"]
+
 
 class SyntheticFailure(RuntimeError):
     """Raised by :class:`SyntheticPoint` for the values in its ``fail_when``."""
@@ -68,3 +74,23 @@ class SyntheticPoint:
             "periods": 3 + int(10 * f * tau),
             "method": "synthetic",
         }
+
+
+def synthetic_speed_maps(n_robots: int = 3, frequencies_Hz: Sequence[float] | None = None,
+                         seed: int = 0, speed_scale_m_s: float = 5e-6) -> list[xr.DataArray]:
+    """Smooth, crossing speed maps shaped like the paper's Fig 8 (for tests and benchmarks).
+
+    ``U_i(f) = V_i [ (f/p_i) exp(1 - f/p_i) - c_i (f/f_max)^2 ]``: a rise to a peak near ``p_i``
+    and a reversal (negative speed) at high frequency, with ``p_i`` log-spaced in 1.5-8 Hz and
+    ``V_i``, ``c_i`` drawn from ``seed``. Deterministic. Units: Hz in, m/s out.
+    """
+    f = np.geomspace(0.3, 25.0, 200) if frequencies_Hz is None else np.asarray(frequencies_Hz, float)
+    rng = np.random.default_rng(seed)
+    p = np.geomspace(1.5, 8.0, n_robots) if n_robots > 1 else np.array([4.0])
+    V = speed_scale_m_s * rng.uniform(0.6, 1.4, n_robots)
+    c = rng.uniform(0.15, 0.6, n_robots)
+    fmax = f.max()
+    return [
+        make_speed_map(f"robot{i + 1}", f, V[i] * ((f / p[i]) * np.exp(1 - f / p[i]) - c[i] * (f / fmax) ** 2))
+        for i in range(n_robots)
+    ]

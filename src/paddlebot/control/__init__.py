@@ -18,7 +18,6 @@ from .planner import (
     make_speed_map,
     plan_motion,
     speed_matrix,
-    synthetic_speed_maps,
 )
 
 __all__ = [
@@ -35,5 +34,4 @@ __all__ = [
     "make_speed_map",
     "plan_motion",
     "speed_matrix",
-    "synthetic_speed_maps",
 ]

@@ -43,9 +43,14 @@ import xarray as xr
 
 from ..speedmap_format import make_speed_map
 from .feasibility import ZERO_DISP_M, InfeasiblePlanError, diagnose_axis
-from .lp import MIP_GAP, polish, row_scale, solve_lp, solve_milp, lp_band
+from .lp import MIP_GAP, lp_band, polish, row_scale, solve_lp, solve_milp
 from .plan import Phase, Plan
-from .speeds import HETEROGENEITY_WARN_BELOW, condition, heterogeneity_index, speed_matrix, synthetic_speed_maps
+from .speeds import (
+    HETEROGENEITY_WARN_BELOW,
+    condition,
+    heterogeneity_index,
+    speed_matrix,
+)
 
 __all__ = [
     "plan_motion",
@@ -55,7 +60,6 @@ __all__ = [
     "heterogeneity_index",
     "speed_matrix",
     "make_speed_map",
-    "synthetic_speed_maps",
     "fibonacci_directions",
     "HETEROGENEITY_WARN_BELOW",
 ]

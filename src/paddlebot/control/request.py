@@ -47,9 +47,19 @@ from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
 from ..params import ConfigError, Robot, load_robot, load_toml, validate
-from .export import DEFAULT_MAX_SAMPLES, n_samples, write_field_program, write_phase_table
-from .figures import piecewise_linear_trajectories, plot_field_program, plot_speed_maps, plot_trajectories_3d
 from ..speedmap_format import make_speed_map, read_speed_map
+from .export import (
+    DEFAULT_MAX_SAMPLES,
+    n_samples,
+    write_field_program,
+    write_phase_table,
+)
+from .figures import (
+    piecewise_linear_trajectories,
+    plot_field_program,
+    plot_speed_maps,
+    plot_trajectories_3d,
+)
 from .plan import Plan
 from .planner import InfeasiblePlanError, PlanResult, plan_motion
 

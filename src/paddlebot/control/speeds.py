@@ -13,9 +13,9 @@ from typing import Sequence
 import numpy as np
 import xarray as xr
 
-from ..speedmap_format import make_speed_map, read_speed_map
+from ..speedmap_format import read_speed_map
 
-__all__ = ["speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW", "synthetic_speed_maps"]
+__all__ = ["speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW"]
 
 #: ``heterogeneity_index`` below this triggers a warning: the robots' speed maps are so nearly
 #: proportional that separating them needs gross travel of order 1/index times the net
@@ -100,23 +100,3 @@ def condition(U: np.ndarray) -> float:
     if U.shape[0] > U.shape[1] or s[-1] <= s[0] * 1e-15:
         return math.inf
     return float(s[0] / s[-1])
-
-
-def synthetic_speed_maps(n_robots: int = 3, frequencies_Hz: Sequence[float] | None = None,
-                         seed: int = 0, speed_scale_m_s: float = 5e-6) -> list[xr.DataArray]:
-    """Smooth, crossing speed maps shaped like the paper's Fig 8 (for tests and benchmarks).
-
-    ``U_i(f) = V_i [ (f/p_i) exp(1 - f/p_i) - c_i (f/f_max)^2 ]``: a rise to a peak near ``p_i``
-    and a reversal (negative speed) at high frequency, with ``p_i`` log-spaced in 1.5-8 Hz and
-    ``V_i``, ``c_i`` drawn from ``seed``. Deterministic. Units: Hz in, m/s out.
-    """
-    f = np.geomspace(0.3, 25.0, 200) if frequencies_Hz is None else np.asarray(frequencies_Hz, float)
-    rng = np.random.default_rng(seed)
-    p = np.geomspace(1.5, 8.0, n_robots) if n_robots > 1 else np.array([4.0])
-    V = speed_scale_m_s * rng.uniform(0.6, 1.4, n_robots)
-    c = rng.uniform(0.15, 0.6, n_robots)
-    fmax = f.max()
-    return [
-        make_speed_map(f"robot{i + 1}", f, V[i] * ((f / p[i]) * np.exp(1 - f / p[i]) - c[i] * (f / fmax) ** 2))
-        for i in range(n_robots)
-    ]
