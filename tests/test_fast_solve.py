@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from paddlebot.field import period_segments
+from _reference import ros2_step_dense
+from paddlebot.field import S_T0, S_T1, period_segments
 from paddlebot.params import Field, Robot, set_dotted
 from paddlebot.physics import cilium as kern
 from paddlebot.solver import stepper
@@ -105,7 +106,7 @@ def test_ros2_step_matches_dense_step(n, fixed, rd, mode):
     for h in (1e-6, 1e-4, 1e-2):
         th, phi = _state(rng, n)
         t1, p1, x1 = stepper.ros2_step(P, th, phi, 0.01, h, seg, K, b, ell)
-        t0, p0, x0 = stepper.ros2_step_dense(P, th, phi, 0.01, h, seg, K, b, ell)
+        t0, p0, x0 = ros2_step_dense(P, th, phi, 0.01, h, seg, K, b, ell)
         np.testing.assert_allclose(t1 - th, t0 - th, rtol=0, atol=1e-11 * np.abs(t0 - th).max())
         assert p1 == pytest.approx(p0, rel=1e-13, abs=1e-15)
         assert x1 == pytest.approx(x0, rel=1e-10, abs=1e-22)
@@ -128,11 +129,11 @@ def test_integrate_segment_matches_dense_steps():
     assert ok
     np.testing.assert_array_equal(th_in, th0)  # the input is not modified
     thd, phd, Xd = th0.copy(), phi0, 0.0
-    t0, dur = seg[stepper.S_T0], seg[stepper.S_T1] - seg[stepper.S_T0]
+    t0, dur = seg[S_T0], seg[S_T1] - seg[S_T0]
     tp = t0
     for i in range(1, steps + 1):
         tn = t0 + dur * (i / steps) ** grading
-        thd, phd, dX = stepper.ros2_step_dense(P, thd, phd, tp, tn - tp, seg, K, b, ell)
+        thd, phd, dX = ros2_step_dense(P, thd, phd, tp, tn - tp, seg, K, b, ell)
         Xd += dX
         np.testing.assert_allclose(th[i], thd, rtol=1e-11, atol=0)
         assert X[i] == pytest.approx(Xd, rel=1e-9)

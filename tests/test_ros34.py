@@ -1,53 +1,48 @@
-"""The third-order W-method ROS34PW2 (solver.stepper.ros34_step_into, SolverSettings.stepper)."""
+"""The Rosenbrock tableaus (solver.tableau) and the third-order W-method ROS34PW2
+(solver.stepper.ros34_step_into, SolverSettings.stepper)."""
 
 import math
 
 import numpy as np
 import pytest
 
+from _reference import ros34_step_dense
 from paddlebot.field import period_segments
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
 from paddlebot.physics import cilium as kern
 from paddlebot.simulate import steady_state
 from paddlebot.solver import stepper as S
+from paddlebot.solver.tableau import ROS2, ROS34PW2
 
-A = np.zeros((4, 4))
-G = np.zeros((4, 4))
-A[1, 0] = S.A34_21
-A[2, :2] = S.A34_31, S.A34_32
-A[3, :3] = S.A34_41, S.A34_42, S.A34_43
-G[1, 0] = S.G34_21
-G[2, :2] = S.G34_31, S.G34_32
-G[3, :3] = S.G34_41, S.G34_42, S.G34_43
-B = np.array([S.B34_1, S.B34_2, S.B34_3, S.B34_4])
-C = A.sum(axis=1)
-DU = np.array([S.DU_1, S.DU_2, S.DU_3, S.DU_4])
-DW = np.array([S.DW_1, S.DW_2, S.DW_3, S.DW_4])
+TAB = ROS34PW2
+A, G, B, C = TAB.alpha, TAB.Gamma, TAB.b, TAB.c
+DU, DW = TAB.dense_u, TAB.dense_w
 GAUSS = (S.GAUSS_S1, S.GAUSS_S2)
 
 
-def _w_step(f, a, J, t, y, h):
-    """Generic ROS34PW2 step with the given W-matrix J, plus the body-displacement rule of the
-    kernel: X = int a(y) . dy along the dense output, 2-point Gauss."""
+def _w_step(f, a, J, t, y, h, tab=TAB):
+    """Generic Rosenbrock W-step of ``tab`` with the given W-matrix J, plus the body-displacement
+    rule of the kernel: X = int a(y) . dy along the dense output, 2-point Gauss (0 without one)."""
     n = y.size
-    M = np.eye(n) - h * S.G34 * J
+    M = np.eye(n) - h * tab.gamma * J
     ks = []
-    for i in range(4):
-        Y = y + sum((A[i, j] * ks[j] for j in range(i)), np.zeros(n))
-        rhs = h * f(t + C[i] * h, Y) + h * J @ sum((G[i, j] * ks[j] for j in range(i)), np.zeros(n))
+    for i in range(tab.stages):
+        Y = y + sum((tab.alpha[i, j] * ks[j] for j in range(i)), np.zeros(n))
+        rhs = h * f(t + tab.c[i] * h, Y) + h * J @ sum((tab.Gamma[i, j] * ks[j] for j in range(i)), np.zeros(n))
         ks.append(np.linalg.solve(M, rhs))
     K = np.array(ks)
     dX = 0.0
-    for s in GAUSS:
-        dX += 0.5 * a(y + (s * DU + s * s * DW) @ K) @ ((DU + 2 * s * DW) @ K)
-    return y + B @ K, dX
+    if tab.dense_u is not None:
+        for s in GAUSS:
+            dX += 0.5 * a(y + (s * tab.dense_u + s * s * tab.dense_w) @ K) @ ((tab.dense_u + 2 * s * tab.dense_w) @ K)
+    return y + tab.b @ K, dX
 
 
-def _orders(f, a, jac, y0, T, wrong, Ns=(10, 20, 40, 80)):
+def _orders(f, a, jac, y0, T, wrong, Ns=(10, 20, 40, 80), tab=TAB):
     def run(N, wrong):
         y, X, h = y0.copy(), 0.0, T / N
         for i in range(N):
-            y, dX = _w_step(f, a, jac(i * h, y) + wrong, i * h, y, h)
+            y, dX = _w_step(f, a, jac(i * h, y) + wrong, i * h, y, h, tab)
             X += dX
         return y, X
 
@@ -58,19 +53,51 @@ def _orders(f, a, jac, y0, T, wrong, Ns=(10, 20, 40, 80)):
         ey.append(np.max(np.abs(y - yr)))
         eX.append(abs(X - Xr))
     ey, eX = np.array(ey), np.array(eX)
-    return np.log2(ey[:-1] / ey[1:]), np.log2(eX[:-1] / eX[1:])
+    oX = np.log2(eX[:-1] / eX[1:]) if tab.dense_u is not None else None
+    return np.log2(ey[:-1] / ey[1:]), oX
 
 
 def test_coefficients_are_stiffly_accurate_L_stable_and_dense_output_consistent():
-    assert np.allclose(B, A[3] + G[3] + np.r_[0, 0, 0, S.G34], atol=1e-15)
+    assert np.allclose(B, A[3] + G[3] + np.r_[0, 0, 0, TAB.gamma], atol=1e-15)
     gp = G.sum(axis=1)
-    assert abs(B.sum() - 1) < 1e-14 and abs(B @ C - 0.5) < 1e-14 and abs(B @ gp + S.G34) < 1e-14
+    assert abs(B.sum() - 1) < 1e-14 and abs(B @ C - 0.5) < 1e-14 and abs(B @ gp + TAB.gamma) < 1e-14
     # dense output: second order for any W, and the step's b at s = 1
-    assert abs(DU.sum() - 1) < 1e-14 and abs(DU @ C) < 1e-14 and abs(DU @ gp + S.G34) < 1e-14
+    assert abs(DU.sum() - 1) < 1e-14 and abs(DU @ C) < 1e-14 and abs(DU @ gp + TAB.gamma) < 1e-14
     assert np.allclose(DU + DW, B, atol=1e-15)
     for z in (-1e4, -1e8, -1e12):  # R(z) -> 0
         y, _ = _w_step(lambda t, y: z * y, lambda y: y, np.array([[z]]), 0.0, np.array([1.0]), 1.0)
         assert abs(y[0]) < 10.0 / abs(z)
+
+
+def test_ros2_tableau_is_verwers_method_and_the_kernel_reads_its_transformed_form():
+    """Order-2 conditions (any W: sum b = 1, sum b_i (c_i + g_i) = 1/2 - gamma), L-stability
+    (gamma = 1 + 1/sqrt(2)), and the transformed coefficients the kernel uses are exactly
+    Verwer et al.'s: Y2 = y + h k1, k2 solves f(Y2) - 2 k1, y_new = y + h (3/2 k1 + 1/2 k2)."""
+    g = ROS2.gamma
+    assert g == 1 + 1 / math.sqrt(2)
+    gp = ROS2.Gamma.sum(axis=1)
+    assert ROS2.b.sum() == 1.0 and abs(ROS2.b @ (ROS2.c + gp) - (0.5 - g)) < 1e-15
+    a, Cc, m = ROS2.transformed()
+    assert (a[1, 0], Cc[1, 0], m[0], m[1]) == (1.0, -2.0, 1.5, 0.5)
+    assert np.array_equal(S.R2_A, a) and np.array_equal(S.R2_C, Cc) and np.array_equal(S.R2_M, m)
+    assert S.R34_ALPHA is ROS34PW2.alpha and S.R34_GAMMA == ROS34PW2.gamma
+    for z in (-1e4, -1e8):  # R(z) -> 0
+        y, _ = _w_step(lambda t, y: z * y, lambda y: y, np.array([[z]]), 0.0, np.array([1.0]), 1.0, ROS2)
+        assert abs(y[0]) < 10.0 / abs(z)
+    # the transformed form is the same method: one step agrees with the standard form
+    f = lambda t, y: np.array([-y[1] + np.cos(t), y[0] - 0.5 * y[1] ** 2])
+    J, y0, h = np.array([[0.3, -1.0], [1.2, -0.4]]), np.array([0.5, 0.2]), 0.1
+    ys, _ = _w_step(f, None, J, 0.0, y0, h, ROS2)
+    Mi = np.linalg.inv(np.eye(2) - g * h * J)
+    u1 = Mi @ (h * f(0.0, y0))
+    u2 = Mi @ (h * f(h, y0 + a[1, 0] * u1) + Cc[1, 0] * u1)
+    np.testing.assert_allclose(y0 + m[0] * u1 + m[1] * u2, ys, rtol=1e-14)
+
+
+@pytest.mark.parametrize("wrong", [np.zeros((2, 2)), np.array([[0.7, -0.3], [2.0, 1.1]])])
+def test_ros2_tableau_is_second_order_with_exact_and_wrong_jacobian(wrong):
+    oy, _ = _orders(_f, _a, _jac, np.array([0.5, 0.2]), 1.0, wrong, tab=ROS2)
+    assert np.all((oy > 1.8) & (oy < 2.3)), oy
 
 
 def _f(t, y):
@@ -112,43 +139,6 @@ def test_order_three_on_the_scalar_linear_test_equation():
         assert np.all(o > 2.4) and np.all(o < 3.3), (wrong, o)
 
 
-def _dense_step(P, th, phi, t, h, seg, K, b, ell):
-    """The kernel's step written densely: theta and phi as one system with
-    W = I + gamma h diag(R_n^{-1} (K + K_mag), -d1)."""
-    n = th.size
-    lo, hi = P[kern.I_SMIN], P[kern.I_SMAX]
-    Rn, _ = kern.resistance_matrix(P, th, phi)
-    _, dmag = kern.generalized_forces(P, th, phi, S.field_at(seg, t), K, b, ell)
-    _, d1 = S._disk(P, kern.end_angle(th), phi, S.field_at(seg, t), seg[S.S_SGN])
-    J = np.zeros((n + 1, n + 1))
-    J[:n, :n] = -np.linalg.solve(Rn, K + np.diag(dmag))
-    J[n, n] = d1
-
-    def F(tt, z):
-        R, _ = kern.resistance_matrix(P, z[:n], z[n])
-        bx = S.field_at(seg, tt)
-        Q, _ = kern.generalized_forces(P, z[:n], z[n], bx, K, b, ell)
-        r, _ = S._disk(P, kern.end_angle(z[:n]), z[n], bx, seg[S.S_SGN])
-        return np.r_[np.linalg.solve(R, Q), r]
-
-    z = np.r_[th, phi]
-    M = np.eye(n + 1) - h * S.G34 * J
-    ks = []
-    for i in range(4):
-        Y = z + sum((A[i, j] * ks[j] for j in range(i)), np.zeros(n + 1))
-        Y[n] = min(max(Y[n], lo), hi)
-        rhs = h * F(t + C[i] * h, Y) + h * J @ sum((G[i, j] * ks[j] for j in range(i)), np.zeros(n + 1))
-        ks.append(np.linalg.solve(M, rhs))
-    Kk = np.array(ks)
-    dX = 0.0
-    for s in GAUSS:
-        p = z + (s * DU + s * s * DW) @ Kk
-        _, a = kern.resistance_matrix(P, p[:n], min(max(p[n], lo), hi))
-        dX += 0.5 * a @ ((DU + 2 * s * DW) @ Kk)[:n]
-    zn = z + B @ Kk
-    return zn[:n], min(max(zn[n], lo), hi), dX
-
-
 @pytest.mark.parametrize("n,fixed,mode,wave", [(7, False, "lag", "square"), (50, False, "lag", "sine"),
                                                (50, False, "torque", "square"), (7, True, "torque", "sine")])
 def test_ros34_step_matches_the_dense_w_method(n, fixed, mode, wave):
@@ -168,7 +158,7 @@ def test_ros34_step_matches_the_dense_w_method(n, fixed, mode, wave):
         phi = float(rng.uniform(0.2, 1.3))
         t1 = th.copy()
         p1, x1 = S.ros34_step_into(P, t1, phi, 0.05, h, seg, kd, kl, ku, b, ell, W3, W1)
-        t0, p0, x0 = _dense_step(P, th, phi, 0.05, h, seg, K, b, ell)
+        t0, p0, x0 = ros34_step_dense(P, th, phi, 0.05, h, seg, K, b, ell)
         assert np.max(np.abs(t1 - t0)) <= 1e-8 * np.max(np.abs(t0 - th))
         assert abs(p1 - p0) <= 1e-9
         assert abs(x1 - x0) <= 1e-8 * abs(x0) + 1e-30
