@@ -20,7 +20,7 @@ from ._version import VERSION_STAMP
 from .field import segment_value
 from .params import Field, Robot, SolverSettings
 from .physics import cilium as kern
-from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, periodic_orbit, tip_angle
+from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit, tip_angle
 
 __all__ = ["simulate", "steady_state", "mean_speed", "SteadyState", "Result", "SimulationError", "FORWARD"]
 
@@ -95,10 +95,13 @@ def _summarize(system: PaddleSystem, orbit: PeriodicOrbit, rec: dict) -> SteadyS
 
 
 def steady_state(robot: Robot, field: Field, settings: SolverSettings | None = None) -> SteadyState:
-    """Periodic steady state of ``robot`` under ``field``: mean speed (m/s) and stroke summary."""
+    """Periodic steady state of ``robot`` under ``field``: mean speed (m/s) and stroke summary.
+
+    Raises SimulationError (and no other error) when it cannot be found; a diverging integration
+    is first retried with more steps per stroke (solver.periodic.solve_orbit).
+    """
     settings = settings or SolverSettings()
-    system = PaddleSystem(robot, field, settings)
-    orbit = periodic_orbit(system)
+    system, orbit = solve_orbit(robot, field, settings)
     rec = system.record(orbit.y0)
     return _summarize(system, orbit, rec)
 
@@ -158,8 +161,7 @@ def simulate(
             raise ValueError(f"shape_times_s must lie in [0, {field.period_s:g}] s (one period), got {shape_times_s!r}")
     if periods < 1:
         raise ValueError(f"periods = {periods} must be >= 1")
-    system = PaddleSystem(robot, field, settings)
-    orbit = periodic_orbit(system)
+    system, orbit = solve_orbit(robot, field, settings)
     recs = []
     y = orbit.y0
     x0 = 0.0
@@ -203,7 +205,7 @@ def simulate(
             "frequency_Hz": field.frequency_Hz,
             "robot": json.dumps(robot.model_dump()),
             "field_config": json.dumps(field.model_dump()),
-            "solver": json.dumps(settings.model_dump()),
+            "solver": json.dumps(system.settings.model_dump()),  # as used (steps refined on divergence)
             "paddlebot_version": VERSION_STAMP,
             "forward_axis": "-x (body frame)",
         }

@@ -8,11 +8,18 @@ periods where plain marching needs up to hundreds (design.md 5).
 
 Steady state is declared only when both the state at the period start repeats (to
 ``state_tol`` times the tip swing) and the per-period mean speed repeats (``speed_rtol``).
+
+Failures: a diverged integration (a non-finite state, or a link turned a full circle from the
+clamp: stepper.MAX_TURN_RAD) raises :class:`DivergenceError`; :func:`solve_orbit` then retries
+with more steps per stroke (``REFINEMENTS``). A failed shooting (divergence, or a singular
+Newton-Picard system) falls back to marching. What cannot be solved ends as a
+:class:`SimulationError` whose message says what to change.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +32,18 @@ from . import stepper
 
 class SimulationError(RuntimeError):
     """The integration failed (non-finite state) or the steady state was not reached."""
+
+
+class DivergenceError(SimulationError):
+    """The integration diverged: a non-finite state or a link turned a full circle from the clamp."""
+
+
+#: Factors on ``solver.steps_per_stroke`` tried in turn when the integration diverges.
+REFINEMENTS = (2, 4, 8, 16)
+_MAX_STEPS = next(c.le for c in SolverSettings.model_fields["steps_per_stroke"].metadata if hasattr(c, "le"))
+
+_DIVERGED = ("integration diverged: a non-finite state, or a link angle more than 360 deg from the clamp "
+             "(the step is too coarse for this design, or the field too strong)")
 
 
 @dataclass
@@ -82,10 +101,7 @@ class PaddleSystem:
             self.method,
         )
         if not ok:
-            raise SimulationError(
-                "integration produced a non-finite state (the configuration diverges; "
-                "check the parameters or refine solver.steps_per_stroke)"
-            )
+            raise DivergenceError(f"{_DIVERGED}; refine solver.steps_per_stroke")
         out = np.empty(self.n + 1)
         out[: self.n] = th
         out[self.n] = phi
@@ -131,7 +147,7 @@ class PaddleSystem:
                 self.K, self.b, self.ell, t, th, phi, X, k * m, self.method,
             )
             if not ok:
-                raise SimulationError("integration produced a non-finite state while recording")
+                raise DivergenceError(f"{_DIVERGED}, while recording; refine solver.steps_per_stroke")
         seg_index = np.repeat(np.arange(segs.shape[0]), m)
         seg_index = np.concatenate([[0], seg_index])
         return {"t": t, "theta": th, "phi": phi, "X": X, "segment": seg_index}
@@ -177,20 +193,19 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
     n_newton = 0
     y_start_march = y_rec
     if s.method == "shooting":
-        try:
-            # the recorded period is Newton's first evaluation of the period map
-            orbit, y_best = _shoot(system, y, tol, scale, first=(y_rec, float(rec["X"][-1])))
-            if orbit is not None:
-                return orbit
-            y_start_march = y_best  # fall back to plain time marching from the best state found
-        except SimulationError:
-            pass  # fall back to plain time marching from the transient state
+        # the recorded period is Newton's first evaluation of the period map
+        orbit, y_best = _shoot(system, y, tol, scale, first=(y_rec, float(rec["X"][-1])))
+        if orbit is not None:
+            return orbit
+        y_start_march = y_best  # fall back to plain time marching from the best state found
     y = y_start_march
     prev_disp = None
     res = math.inf
+    history: list[float] = []
     while system.periods_integrated < s.max_periods:
         y1, disp = system.period(y)
         res = np.max(np.abs(y1 - y)) / scale
+        history = history[-(_RATE_WINDOW - 1):] + [float(res)]
         if prev_disp is not None:
             dchange = _speed_change(system, disp, prev_disp, scale)
             if res <= s.state_tol and dchange <= s.speed_rtol:
@@ -200,7 +215,53 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
     raise SimulationError(
         f"no periodic steady state after {system.periods_integrated} periods "
         f"(state residual {res:.3g} x swing > solver.state_tol = {s.state_tol:g}); "
-        "raise solver.max_periods or loosen the tolerances"
+        + _march_advice(history, s.state_tol, system.periods_integrated)
+    )
+
+
+_RATE_WINDOW = 11  # periods over which the march's contraction rate is estimated
+
+
+def _march_advice(history: list[float], state_tol: float, periods: int) -> str:
+    """What to change after a march that did not converge, from its last residuals (x swing)."""
+    if len(history) == _RATE_WINDOW and 0.0 < history[-1] < history[0]:
+        rho = (history[-1] / history[0]) ** (1.0 / (_RATE_WINDOW - 1))
+        more = math.log(state_tol / history[-1]) / math.log(rho)
+        return (f"the state still contracts by {rho:.6f} per period (a slow mode), so about {more:.3g} more "
+                f"periods are needed: raise solver.max_periods to ~{periods + more:.2g} or loosen solver.state_tol")
+    return ("the state does not contract (the response may not repeat with the drive's period); "
+            "raise solver.max_periods or loosen the tolerances")
+
+
+def solve_orbit(robot: Robot, field: Field, settings: SolverSettings) -> tuple[PaddleSystem, PeriodicOrbit]:
+    """The periodic orbit of ``robot`` under ``field``, and the system that found it.
+
+    When the integration diverges at ``settings.steps_per_stroke`` the step count is multiplied by
+    each of ``REFINEMENTS`` in turn (a RuntimeWarning names the count that worked); if every one
+    diverges, a SimulationError says what to change.
+    """
+    m = settings.steps_per_stroke
+    counts = [m] + [m * k for k in REFINEMENTS if m * k <= _MAX_STEPS]
+    for steps in counts:
+        s = settings if steps == m else settings.model_copy(update={"steps_per_stroke": steps})
+        system = PaddleSystem(robot, field, s)
+        try:
+            orbit = periodic_orbit(system)
+        except DivergenceError:
+            continue
+        if steps != m:
+            warnings.warn(
+                f"robot {robot.name!r} at {field.frequency_Hz:g} Hz, {field.amplitude_T:g} T: the integration "
+                f"diverged at solver.steps_per_stroke = {m}; solved with {steps}",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        return system, orbit
+    raise SimulationError(
+        f"robot {robot.name!r} at {field.frequency_Hz:g} Hz, {field.amplitude_T:g} T: {_DIVERGED}, at every "
+        f"solver.steps_per_stroke in {counts}; reduce field.amplitude_T or cilium.magnetization_A_per_m "
+        f"(the torque that flips the magnetized tip at each switch is too strong for the step), or raise "
+        f"solver.steps_per_stroke above {counts[-1]}"
     )
 
 
@@ -261,66 +322,70 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
            first: tuple[np.ndarray, float] | None = None) -> tuple[PeriodicOrbit | None, np.ndarray]:
     """Newton-GMRES on G(y) = P(y) - y, with Newton-Picard steps that reuse the last Krylov basis.
 
-    Returns (orbit or None, best state found). When the state repeats but the per-period
+    Returns (orbit or None, best state found); a diverged period (a Newton step too far) or a
+    singular Newton-Picard system ends it with None. When the state repeats but the per-period
     displacement does not yet (a robot whose net motion is a tiny difference of large strokes),
     the state tolerance is tightened and Newton goes on instead of giving up.
     """
     s = system.settings
     y1, d1 = first if first is not None else system.period(y)
     best = y
-    basis = None  # (V, Hbar) of the last GMRES solve
-    prev_gnorm = math.inf
-    for it in range(1, max_newton + 1):
-        G = y1 - y
-        gnorm = float(np.max(np.abs(G)))
-        if not np.isfinite(gnorm):
-            raise SimulationError("shooting produced a non-finite state")
-        best = y1
-        # distance to the orbit: |G| underestimates it by 1 / (1 - rho) when a slow mode contracts
-        # by rho ~ 1 per period (high frequency), so estimate it from the last Krylov basis
-        dist = gnorm if basis is None else float(np.max(np.abs(_picard_step(*basis, G))))
-        if max(gnorm, dist) <= tol:
-            # The state is on the orbit to tol. One more period, from the state corrected by the
-            # (free) Newton-Picard step, checks the speed: its displacement minus that of the period
-            # from y measures the speed error of y itself, which a plain period-to-period change
-            # underestimates by 1 / (1 - rho) when the slow mode contracts by rho ~ 1 per period.
-            # It is recorded, so that recording the steady state afterwards costs nothing.
-            if basis is None:
-                y_new = y1
+    try:
+        basis = None  # (V, Hbar) of the last GMRES solve
+        prev_gnorm = math.inf
+        for it in range(1, max_newton + 1):
+            G = y1 - y
+            gnorm = float(np.max(np.abs(G)))
+            if not np.isfinite(gnorm):
+                raise DivergenceError("shooting produced a non-finite state")
+            best = y1
+            # distance to the orbit: |G| underestimates it by 1 / (1 - rho) when a slow mode contracts
+            # by rho ~ 1 per period (high frequency), so estimate it from the last Krylov basis
+            dist = gnorm if basis is None else float(np.max(np.abs(_picard_step(*basis, G))))
+            if max(gnorm, dist) <= tol:
+                # The state is on the orbit to tol. One more period, from the state corrected by the
+                # (free) Newton-Picard step, checks the speed: its displacement minus that of the period
+                # from y measures the speed error of y itself, which a plain period-to-period change
+                # underestimates by 1 / (1 - rho) when the slow mode contracts by rho ~ 1 per period.
+                # It is recorded, so that recording the steady state afterwards costs nothing.
+                if basis is None:
+                    y_new = y1
+                else:
+                    y_new = y + _picard_step(*basis, G)
+                    y_new[-1] = min(max(y_new[-1], system.lo), system.hi)
+                rec = system.record(y_new)
+                system.periods_integrated += 1
+                y2 = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
+                d2 = float(rec["X"][-1])
+                res = max(gnorm, float(np.max(np.abs(y2 - y_new)))) / scale
+                dchange = _speed_change(system, d2, d1, scale)
+                if res <= s.state_tol and dchange <= s.speed_rtol:
+                    return PeriodicOrbit(y_new, d2, res, dchange, "shooting", system.periods_integrated, it - 1, scale), y_new
+                tol = max(tol * 1e-2, 1e-13 * scale)
+                y, y1, d1 = y_new, y2, d2
+                prev_gnorm = math.inf
+                continue
+            if basis is not None and (gnorm <= 0.2 * prev_gnorm or gnorm <= tol):
+                # the last step contracted well: take a Newton-Picard step on the old basis (no matvecs)
+                delta = _picard_step(*basis, G)
             else:
-                y_new = y + _picard_step(*basis, G)
-                y_new[-1] = min(max(y_new[-1], system.lo), system.hi)
-            rec = system.record(y_new)
-            system.periods_integrated += 1
-            y2 = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
-            d2 = float(rec["X"][-1])
-            res = max(gnorm, float(np.max(np.abs(y2 - y_new)))) / scale
-            dchange = _speed_change(system, d2, d1, scale)
-            if res <= s.state_tol and dchange <= s.speed_rtol:
-                return PeriodicOrbit(y_new, d2, res, dchange, "shooting", system.periods_integrated, it - 1, scale), y_new
-            tol = max(tol * 1e-2, 1e-13 * scale)
-            y, y1, d1 = y_new, y2, d2
-            prev_gnorm = math.inf
-            continue
-        if basis is not None and (gnorm <= 0.2 * prev_gnorm or gnorm <= tol):
-            # the last step contracted well: take a Newton-Picard step on the old basis (no matvecs)
-            delta = _picard_step(*basis, G)
-        else:
-            base = y1
+                base = y1
 
-            def matvec(v: np.ndarray, y=y, base=base) -> np.ndarray:
-                nv = float(np.linalg.norm(v))
-                if nv == 0.0:
-                    return np.zeros_like(v)
-                eps = 1e-7 / nv
-                yp, _ = system.period(y + eps * v)
-                return (yp - base) / eps - v
+                def matvec(v: np.ndarray, y=y, base=base) -> np.ndarray:
+                    nv = float(np.linalg.norm(v))
+                    if nv == 0.0:
+                        return np.zeros_like(v)
+                    eps = 1e-7 / nv
+                    yp, _ = system.period(y + eps * v)
+                    return (yp - base) / eps - v
 
-            # solve to a fraction of the tolerance: more GMRES iterations are cheaper than another Newton step
-            delta, V, Hbar = _gmres(matvec, -G, rtol=1e-3, atol=0.05 * tol)
-            basis = (V, Hbar)
-        prev_gnorm = gnorm
-        y = y + delta
-        y[-1] = min(max(y[-1], system.lo), system.hi)
-        y1, d1 = system.period(y)
+                # solve to a fraction of the tolerance: more GMRES iterations are cheaper than another Newton step
+                delta, V, Hbar = _gmres(matvec, -G, rtol=1e-3, atol=0.05 * tol)
+                basis = (V, Hbar)
+            prev_gnorm = gnorm
+            y = y + delta
+            y[-1] = min(max(y[-1], system.lo), system.hi)
+            y1, d1 = system.period(y)
+    except (DivergenceError, np.linalg.LinAlgError):
+        pass  # a diverged Newton step or a singular Newton-Picard system: the caller marches from best
     return None, best

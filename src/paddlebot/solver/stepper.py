@@ -19,6 +19,10 @@ accuracy (tests/test_convergence.py).
 Body displacement (ROS2) is accumulated as the line integral X += a(y_mid) . (theta_{n+1} - theta_n),
 with U = a . theta_dot, which stays exact in the limit of the L-stable damping of fast modes;
 ROS34PW2 integrates a . dtheta along its dense output (see :func:`ros34_step_into`).
+
+A step whose angles leave alpha0 +- MAX_TURN_RAD, or whose state is not finite, ends the
+integration with ok = False: a cilium cannot turn a full circle from its clamp without passing
+through the body, so such a state is a diverged step, not physics (contact is not modelled).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import numpy as np
 from ..field import S_C0, S_C1, S_OMEGA, S_PSI, S_SGN, S_T0, S_T1
 from ..physics.cilium import (
     DISK_TORQUE,
+    I_ALPHA0,
     I_DMODE,
     I_SMAX,
     I_SMIN,
@@ -61,6 +66,9 @@ R34_DU, R34_DW = ROS34PW2.dense_u, ROS34PW2.dense_w
 GAUSS_S1 = 0.5 - math.sqrt(3.0) / 6.0  # 2-point Gauss nodes on [0, 1] (ROS34PW2's displacement)
 GAUSS_S2 = 0.5 + math.sqrt(3.0) / 6.0
 
+#: A link angle farther than this from the clamp angle (rad) marks a diverged step.
+MAX_TURN_RAD = 2.0 * math.pi
+
 # Workspace layout (make_workspace): W3 holds (n, 3) generator slots, W1 (n) vector slots; each
 # name is one slot, and within one stepper no two names share a slot.
 # Shared by both steppers -- written at y_n by _factor_w: R_n's generators and W's factor
@@ -88,6 +96,16 @@ def make_workspace(n):
     """Scratch arrays for :func:`ros2_step_into` and :func:`ros34_step_into`: W3 (N_W3, n, 3) and
     W1 (N_W1, n), laid out by the slot names above."""
     return np.empty((N_W3, n, 3)), np.empty((N_W1, n))
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _in_range(P, th):
+    """All link angles finite and within MAX_TURN_RAD of the clamp angle."""
+    a0 = P[I_ALPHA0]
+    for i in range(th.shape[0]):
+        if not abs(th[i] - a0) <= MAX_TURN_RAD:  # also False for NaN
+            return False
+    return True
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -341,7 +359,7 @@ def _integrate_segment_ws(P, th, phi, X, seg, steps, grading, kd, kl, ku, b, ell
         else:
             phi, dX = ros2_step_into(P, th, phi, t_prev, t_next - t_prev, seg, kd, kl, ku, b, ell, W3, W1)
         X += dX
-        if not (np.all(np.isfinite(th)) and math.isfinite(phi) and math.isfinite(X)):
+        if not (_in_range(P, th) and math.isfinite(phi) and math.isfinite(X)):
             return th, phi, X, False
         if rec_i >= 0:
             r = rec_i + i
