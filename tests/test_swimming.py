@@ -15,12 +15,43 @@ def test_reciprocal_stroke_gives_no_net_motion():
     about the clamp axis, so the net displacement per cycle vanishes (Purcell's scallop)."""
     r = set_dotted(Robot(), {"disk.mode": "locked", "disk.locked_angle_deg": 45.0,
                              "cilium.magnetization_angle_deg": 0.0})
-    st = steady_state(r, Field())
+    res = simulate(r, Field())
+    st = res.steady
     tip_stroke = r.cilium.length_m * math.radians(st.tip_swing_deg)
     assert st.tip_swing_deg > 60.0  # a large stroke...
     # ...and no net motion: the symmetric orbit is found to state_tol = 1e-6 of the swing
-    assert abs(st.displacement_per_cycle_m) < 1e-7 * tip_stroke
+    assert abs(res.orbit.displacement_m) < 1e-7 * tip_stroke
     assert st.tip_angle_min_deg + st.tip_angle_max_deg == pytest.approx(180.0, abs=1e-4)
+    # below the solver's resolution (1e-6 of the tip travel) the report says exactly no motion
+    assert st.mean_speed_m_s == 0.0 and st.displacement_per_cycle_m == 0.0 and st.direction == "none"
+
+
+@pytest.mark.parametrize("change", [{"cilium.magnetization_A_per_m": 0.0}, "zero field"])
+def test_no_magnetic_torque_gives_exactly_zero_speed_while_the_lag_disk_still_swings(change):
+    """Issue 7: zero field or zero magnetization printed 2.4e-14 um/s (forward), rounding noise of
+    a cilium that does not move. The speed is now exactly 0 and the direction 'none'. The lag-mode
+    disk follows the drive's sign (its definition, docs/model.md), so it still feathers about a
+    motionless shaft, which moves no fluid."""
+    robot, field = Robot(), Field()
+    if change == "zero field":
+        field = Field(amplitude_T=0.0)
+    else:
+        robot = set_dotted(robot, change)
+    res = simulate(robot, field)
+    st = res.steady
+    assert st.mean_speed_m_s == 0.0 and st.displacement_per_cycle_m == 0.0 and st.direction == "none"
+    assert res.dataset.attrs["direction"] == "none"
+    assert st.tip_swing_deg < 1e-9  # the cilium stays straight at the clamp angle
+    assert abs(res.orbit.displacement_m) < 1e-15  # rounding noise, below the 6e-14 m resolution
+    assert st.disk_angle_max_deg - st.disk_angle_min_deg > 70.0  # the lag law still swings the disk
+
+
+def test_a_resolved_speed_is_reported_unchanged():
+    """The default robot (MODEL_REVISION m4): 0.63394 um/s, the orbit's displacement x f exactly."""
+    res = simulate(Robot(), Field())
+    assert abs(res.orbit.displacement_m) > 1e3 * res.orbit.resolution_m
+    assert res.steady.mean_speed_m_s == -res.orbit.displacement_m * 0.7
+    assert res.steady.mean_speed_m_s == pytest.approx(0.6339445e-6, rel=1e-6)
 
 
 def test_offset_magnetization_breaks_symmetry_only_slightly():

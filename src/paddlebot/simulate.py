@@ -46,7 +46,10 @@ class SteadyState:
 
     @property
     def direction(self) -> str:
-        return "forward" if self.mean_speed_m_s >= 0 else "backward"
+        """``forward``, ``backward``, or ``none`` when the net motion is below the solver's resolution."""
+        if self.mean_speed_m_s == 0.0:
+            return "none"
+        return "forward" if self.mean_speed_m_s > 0 else "backward"
 
     def as_dict(self) -> dict[str, float | int | str]:
         return asdict(self)
@@ -71,7 +74,8 @@ class Result:
 def _summarize(system: PaddleSystem, orbit: PeriodicOrbit, rec: dict) -> SteadyState:
     tip = np.degrees(tip_angle(rec["theta"]))
     phi = np.degrees(rec["phi"])
-    disp = FORWARD * orbit.displacement_m
+    # a displacement the solver does not resolve is no net motion (PeriodicOrbit.resolution_m)
+    disp = FORWARD * orbit.displacement_m if abs(orbit.displacement_m) >= orbit.resolution_m else 0.0
     if tip.min() <= 0.0 or tip.max() >= 180.0:
         warnings.warn(
             f"robot {system.robot.name!r}: the cilium tip leaves (0, 180) deg "

@@ -160,6 +160,12 @@ def tip_angle(theta: np.ndarray) -> np.ndarray:
 
 @dataclass
 class PeriodicOrbit:
+    """The periodic orbit: start state, body displacement per period (m, body x) and how it was found.
+
+    ``resolution_m``: the displacement per period is resolved to this (see
+    :func:`displacement_resolution`); a smaller one is reported as no net motion.
+    """
+
     y0: np.ndarray
     displacement_m: float
     residual: float
@@ -168,13 +174,24 @@ class PeriodicOrbit:
     periods: int
     newton_iterations: int
     swing_rad: float
+    resolution_m: float = 0.0
+
+
+#: The per-period displacement is resolved to this fraction of the tip's travel per stroke.
+DISPLACEMENT_FLOOR = 1e-6
+
+
+def displacement_resolution(system: PaddleSystem, scale: float) -> float:
+    """DISPLACEMENT_FLOOR times the tip's travel L x swing (m; the swing ``scale`` in rad, floored at
+    1e-3 rad). The speed test is relative to max(|d|, this), so digits of a smaller displacement are
+    not resolved: it is the displacement a state error of state_tol = 1e-6 of the swing makes."""
+    return DISPLACEMENT_FLOOR * system.robot.cilium.length_m * scale
 
 
 def _speed_change(system: PaddleSystem, d_new: float, d_old: float, scale: float) -> float:
-    """Relative change of the per-period displacement, floored at 1e-6 of the tip travel so a
+    """Relative change of the per-period displacement, floored at the displacement resolution so a
     robot with no net motion (a scallop) still converges."""
-    tip_travel = system.robot.cilium.length_m * scale
-    return abs(d_new - d_old) / max(abs(d_new), 1e-6 * tip_travel)
+    return abs(d_new - d_old) / max(abs(d_new), displacement_resolution(system, scale))
 
 
 def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> PeriodicOrbit:
@@ -209,7 +226,8 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
         if prev_disp is not None:
             dchange = _speed_change(system, disp, prev_disp, scale)
             if res <= s.state_tol and dchange <= s.speed_rtol:
-                return PeriodicOrbit(y, disp, res, dchange, "march", system.periods_integrated, n_newton, scale)
+                return PeriodicOrbit(y, disp, res, dchange, "march", system.periods_integrated, n_newton, scale,
+                                     displacement_resolution(system, scale))
         prev_disp = disp
         y = y1
     raise SimulationError(
@@ -360,7 +378,9 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
                 res = max(gnorm, float(np.max(np.abs(y2 - y_new)))) / scale
                 dchange = _speed_change(system, d2, d1, scale)
                 if res <= s.state_tol and dchange <= s.speed_rtol:
-                    return PeriodicOrbit(y_new, d2, res, dchange, "shooting", system.periods_integrated, it - 1, scale), y_new
+                    orbit = PeriodicOrbit(y_new, d2, res, dchange, "shooting", system.periods_integrated, it - 1,
+                                          scale, displacement_resolution(system, scale))
+                    return orbit, y_new
                 tol = max(tol * 1e-2, 1e-13 * scale)
                 y, y1, d1 = y_new, y2, d2
                 prev_gnorm = math.inf
