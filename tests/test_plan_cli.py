@@ -43,6 +43,7 @@ def test_paper_axes_only_request_is_the_documented_infeasible_case(tmp_path):
     assert "infeasible" in (tmp_path / "summary.md").read_text()
 
 
+@pytest.mark.filterwarnings("ignore:speed maps are nearly proportional")  # identical robots, by design
 def test_two_robots_sharing_one_config_are_verified_under_their_request_names(tmp_path):
     """Regression: verification used the names inside the robot TOMLs and crashed on 'A'/'B'."""
     cfg = (EX / "robots" / "robot1.toml").as_posix()
