@@ -43,7 +43,6 @@ def test_paper_axes_only_request_is_the_documented_infeasible_case(tmp_path):
     assert "infeasible" in (tmp_path / "summary.md").read_text()
 
 
-@pytest.mark.filterwarnings("ignore:speed maps are nearly proportional")  # identical robots, by design
 def test_two_robots_sharing_one_config_are_verified_under_their_request_names(tmp_path):
     """Regression: verification used the names inside the robot TOMLs and crashed on 'A'/'B'."""
     cfg = (EX / "robots" / "robot1.toml").as_posix()
@@ -55,7 +54,10 @@ def test_two_robots_sharing_one_config_are_verified_under_their_request_names(tm
         '[planner.frequencies_Hz]\nmin = 0.5\nmax = 5.0\ncount = 6\n'
         '[export]\nsample_rate_Hz = 100.0\n'
     )
-    res = runner.invoke(app, ["plan", str(req), "--out", str(tmp_path / "out"), "--workers", "1"])
+    from paddlebot.control import PlannerWarning
+
+    with pytest.warns(PlannerWarning, match="nearly proportional"):  # identical robots, by design
+        res = runner.invoke(app, ["plan", str(req), "--out", str(tmp_path / "out"), "--workers", "1"])
     assert res.exit_code == 0, res.output
     rows = list(csv.DictReader((tmp_path / "out" / "verification.csv").read_text().splitlines()))
     assert [r["robot"] for r in rows] == ["A", "B"]
