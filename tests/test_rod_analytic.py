@@ -80,3 +80,94 @@ def test_elastica_under_uniform_magnetic_torque(bare_rod):
     bx = c.bending_stiffness_N_m2 / (c.moment_per_length_A_m * c.length_m**2)
     th = _static(P, K, b, ell, lambda th: 0.0 * th, bx=bx)
     assert math.degrees(kern.end_angle(th)) == pytest.approx(63.57, abs=0.5)
+
+
+# Inextensibility in the angle formulation: positions are integrals of the unit tangent, so no
+# length can change by construction (a check of link lengths cannot fail). What can be wrong is
+# (a) the shape built from the angles (midpoint angles, ds) and (b) whether the velocities the
+# drag sees are the time derivative of those positions, with no tangential stretching: a wrong
+# lever arm, a missing half link or body velocity would break the two tests below.
+
+
+def _arc_angles(n, alpha0, kappa, L):
+    """Link (midpoint) angles of the constant-curvature arc alpha(s) = alpha0 + kappa s."""
+    return alpha0 + kappa * (np.arange(n) + 0.5) * L / n
+
+
+def test_shape_is_the_integral_of_the_unit_tangent(bare_rod):
+    """The tip of kern.shape for the arc alpha(s) = alpha0 + kappa s (kappa L = 2 rad) equals
+    int_0^L (cos alpha, sin alpha) ds, with the midpoint rule's second-order error L (kappa ds)^2 / 24."""
+    robot = bare_rod()
+    L = robot.cilium.length_m
+    a0, kappa = math.pi / 2, 2.0 / L
+    exact = np.array([math.sin(a0 + kappa * L) - math.sin(a0), math.cos(a0) - math.cos(a0 + kappa * L)]) / kappa
+    errs = []
+    for n in (100, 200, 400):
+        xy = kern.shape(kern.pack(robot, n), _arc_angles(n, a0, kappa, L))
+        assert xy[0].tolist() == [0.0, 0.0]
+        errs.append(np.linalg.norm(xy[-1] - exact))
+        assert errs[-1] < 1.2 * L * (kappa * L / n) ** 2 / 24
+    assert errs[0] / errs[1] == pytest.approx(4.0, rel=0.01) and errs[1] / errs[2] == pytest.approx(4.0, rel=0.01)
+
+
+def _node_velocity_fields(P, th, eps=1e-6):
+    """d(node positions)/d(theta_j) by central differences of kern.shape: (n, n + 1, 2)."""
+    n = th.size
+    out = np.empty((n, n + 1, 2))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = eps
+        out[j] = (kern.shape(P, th + e) - kern.shape(P, th - e)) / (2 * eps)
+    return out
+
+
+@pytest.mark.parametrize("body", ["fixed", "paper"])
+def test_drag_matrix_is_the_rft_dissipation_of_the_shapes_motion(body):
+    """R_eff from the kernel equals the resistance built from the shape's own motion: the velocity
+    field of a unit rate of link j is d(shape)/d(theta_j), linear along each link; RFT drag
+    C = C_T t t + C_N p p integrated exactly (2-point Gauss), the disk's mu K at the tip, the
+    rotational couple -zeta_r alpha_L' on the tip link, and (free body) U eliminated from zero
+    total force with N paddles."""
+    from paddlebot.params import Robot, set_dotted
+    from paddlebot.physics.resistance import disk_rotational_drag, disk_translational_tensor
+
+    robot = set_dotted(Robot(), "body.drag_law", body)
+    n = 20
+    P = kern.pack(robot, n)
+    rng = np.random.default_rng(5)
+    L, ds, mu = robot.cilium.length_m, robot.cilium.length_m / n, robot.fluid.viscosity_Pa_s
+    c_t, c_n = rft_coefficients(mu, robot.cilium.q_m, robot.cilium.diameter_m)
+    th = _arc_angles(n, 1.9, -1.5 / L, L) + 0.05 * rng.standard_normal(n)
+    phi = 0.7
+    Wn = _node_velocity_fields(P, th)  # (link j, node, xy)
+    gauss = (0.5 - math.sqrt(3) / 6, 0.5 + math.sqrt(3) / 6)
+    R = np.zeros((n, n))
+    r_ux = np.zeros(n)  # x-force of one paddle per unit link rate (N s / m x m / rad)
+    r_uu = 0.0
+    ex = np.array([1.0, 0.0])
+    for k in range(n):
+        t, p = np.array([math.cos(th[k]), math.sin(th[k])]), np.array([-math.sin(th[k]), math.cos(th[k])])
+        C = c_t * np.outer(t, t) + c_n * np.outer(p, p)
+        for g in gauss:
+            w = (1 - g) * Wn[:, k] + g * Wn[:, k + 1]  # (n, 2): field of each unit rate at this point
+            R += 0.5 * ds * w @ C @ w.T
+            r_ux += 0.5 * ds * w @ C @ ex
+            r_uu += 0.5 * ds * ex @ C @ ex
+    aL = 1.5 * th[-1] - 0.5 * th[-2]
+    Kd = mu * disk_translational_tensor(robot.disk.radius_m, aL, phi)
+    w_tip = Wn[:, -1]
+    R += w_tip @ Kd @ w_tip.T
+    r_ux += w_tip @ Kd @ ex
+    r_uu += ex @ Kd @ ex
+    zr = disk_rotational_drag(mu, robot.disk.radius_m)
+    R[-1, -1] += 1.5 * zr
+    R[-1, -2] -= 0.5 * zr
+    if body != "fixed":
+        N, zeta = robot.n_paddles, 8.5 * mu * robot.body.radius_m
+        a = -N * r_ux / (zeta + N * r_uu)
+        R += np.outer(r_ux, a)
+    R_kernel, a_kernel = kern.resistance_matrix(P, th, phi)
+    # central differences with eps = 1e-6 rad: error ~eps^2 of the entries
+    np.testing.assert_allclose(R_kernel, R, rtol=0, atol=1e-8 * np.abs(R).max())
+    if body != "fixed":
+        np.testing.assert_allclose(a_kernel, a, rtol=0, atol=1e-8 * np.abs(a).max())

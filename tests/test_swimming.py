@@ -144,12 +144,13 @@ def test_tip_touching_body_warns():
         steady_state(r, Field(frequency_Hz=0.3))
 
 
-def test_shapes_at_chosen_instants_have_the_cilium_length():
+def test_shapes_at_chosen_instants_are_labelled_by_stroke():
+    """(Inextensibility is checked where it can fail: tests/test_rod_analytic.py.)"""
     T = 1 / 0.7
     res = simulate(Robot(), Field(), shape_times_s=[0.0, 0.25 * T, 0.75 * T])
     ds = res.dataset
     assert ds.stroke.values.tolist() == ["propulsive", "propulsive", "recovery"]
-    seg = np.hypot(np.diff(ds.shape_x.values, axis=1), np.diff(ds.shape_y.values, axis=1)).sum(axis=1)
-    np.testing.assert_allclose(seg, Robot().cilium.length_m, rtol=1e-12)  # inextensible
+    # the shape at the period start is that of the orbit's start state
+    np.testing.assert_array_equal(ds.shape_x.values[0], kern.shape(kern.pack(Robot(), 50), res.orbit.y0[:-1])[:, 0])
     with pytest.raises(ValueError, match="shape_times_s"):
         simulate(Robot(), Field(), shape_times_s=[2 * T])
