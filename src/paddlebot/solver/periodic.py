@@ -89,7 +89,6 @@ class PaddleSystem:
         """Straight cilium at the clamp angle, disk edge-on (the lower stop), or the locked angle."""
         y = np.empty(self.n + 1)
         y[: self.n] = self.P[kern.I_ALPHA0]
-        d = self.robot.disk
         y[self.n] = self.P[kern.I_LOCKED] if self.P[kern.I_DMODE] == kern.DISK_LOCKED else self.lo
         return y
 
@@ -179,6 +178,7 @@ class PeriodicOrbit:
 
 #: The per-period displacement is resolved to this fraction of the tip's travel per stroke.
 DISPLACEMENT_FLOOR = 1e-6
+_RATE_WINDOW = 11  # periods over which a march's contraction rate is estimated (for its error message)
 
 
 def displacement_resolution(system: PaddleSystem, scale: float) -> float:
@@ -235,9 +235,6 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
         f"(state residual {res:.3g} x swing > solver.state_tol = {s.state_tol:g}); "
         + _march_advice(history, s.state_tol, system.periods_integrated)
     )
-
-
-_RATE_WINDOW = 11  # periods over which the march's contraction rate is estimated
 
 
 def _march_advice(history: list[float], state_tol: float, periods: int) -> str:

@@ -79,11 +79,11 @@ N_W3 = 8
 # W1, written by _factor_w: R_n's tridiagonal part, W's tridiagonal part and pivots, Q(y_n),
 # K_mag(y_n) (ROS2's stage 2 reuses V_Q and V_DMAG for the forces at its stage state)
 V_DG, V_LO, V_DGA, V_LOA, V_UPA, V_BE, V_D, V_Q, V_DMAG = range(9)
-# W1, the stage factor: a zero super-diagonal (R is symmetric, stored lower), R(Y)'s tridiagonal
+# W1, the stage factor: a zero super-diagonal (R's tridiagonal part has none), R(Y)'s tridiagonal
 # part and pivots
 V_ZERO, V_DG2, V_LO2, V_BE2, V_D2 = range(9, 14)
-# W1, ROS2's own: stages k1, k2; the stage state, later the midpoint; R_n (f2 - 2 k1), later the
-# increment; f(Y2)
+# W1, ROS2's own: stages k1, k2; the stage state, later the midpoint; R_n (f(Y2) + C21 k1), later
+# the increment; f(Y2)
 R2_K1, R2_K2, R2_TH2, R2_Z, R2_F2 = range(14, 19)
 # W1, ROS34PW2's own: f(Y_i); R_n f(Y_i), later the dense-output rate; the stage (and Gauss)
 # state Y; sum_j Gamma_ij k_j; K_mag(Y_i); the stages k1..k4 (R34_K + i)
