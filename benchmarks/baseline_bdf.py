@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 from paddlebot.field import S_SGN, S_T0, S_T1, period_segments, prebend_segment, segment_value
 from paddlebot.params import Field, Robot, SolverSettings
 from paddlebot.physics import cilium as kern
-from paddlebot.simulate import FORWARD
+from paddlebot.simulation import FORWARD
 
 
 def steady_speed_bdf(robot: Robot, field: Field, settings: SolverSettings | None = None,

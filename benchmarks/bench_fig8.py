@@ -26,7 +26,7 @@ def _warm(client: Client) -> None:
     from paddlebot.params import Robot
 
     def one(_):
-        from paddlebot.simulate import steady_state
+        from paddlebot.simulation import steady_state
 
         return steady_state(Robot(), Field(frequency_Hz=5.0)).mean_speed_m_s
 

@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--points", type=int, default=32, help="number of sweep points (frequency axis)")
     ap.add_argument("--sleep", type=float, default=0.1, help="seconds per synthetic point")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to time")
-    ap.add_argument("--real", action="store_true", help="use the real point function (paddlebot.simulate)")
+    ap.add_argument("--real", action="store_true", help="use the real point function (paddlebot.simulation)")
     ap.add_argument("--store-dir", type=Path, default=None, help="where to put the stores (default: temp)")
     args = ap.parse_args(argv)
 

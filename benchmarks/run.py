@@ -23,7 +23,7 @@ from rich.table import Table  # noqa: E402
 
 from baseline_bdf import steady_speed_bdf  # noqa: E402
 from paddlebot.params import Field, Robot, SolverSettings  # noqa: E402
-from paddlebot.simulate import steady_state  # noqa: E402
+from paddlebot.simulation import steady_state  # noqa: E402
 
 
 def main() -> None:

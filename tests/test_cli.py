@@ -32,7 +32,7 @@ def test_sweep_command_resumes_an_interrupted_study(tmp_path):
     import pytest
     import xarray as xr
 
-    from paddlebot.simulate import steady_state
+    from paddlebot.simulation import steady_state
     from paddlebot.studies import SweepSpec, run_sweep
 
     study = tmp_path / "s.toml"
@@ -79,3 +79,15 @@ def test_simulate_says_which_defaults_it_used(tmp_path):
     assert res.exit_code == 0, res.output
     line = next(ln for ln in res.output.splitlines() if ln.startswith("defaults used"))
     assert "body.drag_law = 'paper'" in line and "[field]: the paper's base case" in line
+
+
+def test_help_imports_no_heavy_library():
+    """`paddlebot --help` stays fast: the CLI imports the simulator and the plotting, cluster and
+    data libraries only inside the commands that use them."""
+    import subprocess
+    import sys
+
+    code = ("import sys, paddlebot.cli; heavy = ('numba', 'xarray', 'dask', 'matplotlib', 'plotly', 'scipy'); "
+            "print(' '.join(m for m in heavy if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == ""

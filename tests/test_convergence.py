@@ -2,7 +2,7 @@
 
 
 from paddlebot.params import Field, Robot, SolverSettings
-from paddlebot.simulate import steady_state
+from paddlebot.simulation import steady_state
 
 
 def test_halving_segment_and_step_changes_speed_by_less_than_one_percent():

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from paddlebot.params import ConfigError, Field, Robot, set_dotted, validate
-from paddlebot.simulate import SimulationError, steady_state
+from paddlebot.simulation import SimulationError, steady_state
 
 N_DESIGNS = 200
 SEED = 20240607

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
-from paddlebot.simulate import SimulationError, steady_state
+from paddlebot.simulation import SimulationError, steady_state
 from paddlebot.solver import periodic
 from paddlebot.solver.periodic import DivergenceError, PaddleSystem
 

@@ -10,7 +10,7 @@ from _reference import ros34_step_dense
 from paddlebot.field import period_segments
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
 from paddlebot.physics import cilium as kern
-from paddlebot.simulate import steady_state
+from paddlebot.simulation import steady_state
 from paddlebot.solver import stepper as S
 from paddlebot.solver.tableau import ROS2, ROS34PW2
 

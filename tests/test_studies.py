@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from paddlebot.params import Field, Robot, SolverSettings, load_robot, set_dotted
-from paddlebot.simulate import steady_state
+from paddlebot.simulation import steady_state
 from paddlebot.studies import paper
 
 ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"

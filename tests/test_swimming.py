@@ -7,7 +7,7 @@ import pytest
 
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
 from paddlebot.physics import cilium as kern
-from paddlebot.simulate import SimulationError, simulate, steady_state
+from paddlebot.simulation import SimulationError, simulate, steady_state
 
 
 def test_reciprocal_stroke_gives_no_net_motion():

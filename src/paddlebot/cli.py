@@ -63,8 +63,8 @@ def simulate(
 ) -> None:
     """Simulate one robot to its periodic steady state; print the mean speed, write Fig 3 and Fig 4."""
     from .report.figures import plot_cycle, plot_shapes
-    from .simulate import SimulationError
-    from .simulate import simulate as run
+    from .simulation import SimulationError
+    from .simulation import simulate as run
 
     from .params import Field, defaults_used, load_robot_tables
 

@@ -21,8 +21,8 @@ import numpy as np
 import xarray as xr
 
 from ..params import Field, Robot, SolverSettings
-from ..simulate import FORWARD
-from ..solver.periodic import PaddleSystem, periodic_orbit
+from ..simulation import FORWARD
+from ..solver.periodic import PaddleSystem, solve_orbit
 from .plan import Plan
 
 __all__ = ["execute", "Execution"]
@@ -47,10 +47,6 @@ class Execution:
         return {str(r): ds.position.sel(robot=r).values for r in ds.robot.values}
 
 
-def _phase_field(phase) -> Field:
-    return Field(waveform=phase.waveform, amplitude_T=phase.amplitude_T, frequency_Hz=phase.frequency_Hz)
-
-
 def _run_phase(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray, n_cycles: int,
                mode: str, settle_tol: float) -> tuple[np.ndarray, float, int]:
     """Advance one robot through ``n_cycles`` of ``field`` from state y.
@@ -64,7 +60,7 @@ def _run_phase(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarr
             y, d = system.period(y)
             total += d
         return y, FORWARD * total, n_cycles
-    orbit = periodic_orbit(system, y_start=None)
+    system, orbit = solve_orbit(robot, field, settings)  # refines the steps if the integration diverges
     tol = settle_tol * orbit.swing_rad
     d_star = orbit.displacement_m
     done = 0
@@ -102,7 +98,7 @@ def _execute_robot(robot: Robot, plan: Plan, settings: SolverSettings, mode: str
     y = None
     disp, simulated = [], []
     for phase in plan.phases:
-        field = _phase_field(phase)
+        field = phase.drive
         if y is None:
             system = PaddleSystem(robot, field, settings)
             y = system.prebend(system.initial_state())

@@ -25,7 +25,7 @@ from typing import Sequence
 import numpy as np
 import xarray as xr
 
-from ..field import value_at_phase, waveform_segments
+from ..field import period_segments, value_at_phase
 from .plan import Plan
 
 __all__ = ["sample_field", "write_field_program", "phase_table", "write_phase_table", "DEFAULT_MAX_SAMPLES"]
@@ -94,7 +94,7 @@ def sample_field(plan: Plan, sample_rate_Hz: float, calibration_T_per_A: Sequenc
         theta = cyc0[idx] + freq[idx] * (t - starts[idx])
         b = np.empty(N)
         for k, p in enumerate(plan.phases):  # the waveform's one home: paddlebot.field
-            segs = waveform_segments(p.waveform, p.amplitude_T, p.frequency_Hz, getattr(p, "duty", 0.5))
+            segs = period_segments(p.drive)
             b[bnd[k]:bnd[k + 1]] = value_at_phase(segs, theta[bnd[k]:bnd[k + 1]])
         axes = np.array([p.axis for p in plan.phases])[idx]
         B = b[:, None] * axes

@@ -24,6 +24,7 @@ from typing import Any, Literal, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ..params import Field as DriveField
 from ..speedmap_format import read_speed_map
 
 __all__ = ["Phase", "Plan", "axis_label", "AXIS_VECTORS"]
@@ -104,6 +105,12 @@ class Phase(BaseModel):
                 )
             object.__setattr__(self, "duration_s", exact)
         return self
+
+    @property
+    def drive(self) -> DriveField:
+        """The phase's drive as a :class:`paddlebot.params.Field` (a square wave's duty is the
+        Field default, 50 %: the duty the speed maps and the planner assume)."""
+        return DriveField(waveform=self.waveform, amplitude_T=self.amplitude_T, frequency_Hz=self.frequency_Hz)
 
     @property
     def axis_vector(self) -> np.ndarray:

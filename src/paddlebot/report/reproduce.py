@@ -27,7 +27,7 @@ PAPER_PLAN = {  # Sec 2.5 as printed: axis -> [(frequency Hz, duration s)]
 
 def single_robot(out: Path) -> tuple[str, dict]:
     """Figs 3-4 of the default robot and the N = 1 / N = 40 speeds."""
-    from ..simulate import simulate, steady_state
+    from ..simulation import simulate, steady_state
     from .figures import plot_cycle, plot_shapes
 
     robot, field = Robot(), Field()

@@ -33,8 +33,8 @@ __all__ = ["run_batch", "default_point_fn"]
 
 
 def default_point_fn(robot: Robot, field: Field, settings: SolverSettings) -> Any:
-    """The real point function: :func:`paddlebot.simulate.steady_state` (imported lazily)."""
-    from paddlebot.simulate import steady_state
+    """The real point function: :func:`paddlebot.simulation.steady_state` (imported lazily)."""
+    from paddlebot.simulation import steady_state
 
     return steady_state(robot, field, settings)
 
@@ -195,9 +195,9 @@ def _run_jobs(
     if point_fn is default_point_fn:
         # fail fast instead of recording every point as failed (failed points count as done)
         try:
-            import paddlebot.simulate  # noqa: F401
+            import paddlebot.simulation  # noqa: F401
         except ImportError as err:
-            raise RuntimeError(f"the default point function needs paddlebot.simulate, which does not import: {err}") from err
+            raise RuntimeError(f"the default point function needs paddlebot.simulation, which does not import: {err}") from err
 
     def accept(job: _Job, rec: dict[str, Any]) -> None:
         if job.store is not None:

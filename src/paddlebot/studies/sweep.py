@@ -2,7 +2,7 @@
 
 :func:`run_sweep` evaluates every point of a :class:`~paddlebot.studies.spec.SweepSpec` with a
 *point function* ``point_fn(robot, field, settings)`` (default:
-:func:`paddlebot.simulate.steady_state`) on a dask cluster (a local one by default) and returns a
+:func:`paddlebot.simulation.steady_state`) on a dask cluster (a local one by default) and returns a
 labelled :class:`xarray.Dataset`. With a ``store`` every finished point is written at once,
 atomically, to a point log inside the store directory; re-running the same sweep with the same
 store computes only the missing points. When every point is done the assembled dataset is also
