@@ -330,3 +330,27 @@ def test_non_finite_positions_are_rejected(case3, bad):
     t[1, 2] = bad
     with pytest.raises(ValueError, match="must be finite"):
         plan_motion(maps, starts, t)
+
+
+def test_speed_map_errors_bound_the_position_error_and_can_exclude_frequencies(case3):
+    maps, starts, targets = case3
+    f = maps[0].frequency.values
+    rel = np.where(f < 8.0, 0.01, 0.5)  # speeds known to 1 % below 8 Hz, to 50 % above
+    with_err = [make_speed_map(m.attrs["robot"], f, m.values, np.abs(m.values) * rel) for m in maps]
+    plain = plan_motion(maps, starts, targets)
+    assert np.all(np.isnan(plain.position_error_bound_m))  # maps without estimates: unknown, not zero
+    res = plan_motion(with_err, starts, targets, directions="signed-axes")
+    # the bound is sum_p t_p err_i(f_p), phase by phase
+    U = res.plan.speed_matrix(with_err)
+    relp = np.where(np.array([p.frequency_Hz for p in res.plan.phases]) < 8.0, 0.01, 0.5)
+    np.testing.assert_allclose(res.position_error_bound_m, (np.abs(U) * relp * res.plan.durations_s).sum(axis=1),
+                               rtol=1e-12)
+    assert "speed-map error bound" in res.summary_markdown()
+    with pytest.warns(PlannerWarning, match="dropped"):
+        strict = plan_motion(with_err, starts, targets, directions="signed-axes", max_speed_rel_error=0.05)
+    assert all(p.frequency_Hz < 8.0 for p in strict.plan.phases)
+    # only 1 %-accurate speeds are used: the bound is 1 % of each robot's gross travel
+    np.testing.assert_allclose(strict.position_error_bound_m, 0.01 * strict.gross_travel_m, rtol=1e-9)
+    assert any("dropped" in w and "error estimate exceeds 0.05" in w for w in strict.warnings)
+    with pytest.raises(ValueError, match="max_speed_rel_error = 0.001: no frequency"):
+        plan_motion(with_err, starts, targets, directions="signed-axes", max_speed_rel_error=1e-3)

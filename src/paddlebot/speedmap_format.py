@@ -2,34 +2,53 @@
 
 A speed map is an ``xarray.DataArray`` named ``mean_speed``: dim and coordinate ``frequency`` (Hz,
 positive, distinct), values the steady mean speed along the robot's forward axis (m/s, signed),
-``attrs["robot"]`` the robot's name and ``attrs["units"] = "m/s"``. Producers (the speed-map
-cache, synthetic maps, plan requests) build it with :func:`make_speed_map`; consumers (the
-planner, plans, figures) read it with :func:`read_speed_map`.
+``attrs["robot"]`` the robot's name and ``attrs["units"] = "m/s"``, and optionally a coordinate
+``mean_speed_error`` along ``frequency``: the solver's error estimate of each speed (m/s, >= 0;
+NaN where unknown). Producers (the speed-map cache, synthetic maps, plan requests) build it with
+:func:`make_speed_map`; consumers (the planner, plans, figures) read it with :func:`read_speed_map`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import xarray as xr
 
-__all__ = ["make_speed_map", "read_speed_map", "speed_map_name"]
+__all__ = ["make_speed_map", "read_speed_map", "speed_map_name", "SpeedMapData"]
 
 NAME = "mean_speed"
 DIM = "frequency"
+ERROR = "mean_speed_error"
+
+
+class SpeedMapData(NamedTuple):
+    """A speed map read back: robot name, frequencies (Hz, ascending), speeds and their error
+    estimates (m/s; NaN where the map carries none)."""
+
+    robot: str
+    frequencies_Hz: np.ndarray
+    speeds_m_s: np.ndarray
+    errors_m_s: np.ndarray
 
 
 def make_speed_map(robot: str, frequencies_Hz: Sequence[float], speeds_m_s: Sequence[float],
-                   **attrs: Any) -> xr.DataArray:
-    """A speed map of ``robot``: speeds (m/s) at ``frequencies_Hz`` (Hz); extra ``attrs`` are kept."""
+                   errors_m_s: Sequence[float] | None = None, **attrs: Any) -> xr.DataArray:
+    """A speed map of ``robot``: speeds (m/s) at ``frequencies_Hz`` (Hz), with their error estimates
+    (m/s) when given; extra ``attrs`` are kept."""
     f = np.asarray(frequencies_Hz, dtype=float)
     u = np.asarray(speeds_m_s, dtype=float)
     if f.ndim != 1 or u.shape != f.shape:
         raise ValueError(f"frequencies ({f.shape}) and speeds ({u.shape}) must be 1-D of equal length")
+    coords: dict[str, Any] = {DIM: (DIM, f, {"units": "Hz", "long_name": "drive frequency"})}
+    if errors_m_s is not None:
+        err = np.asarray(errors_m_s, dtype=float)
+        if err.shape != f.shape:
+            raise ValueError(f"errors ({err.shape}) and frequencies ({f.shape}) must have equal length")
+        coords[ERROR] = (DIM, err, {"units": "m/s", "long_name": "estimated error of the mean speed"})
     return xr.DataArray(
-        u, dims=(DIM,), coords={DIM: (DIM, f, {"units": "Hz", "long_name": "drive frequency"})},
+        u, dims=(DIM,), coords=coords,
         name=NAME, attrs={"units": "m/s", "long_name": "steady mean speed along the robot's forward axis",
                           **attrs, "robot": str(robot)},
     )
@@ -42,8 +61,8 @@ def speed_map_name(da: xr.DataArray, index: int) -> str:
     return str(da.name) if da.name not in (None, NAME) else f"robot{index + 1}"
 
 
-def read_speed_map(da: Any, index: int = 0) -> tuple[str, np.ndarray, np.ndarray]:
-    """Check a speed map and return ``(robot name, frequencies_Hz, speeds_m_s)`` sorted by frequency.
+def read_speed_map(da: Any, index: int = 0) -> SpeedMapData:
+    """Check a speed map and return its :class:`SpeedMapData`, sorted by frequency.
 
     Raises ValueError naming the map for a wrong type or dims, non-positive or repeated
     frequencies, or a map that is all NaN.
@@ -62,4 +81,5 @@ def read_speed_map(da: Any, index: int = 0) -> tuple[str, np.ndarray, np.ndarray
         raise ValueError(f"{name}: speed-map frequencies must be finite, positive and distinct")
     if not np.isfinite(v).any():
         raise ValueError(f"{name}: speed map is all NaN")
-    return name, g, v
+    err = np.asarray(da[ERROR].values, dtype=float)[order] if ERROR in da.coords else np.full(g.shape, np.nan)
+    return SpeedMapData(name, g, v, err)

@@ -215,7 +215,7 @@ class Plan(BaseModel):
         f = np.array([p.frequency_Hz for p in self.phases], dtype=float)
         out = np.zeros((len(self.robots), f.size))
         for i, da in enumerate(maps):
-            _, grid, vals = read_speed_map(da, i)
+            _, grid, vals, _ = read_speed_map(da, i)
             if f.size and (f.min() < grid[0] * (1 - 1e-12) or f.max() > grid[-1] * (1 + 1e-12)):
                 raise ValueError(
                     f"{self.robots[i]}: plan frequencies {f.min():g}-{f.max():g} Hz leave the speed map's "

@@ -45,12 +45,7 @@ from ..speedmap_format import make_speed_map
 from .feasibility import ZERO_DISP_M, InfeasiblePlanError, diagnose_axis
 from .lp import MIP_GAP, lp_band, polish, row_scale, solve_lp, solve_milp
 from .plan import Phase, Plan
-from .speeds import (
-    HETEROGENEITY_WARN_BELOW,
-    condition,
-    heterogeneity_index,
-    speed_matrix,
-)
+from .speeds import HETEROGENEITY_WARN_BELOW, condition, heterogeneity_index, speed_matrix, stack_speed_maps
 
 __all__ = [
     "plan_motion",
@@ -99,6 +94,9 @@ class PlanResult:
     warnings : human-readable warnings (also emitted with ``warnings.warn``).
     baseline_time_s : ``"any"`` mode: the axes plan's time (signed-axes if axes is infeasible).
     time_saved_s : ``"any"`` mode: baseline_time_s - total_time_s (>= 0).
+    position_error_bound_m : (n_robots,) how far each robot may end from the prediction because
+        its speed map is only known to its error estimate: ``sum_p t_p err_i(f_p)`` (m); NaN when
+        the maps carry no estimate.
     """
 
     plan: Plan
@@ -116,6 +114,7 @@ class PlanResult:
     baseline_time_s: float | None = None
     baseline_mode: str | None = None
     time_saved_s: float | None = None
+    position_error_bound_m: np.ndarray | None = None
 
     @property
     def error_norms_m(self) -> np.ndarray:
@@ -127,17 +126,25 @@ class PlanResult:
 
     def summary_markdown(self) -> str:
         """A markdown table of predicted final positions (mm) and errors (um), plus totals."""
+        m = self.plan.meta
+        tol = m.get("position_tol_m")
         rows = [
-            "| robot | start (mm) | target (mm) | predicted final (mm) | error (um) | gross travel (mm) |",
-            "|---|---|---|---|---|---|",
+            "| robot | start (mm) | target (mm) | predicted final (mm) | error (um) | speed-map error bound (um) "
+            "| gross travel (mm) |",
+            "|---|---|---|---|---|---|---|",
         ]
         fmt = lambda v: "(" + ", ".join(f"{x * 1e3:.4f}" for x in v) + ")"  # noqa: E731
+        bound = self.position_error_bound_m if self.position_error_bound_m is not None else np.full(len(self.robots), np.nan)
         for i, r in enumerate(self.robots):
+            b = "not estimated" if not np.isfinite(bound[i]) else f"{bound[i] * 1e6:.3g}"
             rows.append(
                 f"| {r} | {fmt(self.starts_m[i])} | {fmt(self.targets_m[i])} | {fmt(self.predicted_final_m[i])} "
-                f"| {self.error_norms_m[i] * 1e6:.3g} | {self.gross_travel_m[i] * 1e3:.4g} |"
+                f"| {self.error_norms_m[i] * 1e6:.3g} | {b} | {self.gross_travel_m[i] * 1e3:.4g} |"
             )
-        m = self.plan.meta
+        if tol is not None and np.all(np.isfinite(bound)) and bound.size:
+            worst = float(bound.max())
+            rows += ["", f"Speed-map error bound sum_k t_k err_k(f_k): at most {worst * 1e6:.3g} um against the "
+                         f"tolerance of {tol * 1e6:.3g} um ({'within' if worst <= tol else '**exceeds**'})."]
         rows += [
             "",
             f"- mode: {m.get('directions')}, whole cycles: {m.get('whole_cycles')}, phases: {self.plan.n_phases}",
@@ -328,6 +335,7 @@ class _Problem:
     names: list[str]
     f: np.ndarray  # (K,) Hz
     U: np.ndarray  # (n, K) m/s
+    E: np.ndarray  # (n, K) error estimates of U, m/s (NaN: unknown)
     starts: np.ndarray  # (n, 3) m
     targets: np.ndarray  # (n, 3) m
     signed: bool
@@ -342,8 +350,10 @@ class _Problem:
 
 
 def _validate(speed_maps: Sequence[xr.DataArray], starts_m: Any, targets_m: Any, directions: str,
-              position_tol_m: float, max_phases: int | None, travel_penalty: float) -> _Problem:
-    """Check the inputs (ValueError naming the argument) and stack the speed maps."""
+              position_tol_m: float, max_phases: int | None, travel_penalty: float,
+              max_speed_rel_error: float | None = None) -> _Problem:
+    """Check the inputs (ValueError naming the argument), stack the speed maps and drop the
+    frequencies whose speed error is too large (``max_speed_rel_error``)."""
     if directions not in ("axes", "signed-axes", "any"):
         raise ValueError(f"directions = {directions!r}; allowed: 'axes', 'signed-axes', 'any'")
     if not (position_tol_m > 0):
@@ -352,7 +362,12 @@ def _validate(speed_maps: Sequence[xr.DataArray], starts_m: Any, targets_m: Any,
         raise ValueError(f"max_phases = {max_phases!r} must be >= 1 or None")
     if not (travel_penalty >= 0):
         raise ValueError(f"travel_penalty = {travel_penalty!r} must be >= 0 (s/m)")
-    names, f, U, notes = speed_matrix(speed_maps)
+    if max_speed_rel_error is not None and not (max_speed_rel_error > 0):
+        raise ValueError(f"max_speed_rel_error = {max_speed_rel_error!r} must be > 0 or None")
+    table = stack_speed_maps(speed_maps)
+    names, f, U, E, notes = table.names, table.f, table.U, table.E, table.notes
+    if max_speed_rel_error is not None:
+        f, U, E = _drop_inaccurate(names, f, U, E, max_speed_rel_error, notes)
     n = U.shape[0]
     starts = np.asarray(starts_m, dtype=float).reshape(-1, 3) if np.size(starts_m) else np.zeros((0, 3))
     targets = np.asarray(targets_m, dtype=float).reshape(-1, 3) if np.size(targets_m) else np.zeros((0, 3))
@@ -373,8 +388,29 @@ def _validate(speed_maps: Sequence[xr.DataArray], starts_m: Any, targets_m: Any,
             f"condition {cond:.3g}): separating the robots needs long plans and amplifies speed-map errors"
         )
     travel_k = np.abs(U).sum(axis=0)  # (K,) gross travel rate of all robots at f_k (m/s)
-    return _Problem(names, f, U, starts, targets, directions != "axes", 1.0 + travel_penalty * travel_k,
+    return _Problem(names, f, U, E, starts, targets, directions != "axes", 1.0 + travel_penalty * travel_k,
                     hidx, cond, notes)
+
+
+def _drop_inaccurate(names: list[str], f: np.ndarray, U: np.ndarray, E: np.ndarray, max_rel: float,
+                     notes: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Keep the frequencies where every robot's speed is known to ``max_rel`` of itself."""
+    if not np.isfinite(E).any():
+        notes.append("max_speed_rel_error is set but the speed maps carry no error estimate: no frequency dropped")
+        return f, U, E
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(np.isfinite(E), E / np.abs(U), np.inf)  # unknown error: not known to be accurate
+    keep = np.all(rel <= max_rel, axis=0)
+    if not keep.any():
+        raise ValueError(f"max_speed_rel_error = {max_rel:.3g}: no frequency has every robot's "
+                         f"speed within it (smallest worst relative error {np.min(rel.max(axis=0)):.3g}); raise it")
+    if not keep.all():
+        worst = [names[i] for i in np.unique(np.argmax(rel[:, ~keep], axis=0))]
+        notes.append(f"dropped {int((~keep).sum())} of {f.size} frequencies where a speed's error estimate exceeds "
+                     f"{max_rel:.3g} of it (robots {', '.join(worst)}): "
+                     f"{np.round(f[~keep], 4).tolist()}")
+    return f[keep], U[:, keep], E[:, keep]
+
 
 
 def _moves(b: np.ndarray) -> bool:
@@ -478,6 +514,9 @@ def _build_result(prob: _Problem, phases: list[Phase], per_axis: dict[str, dict]
     final = prob.starts + plan.predicted_displacements(maps_for_plan)
     Up = plan.speed_matrix(maps_for_plan)
     gross = (np.abs(Up) * plan.durations_s[None, :]).sum(axis=1)
+    fp = np.array([p.frequency_Hz for p in phases])
+    Ep = np.array([np.interp(fp, prob.f, prob.E[i]) for i in range(len(prob.names))]).reshape(len(prob.names), fp.size)
+    bound = (Ep * plan.durations_s[None, :]).sum(axis=1)  # NaN where an estimate is missing
     if not whole_cycles:
         short = [p for p in phases if p.cycles < 1.0]
         if short:
@@ -487,6 +526,7 @@ def _build_result(prob: _Problem, phases: list[Phase], per_axis: dict[str, dict]
         plan=plan, robots=prob.names, starts_m=prob.starts, targets_m=prob.targets, predicted_final_m=final,
         errors_m=final - prob.targets, total_time_s=plan.total_duration_s, gross_travel_m=gross,
         per_axis=per_axis, heterogeneity_index=prob.hidx, condition=prob.cond, warnings=list(prob.notes),
+        position_error_bound_m=bound,
     )
 
 
@@ -524,6 +564,7 @@ def plan_motion(
     amplitude_T: float = 7e-3,
     time_limit_s: float = 5.0,
     compare_with_axes: bool = True,
+    max_speed_rel_error: float | None = None,
 ) -> PlanResult:
     """Shortest field program moving every robot from its start to its target.
 
@@ -546,6 +587,9 @@ def plan_motion(
     waveform, amplitude_T : written into every phase (the speed maps must be for this drive).
     time_limit_s : wall-clock budget for the MILP solves (all blocks together).
     compare_with_axes : ``"any"`` mode: also solve the axes plan and report the time saved.
+    max_speed_rel_error : drop the grid frequencies where some robot's speed-map error estimate
+        exceeds this fraction of its speed (e.g. 0.05), so the plan relies only on speeds known to
+        that accuracy; None keeps every frequency. Maps without estimates: nothing is dropped (noted).
 
     Raises
     ------
@@ -553,7 +597,8 @@ def plan_motion(
         the robot(s), the axis and what to change) or no whole-cycle plan fits the tolerance.
     """
     deadline = time.perf_counter() + time_limit_s
-    prob = _validate(speed_maps, starts_m, targets_m, directions, position_tol_m, max_phases, travel_penalty)
+    prob = _validate(speed_maps, starts_m, targets_m, directions, position_tol_m, max_phases, travel_penalty,
+                     max_speed_rel_error)
     _check_feasible(prob)
     common = dict(whole_cycles=whole_cycles, tol_row=position_tol_m / math.sqrt(3.0), max_phases=max_phases,
                   deadline=deadline, notes=prob.notes, waveform=waveform, amplitude_T=amplitude_T)
@@ -574,13 +619,14 @@ def plan_motion(
         "frequency_grid_Hz": {"min": float(prob.f.min()), "max": float(prob.f.max()), "count": int(prob.f.size)},
         "heterogeneity_index": prob.hidx,
         "condition": prob.cond,
+        "max_speed_rel_error": max_speed_rel_error,
         "planner": "paddlebot.control.planner.plan_motion",
     }
     result = _build_result(prob, phases, per_axis, meta, whole_cycles)
     if directions == "any" and compare_with_axes:
         _compare_with_axes(result, speed_maps, prob, whole_cycles=whole_cycles, position_tol_m=position_tol_m,
                            max_phases=max_phases, travel_penalty=travel_penalty, waveform=waveform,
-                           amplitude_T=amplitude_T, deadline=deadline)
+                           amplitude_T=amplitude_T, max_speed_rel_error=max_speed_rel_error, deadline=deadline)
     for w in prob.notes:
         _warnings.warn(w, PlannerWarning, stacklevel=2)
     return result

@@ -203,11 +203,12 @@ def request_frequencies(req: PlanRequest) -> np.ndarray:
 
 def _as_speed_map(da: Any, name: str, config: Path, freqs: np.ndarray) -> xr.DataArray:
     try:
-        _, f, u = read_speed_map(da)
+        m = read_speed_map(da)
     except ValueError as err:
         raise ValueError(f"speed_map_fn({config}): {err}") from None
     attrs = {k: v for k, v in da.attrs.items() if k not in ("robot", "units", "long_name")}
-    return make_speed_map(name, f, u, **{**attrs, "config": str(config)})
+    errors = m.errors_m_s if np.isfinite(m.errors_m_s).any() else None
+    return make_speed_map(name, m.frequencies_Hz, m.speeds_m_s, errors, **{**attrs, "config": str(config)})
 
 
 def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn: SpeedMapFn) -> dict[str, Any]:

@@ -8,6 +8,7 @@ steered apart), the quantity the planner warns on.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -15,7 +16,7 @@ import xarray as xr
 
 from ..speedmap_format import read_speed_map
 
-__all__ = ["speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW"]
+__all__ = ["SpeedTable", "stack_speed_maps", "speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW"]
 
 #: ``heterogeneity_index`` below this triggers a warning: the robots' speed maps are so nearly
 #: proportional that separating them needs gross travel of order 1/index times the net
@@ -23,29 +24,40 @@ __all__ = ["speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WA
 HETEROGENEITY_WARN_BELOW = 0.02
 
 
-def speed_matrix(speed_maps: Sequence[xr.DataArray]) -> tuple[list[str], np.ndarray, np.ndarray, list[str]]:
-    """Stack speed maps on one frequency grid.
+@dataclass
+class SpeedTable:
+    """Speed maps stacked on one frequency grid: names, ``f`` (K,) Hz, ``U`` (n, K) m/s, ``E`` (n, K)
+    error estimates in m/s (NaN where a map carries none), and notes on what stacking did."""
 
-    Returns ``(names, frequencies_Hz (K,), U (n_robots, K) in m/s, notes)``. Maps on different
-    grids are linearly interpolated onto the union of their grid points inside the common range
-    (a note says so); no overlap, duplicate names, wrong dims or all-NaN maps raise ValueError.
-    Frequencies where any map is NaN are dropped (noted).
+    names: list[str]
+    f: np.ndarray
+    U: np.ndarray
+    E: np.ndarray
+    notes: list[str]
+
+
+def stack_speed_maps(speed_maps: Sequence[xr.DataArray]) -> SpeedTable:
+    """Stack speed maps (and their error estimates) on one frequency grid.
+
+    Maps on different grids are linearly interpolated onto the union of their grid points inside
+    the common range (a note says so; an error estimate is interpolated the same way); no overlap,
+    duplicate names, wrong dims or all-NaN maps raise ValueError. Frequencies where any speed is
+    NaN are dropped (noted).
     """
     maps = list(speed_maps)
     if not maps:
         raise ValueError("plan_motion needs at least one speed map")
-    names, grids, vals, notes = [], [], [], []
-    for i, da in enumerate(maps):
-        name, g, v = read_speed_map(da, i)
-        names.append(name)
-        grids.append(g)
-        vals.append(v)
+    data = [read_speed_map(da, i) for i, da in enumerate(maps)]
+    names = [d.robot for d in data]
+    notes: list[str] = []
     if len(set(names)) != len(names):
         raise ValueError(f"robot names in the speed maps must be unique, got {names}")
+    grids = [d.frequencies_Hz for d in data]
     same = all(g.shape == grids[0].shape and np.allclose(g, grids[0], rtol=1e-12, atol=0) for g in grids)
     if same:
         f = grids[0]
-        U = np.vstack(vals)
+        U = np.vstack([d.speeds_m_s for d in data])
+        E = np.vstack([d.errors_m_s for d in data])
     else:
         lo, hi = max(g[0] for g in grids), min(g[-1] for g in grids)
         if lo > hi:
@@ -54,7 +66,8 @@ def speed_matrix(speed_maps: Sequence[xr.DataArray]) -> tuple[list[str], np.ndar
                 + ", ".join(f"{n} {g[0]:g}-{g[-1]:g} Hz" for n, g in zip(names, grids))
             )
         f = np.unique(np.concatenate([g[(g >= lo) & (g <= hi)] for g in grids]))
-        U = np.vstack([np.interp(f, g, v) for g, v in zip(grids, vals)])
+        U = np.vstack([np.interp(f, d.frequencies_Hz, d.speeds_m_s) for d in data])
+        E = np.vstack([np.interp(f, d.frequencies_Hz, d.errors_m_s) for d in data])
         notes.append(
             f"speed maps were on different frequency grids; interpolated linearly onto {f.size} points "
             f"in their common range {lo:g}-{hi:g} Hz"
@@ -62,10 +75,17 @@ def speed_matrix(speed_maps: Sequence[xr.DataArray]) -> tuple[list[str], np.ndar
     bad = ~np.all(np.isfinite(U), axis=0)
     if bad.any():
         notes.append(f"dropped {int(bad.sum())} frequencies where a speed map is NaN: {np.round(f[bad], 4).tolist()}")
-        f, U = f[~bad], U[:, ~bad]
+        f, U, E = f[~bad], U[:, ~bad], E[:, ~bad]
     if f.size == 0:
         raise ValueError("no frequency has a finite speed for every robot")
-    return names, f, U, notes
+    return SpeedTable(names, f, U, E, notes)
+
+
+def speed_matrix(speed_maps: Sequence[xr.DataArray]) -> tuple[list[str], np.ndarray, np.ndarray, list[str]]:
+    """Stack speed maps on one frequency grid: ``(names, frequencies_Hz (K,), U (n_robots, K) in m/s,
+    notes)``; see :func:`stack_speed_maps` (which also stacks the error estimates)."""
+    t = stack_speed_maps(speed_maps)
+    return t.names, t.f, t.U, t.notes
 
 
 def heterogeneity_index(speed_maps: Sequence[xr.DataArray] | np.ndarray) -> float:

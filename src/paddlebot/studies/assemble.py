@@ -21,6 +21,8 @@ __all__ = ["OUTPUT_VARS", "assemble"]
 #: Output variables: name in the Dataset -> (key in SteadyState.as_dict(), units, long name, kind)
 OUTPUT_VARS: dict[str, tuple[str, str, str, str]] = {
     "mean_speed": ("mean_speed_m_s", "m/s", "mean swimming speed along the forward axis", "float"),
+    "mean_speed_error": ("mean_speed_error_m_s", "m/s", "estimated error of the mean speed (NaN: not estimated)",
+                         "float"),
     "tip_swing_deg": ("tip_swing_deg", "deg", "tip angle swing over a period", "float"),
     "tip_angle_min_deg": ("tip_angle_min_deg", "deg", "minimum tip tangent angle", "float"),
     "tip_angle_max_deg": ("tip_angle_max_deg", "deg", "maximum tip tangent angle", "float"),

@@ -126,8 +126,8 @@ def speed_maps(
         for f, st, err in zip(freqs, ds.status.values, ds.error.values):
             if st != "ok":
                 failures.append((robot.name, f, str(err) or str(st)))
-        maps.append(make_speed_map(robot.name, freqs, ds["mean_speed"].values, cache_key=key, store=str(store),
-                                   paddlebot_version=VERSION_STAMP))
+        maps.append(make_speed_map(robot.name, freqs, ds["mean_speed"].values, ds["mean_speed_error"].values,
+                                   cache_key=key, store=str(store), paddlebot_version=VERSION_STAMP))
     if failures:
         lines = [f"robot {r!r} at f = {f:g} Hz: {e}" for r, f, e in failures]
         raise SpeedMapError(
