@@ -18,6 +18,7 @@ Format (all keys optional except ``robots``; positions in mm, everything else SI
     waveform = "square"
     amplitude_T = 7e-3
     time_limit_s = 5.0           # MILP budget
+    max_speed_rel_error = 0.05   # drop frequencies whose speed error estimate exceeds 5 %; omit to keep all
     [planner.frequencies_Hz]
     min = 0.3
     max = 25.0
@@ -110,6 +111,7 @@ class PlannerSection(_M):
     waveform: Literal["square", "sine"] = "square"
     amplitude_T: float = _rng(1e-6, 1.0, "T", default=7e-3)
     time_limit_s: float = _rng(0.1, 3600.0, "s", default=5.0)
+    max_speed_rel_error: float | None = _rng(1e-6, 10.0, "", default=None)
     frequencies_Hz: FrequencyGrid = FrequencyGrid()
 
 
@@ -239,6 +241,7 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
             maps, req.starts_m(), req.targets_m(), directions=P.directions, whole_cycles=P.whole_cycles,
             position_tol_m=P.position_tol_m, max_phases=P.max_phases, travel_penalty=P.travel_penalty,
             n_directions=P.n_directions, waveform=P.waveform, amplitude_T=P.amplitude_T, time_limit_s=P.time_limit_s,
+            max_speed_rel_error=P.max_speed_rel_error,
         )
     except InfeasiblePlanError as err:
         (out / "summary.md").write_text(f"# Plan request {request_path.name}: infeasible\n\n{err}\n")
@@ -285,11 +288,16 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
 
 
 def _write_speed_maps(maps: list[xr.DataArray], path: Path) -> Path:
-    f = np.asarray(maps[0]["frequency"].values)
+    """speed_maps.csv: frequency, then each robot's speed and its error estimate (m/s; NaN: none)."""
+    data = [read_speed_map(m, i) for i, m in enumerate(maps)]
+    f = data[0].frequencies_Hz
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["frequency_Hz"] + [f"{m.attrs['robot']}_m_per_s" for m in maps])
+        w.writerow(["frequency_Hz"] + [c for d in data for c in (f"{d.robot}_m_per_s", f"{d.robot}_error_m_per_s")])
         for k in range(f.size):
-            w.writerow([repr(float(f[k]))] + [repr(float(np.interp(f[k], m["frequency"].values, m.values)))
-                                               for m in maps])
+            row = [repr(float(f[k]))]
+            for d in data:
+                row += [repr(float(np.interp(f[k], d.frequencies_Hz, d.speeds_m_s))),
+                        repr(float(np.interp(f[k], d.frequencies_Hz, d.errors_m_s)))]
+            w.writerow(row)
     return path

@@ -40,6 +40,7 @@ class Verification:
     simulated_m: np.ndarray
     tolerance_m: float
     execution: Execution
+    error_bound_m: np.ndarray | None = None  # the plan's speed-map error bound per robot (m; NaN: none)
 
     @property
     def errors_m(self) -> np.ndarray:
@@ -61,6 +62,7 @@ class Verification:
              "target_mm": self.targets_m[i] * 1e3, "predicted_mm": self.predicted_m[i] * 1e3,
              "simulated_mm": self.simulated_m[i] * 1e3, "error_um": self.errors_m[i] * 1e6,
              "tolerance_um": self.tolerance_m * 1e6, "met": bool(self.met[i]),
+             "map_error_bound_um": (self.error_bound_m[i] * 1e6 if self.error_bound_m is not None else float("nan")),
              "error_over_displacement": self.errors_m[i] / disp[i] if disp[i] > 0 else 0.0}
             for i, r in enumerate(self.robots)
         ]
@@ -68,11 +70,11 @@ class Verification:
     def markdown(self, starts_m: np.ndarray) -> str:
         fmt = lambda v: "(" + ", ".join(f"{x:.3f}" for x in v) + ")"  # noqa: E731
         lines = ["| robot | target (mm) | predicted by maps (mm) | simulated (mm) | error (um) | tolerance (um) "
-                 "| met | error / displacement |", "|---|---|---|---|---|---|---|---|"]
+                 "| met | speed-map error bound (um) | error / displacement |", "|---|---|---|---|---|---|---|---|---|"]
         for r in self.rows(starts_m):
             lines.append(f"| {r['robot']} | {fmt(r['target_mm'])} | {fmt(r['predicted_mm'])} | {fmt(r['simulated_mm'])} "
                          f"| {r['error_um']:.1f} | {r['tolerance_um']:.3g} | {'yes' if r['met'] else '**no**'} "
-                         f"| {r['error_over_displacement']:.2%} |")
+                         f"| {_um(r['map_error_bound_um'])} | {r['error_over_displacement']:.2%} |")
         lines += ["", self.verdict()]
         return "\n".join(lines)
 
@@ -91,12 +93,17 @@ class Verification:
         with open(csv_path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["robot", "target_x_mm", "target_y_mm", "target_z_mm", "simulated_x_mm", "simulated_y_mm",
-                        "simulated_z_mm", "error_um", "tolerance_um", "met"])
+                        "simulated_z_mm", "error_um", "tolerance_um", "met", "map_error_bound_um"])
             for r in self.rows(starts_m):
                 w.writerow([r["robot"], *(f"{v:.6g}" for v in r["target_mm"]), *(f"{v:.6g}" for v in r["simulated_mm"]),
-                            f"{r['error_um']:.6g}", f"{r['tolerance_um']:.6g}", "yes" if r["met"] else "no"])
+                            f"{r['error_um']:.6g}", f"{r['tolerance_um']:.6g}", "yes" if r["met"] else "no",
+                            f"{r['map_error_bound_um']:.6g}"])
         md_path.write_text("# Verification by simulating the whole plan\n\n" + self.markdown(starts_m) + "\n")
         return {"verification_csv": csv_path, "verification_md": md_path}
+
+
+def _um(v: float) -> str:
+    return f"{v:.3g}" if np.isfinite(v) else "not estimated"
 
 
 def verify_plan(result: PlanResult, robots: Sequence[Robot], tolerance_m: float, out: Path | None = None,
@@ -108,7 +115,8 @@ def verify_plan(result: PlanResult, robots: Sequence[Robot], tolerance_m: float,
     """
     ex = execute(result.plan, robots, result.starts_m, client=client)
     v = Verification(robots=list(result.robots), targets_m=result.targets_m, predicted_m=result.predicted_final_m,
-                     simulated_m=ex.final_positions_m, tolerance_m=float(tolerance_m), execution=ex)
+                     simulated_m=ex.final_positions_m, tolerance_m=float(tolerance_m), execution=ex,
+                     error_bound_m=result.position_error_bound_m)
     if out is not None:
         v.write(out, result.starts_m)
         ex.dataset.to_netcdf(out / "execution.nc", engine="h5netcdf")
