@@ -16,6 +16,7 @@ import numpy as np
 import xarray as xr
 
 from ..params import load_robot, load_toml
+from ..speedmap_format import read_speed_map
 from .speedmap import speed_maps
 from .spec import SweepSpec
 from .sweep import run_sweep
@@ -267,8 +268,16 @@ def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
 def plot_fig8(maps: list[xr.DataArray], out: Path) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for da in maps:
-        ax.plot(da.frequency, da.values * 1e6, "o-", ms=3, label=da.attrs.get("robot", ""))
+    shown_err = False
+    for i, da in enumerate(maps):
+        m = read_speed_map(da, i)
+        (line,) = ax.plot(m.frequencies_Hz, m.speeds_m_s * 1e6, "o-", ms=3, label=m.robot)
+        if np.isfinite(m.errors_m_s).any():  # the solver's error estimate as a band (and bars)
+            lo, hi = (m.speeds_m_s - m.errors_m_s) * 1e6, (m.speeds_m_s + m.errors_m_s) * 1e6
+            ax.fill_between(m.frequencies_Hz, lo, hi, color=line.get_color(), alpha=0.25, lw=0)
+            ax.errorbar(m.frequencies_Hz, m.speeds_m_s * 1e6, yerr=m.errors_m_s * 1e6, fmt="none",
+                        ecolor=line.get_color(), elinewidth=0.8, capsize=1.5)
+            shown_err = True
     f = maps[0].frequency.values
     for i in range(len(maps)):
         for j in range(i + 1, len(maps)):
@@ -278,7 +287,8 @@ def plot_fig8(maps: list[xr.DataArray], out: Path) -> Path:
     ax.set_xscale("log")
     ax.set_xlabel("drive frequency (Hz)")
     ax.set_ylabel("mean speed (um/s)")
-    ax.set_title("Fig 8: speed maps of robots 1-3 (dotted: crossings)")
+    ax.set_title("Fig 8: speed maps of robots 1-3 (dotted: crossings" + ("; bars: error estimate)" if shown_err else ")"),
+                 fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
