@@ -15,7 +15,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..speedmap_format import read_speed_map  # noqa: E402
 from .plan import Plan  # noqa: E402
+from .speeds import crossings  # noqa: E402
 
 __all__ = ["plot_field_program", "plot_trajectories_3d", "piecewise_linear_trajectories", "plot_speed_maps"]
 
@@ -125,20 +127,39 @@ def plot_trajectories_3d(trajectories: Mapping[str, np.ndarray], path_png: str |
     return written
 
 
-def plot_speed_maps(speed_maps: Sequence, path: str | Path, plan: Plan | None = None) -> Path:
-    """Speed maps U_i(f) (um/s vs Hz, paper Fig 8), with the plan's phase frequencies marked."""
-    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
-    for k, da in enumerate(speed_maps):
-        f = np.asarray(da["frequency"].values)
-        ax.plot(f, np.asarray(da.values) * 1e6, color=f"C{k % 10}", label=str(da.attrs.get("robot", k)))
+def plot_speed_maps(speed_maps: Sequence, path: str | Path, plan: Plan | None = None, title: str | None = None,
+                    mark_crossings: bool = False) -> Path:
+    """Speed maps U_i(f) (um/s vs Hz, paper Fig 8): each map's error estimate as a band and bars
+    where it has one, the plan's phase frequencies (dashed) and the maps' crossings (dotted) if asked."""
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    data = [read_speed_map(da, k) for k, da in enumerate(speed_maps)]
+    shown_err = False
+    for k, m in enumerate(data):
+        color = f"C{k % 10}"
+        ax.plot(m.frequencies_Hz, m.speeds_m_s * 1e6, "o-", ms=3, color=color, label=m.robot)
+        if np.isfinite(m.errors_m_s).any():
+            lo, hi = (m.speeds_m_s - m.errors_m_s) * 1e6, (m.speeds_m_s + m.errors_m_s) * 1e6
+            ax.fill_between(m.frequencies_Hz, lo, hi, color=color, alpha=0.25, lw=0)
+            ax.errorbar(m.frequencies_Hz, m.speeds_m_s * 1e6, yerr=m.errors_m_s * 1e6, fmt="none", ecolor=color,
+                        elinewidth=0.8, capsize=1.5)
+            shown_err = True
     if plan is not None:
         for fr in sorted({p.frequency_Hz for p in plan.phases}):
             ax.axvline(fr, color="0.7", lw=0.6, ls="--", zorder=0)
+    if mark_crossings:
+        for i in range(len(data)):
+            for j in range(i + 1, len(data)):
+                for fc in crossings(data[i].frequencies_Hz, data[i].speeds_m_s,
+                                    np.interp(data[i].frequencies_Hz, data[j].frequencies_Hz, data[j].speeds_m_s)):
+                    ax.axvline(fc, color="gray", ls=":", lw=0.8)
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xscale("log")
-    ax.set_xlabel("frequency (Hz)")
+    ax.set_xlabel("drive frequency (Hz)")
     ax.set_ylabel("mean speed (um/s)")
+    notes = [n for n, on in (("dotted: crossings", mark_crossings), ("bands: error estimate", shown_err)) if on]
+    ax.set_title((title or "speed maps") + (f" ({'; '.join(notes)})" if notes else ""), fontsize=10)
     ax.legend()
+    ax.grid(alpha=0.3, which="both")
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return Path(path)

@@ -16,7 +16,7 @@ import xarray as xr
 
 from ..speedmap_format import read_speed_map
 
-__all__ = ["SpeedTable", "stack_speed_maps", "speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW"]
+__all__ = ["SpeedTable", "stack_speed_maps", "speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW", "crossings"]
 
 #: ``heterogeneity_index`` below this triggers a warning: the robots' speed maps are so nearly
 #: proportional that separating them needs gross travel of order 1/index times the net
@@ -120,3 +120,14 @@ def condition(U: np.ndarray) -> float:
     if U.shape[0] > U.shape[1] or s[-1] <= s[0] * 1e-15:
         return math.inf
     return float(s[0] / s[-1])
+
+
+def crossings(f: np.ndarray, a: np.ndarray, b: np.ndarray) -> list[float]:
+    """Frequencies (Hz, log-interpolated) where curves a and b cross."""
+    d = a - b
+    out = []
+    for i in range(len(f) - 1):
+        if np.isfinite(d[i]) and np.isfinite(d[i + 1]) and d[i] * d[i + 1] < 0:
+            w = d[i] / (d[i] - d[i + 1])
+            out.append(float(np.exp(np.log(f[i]) + w * (np.log(f[i + 1]) - np.log(f[i])))))
+    return out

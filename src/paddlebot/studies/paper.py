@@ -15,8 +15,8 @@ from typing import Any, Callable
 import numpy as np
 import xarray as xr
 
+from ..control.speeds import crossings
 from ..params import load_robot, load_toml
-from ..speedmap_format import read_speed_map
 from .speedmap import speed_maps
 from .spec import SweepSpec
 from .sweep import run_sweep
@@ -181,17 +181,6 @@ def fig8_maps(quick: bool = False, client: Any = None, progress: bool = True) ->
     return speed_maps(robots, freqs, client=client, progress=progress)
 
 
-def crossings(f: np.ndarray, a: np.ndarray, b: np.ndarray) -> list[float]:
-    """Frequencies (Hz, log-interpolated) where curves a and b cross."""
-    d = a - b
-    out = []
-    for i in range(len(f) - 1):
-        if np.isfinite(d[i]) and np.isfinite(d[i + 1]) and d[i] * d[i + 1] < 0:
-            w = d[i] / (d[i] - d[i + 1])
-            out.append(float(np.exp(np.log(f[i]) + w * (np.log(f[i + 1]) - np.log(f[i])))))
-    return out
-
-
 # ------------------------------------------------------------------------------------------ figures
 
 
@@ -266,36 +255,9 @@ def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
 
 
 def plot_fig8(maps: list[xr.DataArray], out: Path) -> Path:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    shown_err = False
-    for i, da in enumerate(maps):
-        m = read_speed_map(da, i)
-        (line,) = ax.plot(m.frequencies_Hz, m.speeds_m_s * 1e6, "o-", ms=3, label=m.robot)
-        if np.isfinite(m.errors_m_s).any():  # the solver's error estimate as a band (and bars)
-            lo, hi = (m.speeds_m_s - m.errors_m_s) * 1e6, (m.speeds_m_s + m.errors_m_s) * 1e6
-            ax.fill_between(m.frequencies_Hz, lo, hi, color=line.get_color(), alpha=0.25, lw=0)
-            ax.errorbar(m.frequencies_Hz, m.speeds_m_s * 1e6, yerr=m.errors_m_s * 1e6, fmt="none",
-                        ecolor=line.get_color(), elinewidth=0.8, capsize=1.5)
-            shown_err = True
-    f = maps[0].frequency.values
-    for i in range(len(maps)):
-        for j in range(i + 1, len(maps)):
-            for fc in crossings(f, maps[i].values, maps[j].values):
-                ax.axvline(fc, color="gray", ls=":", lw=0.8)
-    ax.axhline(0, color="k", lw=0.8)
-    ax.set_xscale("log")
-    ax.set_xlabel("drive frequency (Hz)")
-    ax.set_ylabel("mean speed (um/s)")
-    ax.set_title("Fig 8: speed maps of robots 1-3 (dotted: crossings" + ("; bars: error estimate)" if shown_err else ")"),
-                 fontsize=10)
-    ax.legend()
-    ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    p = out / "fig8.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    return p
+    from ..control.figures import plot_speed_maps
+
+    return plot_speed_maps(maps, out / "fig8.png", title="Fig 8: speed maps of robots 1-3", mark_crossings=True)
 
 
 # ------------------------------------------------------------------------------------------ report
