@@ -310,11 +310,11 @@ def test_rounding_shortcut_equals_the_milp(case3):
     maps, starts, targets = case3
     wc = plan_motion(maps, starts, targets, whole_cycles=True, position_tol_m=10e-6)
     assert any(info["solver"] == "rounded lp" for info in wc.per_axis.values())
-    import paddlebot.control.planner as pl
+    import paddlebot.control.block as pl
 
     orig = pl.MIP_GAP
     try:
-        pl.MIP_GAP = -1.0  # disable the shortcut (the planner's own copy; the MILP keeps its gap)
+        pl.MIP_GAP = -1.0  # disable the shortcut (the block solver's copy; the MILP keeps its gap)
         ref = plan_motion(maps, starts, targets, whole_cycles=True, position_tol_m=10e-6)
     finally:
         pl.MIP_GAP = orig

@@ -43,7 +43,9 @@ import xarray as xr
 
 from ..speedmap_format import make_speed_map
 from .feasibility import ZERO_DISP_M, InfeasiblePlanError, diagnose_axis
-from .lp import MIP_GAP, lp_band, polish, row_scale, solve_lp, solve_milp
+from .block import solve_block
+from .directions import any_columns, fibonacci_directions, plan_any
+from .lp import solve_lp
 from .plan import Phase, Plan
 from .speeds import HETEROGENEITY_WARN_BELOW, condition, heterogeneity_index, speed_matrix, stack_speed_maps
 
@@ -62,8 +64,6 @@ __all__ = [
 Directions = Literal["axes", "signed-axes", "any"]
 AXES = ("x", "y", "z")
 
-_MILP_NEIGHBOURS = 3  # grid neighbours added on each side of an LP-active frequency
-_CENTERING = 1e-2  # whole cycles: using the full tolerance band on every robot costs 1 % of plan time
 
 
 class PlannerWarning(UserWarning):
@@ -157,168 +157,6 @@ class PlanResult:
                         f" {self.time_saved_s:.6g} s")
         rows += [f"- warning: {w}" for w in self.warnings]
         return "\n".join(rows) + "\n"
-
-
-# ---------------------------------------------------------------------------- per-block solve
-def _neighbour_candidates(active: np.ndarray, group: np.ndarray, fidx: np.ndarray, nb: int) -> np.ndarray:
-    """Columns in the same group (direction/sign) as an active column, within nb grid steps of it."""
-    keep = np.zeros(group.size, dtype=bool)
-    for j in active:
-        keep |= (group == group[j]) & (np.abs(fidx - fidx[j]) <= nb)
-    return np.flatnonzero(keep)
-
-
-def _solve_block(label: str, names: list[str], f: np.ndarray, A: np.ndarray, b: np.ndarray, cost: np.ndarray,
-                 colfreq: np.ndarray, group: np.ndarray, robot_of_row: np.ndarray, *, whole_cycles: bool,
-                 tol_row: float, max_phases: int | None, deadline: float, notes: list[str]) -> tuple[np.ndarray, dict]:
-    """Solve one block (an axis, or all coordinates in "any" mode) given its columns.
-
-    A : (rows, m) displacement per second of each column (m/s); b : (rows,) targets (m);
-    cost : (m,) objective per second; colfreq : (m,) frequency index of each column;
-    group : (m,) direction/sign id of each column. Returns (durations (m,), info).
-    """
-    t0 = time.perf_counter()
-    info: dict[str, Any] = {"block": label}
-    lp = solve_lp(A, b, cost, robot_of_row)
-    if lp.x is None:
-        raise RuntimeError(f"LP failed on {label}: {lp.message}")  # infeasibility is diagnosed before
-    t = lp.x
-    info["lp_time_s"] = float(np.sum(t))
-    info["lp_objective"] = float(cost @ t)
-    info["solver"] = "lp"
-    info["status"] = "optimal"
-    freqs = f[colfreq]
-    if whole_cycles or (max_phases is not None and np.count_nonzero(t) > max_phases):
-        integer = whole_cycles
-        T_lp = float(np.sum(t))
-        active = np.flatnonzero(t > 0)
-        if integer and np.all(cost == 1.0):  # LP with the same tolerance band: no whole-cycle plan is faster
-            info["lower_bound_s"] = lp_band(A, b, cost, tol_row, robot_of_row)
-        tries = []
-        rounded = None
-        if integer and active.size and (max_phases is None or active.size <= max_phases):
-            # Rounding the LP's phases to whole cycles moves each robot by at most half a cycle per
-            # phase (~0.1 um at these speeds). When that stays inside the tolerance band and costs
-            # at most the MILP's relative gap over the exact-target LP, the plan aims at the targets
-            # themselves and needs no branch and bound (10 robots: ms instead of the time limit).
-            # A plan that lands robots near the edge of their tolerance band can be up to
-            # (time - lower_bound_s) shorter (~0.1-0.3 %); the MILP's centering term already
-            # prices such plans, so the shortcut is the behaviour users want for open-loop steering.
-            per_a = 1.0 / freqs[active]
-            n_r = np.round(t[active] / per_a)
-            t_r = n_r * per_a
-            if (np.all(np.abs(A[:, active] @ t_r - b) <= tol_row) and np.all(n_r[t[active] > 0] >= 1)
-                    and float(cost[active] @ t_r) - info["lp_objective"] <= MIP_GAP * info["lp_objective"]):
-                rounded = t_r
-        if rounded is not None:
-            t = np.zeros(A.shape[1])
-            t[active] = rounded
-            info["solver"] = "rounded lp"
-            info["status"] = "rounded lp (within the MILP gap of the exact-target LP)"
-            info["cycles"] = {int(k): int(round(v * freqs[k])) for k, v in zip(active, rounded) if v > 0}
-        elif max_phases is None or not integer:
-            cand = np.arange(A.shape[1]) if not integer else _neighbour_candidates(active, group, colfreq, _MILP_NEIGHBOURS)
-            tries.append((cand, 2.0))
-        else:
-            tries.append((_neighbour_candidates(active, group, colfreq, _MILP_NEIGHBOURS), 2.0))
-        tries.append((np.arange(A.shape[1]), 8.0))
-        x = None if rounded is None else rounded
-        for cand, factor in ([] if rounded is not None else tries):
-            T_cap = factor * T_lp + 4.0 / freqs[cand].min()
-            per = 1.0 / freqs[cand] if integer else np.ones(cand.size)  # seconds per unit of x
-            ub = np.ceil(T_cap / per) + (1 if integer else 0)
-            D = A[:, cand] * per
-            remaining = deadline - time.perf_counter()
-            x, status, msg = solve_milp(D, b, cost[cand] * per, tol_row if integer else None, integer,
-                                         ub, max_phases, remaining, obj_scale=info["lp_objective"],
-                                         centering=_CENTERING if integer else 0.0)
-            if x is not None:
-                info["solver"] = "milp"
-                info["candidates"] = int(cand.size)
-                info["status"] = "optimal" if status == 0 else "time limit (best found)"
-                if status != 0:
-                    notes.append(f"{label}: MILP stopped at its time limit; the plan is the best found, not "
-                                 f"proven optimal ({msg})")
-                t = np.zeros(A.shape[1])
-                t[cand] = x * per
-                if integer:
-                    info["cycles"] = {int(k): int(v) for k, v in zip(cand, x) if v > 0}
-                break
-            if deadline - time.perf_counter() <= 0:
-                break
-        if x is None:
-            what = (f"within position_tol_m (per-coordinate band {tol_row * 1e6:.3g} um)" if integer
-                    else f"with at most {max_phases} phases")
-            fix = ("loosen position_tol_m, allow continuous durations (whole_cycles=False), widen the frequency grid"
-                   if integer else "raise max_phases (a basic LP solution needs up to n_robots phases per axis)")
-            raise InfeasiblePlanError(f"along {label}: no plan of whole cycles {what} was found "
-                                      f"(MILP: {msg}): {fix}", robots=names, axis=label)
-    S = np.flatnonzero(t > 0)
-    if S.size:
-        W = A[:, S]
-        info["condition"] = float(np.linalg.cond(W * row_scale(A, robot_of_row)[:, None]))
-    else:
-        info["condition"] = 1.0
-    info["time_s"] = float(np.sum(t))
-    info["n_phases"] = int(S.size)
-    info["frequencies_Hz"] = freqs[S].tolist()
-    info["durations_s"] = t[S].tolist()
-    info["solve_time_s"] = time.perf_counter() - t0
-    return t, info
-
-
-# ---------------------------------------------------------------------------- "any" directions
-def fibonacci_directions(n: int) -> np.ndarray:
-    """(n, 3) near-uniform unit vectors on the sphere (Fibonacci lattice)."""
-    if n <= 0:
-        return np.zeros((0, 3))
-    i = np.arange(n) + 0.5
-    z = 1 - 2 * i / n
-    r = np.sqrt(np.clip(1 - z * z, 0, None))
-    phi = math.pi * (3 - math.sqrt(5)) * i
-    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
-
-
-def _any_columns(U: np.ndarray, dirs: np.ndarray, ks: np.ndarray) -> np.ndarray:
-    """(3n, len(dirs)) columns for (direction d_j, frequency index ks_j): rows (robot i, coord c)."""
-    return (U[:, ks][:, None, :] * dirs.T[None, :, :]).reshape(3 * U.shape[0], len(ks))
-
-
-def _plan_any(U: np.ndarray, e: np.ndarray, cost_k: np.ndarray, n_directions: int,
-              max_iter: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Exact continuous-direction LP by column generation.
-
-    Columns are (d, f_k). With duals ``y_i`` (3-vectors, scaled rows ``r_i``) the reduced cost of
-    column (d, f_k) is ``c_k - d . g_k`` with ``g_k = sum_i r_i U_i(f_k) y_i``; its minimum over the
-    unit sphere is ``c_k - |g_k|`` at ``d = g_k/|g_k|``. Add those columns while any is negative;
-    at the end no direction on the sphere improves the LP, so the optimum is the continuous one.
-    Returns (durations, dirs, freq index, iterations) of the final column set.
-    """
-    n = U.shape[0]
-    base = np.vstack([np.eye(3), -np.eye(3), fibonacci_directions(n_directions)])
-    K = U.shape[1]
-    dirs = np.repeat(base, K, axis=0)
-    ks = np.tile(np.arange(K), len(base))
-    b = e.reshape(-1)
-    rows = np.repeat(np.arange(n), 3)
-    it = 0
-    while True:
-        A = _any_columns(U, dirs, ks)
-        lp = solve_lp(A, b, cost_k[ks], rows, polish_basis=False)
-        if lp.x is None:
-            raise RuntimeError(f"'any' LP failed: {lp.message}")
-        y = lp.y.reshape(n, 3)
-        g = np.einsum("i,ik,ic->kc", lp.r[::3], U, y)  # (K, 3)
-        gn = np.linalg.norm(g, axis=1)
-        red = cost_k - gn
-        new = np.flatnonzero(red < -1e-9 * cost_k.max())
-        it += 1
-        if new.size == 0 or it >= max_iter:
-            break
-        dirs = np.vstack([dirs, g[new] / gn[new, None]])
-        ks = np.concatenate([ks, new])
-    x = polish(A * lp.r[:, None], b * lp.r, cost_k[ks], lp.x)
-    return x, dirs, ks, it
 
 
 # ---------------------------------------------------------------------------- plan_motion's steps
@@ -463,7 +301,7 @@ def _solve_axes(prob: _Problem, *, whole_cycles: bool, tol_row: float, max_phase
             continue
         left = sum(1 for aa in range(a, 3) if _moves(prob.e[:, aa]))  # the remaining budget is shared
         block_deadline = time.perf_counter() + (deadline - time.perf_counter()) / left
-        t, info = _solve_block(ax, prob.names, f, A, b, prob.cost_k[colfreq], colfreq, group, np.arange(n),
+        t, info = solve_block(ax, prob.names, f, A, b, prob.cost_k[colfreq], colfreq, group, np.arange(n),
                                whole_cycles=whole_cycles, tol_row=tol_row, max_phases=max_phases,
                                deadline=block_deadline, notes=notes)
         per_axis[ax] = info
@@ -485,7 +323,7 @@ def _solve_any(prob: _Problem, n_directions: int, *, whole_cycles: bool, tol_row
                ) -> tuple[list[Phase], dict[str, dict]]:
     """"any" mode: the exact continuous-direction LP, then (whole cycles or a phase cap) the MILP."""
     U, f, K, n = prob.U, prob.f, prob.f.size, len(prob.names)
-    t_any, dirs, ks, iters = _plan_any(U, prob.e, prob.cost_k, n_directions)
+    t_any, dirs, ks, iters = plan_any(U, prob.e, prob.cost_k, n_directions)
     rows = np.repeat(np.arange(n), 3)
     if whole_cycles or (max_phases is not None and np.count_nonzero(t_any) > max_phases):
         # MILP candidates: every active direction at every grid frequency (the block solver then
@@ -493,8 +331,8 @@ def _solve_any(prob: _Problem, n_directions: int, *, whole_cycles: bool, tol_row
         adirs = np.unique(np.round(dirs[t_any > 0], _DIR_DECIMALS), axis=0)
         dirs = np.vstack([np.repeat(adirs, K, axis=0), dirs])
         ks = np.concatenate([np.tile(np.arange(K), len(adirs)), ks])
-    A = _any_columns(U, dirs, ks)
-    t, info = _solve_block("xyz", prob.names, f, A, prob.e.reshape(-1), prob.cost_k[ks], ks, _direction_groups(dirs),
+    A = any_columns(U, dirs, ks)
+    t, info = solve_block("xyz", prob.names, f, A, prob.e.reshape(-1), prob.cost_k[ks], ks, _direction_groups(dirs),
                            rows, whole_cycles=whole_cycles, tol_row=tol_row, max_phases=max_phases,
                            deadline=deadline, notes=notes)
     info["column_generation_iterations"] = iters
