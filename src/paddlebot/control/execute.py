@@ -22,10 +22,10 @@ import xarray as xr
 
 from ..params import Field, Robot, SolverSettings
 from ..simulation import FORWARD
-from ..solver.periodic import PaddleSystem, solve_orbit
+from ..solver.periodic import PaddleSystem, PeriodicOrbit, solve_orbit
 from .plan import Plan
 
-__all__ = ["execute", "Execution"]
+__all__ = ["execute", "Execution", "PhaseRun", "advance", "start_state"]
 
 
 @dataclass
@@ -47,30 +47,77 @@ class Execution:
         return {str(r): ds.position.sel(robot=r).values for r in ds.robot.values}
 
 
-def _run_phase(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray, n_cycles: int,
-               mode: str, settle_tol: float) -> tuple[np.ndarray, float, int]:
-    """Advance one robot through ``n_cycles`` of ``field`` from state y.
+@dataclass
+class PhaseRun:
+    """One robot through one phase (:func:`advance`): the state after it, its forward displacement (m)
+    and how it was reached, enough to give the displacement after any whole number of its cycles."""
 
-    Returns (state after the phase, forward displacement in m, cycles actually simulated).
-    """
+    y: np.ndarray  # state after the phase (link angles, disk angle; rad)
+    displacement_m: float  # forward displacement over the whole phase (m)
+    cycles_simulated: int  # cycles integrated before the orbit (or its geometric tail) took over
+    n_cycles: int
+    cycle_m: np.ndarray  # body displacement of each simulated cycle (m, body x; not yet forward)
+    orbit_m: float  # body displacement per cycle on the orbit (m, body x; 0 in brute mode)
+    tail_dev_m: float = 0.0  # last simulated cycle's excess over the orbit, when a geometric tail was summed
+    tail_ratio: float = 0.0  # its ratio per cycle (0: no tail)
+
+    @property
+    def ends_on_orbit(self) -> bool:
+        """True when the phase ended on the periodic orbit (``y`` is then exactly the orbit's start state)."""
+        return self.cycles_simulated < self.n_cycles
+
+    def displacement_after(self, cycles: np.ndarray) -> np.ndarray:
+        """Forward displacement (m) after each of ``cycles`` (whole cycles, 0..n_cycles) of the phase."""
+        k = np.asarray(cycles, dtype=np.int64)
+        done = self.cycles_simulated
+        sim = np.concatenate([[0.0], np.cumsum(self.cycle_m)])
+        extra = np.maximum(k - done, 0)
+        x = sim[np.minimum(k, done)] + extra * self.orbit_m
+        if self.tail_ratio:
+            r = self.tail_ratio
+            x = x + self.tail_dev_m * r * (1.0 - r**extra) / (1.0 - r)
+        return FORWARD * x
+
+
+def start_state(robot: Robot, field: Field, settings: SolverSettings) -> np.ndarray:
+    """A robot's state before its first phase: pre-bent by half a period of -B0 of ``field``."""
     system = PaddleSystem(robot, field, settings)
+    return system.prebend(system.initial_state())
+
+
+def advance(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray | None, n_cycles: int,
+            mode: str = "smart", settle_tol: float = 1e-5,
+            solved: tuple[PaddleSystem, PeriodicOrbit] | None = None) -> PhaseRun:
+    """Advance one robot through ``n_cycles`` of ``field`` from state ``y`` (None: a fresh robot, pre-bent).
+
+    ``solved``: the (system, orbit) of :func:`solve_orbit` for this robot and field, when the caller
+    keeps them (else solved here). Smart mode: see the module docstring.
+    """
+    if y is None:
+        y = start_state(robot, field, settings)
     total = 0.0
+    cycle: list[float] = []
     if mode == "brute":
+        system = PaddleSystem(robot, field, settings)
         for _ in range(n_cycles):
             y, d = system.period(y)
             total += d
-        return y, FORWARD * total, n_cycles
-    system, orbit = solve_orbit(robot, field, settings)  # refines the steps if the integration diverges
+            cycle.append(d)
+        return PhaseRun(y, FORWARD * total, n_cycles, n_cycles, np.array(cycle), 0.0)
+    # solve_orbit refines the steps if the integration diverges
+    system, orbit = solved if solved is not None else solve_orbit(robot, field, settings)
     tol = settle_tol * orbit.swing_rad
     d_star = orbit.displacement_m
     done = 0
     ratios: list[float] = []
     prev_dev = None
+    tail = (0.0, 0.0)
     while done < n_cycles:
         if np.max(np.abs(y - orbit.y0)) <= tol:
             break  # on the orbit
         y, d = system.period(y)
         total += d
+        cycle.append(d)
         done += 1
         dev = d - d_star
         if prev_dev is not None and prev_dev != 0.0:
@@ -84,12 +131,23 @@ def _run_phase(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarr
             r = ratios[-1]
             m = n_cycles - done
             total += dev * r * (1.0 - r**m) / (1.0 - r)
+            tail = (dev, r)
             break
     rest = n_cycles - done
     if rest:
         total += rest * d_star
         y = orbit.y0.copy()
-    return y, FORWARD * total, done
+    return PhaseRun(y, FORWARD * total, done, n_cycles, np.array(cycle), d_star, *tail)
+
+
+def _run_phase(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray, n_cycles: int,
+               mode: str, settle_tol: float) -> tuple[np.ndarray, float, int]:
+    """Advance one robot through ``n_cycles`` of ``field`` from state y.
+
+    Returns (state after the phase, forward displacement in m, cycles actually simulated).
+    """
+    run = advance(robot, field, settings, y, n_cycles, mode, settle_tol)
+    return run.y, run.displacement_m, run.cycles_simulated
 
 
 def _execute_robot(robot: Robot, plan: Plan, settings: SolverSettings, mode: str,
@@ -100,8 +158,7 @@ def _execute_robot(robot: Robot, plan: Plan, settings: SolverSettings, mode: str
     for phase in plan.phases:
         field = phase.drive
         if y is None:
-            system = PaddleSystem(robot, field, settings)
-            y = system.prebend(system.initial_state())
+            y = start_state(robot, field, settings)
         y, d, done = _run_phase(robot, field, settings, y, int(phase.n_cycles), mode, settle_tol)
         disp.append(d)
         simulated.append(done)
