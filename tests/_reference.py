@@ -30,7 +30,7 @@ def ros2_step_dense(P, th, phi, t, h, seg, K, b, ell):
     Q, dmag = kern.generalized_forces(P, th, phi, bx0, K, b, ell)
     W = scipy.linalg.lu_factor(R + gh * (K + np.diag(dmag)))
     k1 = scipy.linalg.lu_solve(W, Q)
-    r1, d1 = stepper._disk(P, kern.end_angle(th), phi, bx0, sgn)
+    r1, d1 = stepper._disk(P, kern.end_angle(th, P[kern.I_TIPW]), phi, bx0, sgn)
     k1p = r1 / (1.0 - gh * d1)
 
     th2 = th + a[1, 0] * h * k1
@@ -40,7 +40,7 @@ def ros2_step_dense(P, th, phi, t, h, seg, K, b, ell):
     Q2, _ = kern.generalized_forces(P, th2, phi2, bx1, K, b, ell)
     f2 = np.linalg.solve(R2, Q2)
     k2 = scipy.linalg.lu_solve(W, R @ (f2 + C[1, 0] * k1))
-    r2, _ = stepper._disk(P, kern.end_angle(th2), phi2, bx1, sgn)
+    r2, _ = stepper._disk(P, kern.end_angle(th2, P[kern.I_TIPW]), phi2, bx1, sgn)
     k2p = (r2 + C[1, 0] * k1p) / (1.0 - gh * d1)
 
     th_new = th + h * (m[0] * k1 + m[1] * k2)
@@ -57,7 +57,7 @@ def ros34_step_dense(P, th, phi, t, h, seg, K, b, ell):
     n = th.size
     Rn, _ = kern.resistance_matrix(P, th, phi)
     _, dmag = kern.generalized_forces(P, th, phi, stepper.field_at(seg, t), K, b, ell)
-    _, d1 = stepper._disk(P, kern.end_angle(th), phi, stepper.field_at(seg, t), seg[S_SGN])
+    _, d1 = stepper._disk(P, kern.end_angle(th, P[kern.I_TIPW]), phi, stepper.field_at(seg, t), seg[S_SGN])
     J = np.zeros((n + 1, n + 1))
     J[:n, :n] = -np.linalg.solve(Rn, K + np.diag(dmag))
     J[n, n] = d1
@@ -66,7 +66,7 @@ def ros34_step_dense(P, th, phi, t, h, seg, K, b, ell):
         R, _ = kern.resistance_matrix(P, z[:n], z[n])
         bx = stepper.field_at(seg, tt)
         Q, _ = kern.generalized_forces(P, z[:n], z[n], bx, K, b, ell)
-        r, _ = stepper._disk(P, kern.end_angle(z[:n]), z[n], bx, seg[S_SGN])
+        r, _ = stepper._disk(P, kern.end_angle(z[:n], P[kern.I_TIPW]), z[n], bx, seg[S_SGN])
         return np.r_[np.linalg.solve(R, Q), r]
 
     z = np.r_[th, phi]

@@ -27,14 +27,22 @@ def _state(rng, n):
     return th, float(rng.uniform(0.05, 1.45))
 
 
-CASES = [(n, fixed, rd, mode) for n in (4, 7, 50) for fixed in (False, True)
-         for rd in (0.0, 15e-6) for mode in ("lag", "torque")]
+def _pack(robot: Robot, n: int, zoned: bool) -> np.ndarray:
+    """The kernels' parameters on a uniform mesh or on a zoned one with 1 (n < 7), 2 or 3 links
+    on the magnetized 2.5 um (links of unequal length, the tip extrapolation weight w != 1/2)."""
+    P = kern.pack(robot, n, (1 if n < 7 else 2 if n < 50 else 3) if zoned else 0)
+    assert (P[kern.I_TIPW] < 0.2) if zoned and n < 7 else (P[kern.I_TIPW] == 0.5)  # 2.5 um after 19.2 um
+    return P
 
 
-@pytest.mark.parametrize("n,fixed,rd,mode", CASES)
-def test_structured_solve_matches_dense(n, fixed, rd, mode):
+CASES = [(n, fixed, rd, mode, zoned) for n in (4, 7, 50) for fixed in (False, True)
+         for rd in (0.0, 15e-6) for mode in ("lag", "torque") for zoned in (False, True)]
+
+
+@pytest.mark.parametrize("n,fixed,rd,mode,zoned", CASES)
+def test_structured_solve_matches_dense(n, fixed, rd, mode, zoned):
     rng = np.random.default_rng(1000 * n + 100 * fixed + 10 * (rd > 0) + (mode == "torque"))
-    P = kern.pack(_robot(fixed, rd, mode), n)
+    P = _pack(_robot(fixed, rd, mode), n, zoned)
     assert P[kern.I_BFIXED] == (1.0 if fixed else 0.0)
     K, b = kern.stiffness_matrix(P)
     kd, kl, ku = kern.stiffness_bands(K)
@@ -95,11 +103,12 @@ def test_rates_match_dense(fixed, rd, mode):
         assert U == pytest.approx(U0, rel=1e-10, abs=1e-12 * abs(thd0).max() * P[kern.I_DS] * n)
 
 
-@pytest.mark.parametrize("n,fixed,rd,mode", [(7, False, 15e-6, "lag"), (50, False, 15e-6, "lag"),
-                                             (50, True, 0.0, "lag"), (50, False, 15e-6, "torque")])
-def test_ros2_step_matches_dense_step(n, fixed, rd, mode):
+@pytest.mark.parametrize("n,fixed,rd,mode,zoned", [(7, False, 15e-6, "lag", False), (50, False, 15e-6, "lag", False),
+                                                   (50, True, 0.0, "lag", False), (50, False, 15e-6, "torque", False),
+                                                   (4, False, 15e-6, "torque", True), (50, False, 15e-6, "lag", True)])
+def test_ros2_step_matches_dense_step(n, fixed, rd, mode, zoned):
     rng = np.random.default_rng(n)
-    P = kern.pack(_robot(fixed, rd, mode), n)
+    P = _pack(_robot(fixed, rd, mode), n, zoned)
     K, b = kern.stiffness_matrix(P)
     ell = kern.magnetized_lengths(P)
     seg = period_segments(Field())[0]

@@ -1,10 +1,12 @@
-"""Seeded fuzz of the steady-state solver over plausible designs: a finite result or a SimulationError.
+"""Seeded fuzz of the steady-state solver over plausible designs: a finite result with a finite
+error estimate, or a SimulationError.
 
 Each design scales eight parameters of the default robot by log-uniform factors in [0.3, 3]
 (cilium length, magnetized length, diameter, Young's modulus, magnetization, disk radius, disk
 time constant, field amplitude) and draws the frequency log-uniformly in [0.1, 30] Hz. Draws that
 the parameter validation rejects are skipped and counted, so that 200 valid designs always run
-(about 7 s on one core).
+(about 25 s on one core, with the default controlled accuracy). benchmarks/bench_accuracy.py
+draws its random designs from :func:`_design` too.
 """
 
 import math
@@ -58,10 +60,13 @@ def test_random_designs_give_a_finite_speed_or_a_simulation_error():
         values = {f.name: getattr(st, f.name) for f in fields(st)}
         bad = {k: v for k, v in values.items() if isinstance(v, float) and not math.isfinite(v)}
         assert not bad, (robot, field, bad)
+        assert st.mean_speed_error_m_s <= max(1e-9, 1e-3 * abs(st.mean_speed_m_s))
         ok += 1
     # every failure says what to change (a setting to raise, or a parameter to reduce)
     assert all("raise solver." in msg or "reduce " in msg for msg in failed), failed
-    # the solver handles nearly all plausible designs. Seen for this seed: 197 of 200 (2 with
-    # refined steps); the other 3 are thin cilia at 10-16 Hz whose ~100 s slow mode outlasts
-    # solver.max_periods after Newton fails, and their errors say how many periods they need.
+    # the solver handles nearly all plausible designs. Seen for this seed (MODEL_REVISION m5): 194
+    # of 200; 3 find no steady state within solver.max_periods (a slow mode outlasting them, or a
+    # response that does not repeat with the period), and their errors say how many periods they
+    # need; 3 do not meet the speed tolerance within solver.max_segments / max_steps_per_stroke
+    # (estimate 1.7-2x the tolerance at 208-368 links), and say which to raise.
     assert ok >= 0.95 * N_DESIGNS, (ok, failed)

@@ -14,8 +14,8 @@ from paddlebot.physics.resistance import rft_coefficients
 N = 50
 
 
-def _kernels(robot, n=N):
-    P = kern.pack(robot, n)
+def _kernels(robot, n=N, magnetized=0):
+    P = kern.pack(robot, n, magnetized)
     K, b = kern.stiffness_matrix(P)
     ell = kern.magnetized_lengths(P)
     return P, K, b, ell
@@ -42,34 +42,43 @@ def _static(P, K, b, ell, load, bx=0.0):
 
     def resid(th):
         Q, _ = kern.generalized_forces(P, th, 0.0, bx, K, b, ell)
-        return (Q + load(th)) / (P[kern.I_EI] / P[kern.I_DS])
+        return (Q + load(th)) / (P[kern.I_EI] / P[kern.I_DS])  # the mean link sets the scale
 
     sol = root(resid, th0, method="hybr", tol=1e-13)
-    assert sol.success
+    # hybr may stop "not making good progress" at rounding level: the residual (rad) is the criterion
+    assert np.max(np.abs(resid(sol.x))) < 1e-12, sol.message
     return sol.x
 
 
-def test_tip_force_deflection_is_FL3_over_3EI(bare_rod):
+# the zoned mesh: 48 links of 1.198 um below the magnetized 2.5 um, 1 link of 2.5 um on it (a 2x jump)
+@pytest.mark.parametrize("magnetized", [0, 1])
+def test_tip_force_deflection_is_FL3_over_3EI(bare_rod, magnetized):
     robot = bare_rod(magnetization_A_per_m=0.0)
-    P, K, b, ell = _kernels(robot)
+    P, K, b, ell = _kernels(robot, magnetized=magnetized)
     c = robot.cilium
-    EI, L, ds = c.bending_stiffness_N_m2, c.length_m, P[kern.I_DS]
+    EI, L, ds = c.bending_stiffness_N_m2, c.length_m, P[kern.N_PARAMS:]
     F = 1e-6 * EI / L**2  # deflection ~ 3e-7 L: linear theory
     th = _static(P, K, b, ell, lambda th: ds * F * (-np.sin(th)))  # force F along +x at the tip
     tip_x = np.sum(ds * np.cos(th))
     assert tip_x == pytest.approx(F * L**3 / (3 * EI), rel=0.01)
 
 
-def test_tip_couple_deflection_is_ML2_over_2EI(bare_rod):
+@pytest.mark.parametrize("magnetized", [0, 1])
+def test_tip_couple_deflection_is_ML2_over_2EI(bare_rod, magnetized):
+    """Exact on any mesh for the angles (a constant moment gives a linear alpha(s), which the
+    midpoint differences of the bending energy reproduce exactly); the shape's midpoint rule
+    leaves O(ds^2)."""
     robot = bare_rod(magnetization_A_per_m=0.0)
-    P, K, b, ell = _kernels(robot)
+    P, K, b, ell = _kernels(robot, magnetized=magnetized)
     c = robot.cilium
-    EI, L, ds = c.bending_stiffness_N_m2, c.length_m, P[kern.I_DS]
+    EI, L, ds = c.bending_stiffness_N_m2, c.length_m, P[kern.N_PARAMS:]
     M = -1e-6 * EI / L  # clockwise couple bends the tip toward +x
     load = lambda th: np.where(np.arange(th.size) == th.size - 1, M, 0.0)
     th = _static(P, K, b, ell, load)
     tip_x = np.sum(ds * np.cos(th))
     assert tip_x == pytest.approx(-M * L**2 / (2 * EI), rel=0.01)
+    mid = kern.joint_positions(P)[:-1] + ds / 2
+    np.testing.assert_allclose(th - P[kern.I_ALPHA0], M / EI * mid, rtol=1e-6)
 
 
 def test_elastica_under_uniform_magnetic_torque(bare_rod):
@@ -121,21 +130,22 @@ def _node_velocity_fields(P, th, eps=1e-6):
     return out
 
 
-@pytest.mark.parametrize("body", ["fixed", "paper"])
-def test_drag_matrix_is_the_rft_dissipation_of_the_shapes_motion(body):
+@pytest.mark.parametrize("body, magnetized", [("fixed", 0), ("paper", 0), ("paper", 1)])
+def test_drag_matrix_is_the_rft_dissipation_of_the_shapes_motion(body, magnetized):
     """R_eff from the kernel equals the resistance built from the shape's own motion: the velocity
     field of a unit rate of link j is d(shape)/d(theta_j), linear along each link; RFT drag
     C = C_T t t + C_N p p integrated exactly (2-point Gauss), the disk's mu K at the tip, the
     rotational couple -zeta_r alpha_L' on the tip link, and (free body) U eliminated from zero
-    total force with N paddles."""
+    total force with N paddles. Also on a zoned mesh (19 links of 3.03 um, one of 2.5 um)."""
     from paddlebot.params import Robot, set_dotted
     from paddlebot.physics.resistance import disk_rotational_drag, disk_translational_tensor
 
     robot = set_dotted(Robot(), "body.drag_law", body)
     n = 20
-    P = kern.pack(robot, n)
+    P = kern.pack(robot, n, magnetized)
     rng = np.random.default_rng(5)
-    L, ds, mu = robot.cilium.length_m, robot.cilium.length_m / n, robot.fluid.viscosity_Pa_s
+    L, mu = robot.cilium.length_m, robot.fluid.viscosity_Pa_s
+    ds = P[kern.N_PARAMS:]
     c_t, c_n = rft_coefficients(mu, robot.cilium.q_m, robot.cilium.diameter_m)
     th = _arc_angles(n, 1.9, -1.5 / L, L) + 0.05 * rng.standard_normal(n)
     phi = 0.7
@@ -150,18 +160,20 @@ def test_drag_matrix_is_the_rft_dissipation_of_the_shapes_motion(body):
         C = c_t * np.outer(t, t) + c_n * np.outer(p, p)
         for g in gauss:
             w = (1 - g) * Wn[:, k] + g * Wn[:, k + 1]  # (n, 2): field of each unit rate at this point
-            R += 0.5 * ds * w @ C @ w.T
-            r_ux += 0.5 * ds * w @ C @ ex
-            r_uu += 0.5 * ds * ex @ C @ ex
-    aL = 1.5 * th[-1] - 0.5 * th[-2]
+            R += 0.5 * ds[k] * w @ C @ w.T
+            r_ux += 0.5 * ds[k] * w @ C @ ex
+            r_uu += 0.5 * ds[k] * ex @ C @ ex
+    wt = ds[-1] / (ds[-2] + ds[-1])  # the end angle extrapolated linearly from the last two midpoints
+    assert P[kern.I_TIPW] == pytest.approx(wt, rel=1e-15) and (wt == 0.5) == (magnetized == 0)
+    aL = (1 + wt) * th[-1] - wt * th[-2]
     Kd = mu * disk_translational_tensor(robot.disk.radius_m, aL, phi)
     w_tip = Wn[:, -1]
     R += w_tip @ Kd @ w_tip.T
     r_ux += w_tip @ Kd @ ex
     r_uu += ex @ Kd @ ex
     zr = disk_rotational_drag(mu, robot.disk.radius_m)
-    R[-1, -1] += 1.5 * zr
-    R[-1, -2] -= 0.5 * zr
+    R[-1, -1] += (1 + wt) * zr
+    R[-1, -2] -= wt * zr
     if body != "fixed":
         N, zeta = robot.n_paddles, 8.5 * mu * robot.body.radius_m
         a = -N * r_ux / (zeta + N * r_uu)

@@ -177,15 +177,17 @@ def test_constant_body_speed_row_gives_exactly_a_dot_dtheta():
     assert dX == 0.0
 
 
-def _speeds(stepper, ms, field=None, segments=20):
+def _speeds(stepper, ms, field=None, segments=48):
     return np.array([steady_state(Robot(), field or Field(),
-                                  SolverSettings(stepper=stepper, segments=segments, steps_per_stroke=m)).mean_speed_m_s
+                                  SolverSettings(accuracy="fixed", stepper=stepper, segments=segments,
+                                                 steps_per_stroke=m)).mean_speed_m_s
                      for m in ms])
 
 
 def test_real_model_time_convergence_is_third_order():
-    """Default robot, 20 links: the change of the mean speed per halving of the step falls ~8x."""
-    v = _speeds("ros34pw2", (12, 24, 48, 96))
+    """Default robot, 48 links, steps graded with p = 3 (the defaults): the change of the mean speed
+    per halving of the step falls ~8x (5.0, 9.4 seen)."""
+    v = _speeds("ros34pw2", (16, 32, 64, 128))
     d = np.abs(np.diff(v))
     ratios = d[:-1] / d[1:]
     assert np.all((ratios > 5) & (ratios < 12)) or np.all(d[1:] < 1e-10 * abs(v[-1])), ratios

@@ -47,11 +47,17 @@ def test_no_magnetic_torque_gives_exactly_zero_speed_while_the_lag_disk_still_sw
 
 
 def test_a_resolved_speed_is_reported_unchanged():
-    """The default robot (MODEL_REVISION m4): 0.63394 um/s, the orbit's displacement x f exactly."""
-    res = simulate(Robot(), Field())
+    """One resolution: the orbit's displacement x f exactly. Controlled (MODEL_REVISION m5): the
+    default robot swims 0.63354 um/s, estimated error 0.0006 um/s (m4, 50 uniform links and 48
+    ROS2 steps: 0.63394); the reference of tests/test_accuracy.py is 0.63327."""
+    res = simulate(Robot(), Field(), SolverSettings(accuracy="fixed"))
     assert abs(res.orbit.displacement_m) > 1e3 * res.orbit.resolution_m
     assert res.steady.mean_speed_m_s == -res.orbit.displacement_m * 0.7
-    assert res.steady.mean_speed_m_s == pytest.approx(0.6339445e-6, rel=1e-6)
+    assert math.isnan(res.steady.mean_speed_error_m_s)
+    st = steady_state(Robot(), Field())
+    assert st.mean_speed_m_s == pytest.approx(0.633542e-6, rel=1e-5)
+    assert st.mean_speed_error_m_s == pytest.approx(6.0e-10, rel=0.05)
+    assert st.displacement_per_cycle_m == st.mean_speed_m_s / 0.7
 
 
 def test_offset_magnetization_breaks_symmetry_only_slightly():
@@ -100,9 +106,13 @@ def test_default_robot_swims_forward_by_the_paddle_mechanism():
     mean_prop = float((ds.disk_angle * prop).integrate("time") / prop.integrate("time"))
     mean_rec = float((ds.disk_angle * (1 - prop)).integrate("time") / (1 - prop).integrate("time"))
     assert mean_prop > mean_rec + 30
-    # the mean of the speed time series equals net displacement / period
+    # the mean of the speed time series equals net displacement / period; the series are those of
+    # the finest mesh solved, whose error (0.2 % here) the reported speed extrapolates away
     T = 1 / 0.7
-    assert float(ds.body_position[-1]) / T == pytest.approx(st.mean_speed_m_s, rel=1e-12)
+    assert float(ds.body_position[-1]) / T == pytest.approx(ds.attrs["series_mean_speed_m_s"], rel=1e-12)
+    assert ds.attrs["series_mean_speed_m_s"] == pytest.approx(st.mean_speed_m_s, rel=5e-3)
+    assert ds.attrs["mean_speed_m_s"] == st.mean_speed_m_s and ds.attrs["mean_speed_error_m_s"] == st.mean_speed_error_m_s
+    assert (ds.attrs["segments"], ds.attrs["steps_per_stroke"]) == (st.segments, st.steps_per_stroke) == (48, 32)
     # N counts once: more paddles is faster but far below N times faster (body drag is small)
     one = steady_state(set_dotted(Robot(), "n_paddles", 1), Field()).mean_speed_m_s
     assert one < st.mean_speed_m_s < 5 * one
@@ -151,6 +161,7 @@ def test_shapes_at_chosen_instants_are_labelled_by_stroke():
     ds = res.dataset
     assert ds.stroke.values.tolist() == ["propulsive", "propulsive", "recovery"]
     # the shape at the period start is that of the orbit's start state
-    np.testing.assert_array_equal(ds.shape_x.values[0], kern.shape(kern.pack(Robot(), 50), res.orbit.y0[:-1])[:, 0])
+    np.testing.assert_array_equal(ds.shape_x.values[0], kern.shape(res.system.P, res.orbit.y0[:-1])[:, 0])
+    np.testing.assert_allclose(ds.arc_length.values[[0, -1]], [0.0, Robot().cilium.length_m], rtol=1e-14)
     with pytest.raises(ValueError, match="shape_times_s"):
         simulate(Robot(), Field(), shape_times_s=[2 * T])

@@ -174,19 +174,48 @@ class Field(_Model):
 
 
 class SolverSettings(_Model):
-    """Numerical settings; the defaults give < 1 % error in the mean speed (tests/test_convergence.py)."""
+    """Numerical settings (docs/model.md, Numerics).
 
-    segments: int = PField(default=50, ge=4, le=2000, description="cilium segments")
-    steps_per_stroke: int = PField(default=48, ge=4, le=100000, description="time steps per half period")
-    grading: float = _rng(1.0, 6.0, "", default=2.0, description="step grading exponent after each field switch")
+    ``accuracy = "controlled"`` (default): the mean speed is extrapolated from three nested meshes
+    of about segments/4, segments/2 and segments links (Richardson, second order; the coarsest is
+    refined where the cilium's length scales need it) at ``steps_per_stroke``,
+    with an error estimate; the resolution is doubled (links up to ``max_segments``, steps up to
+    ``max_steps_per_stroke``) until the estimate is within max(``accuracy_atol_m_s``,
+    ``accuracy_rtol`` |U|), else a SimulationError says what was reached. ``"fixed"``: one solve at
+    ``segments`` and ``steps_per_stroke``, no estimate (for references and tests).
+    """
+
+    accuracy: Literal["controlled", "fixed"] = PField(
+        default="controlled", description="controlled: extrapolated speed within the tolerance; fixed: one resolution"
+    )
+    accuracy_atol_m_s: float = _rng(1e-15, 1e-3, "m/s", default=1e-9, description="absolute speed tolerance")
+    accuracy_rtol: float = _rng(1e-8, 0.5, "", default=1e-3, description="relative speed tolerance")
+    segments: int = PField(default=48, ge=4, le=2000, description="cilium links (controlled: the finest first mesh)")
+    max_segments: int = PField(default=384, ge=4, le=2000, description="most links a controlled solve refines to")
+    mesh: Literal["zoned", "uniform"] = PField(
+        default="zoned", description="links: zoned (a joint where the magnetization starts) or uniform"
+    )
+    steps_per_stroke: int = PField(default=32, ge=4, le=100000, description="time steps per half period")
+    max_steps_per_stroke: int = PField(default=512, ge=4, le=100000,
+                                       description="most steps per stroke a controlled solve refines to")
+    grading: float = _rng(1.0, 6.0, "", default=3.0, description="step grading exponent after each field switch")
     stepper: Literal["ros2", "ros34pw2"] = PField(
-        default="ros2", description="time stepper: ros2 (2nd-order W-method) or ros34pw2 (3rd-order W-method)"
+        default="ros34pw2", description="time stepper: ros2 (2nd-order W-method) or ros34pw2 (3rd-order W-method)"
     )
     method: Literal["shooting", "march"] = "shooting"
     state_tol: float = _rng(1e-12, 1e-1, "", default=1e-6, description="period-start state repeat, relative to swing")
     speed_rtol: float = _rng(1e-10, 1e-1, "", default=1e-4, description="mean speed repeat, relative")
     max_periods: int = PField(default=2000, ge=1, le=10**7, description="most periods integrated before giving up")
     transient_periods: int = PField(default=2, ge=0, le=10000, description="periods marched before shooting")
+
+    @model_validator(mode="after")
+    def _check(self) -> "SolverSettings":
+        if self.accuracy == "controlled" and (self.max_segments < self.segments
+                                              or self.max_steps_per_stroke < self.steps_per_stroke):
+            raise ValueError(f"max_segments = {self.max_segments} and max_steps_per_stroke = "
+                             f"{self.max_steps_per_stroke} must be >= segments = {self.segments} and "
+                             f"steps_per_stroke = {self.steps_per_stroke}")
+        return self
 
 
 _MODELS = {"robot": Robot, "field": Field, "solver": SolverSettings}

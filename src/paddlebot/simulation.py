@@ -9,6 +9,7 @@ speed is along forward, and a negative speed means the robot swims backward.
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from dataclasses import asdict, dataclass
 from typing import Sequence
@@ -20,7 +21,8 @@ from ._version import VERSION_STAMP
 from .field import segment_value
 from .params import Field, Robot, SolverSettings
 from .physics import cilium as kern
-from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit, tip_angle
+from .solver.accuracy import solve_controlled
+from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit
 
 __all__ = ["simulate", "steady_state", "mean_speed", "SteadyState", "Result", "SimulationError", "FORWARD"]
 
@@ -30,9 +32,18 @@ FORWARD = -1.0
 
 @dataclass(frozen=True)
 class SteadyState:
-    """Summary of the periodic steady state (SI; angles in degrees)."""
+    """Summary of the periodic steady state (SI; angles in degrees).
+
+    ``mean_speed_error_m_s``: the estimated error of the mean speed (>= 0, m/s) with
+    ``solver.accuracy = "controlled"``, NaN with ``"fixed"`` (not estimated); ``segments`` and
+    ``steps_per_stroke``: the finest resolution solved (the stroke summary is that level's);
+    ``periods``: periods integrated over all resolutions.
+    """
 
     mean_speed_m_s: float
+    mean_speed_error_m_s: float
+    segments: int
+    steps_per_stroke: int
     tip_swing_deg: float
     tip_angle_min_deg: float
     tip_angle_max_deg: float
@@ -57,11 +68,13 @@ class SteadyState:
 
 @dataclass
 class Result:
-    """A simulation: the steady-state summary and its time series as an ``xarray.Dataset``."""
+    """A simulation: the steady-state summary and its time series as an ``xarray.Dataset``, with
+    the orbit and system (the finest resolution solved) the series were recorded from."""
 
     steady: SteadyState
     dataset: xr.Dataset
     orbit: PeriodicOrbit
+    system: PaddleSystem
 
     @property
     def mean_speed_m_s(self) -> float:
@@ -71,11 +84,43 @@ class Result:
         self.dataset.to_netcdf(path, engine="h5netcdf")
 
 
-def _summarize(system: PaddleSystem, orbit: PeriodicOrbit, rec: dict) -> SteadyState:
-    tip = np.degrees(tip_angle(rec["theta"]))
+@dataclass
+class _Solved:
+    """A solved steady state: the system and orbit whose period is recorded, the displacement per
+    period (m, body x) and its error estimate (m, NaN: not estimated), periods integrated."""
+
+    system: PaddleSystem
+    orbit: PeriodicOrbit
+    displacement_m: float
+    error_m: float
+    periods: int
+
+
+def _solve(robot: Robot, field: Field, settings: SolverSettings) -> _Solved:
+    if settings.accuracy == "fixed":
+        system, orbit = solve_orbit(robot, field, settings)
+        return _Solved(system, orbit, orbit.displacement_m, math.nan, orbit.periods)
+    c = solve_controlled(robot, field, settings)
+    return _Solved(c.system, c.orbit, c.displacement_m, c.error_m, c.periods)
+
+
+def _net_displacement(sol: _Solved, tol_m: float) -> tuple[float, float]:
+    """Forward displacement per period and its error: a displacement the solver does not resolve
+    (PeriodicOrbit.resolution_m) is no net motion, 0, when zero is within the tolerance ``tol_m``
+    (controlled) or always (fixed); the discarded displacement joins the error."""
+    d, err = sol.displacement_m, sol.error_m
+    if abs(d) < sol.orbit.resolution_m and (math.isnan(err) or abs(d) + err <= tol_m):
+        return 0.0, err + abs(d)
+    return FORWARD * d, err
+
+
+def _summarize(sol: _Solved, rec: dict) -> SteadyState:
+    system, orbit = sol.system, sol.orbit
+    tip = np.degrees(kern.end_angles(system.P, rec["theta"]))
     phi = np.degrees(rec["phi"])
-    # a displacement the solver does not resolve is no net motion (PeriodicOrbit.resolution_m)
-    disp = FORWARD * orbit.displacement_m if abs(orbit.displacement_m) >= orbit.resolution_m else 0.0
+    f = system.field.frequency_Hz
+    s = system.settings
+    disp, err = _net_displacement(sol, max(s.accuracy_atol_m_s / f, s.accuracy_rtol * abs(sol.displacement_m)))
     if tip.min() <= 0.0 or tip.max() >= 180.0:
         warnings.warn(
             f"robot {system.robot.name!r}: the cilium tip leaves (0, 180) deg "
@@ -84,7 +129,10 @@ def _summarize(system: PaddleSystem, orbit: PeriodicOrbit, rec: dict) -> SteadyS
             stacklevel=3,
         )
     return SteadyState(
-        mean_speed_m_s=disp * system.field.frequency_Hz,
+        mean_speed_m_s=disp * f,
+        mean_speed_error_m_s=err * f,
+        segments=system.n,
+        steps_per_stroke=s.steps_per_stroke,
         tip_swing_deg=float(tip.max() - tip.min()),
         tip_angle_min_deg=float(tip.min()),
         tip_angle_max_deg=float(tip.max()),
@@ -92,22 +140,22 @@ def _summarize(system: PaddleSystem, orbit: PeriodicOrbit, rec: dict) -> SteadyS
         disk_angle_max_deg=float(phi.max()),
         residual=float(orbit.residual),
         speed_change=float(orbit.speed_change),
-        periods=int(orbit.periods),
+        periods=int(sol.periods),
         method=orbit.method,
         displacement_per_cycle_m=disp,
     )
 
 
 def steady_state(robot: Robot, field: Field, settings: SolverSettings | None = None) -> SteadyState:
-    """Periodic steady state of ``robot`` under ``field``: mean speed (m/s) and stroke summary.
+    """Periodic steady state of ``robot`` under ``field``: mean speed (m/s), its error estimate and
+    the stroke summary. ``settings.accuracy`` (SolverSettings): controlled (default), the speed is
+    within the tolerance by its estimate (solver.accuracy); fixed, one resolution, no estimate.
 
-    Raises SimulationError (and no other error) when it cannot be found; a diverging integration
-    is first retried with more steps per stroke (solver.periodic.solve_orbit).
+    Raises SimulationError (and no other error) when it cannot be found or the tolerance cannot be
+    met within the resolution limits; a diverging integration is first retried with more steps.
     """
-    settings = settings or SolverSettings()
-    system, orbit = solve_orbit(robot, field, settings)
-    rec = system.record(orbit.y0)
-    return _summarize(system, orbit, rec)
+    sol = _solve(robot, field, settings or SolverSettings())
+    return _summarize(sol, sol.system.record(sol.orbit.y0))
 
 
 def mean_speed(robot: Robot, frequency_Hz: float, field: Field | None = None,
@@ -133,7 +181,7 @@ def _series(system: PaddleSystem, rec: dict, t_offset: float, x_offset: float) -
         thd, _phd, u = kern.rates(P, th, rec["phi"][i], bx[i], K, b, ell)
         U[i] = u
         v = kern.tip_velocity(P, th, thd, u)
-        Kd = kern.disk_tensor(P, kern.end_angle(th), rec["phi"][i])
+        Kd = kern.disk_tensor(P, kern.end_angle(th, P[kern.I_TIPW]), rec["phi"][i])
         drag[i] = -(Kd @ v)
     return {
         "time": rec["t"] + t_offset,
@@ -157,6 +205,10 @@ def simulate(
     The dataset holds, against time (s, from the start of a steady period): body position and
     speed along the forward axis, tip angle alpha(L), disk angle, disk drag (in-plane, N) and the
     field; and cilium shapes (relative to the base) at ``shapes_per_stroke`` instants of each stroke.
+    The steady summary (``Result.steady``, the attrs ``mean_speed_m_s``, ``mean_speed_error_m_s``)
+    is that of :func:`steady_state`; the time series are those of the finest resolution solved
+    (attrs ``segments``, ``steps_per_stroke``), so with controlled accuracy their mean speed (attr
+    ``series_mean_speed_m_s``) carries that mesh's error, which the reported speed extrapolates away.
     """
     settings = settings or SolverSettings()
     if shape_times_s is not None:
@@ -165,7 +217,8 @@ def simulate(
             raise ValueError(f"shape_times_s must lie in [0, {field.period_s:g}] s (one period), got {shape_times_s!r}")
     if periods < 1:
         raise ValueError(f"periods = {periods} must be >= 1")
-    system, orbit = solve_orbit(robot, field, settings)
+    sol = _solve(robot, field, settings)
+    system, orbit = sol.system, sol.orbit
     recs = []
     y = orbit.y0
     x0 = 0.0
@@ -174,7 +227,7 @@ def simulate(
         recs.append(_series(system, rec, k * field.period_s, x0) | {"rec": rec})
         x0 = recs[-1]["position"][-1]
         y = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
-    steady = _summarize(system, orbit, recs[0]["rec"])
+    steady = _summarize(sol, recs[0]["rec"])
 
     def cat(key: str) -> np.ndarray:
         parts = [r[key] if i == 0 else r[key][1:] for i, r in enumerate(recs)]
@@ -188,7 +241,7 @@ def simulate(
         {
             "body_position": ("time", cat("position"), {"units": "m", "long_name": "body displacement along forward axis"}),
             "body_speed": ("time", cat("speed"), {"units": "m/s", "long_name": "body speed along forward axis"}),
-            "tip_angle": ("time", np.degrees(tip_angle(theta)), {"units": "deg", "long_name": "cilium end angle alpha(L) from +x"}),
+            "tip_angle": ("time", np.degrees(kern.end_angles(system.P, theta)), {"units": "deg", "long_name": "cilium end angle alpha(L) from +x"}),
             "disk_angle": ("time", np.degrees(phi), {"units": "deg", "long_name": "disk angle (85 square, 5 edge-on)"}),
             "disk_drag_x": ("time", drag[:, 0], {"units": "N", "long_name": "disk drag force, x component (body frame)"}),
             "disk_drag_y": ("time", drag[:, 1], {"units": "N", "long_name": "disk drag force, y component (body frame)"}),
@@ -201,6 +254,10 @@ def simulate(
     ds.attrs.update(
         {
             "mean_speed_m_s": steady.mean_speed_m_s,
+            "mean_speed_error_m_s": steady.mean_speed_error_m_s,
+            "series_mean_speed_m_s": FORWARD * orbit.displacement_m * field.frequency_Hz,
+            "segments": steady.segments,
+            "steps_per_stroke": steady.steps_per_stroke,
             "direction": steady.direction,
             "residual": steady.residual,
             "speed_change": steady.speed_change,
@@ -209,12 +266,12 @@ def simulate(
             "frequency_Hz": field.frequency_Hz,
             "robot": json.dumps(robot.model_dump()),
             "field_config": json.dumps(field.model_dump()),
-            "solver": json.dumps(system.settings.model_dump()),  # as used (steps refined on divergence)
+            "solver": json.dumps(settings.model_dump()),  # as given; segments/steps_per_stroke: as used
             "paddlebot_version": VERSION_STAMP,
             "forward_axis": "-x (body frame)",
         }
     )
-    return Result(steady=steady, dataset=ds, orbit=orbit)
+    return Result(steady=steady, dataset=ds, orbit=orbit, system=system)
 
 
 def _shapes(system: PaddleSystem, rec: dict, per_stroke: int, times: Sequence[float] | None = None) -> xr.Dataset:
@@ -240,7 +297,7 @@ def _shapes(system: PaddleSystem, rec: dict, per_stroke: int, times: Sequence[fl
         th = (1 - w) * rec["theta"][j - 1] + w * rec["theta"][j]
         xy = kern.shape(system.P, th)
         xs[i], ys[i] = xy[:, 0], xy[:, 1]
-    s = np.linspace(0.0, system.robot.cilium.length_m, n + 1)
+    s = kern.joint_positions(system.P)
     return xr.Dataset(
         {
             "shape_x": (("instant", "node"), xs, {"units": "m", "long_name": "cilium x (body frame, from base)"}),

@@ -1,10 +1,19 @@
 """Compiled kernels for one paddle: an N-link discretization of the RFT cilium with a disk at the tip.
 
 Discretization (design.md 5, the tangent-angle "coarse-graining" of Moreau, Giraldi & Gadelha
-2018): the cilium is ``n`` rigid links of length ds = L / n; the state is the link angles
-theta_k (tangent angle at the link midpoint, from +x) and the disk angle phi. The clamp is a
-spring of stiffness EI / (ds / 2) between alpha0 and theta_0, interior joints EI / ds: this is
-the second-order finite-difference bending energy of the continuum rod (EI / 2) int alpha_s^2 ds.
+2018): the cilium is ``n`` rigid links of lengths ds_k; the state is the link angles theta_k
+(tangent angle at the link midpoint, from +x) and the disk angle phi. The clamp is a spring of
+stiffness EI / (ds_0 / 2) between alpha0 and theta_0, the joint between links k - 1 and k one of
+EI / h_k with h_k = (ds_{k-1} + ds_k) / 2 the distance of their midpoints: the finite-difference
+bending energy of the continuum rod (EI / 2) int alpha_s^2 ds, second order.
+
+The mesh (:func:`link_lengths`) is uniform, or *zoned*: a joint at the start of the magnetized
+part s = L - L_m, uniform links on either side. The magnetic torque density jumps there, and on a
+uniform mesh the jump falls at a fraction of a link that changes with n, so the second-order error
+of the mean speed has a coefficient that jumps with n too and Richardson extrapolation across
+meshes fails (robot 1 at 25 Hz: successive extrapolants 0.01436, 0.01481, 0.01502, 0.01512 um/s for
+25-400 links); with the joint on the jump the error is a smooth c / n^2 (ratios 4.00) and doubling
+both zones' link counts refines it nested.
 
 Hydrodynamics is RFT (Eqs 4-7) integrated exactly along each link (the velocity is linear along a
 link), plus the disk at the tip (Eqs 16-19) and the body (Eq 27). Velocities are lab-frame: every
@@ -30,11 +39,13 @@ from ..params import Robot
 from . import resistance
 from .resistance import PROJECTED_FLOOR
 
-# Parameter vector layout.
+# Parameter vector layout: N_PARAMS scalars, then the n link lengths (P[N_PARAMS + k] = ds_k, m).
+# I_DS is the mean link length L / n; I_TIPW the weight w of the end-angle extrapolation
+# alpha(L) = (1 + w) theta_{n-1} - w theta_{n-2}, w = ds_{n-1} / (ds_{n-2} + ds_{n-1}) (1/2 uniform).
 I_N, I_DS, I_CT, I_CN, I_EI, I_ALPHA0, I_MLINE, I_SMAG, I_GAMMA, I_NPAD = range(10)
 I_ZETA, I_MU, I_RD, I_DLAW, I_ROT, I_TAUD, I_SMIN, I_SMAX, I_DMODE, I_MD = range(10, 20)
-I_ZFEATHER, I_BFIXED, I_LOCKED = range(20, 23)
-N_PARAMS = 23
+I_ZFEATHER, I_BFIXED, I_LOCKED, I_TIPW = range(20, 24)
+N_PARAMS = 24
 
 # Codes stored in P[I_DMODE] and P[I_DLAW] (floats, as the whole parameter vector).
 DISK_LAG, DISK_TORQUE, DISK_LOCKED = 0.0, 1.0, 2.0
@@ -43,20 +54,72 @@ DRAG_STOKES, DRAG_PROJECTED = 0.0, 1.0
 DRAG_LAWS = {"stokes": DRAG_STOKES, "projected": DRAG_PROJECTED}
 
 
-def pack(robot: Robot, segments: int) -> np.ndarray:
-    """Parameter vector of one paddle of ``robot`` with ``segments`` links (SI, angles in rad)."""
+def magnetized_links(robot: Robot, segments: int) -> int:
+    """Links of a zoned mesh of ``segments`` links on the magnetized part [L - L_m, L]: its share of
+    the length, at least 1 and leaving at least 1 below; 0 when the whole cilium or none of it is
+    magnetized (the mesh is then uniform)."""
+    c = robot.cilium
+    if segments < 2 or not 0.0 < c.magnetized_length_m < c.length_m:
+        return 0
+    return min(max(1, round(segments * c.magnetized_length_m / c.length_m)), segments - 1)
+
+
+def resolved_zones(robot: Robot, frequency_Hz: float, amplitude_T: float, segments: int) -> tuple[int, int]:
+    """Links (below, on) the magnetized part of a zoned mesh of about ``segments`` links that also
+    resolves the model's length scales: the base zone gets at least (L - L_m) / l_w links,
+    l_w = (EI / (C_N 2 pi f))^(1/4) the bending boundary layer of the drive; the magnetized zone
+    links at most half as long as the base zone's (the torque density jumps there and the disk
+    loads the tip: robot 3's mesh error fell 3-10x, its cost 1.5x) and at most l_m / 2,
+    l_m = sqrt(EI / (m B0)) the length on which a strong field curls the tip. (Seen without them:
+    12-link meshes whose one magnetized link could not bend, 0.0003 um/s where the speed is 4 um/s.)
+    (segments, 0) means a uniform mesh (see :func:`magnetized_links`)."""
+    c = robot.cilium
+    m = magnetized_links(robot, segments)
+    if m == 0:
+        return segments, 0
+    EI = c.bending_stiffness_N_m2
+    _, c_n = resistance.rft_coefficients(robot.fluid.viscosity_Pa_s, c.q_m, c.diameter_m)
+    l_w = (EI / (c_n * 2.0 * math.pi * frequency_Hz)) ** 0.25
+    mB = c.moment_per_length_A_m * amplitude_T
+    base = max(segments - m, math.ceil((c.length_m - c.magnetized_length_m) / l_w))
+    half = math.ceil(2.0 * base * c.magnetized_length_m / (c.length_m - c.magnetized_length_m) - 1e-9)
+    curl = math.ceil(2.0 * c.magnetized_length_m * math.sqrt(mB / EI)) if mB > 0 else 0
+    return base, max(m, half, curl)
+
+
+def link_lengths(robot: Robot, segments: int, magnetized: int = 0) -> np.ndarray:
+    """Link lengths (m): uniform for ``magnetized`` = 0, else ``segments - magnetized`` equal links on
+    [0, L - L_m] and ``magnetized`` equal links on [L - L_m, L] (a joint where the magnetization starts)."""
+    c = robot.cilium
+    if magnetized <= 0:
+        return np.full(segments, c.length_m / segments)
+    if magnetized >= segments or not 0.0 < c.magnetized_length_m < c.length_m:
+        raise ValueError(f"a zoned mesh needs 0 < magnetized links ({magnetized}) < segments ({segments}) "
+                         f"and 0 < L_m < L")
+    base = segments - magnetized
+    return np.concatenate([np.full(base, (c.length_m - c.magnetized_length_m) / base),
+                           np.full(magnetized, c.magnetized_length_m / magnetized)])
+
+
+def pack(robot: Robot, segments: int, magnetized: int = 0) -> np.ndarray:
+    """Parameter vector of one paddle of ``robot`` with ``segments`` links (SI, angles in rad), on
+    the mesh :func:`link_lengths` (uniform by default; ``magnetized`` > 0: zoned)."""
     c, d, b = robot.cilium, robot.disk, robot.body
     mu = robot.fluid.viscosity_Pa_s
     c_t, c_n = resistance.rft_coefficients(mu, c.q_m, c.diameter_m)
     zeta = resistance.body_drag(mu, b.radius_m, b.drag_law)
-    P = np.zeros(N_PARAMS)
+    ds = link_lengths(robot, segments, magnetized)
+    P = np.zeros(N_PARAMS + segments)
     P[I_N] = segments
     P[I_DS] = c.length_m / segments
+    P[N_PARAMS:] = ds
+    P[I_TIPW] = ds[-1] / (ds[-2] + ds[-1]) if segments >= 2 else 0.0
     P[I_CT], P[I_CN] = c_t, c_n
     P[I_EI] = c.bending_stiffness_N_m2
     P[I_ALPHA0] = math.radians(c.clamp_angle_deg)
     P[I_MLINE] = c.moment_per_length_A_m
-    P[I_SMAG] = c.length_m - c.magnetized_length_m
+    # where the magnetization starts; on a zoned mesh exactly the joint magnetized_lengths sums to
+    P[I_SMAG] = _joint_sum(ds, segments - magnetized) if magnetized > 0 else c.length_m - c.magnetized_length_m
     P[I_GAMMA] = math.radians(c.magnetization_angle_deg)
     P[I_NPAD] = robot.n_paddles
     P[I_BFIXED] = 1.0 if math.isinf(zeta) else 0.0
@@ -75,16 +138,31 @@ def pack(robot: Robot, segments: int) -> np.ndarray:
     return P
 
 
-@nb.njit(cache=True, error_model="numpy")
+def _joint_sum(ds: np.ndarray, k: int) -> float:
+    """Arc length of joint k, summed left to right as :func:`magnetized_lengths` does."""
+    s = 0.0
+    for j in range(k):
+        s += float(ds[j])
+    return s
+
+
+def joint_positions(P: np.ndarray) -> np.ndarray:
+    """Arc length of the n + 1 joints, base to tip (m)."""
+    return np.concatenate([[0.0], np.cumsum(P[N_PARAMS:])])
+
+
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def stiffness_matrix(P):
     """Bending stiffness K (n x n) and clamp load b: elastic generalized force = b - K theta (N m)."""
     n = int(P[I_N])
-    kap = P[I_EI] / P[I_DS]
+    EI = P[I_EI]
     K = np.zeros((n, n))
     b = np.zeros(n)
-    K[0, 0] = 2.0 * kap
-    b[0] = 2.0 * kap * P[I_ALPHA0]
+    k0 = EI / (0.5 * P[N_PARAMS])
+    K[0, 0] = k0
+    b[0] = k0 * P[I_ALPHA0]
     for j in range(1, n):
+        kap = EI / (0.5 * (P[N_PARAMS + j - 1] + P[N_PARAMS + j]))
         K[j, j] += kap
         K[j - 1, j - 1] += kap
         K[j, j - 1] -= kap
@@ -92,67 +170,75 @@ def stiffness_matrix(P):
     return K, b
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def magnetized_lengths(P):
     """Length of each link inside the magnetized region [L - L_m, L] (m)."""
     n = int(P[I_N])
-    ds = P[I_DS]
     ell = np.zeros(n)
+    s0 = 0.0
     for k in range(n):
-        lo = max(k * ds, P[I_SMAG])
-        hi = (k + 1) * ds
-        if hi > lo:
-            ell[k] = hi - lo
+        s1 = s0 + P[N_PARAMS + k]
+        lo = max(s0, P[I_SMAG])
+        if s1 > lo:
+            ell[k] = s1 - lo
+        s0 = s1
     return ell
 
 
-@nb.njit(cache=True, error_model="numpy")
-def disk_tensor(P, tip_angle, phi):
-    """In-plane disk resistance mu K (2x2, N s/m); see resistance.disk_translational_tensor."""
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
+def disk_components(P, tip_angle, phi):
+    """(xx, xy, yy) of :func:`disk_tensor`, without allocating (N s/m)."""
     r = P[I_RD]
+    if r <= 0.0:
+        return 0.0, 0.0, 0.0
     mu = P[I_MU]
     px = -math.sin(tip_angle)
     py = math.cos(tip_angle)
-    K = np.zeros((2, 2))
-    if r <= 0.0:
-        return K
     s = math.sin(phi)
     if P[I_DLAW] == DRAG_STOKES:
         a = 16.0 / 3.0 * r * mu
-        K[0, 0] = a * (2.0 + s * s * px * px)
-        K[1, 1] = a * (2.0 + s * s * py * py)
-        K[0, 1] = a * s * s * px * py
-    else:
-        a = 16.0 * r * mu
-        fl = PROJECTED_FLOOR
-        K[0, 0] = a * (s * px * px + fl)
-        K[1, 1] = a * (s * py * py + fl)
-        K[0, 1] = a * s * px * py
-    K[1, 0] = K[0, 1]
+        return a * (2.0 + s * s * px * px), a * s * s * px * py, a * (2.0 + s * s * py * py)
+    a = 16.0 * r * mu
+    fl = PROJECTED_FLOOR
+    return a * (s * px * px + fl), a * s * px * py, a * (s * py * py + fl)
+
+
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
+def disk_tensor(P, tip_angle, phi):
+    """In-plane disk resistance mu K (2x2, N s/m); see resistance.disk_translational_tensor."""
+    xx, xy, yy = disk_components(P, tip_angle, phi)
+    K = np.empty((2, 2))
+    K[0, 0], K[0, 1], K[1, 0], K[1, 1] = xx, xy, xy, yy
     return K
 
 
-@nb.njit(cache=True, error_model="numpy")
-def end_angle(th):
-    """Tangent angle at s = L (rad), extrapolated from the last two link midpoints (second order)."""
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
+def end_angle(th, w=0.5):
+    """Tangent angle at s = L (rad), extrapolated linearly from the last two link midpoints (second
+    order): (1 + w) theta_{n-1} - w theta_{n-2}, w = P[I_TIPW] (1/2 on a uniform mesh)."""
     n = th.shape[0]
     if n < 2:
         return th[n - 1]
-    return 1.5 * th[n - 1] - 0.5 * th[n - 2]
+    return (1.0 + w) * th[n - 1] - w * th[n - 2]
 
 
-@nb.njit(cache=True, error_model="numpy")
+def end_angles(P: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """:func:`end_angle` of each row of ``theta`` (..., n) (rad)."""
+    w = float(P[I_TIPW])
+    return (1.0 + w) * theta[..., -1] - w * theta[..., -2]
+
+
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def _tail_sums(P, th, phi):
-    """W_j = S_j + ds/2 C_j and S_j (2x2 each, flattened) with S_j = mu K_disk + sum_{k>j} ds C_k."""
+    """W_j = S_j + ds_j/2 C_j and S_j (2x2 each, flattened) with S_j = mu K_disk + sum_{k>j} ds_k C_k."""
     n = th.shape[0]
-    ds = P[I_DS]
     ct = P[I_CT]
     cn = P[I_CN]
     S = np.zeros((n, 3))  # xx, xy, yy
     W = np.zeros((n, 3))
-    Kd = disk_tensor(P, end_angle(th), phi)
-    sxx, sxy, syy = Kd[0, 0], Kd[0, 1], Kd[1, 1]
+    sxx, sxy, syy = disk_components(P, end_angle(th, P[I_TIPW]), phi)
     for j in range(n - 1, -1, -1):
+        ds = P[N_PARAMS + j]
         c = math.cos(th[j])
         s = math.sin(th[j])
         # C = ct t t^T + cn p p^T with t = (c, s), p = (-s, c)
@@ -169,14 +255,13 @@ def _tail_sums(P, th, phi):
     return S, W, sxx  # sxx is now R_UU (total x-x resistance of one paddle)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def resistance_matrix(P, th, phi):
     """Effective resistance of one paddle with U eliminated (n x n, N m s) and the body-speed row a.
 
     Returns (R_eff, a) with U = a . theta_dot (m/s per rad/s).
     """
     n = th.shape[0]
-    ds = P[I_DS]
     S, W, ruu = _tail_sums(P, th, phi)
     px = np.empty(n)
     py = np.empty(n)
@@ -187,14 +272,14 @@ def resistance_matrix(P, th, phi):
         py[j] = math.cos(th[j])
         wx[j] = W[j, 0] * px[j] + W[j, 1] * py[j]
         wy[j] = W[j, 1] * px[j] + W[j, 2] * py[j]
-    ds2 = ds * ds
     R = np.empty((n, n))
-    third = ds * ds * ds / 3.0 * P[I_CN]
     for j in range(n):
         sj = S[j]
-        R[j, j] = ds2 * (px[j] * (sj[0] * px[j] + sj[1] * py[j]) + py[j] * (sj[1] * px[j] + sj[2] * py[j])) + third
+        dj = P[N_PARAMS + j]
+        R[j, j] = dj * dj * (px[j] * (sj[0] * px[j] + sj[1] * py[j]) + py[j] * (sj[1] * px[j] + sj[2] * py[j])) \
+            + dj * dj * dj / 3.0 * P[I_CN]
         for m in range(j):
-            v = ds2 * (px[m] * wx[j] + py[m] * wy[j])
+            v = P[N_PARAMS + m] * dj * (px[m] * wx[j] + py[m] * wy[j])
             R[m, j] = v
             R[j, m] = v
     a = np.zeros(n)
@@ -202,40 +287,40 @@ def resistance_matrix(P, th, phi):
         npad = P[I_NPAD]
         denom = P[I_ZETA] + npad * ruu
         for j in range(n):
-            a[j] = -npad * ds * wx[j] / denom
-        # Schur complement: R_eff = R - R_thU R_Uth * N / denom, with R_Uth_j = ds wx_j
+            a[j] = -npad * P[N_PARAMS + j] * wx[j] / denom
+        # Schur complement: R_eff = R - R_thU R_Uth * N / denom, with R_Uth_j = ds_j wx_j
         for j in range(n):
             for m in range(n):
-                R[m, j] += ds * wx[m] * a[j]
+                R[m, j] += P[N_PARAMS + m] * wx[m] * a[j]
     # Disk rotational drag: a couple -zeta_r * d(alpha_L)/dt on the tip link. The tip rate is
     # extrapolated (second order); using the last link's own rate would make the boundary
     # condition EI alpha_s(L) = -zeta_r alpha_t(L) only first order in ds.
     if n >= 2:
-        R[n - 1, n - 1] += 1.5 * P[I_ROT]
-        R[n - 1, n - 2] -= 0.5 * P[I_ROT]
+        w = P[I_TIPW]
+        R[n - 1, n - 1] += (1.0 + w) * P[I_ROT]
+        R[n - 1, n - 2] -= w * P[I_ROT]
     else:
         R[0, 0] += P[I_ROT]
     return R, a
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def body_speed_row(P, th, phi):
     """Only the row a of :func:`resistance_matrix` (U = a . theta_dot), O(n)."""
     n = th.shape[0]
     a = np.zeros(n)
     if P[I_BFIXED] != 0.0:
         return a
-    ds = P[I_DS]
     S, W, ruu = _tail_sums(P, th, phi)
     npad = P[I_NPAD]
     denom = P[I_ZETA] + npad * ruu
     for j in range(n):
         wx = W[j, 0] * (-math.sin(th[j])) + W[j, 1] * math.cos(th[j])
-        a[j] = -npad * ds * wx / denom
+        a[j] = -npad * P[N_PARAMS + j] * wx / denom
     return a
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def magnetic_torques(P, th, bx, ell):
     """Distributed magnetic torque on each link (N m) and its derivative d tau_k / d theta_k."""
     n = th.shape[0]
@@ -251,7 +336,7 @@ def magnetic_torques(P, th, bx, ell):
     return tq, dtq
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def generalized_forces(P, th, phi, bx, K, b, ell):
     """Q = b - K theta + magnetic torques (+ disk in-plane magnetic torque in torque mode), N m.
 
@@ -263,13 +348,13 @@ def generalized_forces(P, th, phi, bx, K, b, ell):
     dmag = -dtq
     if P[I_DMODE] == DISK_TORQUE and P[I_RD] > 0.0:
         # disk moment -m_d n: in-plane torque m_d B_x sin(phi) cos(alpha_L) on the tip link
-        aL = end_angle(th)
+        aL = end_angle(th, P[I_TIPW])
         Q[n - 1] += P[I_MD] * bx * math.sin(phi) * math.cos(aL)
-        dmag[n - 1] += 1.5 * P[I_MD] * bx * math.sin(phi) * math.sin(aL)
+        dmag[n - 1] += (1.0 + P[I_TIPW]) * P[I_MD] * bx * math.sin(phi) * math.sin(aL)
     return Q, dmag
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def disk_rate(P, tip_angle, phi, bx):
     """d phi / dt (rad/s) and d(rate)/d phi, with the stops enforced (design.md 3)."""
     mode = P[I_DMODE]
@@ -301,11 +386,11 @@ def disk_rate(P, tip_angle, phi, bx):
 #
 # R_eff has the form  SSS(u, v) + tridiag(lo, dg, up)  where SSS is the symmetric semiseparable
 # matrix of generator rank 3,  SSS[m, j] = u_m . v_j for m <= j and u_j . v_m for m > j:
-#   u_m = (px_m, py_m, wx_m),  v_j = (ds^2 wx_j, ds^2 wy_j, ds a_j)
-# (the first two columns are the link-link drag ds^2 p_m . W_j p_j, the third the body-speed
-# Schur complement ds wx_m a_j), dg_j = -ds^3 C_N / 6 is the difference between the true diagonal
-# ds^2 p.S p + ds^3 C_N / 3 and u_j . v_j (W_j = S_j + ds/2 C_j, p.C p = C_N), and the disk's
-# rotational drag puts 1.5 zeta_r on dg_{n-1} and -0.5 zeta_r on lo_{n-1}. The stepper adds
+#   u_m = ds_m (px_m, py_m, wx_m),  v_j = (ds_j wx_j, ds_j wy_j, a_j)
+# (the first two columns are the link-link drag ds_m ds_j p_m . W_j p_j, the third the body-speed
+# Schur complement ds_m wx_m a_j), dg_j = -ds_j^3 C_N / 6 is the difference between the true
+# diagonal ds_j^2 p.S p + ds_j^3 C_N / 3 and u_j . v_j (W_j = S_j + ds_j/2 C_j, p.C p = C_N), and the
+# disk's rotational drag puts (1 + w) zeta_r on dg_{n-1} and -w zeta_r on lo_{n-1}. The stepper adds
 # c (K + K_mag), which is tridiagonal. Such a matrix is factored in O(n) by eliminating the
 # unknowns from the tip backwards (a structured UL factorization: the pivots D_m are those of
 # Gaussian elimination in reverse order, which for the SPD resistance matrix need no pivoting),
@@ -314,7 +399,7 @@ def disk_rate(P, tip_angle, phi, bx):
 # ---------------------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def stiffness_bands(K):
     """Diagonal, sub- and super-diagonal of the tridiagonal stiffness matrix K (lo[0] = up[n-1] = 0)."""
     n = K.shape[0]
@@ -330,18 +415,16 @@ def stiffness_bands(K):
     return kd, kl, ku
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def resistance_generators_into(P, th, phi, u, v, dg, lo):
     """Fill the structured form of :func:`resistance_matrix` (see above); returns R_UU, the
-    x-x resistance of one paddle (a_j = v_j[2] / ds for a free body, 0 for a fixed one)."""
+    x-x resistance of one paddle (a_j = v_j[2] for a free body, 0 for a fixed one)."""
     n = th.shape[0]
-    ds = P[I_DS]
     ct = P[I_CT]
     cn = P[I_CN]
-    ds2 = ds * ds
-    Kd = disk_tensor(P, end_angle(th), phi)
-    sxx, sxy, syy = Kd[0, 0], Kd[0, 1], Kd[1, 1]
+    sxx, sxy, syy = disk_components(P, end_angle(th, P[I_TIPW]), phi)
     for j in range(n - 1, -1, -1):
+        ds = P[N_PARAMS + j]
         c = math.cos(th[j])
         s = math.sin(th[j])
         cxx = ct * c * c + cn * s * s
@@ -354,35 +437,34 @@ def resistance_generators_into(P, th, phi, u, v, dg, lo):
         py = c
         wx = w0 * px + w1 * py
         wy = w1 * px + w2 * py
-        u[j, 0] = px
-        u[j, 1] = py
-        u[j, 2] = wx
-        v[j, 0] = ds2 * wx
-        v[j, 1] = ds2 * wy
+        u[j, 0] = ds * px
+        u[j, 1] = ds * py
+        u[j, 2] = ds * wx
+        v[j, 0] = ds * wx
+        v[j, 1] = ds * wy
+        dg[j] = -ds * ds * ds * cn / 6.0
+        lo[j] = 0.0
         sxx += ds * cxx
         sxy += ds * cxy
         syy += ds * cyy
-    dcorr = -ds * ds * ds * cn / 6.0
-    for j in range(n):
-        dg[j] = dcorr
-        lo[j] = 0.0
     if P[I_BFIXED] == 0.0:
         npad = P[I_NPAD]
         denom = P[I_ZETA] + npad * sxx
         for j in range(n):
-            v[j, 2] = ds * (-npad * ds * u[j, 2] / denom)
+            v[j, 2] = -npad * u[j, 2] / denom
     else:
         for j in range(n):
             v[j, 2] = 0.0
     if n >= 2:
-        dg[n - 1] += 1.5 * P[I_ROT]
-        lo[n - 1] = -0.5 * P[I_ROT]
+        w = P[I_TIPW]
+        dg[n - 1] += (1.0 + w) * P[I_ROT]
+        lo[n - 1] = -w * P[I_ROT]
     else:
         dg[0] += P[I_ROT]
     return sxx
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def resistance_generators(P, th, phi):
     """(u, v, dg, lo, a): R_eff = SSS(u, v) + tridiag(lo, dg, 0) and U = a . theta_dot, O(n)."""
     n = th.shape[0]
@@ -390,17 +472,15 @@ def resistance_generators(P, th, phi):
     v = np.empty((n, 3))
     dg = np.empty(n)
     lo = np.empty(n)
-    ruu = resistance_generators_into(P, th, phi, u, v, dg, lo)
+    resistance_generators_into(P, th, phi, u, v, dg, lo)
     a = np.zeros(n)
     if P[I_BFIXED] == 0.0:
-        npad = P[I_NPAD]
-        denom = P[I_ZETA] + npad * ruu
         for j in range(n):
-            a[j] = -npad * P[I_DS] * u[j, 2] / denom
+            a[j] = v[j, 2]
     return u, v, dg, lo, a
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def sss_dense(u, v, dg, lo, up):
     """The dense matrix SSS(u, v) + tridiag(lo, dg, up) (for tests)."""
     n = u.shape[0]
@@ -526,7 +606,7 @@ def sss_matvec(u, v, dg, lo, up, x, y):
     return y
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def sss_factor_solve(u, v, dg, lo, up, r):
     """Factor and solve once (allocating): x = (SSS(u, v) + tridiag(lo, dg, up))^{-1} r."""
     n = u.shape[0]
@@ -539,33 +619,32 @@ def sss_factor_solve(u, v, dg, lo, up, r):
     return sss_solve(u, up, al, be, D, q, r, x)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def body_speed_dot(P, th, phi, dth):
-    """a(theta, phi) . dth without forming a (one backward pass, no allocation but the disk tensor)."""
+    """a(theta, phi) . dth without forming a (one backward pass, no allocation)."""
     if P[I_BFIXED] != 0.0:
         return 0.0
     n = th.shape[0]
-    ds = P[I_DS]
     ct = P[I_CT]
     cn = P[I_CN]
-    Kd = disk_tensor(P, end_angle(th), phi)
-    sxx, sxy, syy = Kd[0, 0], Kd[0, 1], Kd[1, 1]
+    sxx, sxy, syy = disk_components(P, end_angle(th, P[I_TIPW]), phi)
     acc = 0.0
     for j in range(n - 1, -1, -1):
+        ds = P[N_PARAMS + j]
         c = math.cos(th[j])
         s = math.sin(th[j])
         cxx = ct * c * c + cn * s * s
         cxy = (ct - cn) * c * s
         wx = (sxx + 0.5 * ds * cxx) * (-s) + (sxy + 0.5 * ds * cxy) * c
-        acc += wx * dth[j]
+        acc += ds * wx * dth[j]
         sxx += ds * cxx
         sxy += ds * cxy
     npad = P[I_NPAD]
     denom = P[I_ZETA] + npad * sxx
-    return -npad * ds * acc / denom
+    return -npad * acc / denom
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def generalized_forces_banded(P, th, phi, bx, kd, kl, ku, b, ell, Q, dmag):
     """:func:`generalized_forces` with K given by its bands, written into Q and dmag (O(n))."""
     n = th.shape[0]
@@ -585,38 +664,38 @@ def generalized_forces_banded(P, th, phi, bx, kd, kl, ku, b, ell, Q, dmag):
             Q[k] += -m * ell[k] * bx * math.sin(th[k] + g)
             dmag[k] = m * ell[k] * bx * math.cos(th[k] + g)
     if P[I_DMODE] == DISK_TORQUE and P[I_RD] > 0.0:
-        aL = end_angle(th)
+        aL = end_angle(th, P[I_TIPW])
         Q[n - 1] += P[I_MD] * bx * math.sin(phi) * math.cos(aL)
-        dmag[n - 1] += 1.5 * P[I_MD] * bx * math.sin(phi) * math.sin(aL)
+        dmag[n - 1] += (1.0 + P[I_TIPW]) * P[I_MD] * bx * math.sin(phi) * math.sin(aL)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def rates_dense(P, th, phi, bx, K, b, ell):
     """:func:`rates` with the dense resistance matrix and LAPACK (reference path)."""
     R, a = resistance_matrix(P, th, phi)
     Q, _ = generalized_forces(P, th, phi, bx, K, b, ell)
     thd = np.linalg.solve(R, Q)
-    phd, _ = disk_rate(P, end_angle(th), phi, bx)
+    phd, _ = disk_rate(P, end_angle(th, P[I_TIPW]), phi, bx)
     return thd, phd, a @ thd
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def rates(P, th, phi, bx, K, b, ell):
     """Full right-hand side: (theta_dot, phi_dot, U) at one state (O(n) structured solve)."""
     u, v, dg, lo, a = resistance_generators(P, th, phi)
     Q, _ = generalized_forces(P, th, phi, bx, K, b, ell)
     thd = sss_factor_solve(u, v, dg, lo, np.zeros(th.shape[0]), Q)
-    phd, _ = disk_rate(P, end_angle(th), phi, bx)
+    phd, _ = disk_rate(P, end_angle(th, P[I_TIPW]), phi, bx)
     return thd, phd, a @ thd
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def tip_velocity(P, th, thd, U):
     """Lab-frame velocity of the tip (m/s), 2-vector."""
-    ds = P[I_DS]
     v = np.zeros(2)
     v[0] = U
     for j in range(th.shape[0]):
+        ds = P[N_PARAMS + j]
         v[0] += -ds * thd[j] * math.sin(th[j])
         v[1] += ds * thd[j] * math.cos(th[j])
     return v
@@ -624,7 +703,7 @@ def tip_velocity(P, th, thd, U):
 
 def shape(P: np.ndarray, th: np.ndarray) -> np.ndarray:
     """Joint positions (n + 1, 2) relative to the base, in m."""
-    ds = P[I_DS]
+    ds = P[N_PARAMS:]
     xy = np.zeros((th.shape[0] + 1, 2))
     xy[1:, 0] = np.cumsum(ds * np.cos(th))
     xy[1:, 1] = np.cumsum(ds * np.sin(th))

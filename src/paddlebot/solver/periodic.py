@@ -42,17 +42,26 @@ class DivergenceError(SimulationError):
 REFINEMENTS = (2, 4, 8, 16)
 _MAX_STEPS = next(c.le for c in SolverSettings.model_fields["steps_per_stroke"].metadata if hasattr(c, "le"))
 
-_DIVERGED = ("integration diverged: a non-finite state, or a link angle more than 360 deg from the clamp "
+#: What a DivergenceError says happened.
+DIVERGED = ("integration diverged: a non-finite state, or a link angle more than 360 deg from the clamp "
              "(the step is too coarse for this design, or the field too strong)")
 
 
 @dataclass
 class PaddleSystem:
-    """Compiled-kernel inputs for one robot under one field."""
+    """Compiled-kernel inputs for one robot under one field.
+
+    ``magnetized``: links on the magnetized part of a zoned mesh (cilium.link_lengths); None takes
+    ``settings.mesh`` (zoned: cilium.magnetized_links for ``settings.segments``; uniform: 0).
+    ``speed_floor_m``: the per-period displacement (m) below which the speed test of the steady
+    state is absolute (speed_rtol times this), e.g. a fraction of an accuracy tolerance.
+    """
 
     robot: Robot
     field: Field
     settings: SolverSettings
+    magnetized: int | None = None
+    speed_floor_m: float = 0.0
     P: np.ndarray = field(init=False)
     K: np.ndarray = field(init=False)
     b: np.ndarray = field(init=False)
@@ -63,7 +72,9 @@ class PaddleSystem:
 
     def __post_init__(self) -> None:
         n = self.settings.segments
-        self.P = kern.pack(self.robot, n)
+        if self.magnetized is None:
+            self.magnetized = kern.magnetized_links(self.robot, n) if self.settings.mesh == "zoned" else 0
+        self.P = kern.pack(self.robot, n, self.magnetized)
         self.K, self.b = kern.stiffness_matrix(self.P)
         self.ell = kern.magnetized_lengths(self.P)
         self.segs = period_segments(self.field)
@@ -100,7 +111,7 @@ class PaddleSystem:
             self.method,
         )
         if not ok:
-            raise DivergenceError(f"{_DIVERGED}; refine solver.steps_per_stroke")
+            raise DivergenceError(f"{DIVERGED}; refine solver.steps_per_stroke")
         out = np.empty(self.n + 1)
         out[: self.n] = th
         out[self.n] = phi
@@ -146,15 +157,10 @@ class PaddleSystem:
                 self.K, self.b, self.ell, t, th, phi, X, k * m, self.method,
             )
             if not ok:
-                raise DivergenceError(f"{_DIVERGED}, while recording; refine solver.steps_per_stroke")
+                raise DivergenceError(f"{DIVERGED}, while recording; refine solver.steps_per_stroke")
         seg_index = np.repeat(np.arange(segs.shape[0]), m)
         seg_index = np.concatenate([[0], seg_index])
         return {"t": t, "theta": th, "phi": phi, "X": X, "segment": seg_index}
-
-
-def tip_angle(theta: np.ndarray) -> np.ndarray:
-    """End tangent angle alpha(L) (rad), extrapolated from the last two link midpoints."""
-    return 1.5 * theta[..., -1] - 0.5 * theta[..., -2]
 
 
 @dataclass
@@ -162,7 +168,9 @@ class PeriodicOrbit:
     """The periodic orbit: start state, body displacement per period (m, body x) and how it was found.
 
     ``resolution_m``: the displacement per period is resolved to this (see
-    :func:`displacement_resolution`); a smaller one is reported as no net motion.
+    :func:`displacement_resolution`); a smaller one is reported as no net motion. ``basis``: the
+    shooting's last Newton-Picard subspace (V, AV), V orthonormal with (M - I) V ~ AV (None after a
+    march), for warm-starting a nearby system (:func:`periodic_orbit`).
     """
 
     y0: np.ndarray
@@ -174,6 +182,7 @@ class PeriodicOrbit:
     newton_iterations: int
     swing_rad: float
     resolution_m: float = 0.0
+    basis: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
 
 #: The per-period displacement is resolved to this fraction of the tip's travel per stroke.
@@ -190,20 +199,23 @@ def displacement_resolution(system: PaddleSystem, scale: float) -> float:
 
 def _speed_change(system: PaddleSystem, d_new: float, d_old: float, scale: float) -> float:
     """Relative change of the per-period displacement, floored at the displacement resolution so a
-    robot with no net motion (a scallop) still converges."""
-    return abs(d_new - d_old) / max(abs(d_new), displacement_resolution(system, scale))
+    robot with no net motion (a scallop) still converges, and at ``system.speed_floor_m``."""
+    return abs(d_new - d_old) / max(abs(d_new), displacement_resolution(system, scale), system.speed_floor_m)
 
 
-def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> PeriodicOrbit:
-    """Find the periodic steady state of ``system`` from its pre-bent initial state (or ``y_start``)."""
+def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None,
+                   basis: tuple[np.ndarray, np.ndarray] | None = None) -> PeriodicOrbit:
+    """Find the periodic steady state of ``system`` from its pre-bent initial state, or warm from
+    ``y_start`` (a nearby orbit's start: no transient periods) and optionally ``basis`` (a nearby
+    system's Krylov basis, :attr:`PeriodicOrbit.basis`: the first Newton steps reuse it)."""
     s = system.settings
     y = system.prebend(system.initial_state()) if y_start is None else y_start.copy()
-    for _ in range(max(s.transient_periods - 1, 0)):
+    for _ in range(max(s.transient_periods - 1, 0) if y_start is None else 0):
         y, _ = system.period(y)
     # one recorded transient period gives the tip swing that scales the state tolerance
     rec = system.record(y)
     system.periods_integrated += 1
-    tip = tip_angle(rec["theta"])
+    tip = kern.end_angles(system.P, rec["theta"])
     scale = max(float(tip.max() - tip.min()), 1e-3)
     y_rec = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
     tol = s.state_tol * scale
@@ -211,7 +223,7 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None) -> P
     y_start_march = y_rec
     if s.method == "shooting":
         # the recorded period is Newton's first evaluation of the period map
-        orbit, y_best = _shoot(system, y, tol, scale, first=(y_rec, float(rec["X"][-1])))
+        orbit, y_best = _shoot(system, y, tol, scale, first=(y_rec, float(rec["X"][-1])), basis=basis)
         if orbit is not None:
             return orbit
         y_start_march = y_best  # fall back to plain time marching from the best state found
@@ -273,7 +285,7 @@ def solve_orbit(robot: Robot, field: Field, settings: SolverSettings) -> tuple[P
             )
         return system, orbit
     raise SimulationError(
-        f"robot {robot.name!r} at {field.frequency_Hz:g} Hz, {field.amplitude_T:g} T: {_DIVERGED}, at every "
+        f"robot {robot.name!r} at {field.frequency_Hz:g} Hz, {field.amplitude_T:g} T: {DIVERGED}, at every "
         f"solver.steps_per_stroke in {counts}; reduce field.amplitude_T or cilium.magnetization_A_per_m "
         f"(the torque that flips the magnetized tip at each switch is too strong for the step), or raise "
         f"solver.steps_per_stroke above {counts[-1]}"
@@ -312,41 +324,38 @@ def _gmres(matvec, b: np.ndarray, rtol: float, atol: float, kmax: int = 20):
     return x, V[:, : k + 1], H[: k + 1, :k]
 
 
-def _picard_step(V: np.ndarray, Hbar: np.ndarray, G: np.ndarray) -> np.ndarray:
-    """Approximate Newton step for (M - I) delta = -G from an earlier Arnoldi basis (Newton-Picard).
+def _picard_step(V: np.ndarray, AV: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """Approximate Newton step for A delta = -G, A = M - I, from a subspace where A is known (Newton-Picard).
 
-    On the Krylov space the stored A V_k = V_{k+1} Hbar is used; off it the period map's fast
-    modes are taken as fully decayed (M ~ 0, so A ~ -I). Costs no period integrations.
+    On span(V) (orthonormal columns) A V = AV is used; off it the period map's fast modes are
+    taken as fully decayed (M ~ 0, so A ~ -I): delta = G + (V + AV) c with V^T AV c = -V^T G.
+    Costs no period integrations.
     """
-    k = Hbar.shape[1]
-    Vk = V[:, :k]
-    c = Vk.T @ G
-    r = G - Vk @ c
-    if V.shape[1] > k:
-        vk1 = V[:, k]
-        rho = float(vk1 @ r)
-        r_perp = r - rho * vk1
-        Msys = np.hstack([Hbar, -np.eye(k + 1)[:, k:]])
-        sol = np.linalg.solve(Msys, -np.concatenate([c, [rho]]))
-        return Vk @ sol[:k] + r_perp + sol[k] * vk1
-    y = np.linalg.solve(Hbar[:k, :k], -c)
-    return Vk @ y + r
+    c = np.linalg.solve(V.T @ AV, -(V.T @ G))
+    return G + (V + AV) @ c
 
 
-def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_newton: int = 10,
-           first: tuple[np.ndarray, float] | None = None) -> tuple[PeriodicOrbit | None, np.ndarray]:
+#: Halvings of a Newton step that does not reduce |G| before it is taken anyway.
+_BACKTRACKS = 3
+
+
+def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_newton: int = 20,
+           first: tuple[np.ndarray, float] | None = None,
+           basis: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[PeriodicOrbit | None, np.ndarray]:
     """Newton-GMRES on G(y) = P(y) - y, with Newton-Picard steps that reuse the last Krylov basis.
 
-    Returns (orbit or None, best state found); a diverged period (a Newton step too far) or a
-    singular Newton-Picard system ends it with None. When the state repeats but the per-period
-    displacement does not yet (a robot whose net motion is a tiny difference of large strokes),
-    the state tolerance is tightened and Newton goes on instead of giving up.
+    The basis (V, AV) with A V = AV is the last GMRES solve's Krylov space, or the one given (a warm
+    start); GMRES is redone when a Newton-Picard step contracts G by less than 5x and one more at
+    that rate would not reach the tolerance, or when it diverges. Returns (orbit or None, best
+    state found); a diverged GMRES-Newton step or a singular Newton-Picard system ends it with
+    None. When the state repeats but the per-period displacement does not yet (a robot whose net
+    motion is a tiny difference of large strokes), the state tolerance is tightened and Newton goes
+    on instead of giving up.
     """
     s = system.settings
     y1, d1 = first if first is not None else system.period(y)
     best = y
     try:
-        basis = None  # (V, Hbar) of the last GMRES solve
         prev_gnorm = math.inf
         for it in range(1, max_newton + 1):
             G = y1 - y
@@ -376,14 +385,15 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
                 dchange = _speed_change(system, d2, d1, scale)
                 if res <= s.state_tol and dchange <= s.speed_rtol:
                     orbit = PeriodicOrbit(y_new, d2, res, dchange, "shooting", system.periods_integrated, it - 1,
-                                          scale, displacement_resolution(system, scale))
+                                          scale, displacement_resolution(system, scale), basis)
                     return orbit, y_new
                 tol = max(tol * 1e-2, 1e-13 * scale)
                 y, y1, d1 = y_new, y2, d2
                 prev_gnorm = math.inf
                 continue
-            if basis is not None and (gnorm <= 0.2 * prev_gnorm or gnorm <= tol):
-                # the last step contracted well: take a Newton-Picard step on the old basis (no matvecs)
+            picard = basis is not None and (gnorm <= 0.2 * prev_gnorm or gnorm**2 <= tol * prev_gnorm)
+            if picard:
+                # the last step contracted: take a Newton-Picard step on the subspace (no matvecs)
                 delta = _picard_step(*basis, G)
             else:
                 base = y1
@@ -398,11 +408,30 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
 
                 # solve to a fraction of the tolerance: more GMRES iterations are cheaper than another Newton step
                 delta, V, Hbar = _gmres(matvec, -G, rtol=1e-3, atol=0.05 * tol)
-                basis = (V, Hbar)
+                k = Hbar.shape[1]
+                basis = (V[:, :k], V @ Hbar) if k else None
+            # a step that diverges or does not reduce |G| (the period map is strongly nonlinear far
+            # from the orbit): a Newton-Picard step is redone by GMRES from y, a GMRES step halved
+            # (up to _BACKTRACKS times, then taken as it is)
+            for halving in range(_BACKTRACKS + 1):
+                y_new = y + delta
+                y_new[-1] = min(max(y_new[-1], system.lo), system.hi)
+                try:
+                    y1_new, d1_new = system.period(y_new)
+                except DivergenceError:
+                    if not picard and halving == _BACKTRACKS:
+                        raise
+                    y1_new = None
+                if y1_new is not None and (float(np.max(np.abs(y1_new - y_new))) < gnorm or halving == _BACKTRACKS):
+                    break
+                if picard:
+                    break
+                delta = 0.5 * delta
+            if picard and (y1_new is None or float(np.max(np.abs(y1_new - y_new))) >= gnorm):
+                basis, prev_gnorm = None, math.inf  # a poor subspace step (e.g. a poor warm basis): GMRES from y
+                continue
             prev_gnorm = gnorm
-            y = y + delta
-            y[-1] = min(max(y[-1], system.lo), system.hi)
-            y1, d1 = system.period(y)
+            y, y1, d1 = y_new, y1_new, d1_new
     except (DivergenceError, np.linalg.LinAlgError):
         pass  # a diverged Newton step or a singular Newton-Picard system: the caller marches from best
     return None, best

@@ -39,6 +39,7 @@ from ..physics.cilium import (
     I_DMODE,
     I_SMAX,
     I_SMIN,
+    I_TIPW,
     body_speed_dot,
     disk_rate,
     end_angle,
@@ -91,14 +92,14 @@ R34_F, R34_Z, R34_Y, R34_S, R34_DMAG2, R34_K = range(14, 20)
 N_W1 = R34_K + ROS34PW2.stages
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def make_workspace(n):
     """Scratch arrays for :func:`ros2_step_into` and :func:`ros34_step_into`: W3 (N_W3, n, 3) and
     W1 (N_W1, n), laid out by the slot names above."""
     return np.empty((N_W3, n, 3)), np.empty((N_W1, n))
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def _in_range(P, th):
     """All link angles finite and within MAX_TURN_RAD of the clamp angle."""
     a0 = P[I_ALPHA0]
@@ -108,13 +109,13 @@ def _in_range(P, th):
     return True
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def field_at(seg, t):
     """B_x (T) of one segment row of :func:`paddlebot.field.period_segments` at time t (s)."""
     return seg[S_C0] + seg[S_C1] * math.sin(seg[S_OMEGA] * t + seg[S_PSI])
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def _disk(P, tip, phi, bx, sgn):
     # lag mode reads only the sign of the field; torque mode its value
     return disk_rate(P, tip, phi, bx if P[I_DMODE] == DISK_TORQUE else sgn)
@@ -136,7 +137,7 @@ def _factor_w(P, th, phi, bx0, c, kd, kl, ku, b, ell, W3, W1):
     sss_factor(u, v, dgA, loA, upA, al, be, D, q)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def ros2_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
     """One ROS2 step in O(n); th is overwritten with the new angles. Returns (phi, dX).
 
@@ -164,7 +165,7 @@ def ros2_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
     _factor_w(P, th, phi, bx0, c, kd, kl, ku, b, ell, W3, W1)
     zero[:] = 0.0
     sss_solve(u, upA, al, be, D, q, Q, k1)
-    r1, d1 = _disk(P, end_angle(th), phi, bx0, sgn)
+    r1, d1 = _disk(P, end_angle(th, P[I_TIPW]), phi, bx0, sgn)
     k1p = r1 / (1.0 - c * d1)
 
     for i in range(n):
@@ -179,7 +180,7 @@ def ros2_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
         k2[i] = f2[i] + c21 * k1[i]
     sss_matvec(u, v, dg, lo, zero, k2, z)  # z = R_eff(y) (f2 + C21 k1)
     sss_solve(u, upA, al, be, D, q, z, k2)
-    r2, _ = _disk(P, end_angle(th2), phi2, bx1, sgn)
+    r2, _ = _disk(P, end_angle(th2, P[I_TIPW]), phi2, bx1, sgn)
     k2p = (r2 + c21 * k1p) / (1.0 - c * d1)
 
     phi_new = min(max(phi + hm1 * k1p + hm2 * k2p, lo_s), hi_s)
@@ -226,7 +227,7 @@ def _ros34_stage(P, t, h, seg, kd, kl, ku, b, ell, W3, W1, Y, phiY, ci, s, sp, d
             ks += ku[j] * s[j + 1]
         z[j] = h * (z[j] - ks)
     sss_solve(u, upA, al, be, D, q, z, k)
-    r, _ = _disk(P, end_angle(Y), phiY, bx, sgn)
+    r, _ = _disk(P, end_angle(Y, P[I_TIPW]), phiY, bx, sgn)
     return h * (r + d1 * sp) / (1.0 - c * d1)
 
 
@@ -269,7 +270,7 @@ def ros34_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
     zero[:] = 0.0
     Q *= h
     sss_solve(u, upA, al, be, D, q, Q, k1)  # stage 1: W k1 = h Q(y_n)
-    r1, d1 = _disk(P, end_angle(th), phi, bx0, sgn)
+    r1, d1 = _disk(P, end_angle(th, P[I_TIPW]), phi, bx0, sgn)
     kp1 = h * r1 / (1.0 - c * d1)
 
     # stage 2
@@ -319,7 +320,7 @@ def ros34_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
     return phi_new, dX
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def ros2_step(P, th, phi, t, h, seg, K, b, ell):
     """One ROS2 step (O(n) solves); returns (theta, phi, dX). K must be tridiagonal."""
     kd, kl, ku = stiffness_bands(K)
@@ -329,7 +330,7 @@ def ros2_step(P, th, phi, t, h, seg, K, b, ell):
     return th_new, phi_new, dX
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def integrate_segment(P, th, phi, X, seg, steps, grading, K, b, ell, rec_t, rec_th, rec_phi, rec_X, rec_i,
                       method=METHOD_ROS2):
     """Integrate over one smooth field segment with a graded mesh.
@@ -345,7 +346,7 @@ def integrate_segment(P, th, phi, X, seg, steps, grading, K, b, ell, rec_t, rec_
                                  rec_t, rec_th, rec_phi, rec_X, rec_i, method)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def _integrate_segment_ws(P, th, phi, X, seg, steps, grading, kd, kl, ku, b, ell, W3, W1,
                           rec_t, rec_th, rec_phi, rec_X, rec_i, method):
     """:func:`integrate_segment` with K's bands and the workspace given; th is updated in place."""
@@ -371,7 +372,7 @@ def _integrate_segment_ws(P, th, phi, X, seg, steps, grading, kd, kl, ku, b, ell
     return th, phi, X, True
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def integrate_segments(P, th, phi, X, segs, steps, grading, K, b, ell, method=METHOD_ROS2):
     """Integrate through consecutive segments without recording; returns (theta, phi, X, ok)."""
     dummy1 = np.zeros(1)

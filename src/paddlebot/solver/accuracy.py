@@ -1,0 +1,254 @@
+"""Mean speeds with a stated accuracy: Richardson extrapolation across nested meshes, checked steps.
+
+The speed error of the discretization is second order in the link length and small in the step
+(ROS34PW2, third order): on the zoned mesh (cilium.link_lengths) it is a smooth c / n^2, so three
+nested meshes of n/4, n/2 and n links (each zone's link count doubled per level) give two
+Richardson extrapolants R = d_n + (d_n - d_{n/2}) / 3 and their difference estimates the error of
+the finer one. The step error is estimated by half the change of the middle mesh's speed when its
+steps per stroke are halved (exact for an observed order log2 3, conservative above; the step
+error grows with n as the bending modes stiffen, so the coarsest mesh would underestimate it). The reported speed is the finer extrapolant; the estimate is the sum
+of both, and the resolution is doubled, in whichever dimension has the larger share, until the
+estimate meets max(atol, rtol |U|) (docs/model.md, *Accuracy*).
+
+Every level after the first starts from the orbit of a coarser (or same-mesh) level, its link
+angles interpolated along the arc length, and reuses that level's Krylov basis for its first
+Newton steps: a warm level needs ~3-5 periods where a cold one needs 7-22.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..params import Field, Robot, SolverSettings
+from ..physics import cilium as kern
+from .periodic import DIVERGED, DivergenceError, PaddleSystem, PeriodicOrbit, SimulationError, periodic_orbit
+
+
+@dataclass
+class ControlledOrbit:
+    """A controlled steady state: the finest level's system and orbit (for the time series), the
+    extrapolated displacement per period and its error estimate (m, body x), and how it was found."""
+
+    system: PaddleSystem
+    orbit: PeriodicOrbit
+    displacement_m: float
+    error_m: float
+    space_error_m: float
+    step_error_m: float
+    periods: int
+    levels: list[tuple[int, int, float]] = field(default_factory=list)  # (segments, steps, displacement m)
+
+    @property
+    def segments(self) -> int:
+        return self.system.n
+
+    @property
+    def steps_per_stroke(self) -> int:
+        return self.system.settings.steps_per_stroke
+
+
+def _midpoints(P: np.ndarray) -> np.ndarray:
+    s = kern.joint_positions(P)
+    return 0.5 * (s[1:] + s[:-1])
+
+
+def transfer_matrix(P_from: np.ndarray, P_to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The linear map of a state (link angles, disk angle) from one mesh to another: y_to = T y_from
+    + c alpha0. Angles are interpolated linearly in arc length between the clamp (alpha0 at s = 0)
+    and the link midpoints, extrapolated linearly past the last midpoint (as cilium.end_angle)."""
+    s_from, s_to = _midpoints(P_from), _midpoints(P_to)
+    nodes = np.concatenate([[0.0], s_from])  # node 0 is the clamp, not a state
+    n_from, n_to = s_from.size, s_to.size
+    T = np.zeros((n_to + 1, n_from + 1))
+    c = np.zeros(n_to + 1)
+    j = np.clip(np.searchsorted(nodes, s_to) - 1, 0, nodes.size - 2)
+    w = (s_to - nodes[j]) / (nodes[j + 1] - nodes[j])
+    for i in range(n_to):
+        for node, wt in ((j[i], 1.0 - w[i]), (j[i] + 1, w[i])):
+            if node == 0:
+                c[i] += wt
+            else:
+                T[i, node - 1] += wt
+    T[n_to, n_from] = 1.0
+    return T, c
+
+
+def warm_start(src: tuple[PaddleSystem, PeriodicOrbit],
+               system: PaddleSystem) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    """Start state and Krylov basis for ``system`` from a solved nearby level."""
+    src_sys, src_orbit = src
+    if src_sys.n == system.n and np.array_equal(src_sys.P, system.P):
+        return src_orbit.y0.copy(), src_orbit.basis
+    T, c = transfer_matrix(src_sys.P, system.P)
+    y0 = T @ src_orbit.y0 + c * system.P[kern.I_ALPHA0]
+    if src_orbit.basis is None:
+        return y0, None
+    # (M - I) V = AV carries over through the interpolation T: with T V = Q Rq, (M - I) Q ~ T AV Rq^-1
+    V, AV = src_orbit.basis
+    Q, Rq = np.linalg.qr(T[:, :] @ V)
+    d = np.abs(np.diag(Rq))
+    if d.size == 0 or d.min() <= 1e-8 * d.max():
+        return y0, None
+    return y0, (Q, np.linalg.solve(Rq.T, (T @ AV).T).T)
+
+
+#: Periods a level below the finest may take (a coarse mesh whose orbit the shooting cannot find
+#: is taken as unresolved, and the meshes move up, instead of marching it out).
+COARSE_MAX_PERIODS = 100
+
+
+class _Unresolved(Exception):
+    """A mesh below the finest found no steady state within COARSE_MAX_PERIODS."""
+
+    def __init__(self, k: int) -> None:
+        self.k = k
+
+
+class _Levels:
+    """The nested meshes of one controlled solve, each solved once per step count (memoized).
+
+    Level k has 2^k times the links of level 0, whose zones are cilium.resolved_zones for
+    segments / 4 links (rounded).
+    """
+
+    def __init__(self, robot: Robot, field: Field, settings: SolverSettings) -> None:
+        self.robot, self.field, self.settings = robot, field, settings
+        n0 = max(2, round(settings.segments / 4))
+        if settings.mesh == "zoned":
+            self.b0, self.m0 = kern.resolved_zones(robot, field.frequency_Hz, field.amplitude_T, n0)
+        else:
+            self.b0, self.m0 = n0, 0
+        self.solved: dict[tuple[int, int], tuple[PaddleSystem, PeriodicOrbit]] = {}
+        self.unresolved: set[tuple[int, int]] = set()
+
+    def segments(self, k: int) -> int:
+        return (self.b0 + self.m0) * 2**k
+
+    def get(self, k: int, steps: int, coarse: bool = False) -> tuple[PaddleSystem, PeriodicOrbit]:
+        """Level k at ``steps`` per stroke; ``coarse``: at most COARSE_MAX_PERIODS (else _Unresolved)."""
+        key = (k, steps)
+        if key in self.unresolved:
+            raise _Unresolved(k)
+        if key not in self.solved:
+            s = self.settings
+            update = {"accuracy": "fixed", "segments": self.segments(k), "steps_per_stroke": steps}
+            coarse = coarse and s.method == "shooting"  # (marching is what was asked for: no cap)
+            if coarse:
+                update["max_periods"] = min(s.max_periods, COARSE_MAX_PERIODS)
+            s = s.model_copy(update=update)
+            src = self._nearest(k, steps)
+            system = self._system(k, s)
+            try:
+                try:
+                    orbit = periodic_orbit(system) if src is None else periodic_orbit(system, *warm_start(src, system))
+                except DivergenceError:
+                    if src is None:
+                        raise
+                    system = self._system(k, s)
+                    orbit = periodic_orbit(system)  # a warm start that diverged: cold
+            except DivergenceError:
+                raise
+            except SimulationError:
+                if not coarse:
+                    raise
+                self.unresolved.add(key)
+                raise _Unresolved(k) from None
+            self.solved[key] = (system, orbit)
+        return self.solved[key]
+
+    def _system(self, k: int, s: SolverSettings) -> PaddleSystem:
+        # each level's speed is converged to 1 % of the absolute tolerance (speed_rtol of this floor)
+        floor = 0.01 * s.accuracy_atol_m_s / (self.field.frequency_Hz * s.speed_rtol)
+        return PaddleSystem(self.robot, self.field, s, magnetized=self.m0 * 2**k, speed_floor_m=floor)
+
+    def _nearest(self, k: int, steps: int) -> tuple[PaddleSystem, PeriodicOrbit] | None:
+        """A solved level to start from: the same mesh at the nearest step count, else the closest mesh."""
+        same = [m for (kk, m) in self.solved if kk == k]
+        if same:
+            return self.solved[(k, min(same, key=lambda m: abs(math.log(m / steps))))]
+        if self.solved:
+            kk, m = min(self.solved, key=lambda km: (abs(km[0] - k), abs(math.log(km[1] / steps))))
+            return self.solved[(kk, m)]
+        return None
+
+    @property
+    def periods(self) -> int:
+        return sum(sys_.periods_integrated for sys_, _ in self.solved.values())
+
+
+def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
+    """The steady state of ``robot`` under ``field`` with its displacement per period extrapolated to
+    within max(accuracy_atol_m_s / f, accuracy_rtol |d|) by its own estimate (see the module doc);
+    raises SimulationError when ``max_segments`` / ``max_steps_per_stroke`` do not suffice."""
+    s = settings
+    lv = _Levels(robot, field, s)
+    f = field.frequency_Hz
+    where = f"robot {robot.name!r} at {f:g} Hz, {field.amplitude_T:g} T"
+    steps, top = s.steps_per_stroke, 2
+    while True:
+        if lv.segments(top) > s.max_segments:
+            raise SimulationError(
+                f"{where}: the speed needs meshes of {lv.segments(top - 2)}-{lv.segments(top)} links "
+                f"(the coarser ones do not resolve the stroke), more than solver.max_segments = {s.max_segments}; "
+                f"raise solver.max_segments or use solver.accuracy = 'fixed'"
+            )
+        try:
+            d = [lv.get(k, steps, coarse=k < top)[1].displacement_m for k in (top - 2, top - 1, top)]
+            d_half = lv.get(top - 1, steps // 2)[1].displacement_m
+        except _Unresolved as err:
+            top = err.k + 3  # the meshes move above the unresolved one
+            continue
+        except DivergenceError:
+            if 2 * steps > s.max_steps_per_stroke:
+                raise SimulationError(
+                    f"{where}: {DIVERGED} at every step count up to solver.max_steps_per_stroke = "
+                    f"{s.max_steps_per_stroke}; reduce field.amplitude_T or cilium.magnetization_A_per_m (the "
+                    f"torque that flips the magnetized tip at each switch is too strong for the step), or raise "
+                    f"solver.max_steps_per_stroke"
+                ) from None
+            steps *= 2
+            continue
+        r_fine = d[2] + (d[2] - d[1]) / 3.0
+        r_coarse = d[1] + (d[1] - d[0]) / 3.0
+        # the step error of d(M): |d(M) - d(M/2)| = (2^p - 1) e(M) >= 2 e(M) for an order p >= log2(3)
+        # (ROS34PW2 is third order; 2-3 is observed)
+        e_space, e_step = abs(r_fine - r_coarse), 0.5 * abs(d[1] - d_half)
+        tol = max(s.accuracy_atol_m_s / f, s.accuracy_rtol * abs(r_fine))
+        if e_space + e_step <= tol:
+            system, orbit = lv.get(top, steps)
+            levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
+            return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels)
+        can_space = lv.segments(top + 1) <= s.max_segments
+        can_step = 2 * steps <= s.max_steps_per_stroke
+        if can_step and (e_step >= e_space or not can_space):
+            steps *= 2
+        elif can_space:
+            top += 1
+        else:
+            raise SimulationError(
+                f"{where}: speed error estimate {(e_space + e_step) * f * 1e6:.3g} um/s "
+                f"(mesh {e_space * f * 1e6:.3g}, steps {e_step * f * 1e6:.3g}) > tolerance {tol * f * 1e6:.3g} um/s "
+                f"at {lv.segments(top)} links and {steps} steps per stroke (speed {r_fine * f * 1e6:.4g} um/s); "
+                f"raise solver.max_segments (now {s.max_segments}) or solver.max_steps_per_stroke "
+                f"(now {s.max_steps_per_stroke}), or loosen solver.accuracy_rtol / solver.accuracy_atol_m_s"
+            )
+
+
+def reference_displacement(robot: Robot, field: Field, settings: SolverSettings,
+                           controlled: ControlledOrbit | None = None) -> float:
+    """A fine reference for checking the control (tests, benchmarks/bench_accuracy.py): the
+    Richardson extrapolant of the meshes 2x and 4x finer than the finest the controlled solve used
+    (same zoning) at 4x its steps per stroke, displacement per period (m, body x). Its own error is
+    ~(1/2)^3 of the controlled one in the mesh and (1/4)^2-(1/4)^3 in the step; each solve starts
+    from the controlled orbit."""
+    c = controlled or solve_controlled(robot, field, settings)
+    d = []
+    for k in (2, 4):
+        s = settings.model_copy(update={"accuracy": "fixed", "segments": c.segments * k,
+                                        "steps_per_stroke": 4 * c.steps_per_stroke})
+        system = PaddleSystem(robot, field, s, magnetized=c.system.magnetized * k)
+        d.append(periodic_orbit(system, *warm_start((c.system, c.orbit), system)).displacement_m)
+    return d[1] + (d[1] - d[0]) / 3.0

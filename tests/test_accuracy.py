@@ -1,0 +1,104 @@
+"""The controlled mean speed (solver.accuracy): its error estimate against finer references, the
+tolerance it meets, and what it says when it cannot (tracker issue 8)."""
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from paddlebot.params import ConfigError, Field, Robot, SolverSettings, load_robot
+from paddlebot.physics import cilium as kern
+from paddlebot.simulation import SimulationError, steady_state
+from paddlebot.solver.accuracy import reference_displacement, solve_controlled, transfer_matrix
+from test_fuzz import _design
+
+ROBOTS = "examples/robots/"
+
+
+def _tolerance(settings: SolverSettings, speed: float) -> float:
+    return max(settings.accuracy_atol_m_s, settings.accuracy_rtol * abs(speed))
+
+
+def _against_reference(robot, field, settings=None):
+    """(controlled speed, its estimate, true error against the reference, tolerance), m/s."""
+    settings = settings or SolverSettings()
+    c = solve_controlled(robot, field, settings)
+    f = field.frequency_Hz
+    ref = reference_displacement(robot, field, settings, c) * f
+    return c.displacement_m * f, c.error_m * f, abs(c.displacement_m * f - ref), _tolerance(settings, ref)
+
+
+@pytest.mark.parametrize("name, f", [("robot1", 0.7), ("robot1", 25.0), ("robot2", 13.3)])
+def test_the_estimate_brackets_the_true_error(name, f):
+    """Low frequency (the step error dominates), high frequency (the mesh error: the finest mesh
+    alone is 40 % off at 25 Hz), two robots. The reference is two meshes and two step doublings
+    finer; the estimate must cover the true error and meet the tolerance (seen: true/tol 0.01-0.2,
+    estimate/tol 0.1-0.9)."""
+    robot, field = load_robot(ROBOTS + f"{name}.toml"), Field(frequency_Hz=f)
+    speed, est, err, tol = _against_reference(robot, field)
+    assert err <= est <= tol, (speed, est, err, tol)
+    # it can fail: one resolution (the finest mesh and steps the control used) is not within it at 25 Hz
+    if f == 25.0:
+        fine = steady_state(robot, field, SolverSettings(accuracy="fixed")).mean_speed_m_s
+        assert abs(fine - (-speed)) > 10 * tol
+
+
+def test_the_tolerance_is_met_on_random_designs():
+    """Two designs of the fuzz test's distribution (0.3-3x the default in eight parameters)."""
+    rng = np.random.default_rng(15)  # -1.13 um/s at 1.36 Hz and -2.44 um/s at 0.38 Hz: true error 0.32, 0.04 tol
+    checked = 0
+    while checked < 2:
+        try:
+            robot, field = _design(rng)
+        except ConfigError:
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            speed, est, err, tol = _against_reference(robot, field)
+        assert err <= tol and est <= tol, (robot, field, speed, est, err, tol)
+        checked += 1
+
+
+def test_a_tighter_tolerance_gives_a_smaller_estimate_and_an_agreeing_speed():
+    loose = steady_state(Robot(), Field(frequency_Hz=5.0))
+    tight = steady_state(Robot(), Field(frequency_Hz=5.0), SolverSettings(accuracy_rtol=1e-4, accuracy_atol_m_s=1e-11))
+    assert tight.mean_speed_error_m_s <= max(1e-11, 1e-4 * abs(tight.mean_speed_m_s)) < loose.mean_speed_error_m_s
+    assert abs(tight.mean_speed_m_s - loose.mean_speed_m_s) <= loose.mean_speed_error_m_s + tight.mean_speed_error_m_s
+    assert (tight.segments, tight.steps_per_stroke) > (loose.segments, loose.steps_per_stroke)
+
+
+def test_a_tolerance_out_of_reach_raises_and_says_what_it_reached():
+    s = SolverSettings(accuracy_rtol=1e-7, accuracy_atol_m_s=1e-15, max_segments=96, max_steps_per_stroke=64)
+    with pytest.raises(SimulationError, match=r"speed error estimate .* um/s \(mesh .*, steps .*\) > tolerance .* at 96 "
+                                              r"links and 64 steps per stroke .* raise solver.max_segments"):
+        steady_state(load_robot(ROBOTS + "robot1.toml"), Field(frequency_Hz=13.3), s)
+
+
+def test_the_summary_carries_the_estimate_and_the_resolution_and_stays_json():
+    ctl = steady_state(Robot(), Field())
+    fixed = steady_state(Robot(), Field(), SolverSettings(accuracy="fixed"))
+    d = ctl.as_dict()
+    assert 0.0 < d["mean_speed_error_m_s"] <= _tolerance(SolverSettings(), ctl.mean_speed_m_s)
+    assert (d["segments"], d["steps_per_stroke"]) == (48, 32)
+    assert json.loads(json.dumps(d)) == d
+    assert math.isnan(fixed.mean_speed_error_m_s) and fixed.segments == 48
+    assert SolverSettings(accuracy="fixed").model_dump()["accuracy"] == "fixed"
+
+
+def test_a_level_starts_from_the_coarser_orbit_interpolated_along_the_arc():
+    """transfer_matrix carries link angles between nested zoned meshes: linear in arc length
+    between the clamp and the midpoints, extrapolated past the last one, so a uniformly curved
+    cilium (alpha linear in s) maps exactly; the disk angle is copied."""
+    robot = load_robot(ROBOTS + "robot3.toml")
+    b, m = kern.resolved_zones(robot, 1.0, 7e-3, 12)
+    P_c, P_f = kern.pack(robot, b + m, m), kern.pack(robot, 2 * (b + m), 2 * m)
+    a0, kappa = P_c[kern.I_ALPHA0], -2.0 / robot.cilium.length_m
+
+    def arc(P):
+        s = kern.joint_positions(P)
+        return np.concatenate([a0 + kappa * 0.5 * (s[1:] + s[:-1]), [0.7]])
+
+    T, c = transfer_matrix(P_c, P_f)
+    np.testing.assert_allclose(T @ arc(P_c) + c * a0, arc(P_f), rtol=0, atol=1e-14)
