@@ -1,0 +1,160 @@
+"""Accuracy and cost of the controlled mean speed (tracker issue 8). Prints a table.
+
+    .venv/bin/python benchmarks/bench_accuracy.py            # 4 robots x 12 frequencies + 50 designs
+    .venv/bin/python benchmarks/bench_accuracy.py --quick    # 4 robots x 4 frequencies + 10 designs
+
+Points: the robots of examples/robots/*.toml at log-spaced frequencies in 0.3-25 Hz, and seeded
+random designs drawn as in tests/test_fuzz.py (eight parameters 0.3-3x the default, 0.1-30 Hz;
+draws the validation rejects are skipped). Each point is solved with the default (controlled)
+settings, timed on one core after compilation; its reference
+(paddlebot.solver.accuracy.reference_displacement) is the Richardson extrapolant of the two meshes
+two and four times finer than the finest one the controlled solve used (same zoning) at four times
+its steps per stroke, whose own error is ~1/10-1/60 of the controlled one.
+Reported per group: the fraction of points whose true error |U - U_ref| is within the tolerance
+max(atol, rtol |U_ref|) (target >= 99 %), the fraction whose estimate is >= the true error (target
+>= 95 %), the time per point (targets: median <= 20 ms, 95th percentile <= 80 ms) and the same for
+the previous fixed defaults (50 uniform links, 48 ROS2 steps per stroke, no estimate). Points that
+raise SimulationError are counted and listed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+import numpy as np  # noqa: E402
+from rich.console import Console  # noqa: E402
+from rich.table import Table  # noqa: E402
+
+from paddlebot.params import ConfigError, Field, SolverSettings, load_robot  # noqa: E402
+from paddlebot.simulation import SimulationError, steady_state  # noqa: E402
+from paddlebot.solver.accuracy import reference_displacement  # noqa: E402
+from test_fuzz import _design  # noqa: E402  (the fuzz test's design generator: one home)
+
+#: The fixed defaults before the controlled accuracy (MODEL_REVISION m4).
+OLD_DEFAULTS = SolverSettings(accuracy="fixed", segments=50, steps_per_stroke=48, stepper="ros2", grading=2.0,
+                              mesh="uniform")
+
+
+def points(n_freq: int, n_designs: int, seed: int) -> list[tuple[str, str, object, Field]]:
+    out = []
+    for path in sorted((ROOT / "examples" / "robots").glob("*.toml")):
+        robot = load_robot(path)
+        for f in np.geomspace(0.3, 25.0, n_freq):
+            out.append(("robots", f"{robot.name} {f:.3g} Hz", robot, Field(frequency_Hz=float(f))))
+    rng = np.random.default_rng(seed)
+    i = 0
+    while i < n_designs:
+        try:
+            robot, field = _design(rng)
+        except ConfigError:
+            continue
+        out.append(("random", f"design {i} {field.frequency_Hz:.3g} Hz", robot, field))
+        i += 1
+    return out
+
+
+def _timed(fn, repeats: int):
+    best, out = math.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return out, best
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frequencies", type=int, default=12, help="frequencies per robot (log-spaced 0.3-25 Hz)")
+    ap.add_argument("--designs", type=int, default=50, help="random designs")
+    ap.add_argument("--seed", type=int, default=20240801, help="seed of the random designs")
+    ap.add_argument("--quick", action="store_true", help="4 frequencies and 10 designs")
+    ap.add_argument("--repeats", type=int, default=1, help="timing repeats per point (the fastest counts)")
+    ap.add_argument("--no-reference", action="store_true", help="time only (no accuracy columns)")
+    ap.add_argument("--verbose", action="store_true", help="one line per point")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.frequencies, args.designs = 4, 10
+    settings = SolverSettings()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        steady_state(load_robot(ROOT / "examples" / "robots" / "default.toml"), Field(), settings)  # compile
+        steady_state(load_robot(ROOT / "examples" / "robots" / "default.toml"), Field(), OLD_DEFAULTS)
+        rows: dict[str, list[dict]] = {"robots": [], "random": []}
+        failed: list[str] = []
+        for group, name, robot, field in points(args.frequencies, args.designs, args.seed):
+            rec: dict = {"name": name}
+            try:
+                st, rec["t"] = _timed(lambda: steady_state(robot, field, settings), args.repeats)
+            except SimulationError as err:
+                failed.append(f"{group} {name}: {err}")
+                rows[group].append(rec | {"failed": True})
+                continue
+            rec.update(U=st.mean_speed_m_s, est=st.mean_speed_error_m_s, n=st.segments, M=st.steps_per_stroke,
+                       failed=False)
+            try:
+                old, rec["t_old"] = _timed(lambda: steady_state(robot, field, OLD_DEFAULTS), args.repeats)
+                rec["U_old"] = old.mean_speed_m_s
+            except SimulationError:
+                rec["t_old"], rec["U_old"] = math.nan, math.nan
+            if not args.no_reference:
+                ref = -reference_displacement(robot, field, settings) * field.frequency_Hz  # forward
+                rec.update(ref=ref, tol=max(settings.accuracy_atol_m_s, settings.accuracy_rtol * abs(ref)))
+            rows[group].append(rec)
+            if args.verbose:
+                extra = "" if args.no_reference else (f" ref {rec['ref'] * 1e6:+.5f} err/tol {abs(rec['U'] - rec['ref']) / rec['tol']:.3f}"
+                                                      f" est/tol {rec['est'] / rec['tol']:.3f}")
+                print(f"{group:6s} {name:28s} U {rec['U'] * 1e6:+.5f} um/s{extra} {rec['n']} links {rec['M']} steps "
+                      f"{rec['t'] * 1e3:.1f} ms (old {rec['t_old'] * 1e3:.1f} ms)", flush=True)
+
+    table = Table(title=f"controlled mean speed (atol {settings.accuracy_atol_m_s:g} m/s, rtol {settings.accuracy_rtol:g}), one core")
+    cols = ("points", "SimulationError", "true err <= tol", "estimate >= true err", "median ms", "p95 ms",
+            "old: median ms", "old: p95 ms", "old: err <= tol", "links (median/max)", "steps (median/max)")
+    for c in ("group",) + cols:
+        table.add_column(c, justify="right")
+    for group, recs in list(rows.items()) + [("all", rows["robots"] + rows["random"])]:
+        ok = [r for r in recs if not r["failed"]]
+        if not ok:
+            continue
+        t = np.array([r["t"] for r in ok]) * 1e3
+        t_old = np.array([r["t_old"] for r in ok if math.isfinite(r["t_old"])]) * 1e3
+        row = [group, str(len(recs)), str(len(recs) - len(ok))]
+        if args.no_reference:
+            row += ["-", "-"]
+        else:
+            within = np.mean([abs(r["U"] - r["ref"]) <= r["tol"] for r in ok])
+            brackets = np.mean([r["est"] >= abs(r["U"] - r["ref"]) for r in ok])
+            row += [f"{within:.1%}", f"{brackets:.1%}"]
+        row += [f"{np.median(t):.1f}", f"{np.percentile(t, 95):.1f}", f"{np.median(t_old):.1f}",
+                f"{np.percentile(t_old, 95):.1f}"]
+        if args.no_reference:
+            row += ["-"]
+        else:
+            row += [f"{np.mean([abs(r['U_old'] - r['ref']) <= r['tol'] for r in ok if math.isfinite(r['U_old'])]):.1%}"]
+        ns, ms = [r["n"] for r in ok], [r["M"] for r in ok]
+        row += [f"{statistics.median(ns):g}/{max(ns)}", f"{statistics.median(ms):g}/{max(ms)}"]
+        table.add_row(*row)
+    Console(width=200).print(table)
+    if not args.no_reference:
+        bad = [(g, r) for g, recs in rows.items() for r in recs
+               if not r["failed"] and (abs(r["U"] - r["ref"]) > r["tol"] or r["est"] < abs(r["U"] - r["ref"]))]
+        for g, r in bad:
+            print(f"{g} {r['name']}: U {r['U'] * 1e6:+.5f} ref {r['ref'] * 1e6:+.5f} um/s, true error "
+                  f"{abs(r['U'] - r['ref']) / r['tol']:.2f} tol, estimate {r['est'] / r['tol']:.2f} tol")
+    for msg in failed:
+        print("SimulationError:", msg)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
