@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Optional
 
@@ -98,13 +99,17 @@ def simulate(
     st = res.steady
     tag = f"{robot.name}_{field.frequency_Hz:g}Hz"
     one = res.dataset.where(res.dataset.time <= field.period_s + 1e-12, drop=True)
-    f3 = plot_cycle(one, out / f"fig3_cycle_{tag}.png", f"{robot.name}, {field.frequency_Hz:g} Hz: mean speed {st.mean_speed_m_s * 1e6:.4g} um/s")
+    f3 = plot_cycle(one, out / f"fig3_cycle_{tag}.png", f"{robot.name}, {field.frequency_Hz:g} Hz: mean speed "
+                    f"{st.mean_speed_m_s * 1e6:.4g} +- {st.mean_speed_error_m_s * 1e6:.2g} um/s")
     f4 = plot_shapes(res.dataset, out / f"fig4_shapes_{tag}.png", f"{robot.name}, {field.frequency_Hz:g} Hz: cilium shapes")
     res.to_netcdf(str(out / f"simulation_{tag}.nc"))
     t = Table(title=f"{robot.name}: periodic steady state")
     t.add_column("quantity")
     t.add_column("value", justify="right")
-    t.add_row("mean speed", f"{st.mean_speed_m_s * 1e6:.5g} um/s ({st.direction})")
+    err = ("not estimated (solver.accuracy = fixed)" if math.isnan(st.mean_speed_error_m_s)
+           else f"+- {st.mean_speed_error_m_s * 1e6:.2g} um/s (estimated error)")
+    t.add_row("mean speed", f"{st.mean_speed_m_s * 1e6:.5g} um/s ({st.direction}) {err}")
+    t.add_row("resolution", f"{st.segments} segments, {st.steps_per_stroke} steps per stroke")
     t.add_row("tip angle", f"{st.tip_angle_min_deg:.1f} <-> {st.tip_angle_max_deg:.1f} deg (swing {st.tip_swing_deg:.1f})")
     t.add_row("disk angle", f"{st.disk_angle_min_deg:.1f} <-> {st.disk_angle_max_deg:.1f} deg")
     t.add_row("steady state", f"{st.method}, {st.periods} periods, residual {st.residual:.2g}, speed change {st.speed_change:.2g}")
@@ -113,7 +118,7 @@ def simulate(
         used = defaulted + ([] if tables["field"] else
                             ["[field]: the paper's base case (square, 7 mT, 50 % duty, 0.7 Hz) where no option is given"])
         console.print(f"defaults used (not in {robot_toml.name}): " + "; ".join(used), soft_wrap=True, markup=False)
-    console.print(f"wrote {f3}, {f4}, {out / f'simulation_{tag}.nc'}")
+    console.print(f"wrote {f3}, {f4}, {out / f'simulation_{tag}.nc'}", soft_wrap=True)
 
 
 @app.command()

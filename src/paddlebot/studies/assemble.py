@@ -32,6 +32,9 @@ OUTPUT_VARS: dict[str, tuple[str, str, str, str]] = {
     "speed_change": ("speed_change", "1", "cycle-to-cycle mean speed change reported by the solver", "float"),
     "displacement_per_cycle": ("displacement_per_cycle_m", "m", "net forward displacement per drive period", "float"),
     "periods": ("periods", "1", "periods integrated (-1: not available)", "int"),
+    "segments": ("segments", "1", "cilium segments of the finest resolution solved (-1: not available)", "int"),
+    "steps_per_stroke": ("steps_per_stroke", "1", "time steps per stroke of the finest resolution solved "
+                         "(-1: not available)", "int"),
     "method": ("method", "", "steady-state method (shooting/march)", "str"),
 }
 
