@@ -9,7 +9,7 @@ draws the validation rejects are skipped). Each point is solved with the default
 settings, timed on one core after compilation; its reference
 (paddlebot.solver.accuracy.reference_displacement) is the Richardson extrapolant of the two meshes
 two and four times finer than the finest one the controlled solve used (same zoning) at four times
-its steps per stroke, whose own error is ~1/10-1/60 of the controlled one.
+its steps per stroke, whose own error is ~1/16-1/64 of the controlled one's or less.
 Reported per group: the fraction of points whose true error |U - U_ref| is within the tolerance
 max(atol, rtol |U_ref|) (target >= 99 %), the fraction whose estimate is >= the true error (target
 >= 95 %), the time per point (targets: median <= 20 ms, 95th percentile <= 80 ms) and the same for

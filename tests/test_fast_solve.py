@@ -48,6 +48,12 @@ def test_structured_solve_matches_dense(n, fixed, rd, mode, zoned):
     kd, kl, ku = kern.stiffness_bands(K)
     ell = kern.magnetized_lengths(P)
     np.testing.assert_array_equal(np.diag(kd) + np.diag(kl[1:], -1) + np.diag(ku[:-1], 1), K)
+    # the magnetized 2.5 um: whole links on a zoned mesh (none of the one below), partial on a uniform one
+    assert ell.sum() == pytest.approx(2.5e-6, rel=1e-12)
+    if zoned:
+        m = int(np.count_nonzero(ell))
+        np.testing.assert_allclose(ell[-m:], P[kern.N_PARAMS:][-m:], rtol=1e-12)  # (joints are summed)
+        assert np.all(ell[:-m] == 0.0) and kern.joint_positions(P)[n - m] == P[kern.I_SMAG]
     for _ in range(8):
         th, phi = _state(rng, n)
         bx = float(rng.uniform(-8e-3, 8e-3))

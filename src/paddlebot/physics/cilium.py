@@ -8,12 +8,8 @@ EI / h_k with h_k = (ds_{k-1} + ds_k) / 2 the distance of their midpoints: the f
 bending energy of the continuum rod (EI / 2) int alpha_s^2 ds, second order.
 
 The mesh (:func:`link_lengths`) is uniform, or *zoned*: a joint at the start of the magnetized
-part s = L - L_m, uniform links on either side. The magnetic torque density jumps there, and on a
-uniform mesh the jump falls at a fraction of a link that changes with n, so the second-order error
-of the mean speed has a coefficient that jumps with n too and Richardson extrapolation across
-meshes fails (robot 1 at 25 Hz: successive extrapolants 0.01436, 0.01481, 0.01502, 0.01512 um/s for
-25-400 links); with the joint on the jump the error is a smooth c / n^2 (ratios 4.00) and doubling
-both zones' link counts refines it nested.
+part s = L - L_m, uniform links on either side, so that the speed's mesh error is a smooth c / n^2
+that Richardson extrapolation can remove (docs/model.md, *Cilium*).
 
 Hydrodynamics is RFT (Eqs 4-7) integrated exactly along each link (the velocity is linear along a
 link), plus the disk at the tip (Eqs 16-19) and the body (Eq 27). Velocities are lab-frame: every

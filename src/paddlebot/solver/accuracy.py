@@ -6,13 +6,14 @@ nested meshes of n/4, n/2 and n links (each zone's link count doubled per level)
 Richardson extrapolants R = d_n + (d_n - d_{n/2}) / 3 and their difference estimates the error of
 the finer one. The step error is estimated by half the change of the middle mesh's speed when its
 steps per stroke are halved (exact for an observed order log2 3, conservative above; the step
-error grows with n as the bending modes stiffen, so the coarsest mesh would underestimate it). The reported speed is the finer extrapolant; the estimate is the sum
-of both, and the resolution is doubled, in whichever dimension has the larger share, until the
-estimate meets max(atol, rtol |U|) (docs/model.md, *Accuracy*).
+error grows with n as the bending modes stiffen, so the coarsest mesh would underestimate it).
+The reported speed is the finer extrapolant; the estimate is the sum of both, and the resolution
+is doubled, in whichever dimension has the larger share, until the estimate meets
+max(atol, rtol |U|) (docs/model.md, *Accuracy*).
 
 Every level after the first starts from the orbit of a coarser (or same-mesh) level, its link
 angles interpolated along the arc length, and reuses that level's Krylov basis for its first
-Newton steps: a warm level needs ~3-5 periods where a cold one needs 7-22.
+Newton steps: a warm level needs ~3-10 periods where a cold one needs 7-22.
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ def warm_start(src: tuple[PaddleSystem, PeriodicOrbit],
         return y0, None
     # (M - I) V = AV carries over through the interpolation T: with T V = Q Rq, (M - I) Q ~ T AV Rq^-1
     V, AV = src_orbit.basis
-    Q, Rq = np.linalg.qr(T[:, :] @ V)
+    Q, Rq = np.linalg.qr(T @ V)
     d = np.abs(np.diag(Rq))
     if d.size == 0 or d.min() <= 1e-8 * d.max():
         return y0, None
@@ -139,16 +140,8 @@ class _Levels:
             if coarse:
                 update["max_periods"] = min(s.max_periods, COARSE_MAX_PERIODS)
             s = s.model_copy(update=update)
-            src = self._nearest(k, steps)
-            system = self._system(k, s)
             try:
-                try:
-                    orbit = periodic_orbit(system) if src is None else periodic_orbit(system, *warm_start(src, system))
-                except DivergenceError:
-                    if src is None:
-                        raise
-                    system = self._system(k, s)
-                    orbit = periodic_orbit(system)  # a warm start that diverged: cold
+                system, orbit = self._solve(k, s)
             except DivergenceError:
                 raise
             except SimulationError:
@@ -158,6 +151,17 @@ class _Levels:
                 raise _Unresolved(k) from None
             self.solved[key] = (system, orbit)
         return self.solved[key]
+
+    def _solve(self, k: int, s: SolverSettings) -> tuple[PaddleSystem, PeriodicOrbit]:
+        """Level k with settings s, warm from the nearest solved level (cold if that diverges)."""
+        src = self._nearest(k, s.steps_per_stroke)
+        system = self._system(k, s)
+        if src is not None:
+            try:
+                return system, periodic_orbit(system, *warm_start(src, system))
+            except DivergenceError:
+                system = self._system(k, s)
+        return system, periodic_orbit(system)
 
     def _system(self, k: int, s: SolverSettings) -> PaddleSystem:
         # each level's speed is converged to 1 % of the absolute tolerance (speed_rtol of this floor)
@@ -241,8 +245,9 @@ def reference_displacement(robot: Robot, field: Field, settings: SolverSettings,
                            controlled: ControlledOrbit | None = None) -> float:
     """A fine reference for checking the control (tests, benchmarks/bench_accuracy.py): the
     Richardson extrapolant of the meshes 2x and 4x finer than the finest the controlled solve used
-    (same zoning) at 4x its steps per stroke, displacement per period (m, body x). Its own error is
-    ~(1/2)^3 of the controlled one in the mesh and (1/4)^2-(1/4)^3 in the step; each solve starts
+    (same zoning) at 4x its steps per stroke, displacement per period (m, body x). Its meshes are
+    4x finer than those of the controlled extrapolant, so its mesh error is ~1/64 of that one's or
+    less (the extrapolants converge as n^-3 or faster), its step error 1/16-1/64; each solve starts
     from the controlled orbit."""
     c = controlled or solve_controlled(robot, field, settings)
     d = []

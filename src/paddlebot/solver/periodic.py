@@ -346,9 +346,9 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
 
     The basis (V, AV) with A V = AV is the last GMRES solve's Krylov space, or the one given (a warm
     start); GMRES is redone when a Newton-Picard step contracts G by less than 5x and one more at
-    that rate would not reach the tolerance, or when it diverges. Returns (orbit or None, best
-    state found); a diverged GMRES-Newton step or a singular Newton-Picard system ends it with
-    None. When the state repeats but the per-period displacement does not yet (a robot whose net
+    that rate would not reach the tolerance, or when it does not reduce |G| at all. Returns (orbit
+    or None, best state found); a GMRES-Newton step that still diverges after _BACKTRACKS
+    halvings, or a singular Newton-Picard system, ends it with None. When the state repeats but the per-period displacement does not yet (a robot whose net
     motion is a tiny difference of large strokes), the state tolerance is tightened and Newton goes
     on instead of giving up.
     """
@@ -410,25 +410,24 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
                 delta, V, Hbar = _gmres(matvec, -G, rtol=1e-3, atol=0.05 * tol)
                 k = Hbar.shape[1]
                 basis = (V[:, :k], V @ Hbar) if k else None
-            # a step that diverges or does not reduce |G| (the period map is strongly nonlinear far
-            # from the orbit): a Newton-Picard step is redone by GMRES from y, a GMRES step halved
-            # (up to _BACKTRACKS times, then taken as it is)
+            # far from the orbit the period map is strongly nonlinear: a GMRES step that diverges or
+            # does not reduce |G| is halved (up to _BACKTRACKS times, then taken as it is); such a
+            # Newton-Picard step (a poor subspace, e.g. a warm start's) gives way to GMRES from y
             for halving in range(_BACKTRACKS + 1):
                 y_new = y + delta
                 y_new[-1] = min(max(y_new[-1], system.lo), system.hi)
                 try:
                     y1_new, d1_new = system.period(y_new)
+                    reduced = float(np.max(np.abs(y1_new - y_new))) < gnorm
                 except DivergenceError:
                     if not picard and halving == _BACKTRACKS:
                         raise
-                    y1_new = None
-                if y1_new is not None and (float(np.max(np.abs(y1_new - y_new))) < gnorm or halving == _BACKTRACKS):
-                    break
-                if picard:
+                    reduced = False
+                if reduced or picard or halving == _BACKTRACKS:
                     break
                 delta = 0.5 * delta
-            if picard and (y1_new is None or float(np.max(np.abs(y1_new - y_new))) >= gnorm):
-                basis, prev_gnorm = None, math.inf  # a poor subspace step (e.g. a poor warm basis): GMRES from y
+            if picard and not reduced:
+                basis, prev_gnorm = None, math.inf
                 continue
             prev_gnorm = gnorm
             y, y1, d1 = y_new, y1_new, d1_new
