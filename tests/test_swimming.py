@@ -49,7 +49,7 @@ def test_no_magnetic_torque_gives_exactly_zero_speed_while_the_lag_disk_still_sw
 def test_a_resolved_speed_is_reported_unchanged():
     """One resolution: the orbit's displacement x f exactly. Controlled (MODEL_REVISION m5): the
     default robot swims 0.63354 um/s, estimated error 0.0006 um/s (m4, 50 uniform links and 48
-    ROS2 steps: 0.63394); the reference of tests/test_accuracy.py is 0.63327."""
+    ROS2 steps: 0.63394); the reference of solver.accuracy.reference_displacement is 0.63323."""
     res = simulate(Robot(), Field(), SolverSettings(accuracy="fixed"))
     assert abs(res.orbit.displacement_m) > 1e3 * res.orbit.resolution_m
     assert res.steady.mean_speed_m_s == -res.orbit.displacement_m * 0.7
