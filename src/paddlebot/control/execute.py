@@ -22,10 +22,11 @@ import xarray as xr
 
 from ..params import Field, Robot, SolverSettings
 from ..simulation import FORWARD
+from ..solver.accuracy import solve_controlled
 from ..solver.periodic import PaddleSystem, PeriodicOrbit, solve_orbit
 from .plan import Plan
 
-__all__ = ["execute", "Execution", "PhaseRun", "advance", "start_state"]
+__all__ = ["execute", "Execution", "PhaseRun", "advance", "start_state", "steady_correction"]
 
 
 @dataclass
@@ -56,8 +57,9 @@ class PhaseRun:
     displacement_m: float  # forward displacement over the whole phase (m)
     cycles_simulated: int  # cycles integrated before the orbit (or its geometric tail) took over
     n_cycles: int
-    cycle_m: np.ndarray  # body displacement of each simulated cycle (m, body x; not yet forward)
-    orbit_m: float  # body displacement per cycle on the orbit (m, body x; 0 in brute mode)
+    cycle_m: np.ndarray  # body displacement of each simulated cycle (m, body x; not yet forward), steady part
+    # corrected to the error-controlled motion (steady_correction)
+    orbit_m: float  # the same per cycle on the orbit (m, body x; 0 in brute mode)
     tail_dev_m: float = 0.0  # last simulated cycle's excess over the orbit, when a geometric tail was summed
     tail_ratio: float = 0.0  # its ratio per cycle (0: no tail)
 
@@ -97,15 +99,16 @@ def advance(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray 
         y = start_state(robot, field, settings)
     total = 0.0
     cycle: list[float] = []
+    # solve_orbit refines the steps if the integration diverges
+    system, orbit = solved if solved is not None else solve_orbit(robot, field, settings)
+    corr = steady_correction(robot, field, settings, orbit)
     if mode == "brute":
         system = PaddleSystem(robot, field, settings)
         for _ in range(n_cycles):
             y, d = system.period(y)
-            total += d
-            cycle.append(d)
+            total += d + corr
+            cycle.append(d + corr)
         return PhaseRun(y, FORWARD * total, n_cycles, n_cycles, np.array(cycle), 0.0)
-    # solve_orbit refines the steps if the integration diverges
-    system, orbit = solved if solved is not None else solve_orbit(robot, field, settings)
     tol = settle_tol * orbit.swing_rad
     d_star = orbit.displacement_m
     done = 0
@@ -137,7 +140,22 @@ def advance(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray 
     if rest:
         total += rest * d_star
         y = orbit.y0.copy()
-    return PhaseRun(y, FORWARD * total, done, n_cycles, np.array(cycle), d_star, *tail)
+    total += n_cycles * corr
+    return PhaseRun(y, FORWARD * total, done, n_cycles, np.array(cycle) + corr, d_star + corr, *tail)
+
+
+def steady_correction(robot: Robot, field: Field, settings: SolverSettings, orbit: PeriodicOrbit) -> float:
+    """Body displacement per cycle (m, body x) that turns the marched mesh's steady motion into the
+    error-controlled one (``solver.accuracy = "controlled"``; 0 when ``"fixed"``).
+
+    The plan's robots are marched on one mesh (``settings.segments``), whose steady speed can be far
+    from the extrapolated speed maps the plan was made with (robot 1 at 25 Hz: 40 % at 48 links). The
+    switch transients are the mesh's own; every cycle's steady part is corrected by the difference
+    between the controlled displacement per period and the mesh's orbit.
+    """
+    if settings.accuracy == "fixed":
+        return 0.0
+    return solve_controlled(robot, field, settings).displacement_m - orbit.displacement_m
 
 
 def _run_phase(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray, n_cycles: int,
