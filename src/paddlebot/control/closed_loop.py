@@ -1,0 +1,373 @@
+"""Closed-loop independent control: re-plan from tracked positions after every chunk (receding horizon).
+
+:func:`run_closed_loop` drives a :class:`~paddlebot.control.plant.Plant` (docs/closed_loop.md):
+
+1. plan the remaining displacement with :func:`~paddlebot.control.planner.plan_motion` on the
+   learned speed maps (:class:`~paddlebot.control.estimator.Estimator`), from the estimated
+   positions, aiming past the switch transients the nominal twin predicts (the targets are shifted
+   by the predicted transients, scaled by what was learned of them, and the plan is redone until
+   its own transients are the ones assumed);
+2. command one *chunk* of one of the plan's phases: a short probe of a frequency whose speed is not
+   yet known for every robot (probes first, when it matters), else the phase being played (no switch, no
+   transient), else the plan's next phase, capped at ``max_chunk_s``; shortened so that no robot's
+   predicted position (``safety_sigmas`` sd included) leaves the workspace box;
+3. update the estimates from the frames taken during the chunk, and repeat until every robot's
+   estimated error is within ``stop_frac`` of the tolerance, the plan is empty, or the time budget
+   is spent.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal, Sequence
+
+import numpy as np
+import xarray as xr
+
+from ..params import Robot, SolverSettings
+from .estimator import Estimator, EstimatorSettings
+from .plan import Phase, Plan
+from .planner import InfeasiblePlanError, PlannerWarning, PlanResult, plan_motion
+from .plant import Plant
+from .twin import NominalTwin
+
+__all__ = ["ControllerSettings", "ClosedLoopResult", "run_closed_loop"]
+
+_OFFSET_CONVERGED_M = 0.1e-6  # transient-adjusted re-plans agree to this: done iterating
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Closed-loop settings (SI units)."""
+
+    tolerance_m: float = 10e-6  # every robot must end within this of its target
+    plan_tolerance_frac: float = 0.3  # re-plans aim within this fraction of the tolerance (planner band)
+    stop_frac: float = 0.5  # done when every estimated error + 2 sd is within this fraction of it
+    directions: Literal["axes", "signed-axes"] = "signed-axes"
+    max_phases: int | None = 3  # per axis, as in the request
+    noise_m: float = 2e-6  # the tracker's position noise, sd per coordinate
+    probe_s: float = 900.0  # a probe chunk: long enough to measure a speed to ~1 % at 0.1 frames/s
+    max_chunk_s: float = 7200.0  # longest chunk between re-plans
+    end_game_m: float = 200e-6  # within this of the targets (per coordinate): the end game
+    end_game_min_Hz: float = 3.0  # the end game's lowest frequency (switch transients above it: < 3 um)
+    far_frac: float = 0.05  # far from the targets the planner band is at least this x the distance left
+    known_rel: float = 0.05  # a speed is known once its sd is below this x (|U| + floor) ...
+    probe_error_frac: float = 0.3  # ... or its error over the phase is below this x the tolerance
+    probe_first: bool = True  # probe every unknown frequency of the plan before the long phases
+    adjust_transients: bool = True  # aim past the predicted switch transients
+    transient_iterations: int = 3
+    budget_factor: float = 3.0  # time budget = this x the first plan's time, unless time_budget_s
+    time_budget_s: float | None = None
+    max_steps: int = 400
+    workspace_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None  # (lo, hi) corners
+    safety_sigmas: float = 3.0
+    plan_time_limit_s: float = 30.0  # MILP budget per re-plan (generous: a solve cut by the clock is not repeatable)
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
+
+    def __post_init__(self) -> None:
+        if not self.tolerance_m > 0:
+            raise ValueError(f"tolerance_m = {self.tolerance_m!r} must be > 0 (m)")
+        if not 0 < self.plan_tolerance_frac <= 1 or not 0 < self.stop_frac <= 1:
+            raise ValueError("plan_tolerance_frac and stop_frac must lie in (0, 1]")
+        if self.workspace_m is not None:
+            lo, hi = (np.asarray(c, float) for c in self.workspace_m)
+            if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
+                raise ValueError(f"workspace_m = {self.workspace_m!r} must be ((x, y, z) low, (x, y, z) high) "
+                                 f"corners with low < high (m)")
+
+
+@dataclass
+class ClosedLoopResult:
+    """A closed-loop run: ``status`` (``"converged"``, ``"time budget"``, ``"max steps"``,
+    ``"workspace"``, ``"infeasible: ..."``), the first plan (nominal maps, no transient adjustment:
+    the open-loop plan), the chunks commanded, and ``dataset`` (per step and per observation point)."""
+
+    status: str
+    first_plan: PlanResult
+    executed: Plan
+    dataset: xr.Dataset
+    estimator: Estimator
+    targets_m: np.ndarray
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def total_time_s(self) -> float:
+        return self.executed.total_duration_s
+
+    @property
+    def estimated_final_m(self) -> np.ndarray:
+        return self.dataset.estimate.isel(point=-1).values
+
+    def true_errors_m(self) -> np.ndarray:
+        """Each robot's true distance from its target at the end (m; NaN when the plant hides the truth)."""
+        return self.dataset.true_error.isel(point=-1).values
+
+
+class _Loop:
+    """One closed-loop run's state (see :func:`run_closed_loop`)."""
+
+    def __init__(self, plant: Plant, robots: Sequence[Robot], maps: Sequence[xr.DataArray], targets_m: np.ndarray,
+                 s: ControllerSettings, solver: SolverSettings | None) -> None:
+        self.plant, self.s = plant, s
+        self.names = list(plant.robots)
+        if [r.name for r in robots] != self.names or [str(m.attrs.get("robot")) for m in maps] != self.names:
+            raise ValueError(f"robots {[r.name for r in robots]} and speed maps "
+                             f"{[m.attrs.get('robot') for m in maps]} must match the plant's {self.names}")
+        self.targets = np.asarray(targets_m, dtype=float).reshape(len(self.names), 3)
+        self.est = Estimator(maps, s.noise_m, s.estimator)
+        self.twin = NominalTwin(robots, solver)
+        self.t = 0.0
+        self.current: tuple | None = None  # (axis, frequency) being played
+        self.box = None if s.workspace_m is None else tuple(np.asarray(c, float) for c in s.workspace_m)
+        self.budget = math.inf
+        self.played: list[Phase] = []
+
+    # ------------------------------------------------------------------ knowledge
+    def unknown(self, ph: Phase) -> bool:
+        """A phase to probe first: some robot's speed at its frequency is not known to ``known_rel`` of
+        (|U| + floor), and that uncertainty over the phase's length exceeds ``probe_error_frac`` of the
+        tolerance (a short phase's speed matters little)."""
+        s = self.s
+        for m in self.est.speed:
+            u, sd = m.posterior(ph.frequency_Hz)
+            if sd[0] > s.known_rel * (abs(u[0]) + m.floor) and sd[0] * ph.duration_s > s.probe_error_frac * s.tolerance_m:
+                return True
+        return False
+
+    def is_current(self, p: Phase) -> bool:
+        return (p.axis, p.frequency_Hz) == self.current
+
+    def order(self, res: PlanResult, committed: bool) -> list[Phase]:
+        """The order the plan's phases are to be played in: a committed plan in its own order (the phase
+        being played first); else probes of unknown frequencies first, then the longest phase (the
+        phase being played instead when it is at least half as long: no switch)."""
+        phases = sorted(res.plan.phases, key=lambda p: not self.is_current(p))  # stable: the current one first
+        if committed:
+            return phases
+        unknown = [p for p in phases if self.unknown(p)] if self.s.probe_first else []
+        rest = sorted((p for p in phases if p not in unknown), key=lambda p: -p.duration_s)
+        if rest and not self.is_current(rest[0]):
+            cur = [p for p in rest if self.is_current(p) and p.duration_s >= 0.5 * rest[0].duration_s]
+            rest = cur + [p for p in rest if p not in cur]
+        return unknown + rest
+
+    # ------------------------------------------------------------------ planning
+    def transient_offsets(self, phases: Sequence[Phase]) -> np.ndarray:
+        """(n, 3) displacement the predicted switch transients add along the phase axes (m)."""
+        tr = self.twin.predict(phases)
+        off = np.zeros((len(self.names), 3))
+        for p, ph in enumerate(phases):
+            for i in range(len(self.names)):
+                k, _ = self.est.transient_scale(i, ph.frequency_Hz)
+                off[i] += ph.axis_vector * k * tr[p, i]
+        return off
+
+    def plan(self, positions: np.ndarray, offsets: np.ndarray | None = None, tight: bool = True,
+             min_frequency_Hz: float = 0.0) -> PlanResult:
+        """plan_motion on the learned maps (from ``min_frequency_Hz`` up). Tight: the planner band is
+        ``plan_tolerance_frac`` of the tolerance; else (far from the targets, to be re-planned anyway)
+        also at least ``far_frac`` of the largest displacement left, so that rounding the LP to whole
+        cycles (milliseconds) does."""
+        s = self.s
+        maps = [m.speed_map() for m in self.est.speed]
+        if min_frequency_Hz > 0:
+            maps = [m.sel(frequency=m.frequency >= min_frequency_Hz) for m in maps]
+        targets = self.targets if offsets is None else self.targets - offsets
+        tol = s.plan_tolerance_frac * s.tolerance_m
+        if not tight:
+            tol = max(tol, s.far_frac * float(np.max(np.abs(targets - positions))))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PlannerWarning)
+            return plan_motion(maps, positions, targets, directions=s.directions, whole_cycles=True,
+                               position_tol_m=tol, max_phases=s.max_phases, time_limit_s=s.plan_time_limit_s)
+
+    def replan(self) -> tuple[PlanResult, list[Phase], bool]:
+        """(plan, the order to play it in, committed). Far from the targets: a loose plan on the whole
+        grid. Within ``end_game_m``: a tight plan at ``end_game_min_Hz`` and above (where switch
+        transients are small, < 3 um), aimed past its own predicted transients (re-planned until they
+        agree), committed (played whole) once none of its phases needs a probe."""
+        pos = self.est.positions_m
+        s = self.s
+        if np.max(np.abs(self.targets - pos)) > s.end_game_m:
+            res = self.plan(pos, tight=False)
+            return res, self.order(res, False), False
+        fmin = s.end_game_min_Hz
+        try:
+            res = self.plan(pos, min_frequency_Hz=fmin)
+        except InfeasiblePlanError:
+            fmin = 0.0  # not reachable with the high frequencies alone: the whole grid
+            res = self.plan(pos)
+        committed = not any(self.unknown(p) for p in res.plan.phases)
+        seq = self.order(res, committed)
+        if committed and s.adjust_transients:
+            offsets = np.zeros_like(pos)
+            for _ in range(s.transient_iterations):
+                new = self.transient_offsets(seq)
+                if np.max(np.abs(new - offsets)) <= _OFFSET_CONVERGED_M:
+                    break
+                offsets = new
+                res = self.plan(pos, offsets, min_frequency_Hz=fmin)
+                seq = self.order(res, True)
+        return res, seq, committed
+
+    # ------------------------------------------------------------------ chunks
+    def inside(self, ph: Phase, n: int) -> bool:
+        """Every robot's predicted position after n cycles of ph, +- safety_sigmas sd, is in the box."""
+        lo, hi = self.box
+        trial = ph.model_copy(update={"n_cycles": n, "duration_s": n / ph.frequency_Hz})
+        tr = self.twin.predict([trial])[0]
+        pos, sd = self.est.positions_m, self.est.position_sd_m
+        c = int(np.argmax(np.abs(ph.axis_vector)))
+        sign = float(np.sign(ph.axis_vector[c]))
+        for i in range(len(self.names)):
+            d, sdd = self.est.predict(i, ph.frequency_Hz, trial.duration_s, tr[i])
+            x = pos[i, c] + sign * d
+            spread = self.s.safety_sigmas * math.hypot(sd[i, c], sdd)
+            now_out = pos[i, c] < lo[c] or pos[i, c] > hi[c]
+            if not now_out and (x - spread < lo[c] or x + spread > hi[c]):
+                return False
+            if now_out and abs(x - np.clip(x, lo[c], hi[c])) > abs(pos[i, c] - np.clip(pos[i, c], lo[c], hi[c])):
+                return False  # already outside (misplaced): only moves back toward the box
+        return True
+
+    def safe_cycles(self, ph: Phase, n: int) -> int:
+        if self.box is None or self.inside(ph, n):
+            return n
+        lo, hi = 0, n  # inside(lo) holds for 0 cycles; find the largest n that keeps it
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if self.inside(ph, mid) else (lo, mid)
+        return lo
+
+    def _cut(self, ph: Phase, cap: int) -> Phase | None:
+        """ph shortened to at most ``cap`` cycles, the time budget and the workspace (None: not even one cycle)."""
+        f = ph.frequency_Hz
+        m = min(int(ph.n_cycles), cap, math.floor((self.budget - self.t) * f + 1e-9))
+        m = self.safe_cycles(ph, m) if m >= 1 else 0
+        return ph.model_copy(update={"n_cycles": m, "duration_s": m / f}) if m >= 1 else None
+
+    def chunks(self, seq: Sequence[Phase], committed: bool) -> list[tuple[Phase, str]]:
+        """What to play before the next re-plan: the whole plan in the end game, else one chunk of
+        the first phase in ``seq`` that can be played (a probe, or at most ``max_chunk_s``)."""
+        s = self.s
+        if committed:
+            out = []
+            for ph in seq:
+                cut = self._cut(ph, int(ph.n_cycles))
+                if cut is None:
+                    break
+                out.append((cut, "final"))
+                if cut.n_cycles < ph.n_cycles:
+                    break  # cut short by the budget or the workspace: look again
+            return out
+        for ph in seq:
+            f = ph.frequency_Hz
+            if self.unknown(ph):
+                cut, kind = self._cut(ph, max(1, math.ceil(s.probe_s * f))), "probe"
+            else:
+                cut, kind = self._cut(ph, max(1, math.floor(s.max_chunk_s * f))), "chunk"
+            if cut is not None:
+                return [(cut, "phase" if kind == "chunk" and cut.n_cycles == ph.n_cycles else kind)]
+        return []
+
+    def play(self, ph: Phase) -> None:
+        obs = self.plant.apply(ph)
+        cycles = (obs.time_s - self.t) * ph.frequency_Hz
+        at, total = self.twin.advance(ph, cycles)
+        self.est.update(ph.axis_vector, ph.frequency_Hz, self.t, ph.duration_s, obs.time_s, obs.position_m, at, total)
+        self.t += ph.duration_s
+        self.current = (ph.axis, ph.frequency_Hz)
+        self.played.append(ph)
+
+
+def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequence[xr.DataArray],
+                    targets_m: Any, settings: ControllerSettings | None = None,
+                    solver: SolverSettings | None = None, log: Callable[[str], None] | None = None
+                    ) -> ClosedLoopResult:
+    """Drive ``plant`` until every robot is within ``settings.tolerance_m`` of ``targets_m`` (n, 3; m).
+
+    ``robots`` and ``nominal_maps`` are the model (nominal designs and their speed maps, in the
+    plant's robot order). The truth of a simulated plant (``true_positions_m``) is recorded in the
+    result for evaluation; no decision reads it.
+    """
+    s = settings or ControllerSettings()
+    L = _Loop(plant, robots, nominal_maps, targets_m, s, solver)
+    L.est.initial(plant.initial().position_m)
+    first = L.plan(L.est.positions_m)
+    L.budget = s.time_budget_s if s.time_budget_s is not None else s.budget_factor * first.total_time_s
+    steps: list[dict] = []
+    points = [_point(L, plant)]
+    status = "max steps"
+    while len(steps) < s.max_steps:
+        err = np.linalg.norm(L.targets - L.est.positions_m, axis=1)
+        if np.all(err + 2 * np.linalg.norm(L.est.position_sd_m, axis=1) <= s.stop_frac * s.tolerance_m):
+            status = "converged"
+            break
+        if L.t >= L.budget * (1 - 1e-12):
+            status = "time budget"
+            break
+        try:
+            res, seq, committed = L.replan()
+        except InfeasiblePlanError as e:
+            status = f"infeasible: {e}"
+            break
+        if not seq:
+            status = "converged" if np.all(err <= s.tolerance_m) else "nothing to plan"
+            break
+        picks = L.chunks(seq, committed)
+        if not picks:
+            status = "workspace" if L.t < L.budget * (1 - 1e-12) else "time budget"
+            break
+        for ph, kind in picks:
+            steps.append({"start_s": L.t, "duration_s": ph.duration_s, "frequency_Hz": ph.frequency_Hz,
+                          "cycles": int(ph.n_cycles), "axis": ph.label, "kind": kind,
+                          "plan_time_s": res.total_time_s, "plan_phases": len(res.plan.phases)})
+            L.play(ph)
+            points.append(_point(L, plant))
+            if log:
+                log(f"t = {L.t / 3600:7.3f} h  {kind:5s} {ph.label} {ph.frequency_Hz:7.3f} Hz x {ph.n_cycles:8d}  "
+                    f"est. errors (um) {np.round(np.linalg.norm(L.targets - L.est.positions_m, axis=1) * 1e6, 1)}")
+    executed = Plan(phases=L.played, robots=L.names,
+                    meta={"controller": "paddlebot.control.closed_loop.run_closed_loop", "status": status})
+    ds = _dataset(L, steps, points, status, first)
+    return ClosedLoopResult(status, first, executed, ds, L.est, L.targets)
+
+
+def _point(L: _Loop, plant: Plant) -> dict:
+    truth = getattr(plant, "true_positions_m", None)
+    return {"time_s": L.t, "estimate": L.est.positions_m, "sd": L.est.position_sd_m,
+            "true": np.full((len(L.names), 3), np.nan) if truth is None else np.asarray(truth, float)}
+
+
+def _dataset(L: _Loop, steps: list[dict], points: list[dict], status: str, first: PlanResult) -> xr.Dataset:
+    est = np.array([p["estimate"] for p in points])
+    true = np.array([p["true"] for p in points])
+    col = lambda k, dt=float: np.array([st[k] for st in steps], dtype=dt)  # noqa: E731
+    return xr.Dataset(
+        {
+            "estimate": (("point", "robot", "xyz"), est, {"units": "m", "long_name": "estimated position"}),
+            "estimate_sd": (("point", "robot", "xyz"), np.array([p["sd"] for p in points]),
+                            {"units": "m", "long_name": "sd of the estimated position"}),
+            "true_position": (("point", "robot", "xyz"), true, {"units": "m", "long_name": "true position (evaluation only)"}),
+            "estimated_error": (("point", "robot"), np.linalg.norm(est - L.targets[None], axis=2),
+                                {"units": "m", "long_name": "estimated distance from the target"}),
+            "true_error": (("point", "robot"), np.linalg.norm(true - L.targets[None], axis=2),
+                           {"units": "m", "long_name": "true distance from the target"}),
+            "start": ("step", col("start_s"), {"units": "s"}),
+            "duration": ("step", col("duration_s"), {"units": "s"}),
+            "frequency": ("step", col("frequency_Hz"), {"units": "Hz"}),
+            "cycles": ("step", col("cycles", np.int64)),
+            "axis": ("step", col("axis", object).astype(str)),
+            "kind": ("step", col("kind", object).astype(str), {"long_name": "probe | chunk | phase (the whole rest)"}),
+            "plan_time": ("step", col("plan_time_s"), {"units": "s", "long_name": "remaining plan's time when chosen"}),
+        },
+        coords={"time": ("point", np.array([p["time_s"] for p in points]), {"units": "s"}),
+                "robot": L.names, "xyz": ["x", "y", "z"], "target": (("robot", "xyz"), L.targets, {"units": "m"})},
+        attrs={"status": status, "tolerance_m": L.s.tolerance_m, "first_plan_time_s": first.total_time_s,
+               "total_time_s": L.t, "budget_s": L.budget},
+    )

@@ -1,0 +1,128 @@
+"""Robots played chunk by chunk through the simulator, and the nominal twin built on them.
+
+:class:`RobotSet` advances each robot through one phase at a time from the state the previous one
+left (:func:`paddlebot.control.execute.advance`), caching the periodic orbits and the runs that start
+on an orbit (a switch between two settled strokes is the same whenever it happens). The simulated
+plant's true robots are a :class:`RobotSet`; so is the controller's :class:`NominalTwin`.
+
+Steady-state speed maps miss what happens at a phase switch: the cilia settle into the new
+frequency's stroke over a few to a few hundred cycles and move the robot by up to ~25 um whatever the
+phase's length (docs/control.md, Verification). The twin plays the nominal designs through every
+commanded chunk and gives each chunk's *transient* (its forward displacement beyond the steady
+orbit's, at every frame), and predicts the transients of a planned sequence of phases (what-if,
+from its current state), so that the planner can aim past them.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..params import Field, Robot, SolverSettings
+from ..simulation import FORWARD
+from ..solver.periodic import solve_orbit
+from .execute import PhaseRun, advance
+from .plan import Phase
+
+__all__ = ["RobotSet", "NominalTwin", "transient_at"]
+
+_PAIR_CACHE_MAX = 20_000
+
+
+def transient_at(run: PhaseRun, cycles: np.ndarray) -> np.ndarray:
+    """Forward displacement beyond the steady orbit's (m) after ``cycles`` (real, 0..n) of a phase run
+    (linear between whole cycles)."""
+    c = np.clip(np.asarray(cycles, dtype=float), 0.0, run.n_cycles)
+    lo = np.floor(c).astype(np.int64)
+    hi = np.minimum(lo + 1, run.n_cycles)
+    w = c - lo
+    ex_lo = run.displacement_after(lo) - lo * FORWARD * run.orbit_m
+    ex_hi = run.displacement_after(hi) - hi * FORWARD * run.orbit_m
+    return (1.0 - w) * ex_lo + w * ex_hi
+
+
+class RobotSet:
+    """Robots that keep their state (cilium shape) from phase to phase (module docstring).
+
+    ``field_of(phase)`` is the field the robots feel when ``phase`` is commanded (default: the
+    phase's own drive).
+    """
+
+    def __init__(self, robots: Sequence[Robot], settings: SolverSettings | None = None,
+                 field_of: Callable[[Phase], Field] | None = None) -> None:
+        self.robots = list(robots)
+        self.settings = settings or SolverSettings()
+        self.field_of = field_of or (lambda p: p.drive)
+        self.y: list[np.ndarray | None] = [None] * len(self.robots)
+        self.on_orbit: list[tuple | None] = [None] * len(self.robots)  # the field whose orbit y is on
+        self._orbits: dict[tuple, tuple] = {}
+        self._pairs: dict[tuple, PhaseRun] = {}
+
+    @staticmethod
+    def _key(field: Field) -> tuple:
+        return (field.waveform, field.amplitude_T, field.frequency_Hz, field.duty)
+
+    def solved(self, i: int, field: Field) -> tuple:
+        """(system, orbit) of robot i under ``field`` (cached)."""
+        key = (i, *self._key(field))
+        if key not in self._orbits:
+            self._orbits[key] = solve_orbit(self.robots[i], field, self.settings)
+        return self._orbits[key]
+
+    def _advance(self, i: int, field: Field, y: np.ndarray | None, n: int) -> PhaseRun:
+        return advance(self.robots[i], field, self.settings, y, n, solved=self.solved(i, field))
+
+    def _run(self, i: int, field: Field, n: int, y: np.ndarray | None, from_orbit: tuple | None) -> PhaseRun:
+        """Robot i through n cycles of ``field`` from y; runs that start on a known orbit are cached."""
+        if from_orbit is None:
+            return self._advance(i, field, y, n)
+        key = (i, from_orbit, self._key(field))
+        run = self._pairs.get(key)
+        if run is None or (run.n_cycles < n and not run.ends_on_orbit):
+            run = self._advance(i, field, y, n)
+            if len(self._pairs) < _PAIR_CACHE_MAX:
+                self._pairs[key] = run
+        if run.n_cycles == n:
+            return run
+        if n <= run.cycles_simulated:  # not past the cached transient: its end state is not stored
+            return self._advance(i, field, y, n)
+        # the cached run reached the orbit within n cycles: the same transient, another length
+        disp = float(run.displacement_after(np.array([n]))[0])
+        return PhaseRun(run.y, disp, run.cycles_simulated, n, run.cycle_m, run.orbit_m, run.tail_dev_m, run.tail_ratio)
+
+    def play(self, phase: Phase) -> list[PhaseRun]:
+        """Every robot through ``phase`` (committed): one run each."""
+        field = self.field_of(phase)
+        runs = []
+        for i in range(len(self.robots)):
+            run = self._run(i, field, int(phase.n_cycles), self.y[i], self.on_orbit[i])
+            self.y[i] = run.y
+            self.on_orbit[i] = self._key(field) if run.ends_on_orbit else None
+            runs.append(run)
+        return runs
+
+    def predict(self, phases: Sequence[Phase]) -> np.ndarray:
+        """(n_phases, n_robots) transient (m, forward) of each phase if ``phases`` were played in order
+        from the current states (nothing committed)."""
+        out = np.zeros((len(phases), len(self.robots)))
+        for i in range(len(self.robots)):
+            y, orb = self.y[i], self.on_orbit[i]
+            for p, phase in enumerate(phases):
+                field = self.field_of(phase)
+                run = self._run(i, field, int(phase.n_cycles), y, orb)
+                out[p, i] = transient_at(run, np.array([run.n_cycles]))[0]
+                y, orb = run.y, (self._key(field) if run.ends_on_orbit else None)
+        return out
+
+
+class NominalTwin(RobotSet):
+    """The model's robots (nominal designs, commanded field) played through every commanded chunk."""
+
+    def advance(self, phase: Phase, frame_cycles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Play ``phase`` on the twin. Returns the transient (m, forward) at each frame ((n_robots, N),
+        frames given as cycles since the phase started) and over the whole phase (n_robots,)."""
+        runs = self.play(phase)
+        at = np.array([transient_at(r, frame_cycles) for r in runs]).reshape(len(runs), np.size(frame_cycles))
+        total = np.array([transient_at(r, np.array([r.n_cycles]))[0] for r in runs])
+        return at, total
