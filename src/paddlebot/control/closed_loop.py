@@ -120,7 +120,7 @@ class _Loop:
                              f"{[m.attrs.get('robot') for m in maps]} must match the plant's {self.names}")
         self.targets = np.asarray(targets_m, dtype=float).reshape(len(self.names), 3)
         self.est = Estimator(maps, s.noise_m, s.estimator)
-        self.twin = NominalTwin(robots, solver)
+        self.twin = NominalTwin(robots, solver, maps)
         self.t = 0.0
         self.current: tuple | None = None  # (axis, frequency) being played
         self.box = None if s.workspace_m is None else tuple(np.asarray(c, float) for c in s.workspace_m)

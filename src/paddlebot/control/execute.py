@@ -89,11 +89,13 @@ def start_state(robot: Robot, field: Field, settings: SolverSettings) -> np.ndar
 
 def advance(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray | None, n_cycles: int,
             mode: str = "smart", settle_tol: float = 1e-5,
-            solved: tuple[PaddleSystem, PeriodicOrbit] | None = None) -> PhaseRun:
+            solved: tuple[PaddleSystem, PeriodicOrbit] | None = None,
+            correction_m: float | None = None) -> PhaseRun:
     """Advance one robot through ``n_cycles`` of ``field`` from state ``y`` (None: a fresh robot, pre-bent).
 
-    ``solved``: the (system, orbit) of :func:`solve_orbit` for this robot and field, when the caller
-    keeps them (else solved here). Smart mode: see the module docstring.
+    ``solved``: the (system, orbit) of :func:`solve_orbit` for this robot and field, and
+    ``correction_m`` its :func:`steady_correction`, when the caller keeps them (else computed here).
+    Smart mode: see the module docstring.
     """
     if y is None:
         y = start_state(robot, field, settings)
@@ -101,7 +103,7 @@ def advance(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray 
     cycle: list[float] = []
     # solve_orbit refines the steps if the integration diverges
     system, orbit = solved if solved is not None else solve_orbit(robot, field, settings)
-    corr = steady_correction(robot, field, settings, orbit)
+    corr = steady_correction(robot, field, settings, orbit) if correction_m is None else correction_m
     if mode == "brute":
         system = PaddleSystem(robot, field, settings)
         for _ in range(n_cycles):

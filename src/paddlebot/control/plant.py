@@ -32,7 +32,6 @@ import numpy as np
 import xarray as xr
 
 from ..params import Field, Robot, SolverSettings, get_dotted, set_dotted
-from ..simulation import FORWARD
 from ..speedmap_format import make_speed_map
 from .export import write_phase_table
 from .plan import Phase, Plan
@@ -206,7 +205,7 @@ class SimulatedPlant:
         for i, r in enumerate(self.true_robots):
             fields = [Field(waveform=waveform, amplitude_T=amplitude_T * self.amplitude_factor, frequency_Hz=float(fk))
                       for fk in f]
-            u = np.array([FORWARD * self._sim.solved(i, fd)[1].displacement_m * fd.frequency_Hz for fd in fields])
+            u = np.array([self._sim.steady_speed(i, fd) for fd in fields])
             out.append(make_speed_map(r.name, f, u * self.factor(i, f), truth="simulated plant"))
         return out
 

@@ -18,11 +18,13 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
+import xarray as xr
 
 from ..params import Field, Robot, SolverSettings
 from ..simulation import FORWARD
-from ..solver.periodic import solve_orbit
-from .execute import PhaseRun, advance
+from ..solver.periodic import PeriodicOrbit, solve_orbit
+from ..speedmap_format import read_speed_map
+from .execute import PhaseRun, advance, steady_correction
 from .plan import Phase
 
 __all__ = ["RobotSet", "NominalTwin", "transient_at"]
@@ -64,14 +66,24 @@ class RobotSet:
         return (field.waveform, field.amplitude_T, field.frequency_Hz, field.duty)
 
     def solved(self, i: int, field: Field) -> tuple:
-        """(system, orbit) of robot i under ``field`` (cached)."""
+        """(system, orbit, steady correction per cycle in m) of robot i under ``field`` (cached)."""
         key = (i, *self._key(field))
         if key not in self._orbits:
-            self._orbits[key] = solve_orbit(self.robots[i], field, self.settings)
+            system, orbit = solve_orbit(self.robots[i], field, self.settings)
+            self._orbits[key] = (system, orbit, self._correction(i, field, orbit))
         return self._orbits[key]
 
+    def _correction(self, i: int, field: Field, orbit: PeriodicOrbit) -> float:
+        return steady_correction(self.robots[i], field, self.settings, orbit)
+
+    def steady_speed(self, i: int, field: Field) -> float:
+        """Robot i's steady forward speed under ``field`` as it is played (m/s)."""
+        _, orbit, corr = self.solved(i, field)
+        return FORWARD * (orbit.displacement_m + corr) * field.frequency_Hz
+
     def _advance(self, i: int, field: Field, y: np.ndarray | None, n: int) -> PhaseRun:
-        return advance(self.robots[i], field, self.settings, y, n, solved=self.solved(i, field))
+        system, orbit, corr = self.solved(i, field)
+        return advance(self.robots[i], field, self.settings, y, n, solved=(system, orbit), correction_m=corr)
 
     def _run(self, i: int, field: Field, n: int, y: np.ndarray | None, from_orbit: tuple | None) -> PhaseRun:
         """Robot i through n cycles of ``field`` from y; runs that start on a known orbit are cached."""
@@ -117,7 +129,23 @@ class RobotSet:
 
 
 class NominalTwin(RobotSet):
-    """The model's robots (nominal designs, commanded field) played through every commanded chunk."""
+    """The model's robots (nominal designs, commanded field) played through every commanded chunk.
+
+    With ``speed_maps`` (the nominal maps, same drive as the phases) the steady motion at a grid
+    frequency is the map's (the error-controlled speed the maps already hold, not solved again).
+    """
+
+    def __init__(self, robots: Sequence[Robot], settings: SolverSettings | None = None,
+                 speed_maps: Sequence[xr.DataArray] | None = None) -> None:
+        super().__init__(robots, settings)
+        self._maps = [dict(zip(d.frequencies_Hz.tolist(), d.speeds_m_s.tolist()))
+                      for d in (read_speed_map(m, k) for k, m in enumerate(speed_maps or []))]
+
+    def _correction(self, i: int, field: Field, orbit: PeriodicOrbit) -> float:
+        u = self._maps[i].get(field.frequency_Hz) if self._maps else None
+        if u is None or not np.isfinite(u):
+            return super()._correction(i, field, orbit)
+        return FORWARD * u / field.frequency_Hz - orbit.displacement_m
 
     def advance(self, phase: Phase, frame_cycles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Play ``phase`` on the twin. Returns the transient (m, forward) at each frame ((n_robots, N),
