@@ -47,6 +47,8 @@ class ControllerSettings:
     stop_frac: float = 0.5  # done when every estimated error + 2 sd is within this fraction of it
     directions: Literal["axes", "signed-axes"] = "signed-axes"
     max_phases: int | None = 3  # per axis, as in the request
+    waveform: Literal["square", "sine"] = "square"  # the drive the speed maps are for
+    amplitude_T: float = 7e-3
     noise_m: float = 2e-6  # the tracker's position noise, sd per coordinate
     probe_s: float = 900.0  # a probe chunk: long enough to measure a speed to ~1 % at 0.1 frames/s
     max_chunk_s: float = 7200.0  # longest chunk between re-plans
@@ -62,7 +64,9 @@ class ControllerSettings:
     time_budget_s: float | None = None
     max_steps: int = 400
     workspace_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None  # (lo, hi) corners
-    safety_sigmas: float = 3.0
+    safety_sigmas: float = 4.0  # a chunk is cut so that every predicted position, +- this many sd ...
+    safety_margin_m: float = 5e-6  # ... and this margin, stays in the box
+    min_cut_s: float = 60.0  # a chunk the box cuts shorter than this is not played (the plan is stuck)
     plan_time_limit_s: float = 30.0  # MILP budget per re-plan (generous: a solve cut by the clock is not repeatable)
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
 
@@ -81,8 +85,9 @@ class ControllerSettings:
 @dataclass
 class ClosedLoopResult:
     """A closed-loop run: ``status`` (``"converged"``, ``"time budget"``, ``"max steps"``,
-    ``"workspace"``, ``"infeasible: ..."``), the first plan (nominal maps, no transient adjustment:
-    the open-loop plan), the chunks commanded, and ``dataset`` (per step and per observation point)."""
+    ``"workspace"``, ``"infeasible: ..."``), the first plan (the nominal maps from the first position
+    estimates, to the tolerance: the open-loop plan), the chunks commanded, and ``dataset`` (per
+    step and per observation point)."""
 
     status: str
     first_plan: PlanResult
@@ -168,23 +173,24 @@ class _Loop:
         return off
 
     def plan(self, positions: np.ndarray, offsets: np.ndarray | None = None, tight: bool = True,
-             min_frequency_Hz: float = 0.0) -> PlanResult:
+             min_frequency_Hz: float = 0.0, tolerance_m: float | None = None) -> PlanResult:
         """plan_motion on the learned maps (from ``min_frequency_Hz`` up). Tight: the planner band is
-        ``plan_tolerance_frac`` of the tolerance; else (far from the targets, to be re-planned anyway)
-        also at least ``far_frac`` of the largest displacement left, so that rounding the LP to whole
-        cycles (milliseconds) does."""
+        ``plan_tolerance_frac`` of the tolerance (or ``tolerance_m``); else (far from the targets, to be
+        re-planned anyway) also at least ``far_frac`` of the largest displacement left, so that
+        rounding the LP to whole cycles (milliseconds) does."""
         s = self.s
         maps = [m.speed_map() for m in self.est.speed]
         if min_frequency_Hz > 0:
             maps = [m.sel(frequency=m.frequency >= min_frequency_Hz) for m in maps]
         targets = self.targets if offsets is None else self.targets - offsets
-        tol = s.plan_tolerance_frac * s.tolerance_m
+        tol = s.plan_tolerance_frac * s.tolerance_m if tolerance_m is None else tolerance_m
         if not tight:
             tol = max(tol, s.far_frac * float(np.max(np.abs(targets - positions))))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PlannerWarning)
             return plan_motion(maps, positions, targets, directions=s.directions, whole_cycles=True,
-                               position_tol_m=tol, max_phases=s.max_phases, time_limit_s=s.plan_time_limit_s)
+                               position_tol_m=tol, max_phases=s.max_phases, time_limit_s=s.plan_time_limit_s,
+                               waveform=s.waveform, amplitude_T=s.amplitude_T)
 
     def replan(self) -> tuple[PlanResult, list[Phase], bool]:
         """(plan, the order to play it in, committed). Far from the targets: a loose plan on the whole
@@ -216,18 +222,17 @@ class _Loop:
         return res, seq, committed
 
     # ------------------------------------------------------------------ chunks
-    def inside(self, ph: Phase, n: int) -> bool:
-        """Every robot's predicted position after n cycles of ph, +- safety_sigmas sd, is in the box."""
+    def inside(self, ph: Phase, n: int, transient_m: np.ndarray) -> bool:
+        """Every robot's predicted position after n cycles of ph (with ``transient_m``, the twin's
+        transients of the phase), +- safety_sigmas sd, is in the box."""
         lo, hi = self.box
-        trial = ph.model_copy(update={"n_cycles": n, "duration_s": n / ph.frequency_Hz})
-        tr = self.twin.predict([trial])[0]
         pos, sd = self.est.positions_m, self.est.position_sd_m
         c = int(np.argmax(np.abs(ph.axis_vector)))
         sign = float(np.sign(ph.axis_vector[c]))
         for i in range(len(self.names)):
-            d, sdd = self.est.predict(i, ph.frequency_Hz, trial.duration_s, tr[i])
+            d, sdd = self.est.predict(i, ph.frequency_Hz, n / ph.frequency_Hz, transient_m[i])
             x = pos[i, c] + sign * d
-            spread = self.s.safety_sigmas * math.hypot(sd[i, c], sdd)
+            spread = self.s.safety_sigmas * math.hypot(sd[i, c], sdd) + self.s.safety_margin_m
             now_out = pos[i, c] < lo[c] or pos[i, c] > hi[c]
             if not now_out and (x - spread < lo[c] or x + spread > hi[c]):
                 return False
@@ -236,12 +241,17 @@ class _Loop:
         return True
 
     def safe_cycles(self, ph: Phase, n: int) -> int:
-        if self.box is None or self.inside(ph, n):
+        """The most cycles (<= n) of ph that :meth:`inside` allows (0: none)."""
+        if self.box is None:
             return n
-        lo, hi = 0, n  # inside(lo) holds for 0 cycles; find the largest n that keeps it
+        # the transient is over within the first cycles: the whole chunk's stands for every length
+        tr = self.twin.predict([ph.model_copy(update={"n_cycles": n, "duration_s": n / ph.frequency_Hz})])[0]
+        if self.inside(ph, n, tr):
+            return n
+        lo, hi = 0, n  # find the largest count that keeps every robot inside
         while hi - lo > 1:
             mid = (lo + hi) // 2
-            lo, hi = (mid, hi) if self.inside(ph, mid) else (lo, mid)
+            lo, hi = (mid, hi) if self.inside(ph, mid, tr) else (lo, mid)
         return lo
 
     def _cut(self, ph: Phase, cap: int) -> Phase | None:
@@ -252,8 +262,10 @@ class _Loop:
         return ph.model_copy(update={"n_cycles": m, "duration_s": m / f}) if m >= 1 else None
 
     def chunks(self, seq: Sequence[Phase], committed: bool) -> list[tuple[Phase, str]]:
-        """What to play before the next re-plan: the whole plan in the end game, else one chunk of
-        the first phase in ``seq`` that can be played (a probe, or at most ``max_chunk_s``)."""
+        """What to play before the next re-plan: the whole plan in the end game, else one chunk (a
+        probe, or at most ``max_chunk_s``) of the first phase in ``seq`` that the workspace lets play
+        whole; if the box cuts every one short, the longest cut (at least ``min_cut_s``; else nothing:
+        the plan cannot be played inside the box)."""
         s = self.s
         if committed:
             out = []
@@ -265,15 +277,20 @@ class _Loop:
                 if cut.n_cycles < ph.n_cycles:
                     break  # cut short by the budget or the workspace: look again
             return out
+        cuts = []
         for ph in seq:
             f = ph.frequency_Hz
-            if self.unknown(ph):
-                cut, kind = self._cut(ph, max(1, math.ceil(s.probe_s * f))), "probe"
-            else:
-                cut, kind = self._cut(ph, max(1, math.floor(s.max_chunk_s * f))), "chunk"
-            if cut is not None:
-                return [(cut, "phase" if kind == "chunk" and cut.n_cycles == ph.n_cycles else kind)]
-        return []
+            probe = self.unknown(ph)
+            want = min(int(ph.n_cycles), max(1, math.ceil(s.probe_s * f) if probe else math.floor(s.max_chunk_s * f)))
+            cut = self._cut(ph, want)
+            if cut is None:
+                continue
+            kind = "probe" if probe else ("phase" if cut.n_cycles == ph.n_cycles else "chunk")
+            if cut.n_cycles == want or cut.duration_s >= self.budget - self.t - 1e-9:
+                return [(cut, kind)]
+            cuts.append((cut, kind))
+        cuts = [c for c in cuts if c[0].duration_s >= s.min_cut_s]
+        return [max(cuts, key=lambda c: c[0].duration_s)] if cuts else []
 
     def play(self, ph: Phase) -> None:
         obs = self.plant.apply(ph)
@@ -298,7 +315,7 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
     s = settings or ControllerSettings()
     L = _Loop(plant, robots, nominal_maps, targets_m, s, solver)
     L.est.initial(plant.initial().position_m)
-    first = L.plan(L.est.positions_m)
+    first = L.plan(L.est.positions_m, tolerance_m=s.tolerance_m)  # the open-loop plan: the request's own
     L.budget = s.time_budget_s if s.time_budget_s is not None else s.budget_factor * first.total_time_s
     steps: list[dict] = []
     points = [_point(L, plant)]
@@ -308,7 +325,7 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
         if np.all(err + 2 * np.linalg.norm(L.est.position_sd_m, axis=1) <= s.stop_frac * s.tolerance_m):
             status = "converged"
             break
-        if L.t >= L.budget * (1 - 1e-12):
+        if L.budget - L.t < s.min_cut_s:
             status = "time budget"
             break
         try:
@@ -321,7 +338,7 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
             break
         picks = L.chunks(seq, committed)
         if not picks:
-            status = "workspace" if L.t < L.budget * (1 - 1e-12) else "time budget"
+            status = "workspace" if L.budget - L.t >= s.min_cut_s else "time budget"
             break
         for ph, kind in picks:
             steps.append({"start_s": L.t, "duration_s": ph.duration_s, "frequency_Hz": ph.frequency_Hz,

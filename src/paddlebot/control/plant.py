@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Protocol, Sequence
@@ -32,6 +33,7 @@ import numpy as np
 import xarray as xr
 
 from ..params import Field, Robot, SolverSettings, get_dotted, set_dotted
+from ..simulation import steady_state
 from ..speedmap_format import make_speed_map
 from .export import write_phase_table
 from .plan import Phase, Plan
@@ -198,14 +200,16 @@ class SimulatedPlant:
 
     def true_speed_maps(self, frequencies_Hz: Sequence[float], waveform: str = "square",
                         amplitude_T: float = 7e-3) -> list[xr.DataArray]:
-        """The true robots' steady speeds (m/s) at ``frequencies_Hz`` under the commanded amplitude,
-        systematic factor included (uncached: throwaway robots)."""
+        """The true robots' steady speeds (m/s, error-controlled, as the plant plays them) at
+        ``frequencies_Hz`` under the commanded amplitude, systematic factor included (uncached:
+        throwaway robots)."""
         f = np.asarray(frequencies_Hz, dtype=float)
         out = []
         for i, r in enumerate(self.true_robots):
-            fields = [Field(waveform=waveform, amplitude_T=amplitude_T * self.amplitude_factor, frequency_Hz=float(fk))
-                      for fk in f]
-            u = np.array([self._sim.steady_speed(i, fd) for fd in fields])
+            with warnings.catch_warnings():  # the stroke's own warnings (tip contact) once per map is enough
+                warnings.simplefilter("ignore", RuntimeWarning)
+                u = np.array([steady_state(r, Field(waveform=waveform, amplitude_T=amplitude_T * self.amplitude_factor,
+                                                    frequency_Hz=float(fk)), self.settings).mean_speed_m_s for fk in f])
             out.append(make_speed_map(r.name, f, u * self.factor(i, f), truth="simulated plant"))
         return out
 

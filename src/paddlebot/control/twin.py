@@ -22,7 +22,7 @@ import xarray as xr
 
 from ..params import Field, Robot, SolverSettings
 from ..simulation import FORWARD
-from ..solver.periodic import PeriodicOrbit, solve_orbit
+from ..solver.periodic import REFINEMENTS, DivergenceError, PeriodicOrbit, SimulationError, solve_orbit
 from ..speedmap_format import read_speed_map
 from .execute import PhaseRun, advance, steady_correction
 from .plan import Phase
@@ -65,25 +65,30 @@ class RobotSet:
     def _key(field: Field) -> tuple:
         return (field.waveform, field.amplitude_T, field.frequency_Hz, field.duty)
 
-    def solved(self, i: int, field: Field) -> tuple:
+    def solved(self, i: int, field: Field, settings: SolverSettings | None = None) -> tuple:
         """(system, orbit, steady correction per cycle in m) of robot i under ``field`` (cached)."""
-        key = (i, *self._key(field))
+        settings = settings or self.settings
+        key = (i, *self._key(field), settings.steps_per_stroke)
         if key not in self._orbits:
-            system, orbit = solve_orbit(self.robots[i], field, self.settings)
-            self._orbits[key] = (system, orbit, self._correction(i, field, orbit))
+            system, orbit = solve_orbit(self.robots[i], field, settings)
+            self._orbits[key] = (system, orbit, self._correction(i, field, orbit, settings))
         return self._orbits[key]
 
-    def _correction(self, i: int, field: Field, orbit: PeriodicOrbit) -> float:
-        return steady_correction(self.robots[i], field, self.settings, orbit)
-
-    def steady_speed(self, i: int, field: Field) -> float:
-        """Robot i's steady forward speed under ``field`` as it is played (m/s)."""
-        _, orbit, corr = self.solved(i, field)
-        return FORWARD * (orbit.displacement_m + corr) * field.frequency_Hz
+    def _correction(self, i: int, field: Field, orbit: PeriodicOrbit, settings: SolverSettings) -> float:
+        return steady_correction(self.robots[i], field, settings, orbit)
 
     def _advance(self, i: int, field: Field, y: np.ndarray | None, n: int) -> PhaseRun:
-        system, orbit, corr = self.solved(i, field)
-        return advance(self.robots[i], field, self.settings, y, n, solved=(system, orbit), correction_m=corr)
+        """execute.advance; a transient whose integration diverges is redone with more steps per stroke."""
+        m = self.settings.steps_per_stroke
+        for k in (1, *REFINEMENTS):
+            settings = self.settings if k == 1 else self.settings.model_copy(update={"steps_per_stroke": m * k})
+            system, orbit, corr = self.solved(i, field, settings)
+            try:
+                return advance(self.robots[i], field, settings, y, n, solved=(system, orbit), correction_m=corr)
+            except DivergenceError:
+                continue
+        raise SimulationError(f"robot {self.robots[i].name!r} at {field.frequency_Hz:g} Hz: the transient after the "
+                              f"switch diverged at every solver.steps_per_stroke up to {m * REFINEMENTS[-1]}")
 
     def _run(self, i: int, field: Field, n: int, y: np.ndarray | None, from_orbit: tuple | None) -> PhaseRun:
         """Robot i through n cycles of ``field`` from y; runs that start on a known orbit are cached."""
@@ -141,10 +146,10 @@ class NominalTwin(RobotSet):
         self._maps = [dict(zip(d.frequencies_Hz.tolist(), d.speeds_m_s.tolist()))
                       for d in (read_speed_map(m, k) for k, m in enumerate(speed_maps or []))]
 
-    def _correction(self, i: int, field: Field, orbit: PeriodicOrbit) -> float:
+    def _correction(self, i: int, field: Field, orbit: PeriodicOrbit, settings: SolverSettings) -> float:
         u = self._maps[i].get(field.frequency_Hz) if self._maps else None
         if u is None or not np.isfinite(u):
-            return super()._correction(i, field, orbit)
+            return super()._correction(i, field, orbit, settings)
         return FORWARD * u / field.frequency_Hz - orbit.displacement_m
 
     def advance(self, phase: Phase, frame_cycles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

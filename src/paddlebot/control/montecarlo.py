@@ -1,0 +1,234 @@
+"""Monte Carlo evaluation: closed loop against the open-loop plan on the same simulated true robots.
+
+A *case* is a kind of plant (fabrication scatter, tracker noise, systematic model error, field
+amplitude error); a *trial* draws its true robots and noise from a seed (numpy SeedSequence of the
+base seed, the case's index and the trial's). Each trial runs
+
+- closed loop: :func:`~paddlebot.control.closed_loop.run_closed_loop` on a :class:`SimulatedPlant`;
+- open loop: the nominal plan (the closed loop's first plan) played on a fresh plant with the same
+  seed, so the same true robots and noise;
+- optionally the *oracle*: the whole-cycle plan on the true robots' own speed maps (a coarse grid),
+  the time a controller that knew the robots exactly would need (switch transients aside).
+
+:func:`run_montecarlo` runs the trials in parallel on a Dask client (one task each; ``client=None``:
+serially) and returns an ``xarray.Dataset`` (dims case, trial, robot; units in attrs);
+:func:`summarize` gives the error distribution per robot (median, 95th percentile, max, in um and
+body lengths) and the time ratios, closed and open loop side by side.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field, replace
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import xarray as xr
+
+from ..params import Robot, SolverSettings
+from .closed_loop import ControllerSettings, run_closed_loop
+from .planner import InfeasiblePlanError, PlannerWarning, plan_motion
+from .plant import SimulatedPlant
+
+__all__ = ["Case", "Problem", "PAPER_CASES", "run_trial", "run_montecarlo", "summarize", "trial_seed",
+           "open_loop"]
+
+
+@dataclass(frozen=True)
+class Case:
+    """One kind of plant (SI units; ``scatter``: coefficient(s) of variation, see :class:`SimulatedPlant`)."""
+
+    name: str
+    scatter: float | Mapping[str, float] = 0.0
+    noise_m: float = 2e-6
+    factor_range: tuple[float, float] | None = None
+    amplitude_factor: float = 1.0
+    frame_rate_Hz: float = 0.1
+    time_target: float = 1.3  # the closed loop should finish within this x the nominal plan's time
+
+
+#: The evaluation of issue 10: scatter 0 / 10 / 20 % with 2 um noise, and a systematic factor in [0.6, 2].
+PAPER_CASES = (
+    Case("scatter 0 %", 0.0),
+    Case("scatter 10 %", 0.1),
+    Case("scatter 20 %", 0.2),
+    Case("systematic factor 0.6-2", 0.0, factor_range=(0.6, 2.0), time_target=2.0),
+)
+
+
+@dataclass
+class Problem:
+    """What every trial shares: the model (nominal robots and speed maps), starts and targets (m),
+    the nominal (open-loop) plan and the controller settings."""
+
+    robots: list[Robot]
+    maps: list[xr.DataArray]
+    starts_m: np.ndarray
+    targets_m: np.ndarray
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    oracle_frequencies_Hz: np.ndarray | None = None  # None: no oracle plans
+    solver: SolverSettings | None = None  # the simulator's settings (plant and twin)
+    nominal_plan: Any = None  # PlanResult; filled by run_montecarlo
+
+    @property
+    def names(self) -> list[str]:
+        return [r.name for r in self.robots]
+
+    def plan(self, maps: Sequence[xr.DataArray]) -> Any:
+        """The whole-cycle plan from the starts on ``maps`` (the controller's directions, phase cap, tolerance)."""
+        c = self.controller
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PlannerWarning)
+            return plan_motion(maps, self.starts_m, self.targets_m, directions=c.directions, whole_cycles=True,
+                               position_tol_m=c.tolerance_m, max_phases=c.max_phases,
+                               time_limit_s=c.plan_time_limit_s, waveform=c.waveform, amplitude_T=c.amplitude_T)
+
+
+def trial_seed(seed: int, case_index: int, trial: int) -> int:
+    """The plant seed of one trial (independent streams per case and trial)."""
+    return int(np.random.SeedSequence([seed, case_index, trial]).generate_state(1)[0])
+
+
+def _plant(problem: Problem, case: Case, seed: int) -> SimulatedPlant:
+    return SimulatedPlant(problem.robots, problem.starts_m, scatter=case.scatter, noise_m=case.noise_m,
+                          frame_rate_Hz=case.frame_rate_Hz, amplitude_factor=case.amplitude_factor,
+                          factor_range=case.factor_range, seed=seed, settings=problem.solver,
+                          frequency_range_Hz=(float(problem.maps[0].frequency.min()),
+                                              float(problem.maps[0].frequency.max())))
+
+
+def open_loop(plant: SimulatedPlant, plan: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Play every phase of ``plan`` on ``plant``: (times at the phase ends (s), true positions there (m))."""
+    plant.initial()
+    for ph in plan.phases:
+        plant.apply(ph)
+    t = np.array([t for t, _ in plant.true_track])
+    return t, np.array([p for _, p in plant.true_track])
+
+
+def run_trial(problem: Problem, case: Case, seed: int, keep: bool = False) -> dict[str, Any]:
+    """One trial (module docstring). Returns numbers per robot (m, s); with ``keep`` also the closed
+    loop's dataset, the learned and true speed maps and the plant (for figures and logs)."""
+    closed_plant = _plant(problem, case, seed)
+    t0 = time.perf_counter()
+    controller = replace(problem.controller, noise_m=max(case.noise_m, 1e-9))  # the tracker's stated noise
+    cl = run_closed_loop(closed_plant, problem.robots, problem.maps, problem.targets_m, controller,
+                         solver=problem.solver)
+    wall = time.perf_counter() - t0
+    open_plant = _plant(problem, case, seed)
+    t_open, track_open = open_loop(open_plant, problem.nominal_plan.plan)
+    out: dict[str, Any] = {
+        "closed_error": cl.true_errors_m(),
+        "estimated_error": cl.dataset.estimated_error.isel(point=-1).values,
+        "open_error": np.linalg.norm(track_open[-1] - problem.targets_m, axis=1),
+        "closed_time": cl.total_time_s,
+        "status": cl.status,
+        "steps": int(cl.dataset.sizes["step"]),
+        "switches": int(np.count_nonzero(np.diff(cl.dataset.frequency.values) != 0)),
+        "wall": wall,
+        "oracle_time": math.nan,
+    }
+    if problem.oracle_frequencies_Hz is not None:
+        try:
+            truth = closed_plant.true_speed_maps(problem.oracle_frequencies_Hz, problem.controller.waveform,
+                                                 problem.controller.amplitude_T)
+            out["oracle_time"] = problem.plan(truth).total_time_s
+        except InfeasiblePlanError:
+            out["oracle_time"] = math.inf
+    if keep:
+        out.update(dataset=cl.dataset, learned_maps=[m.speed_map() for m in cl.estimator.speed],
+                   plant=closed_plant, open_time=t_open, open_track=track_open, result=cl)
+    return out
+
+
+def run_montecarlo(problem: Problem, cases: Sequence[Case] = PAPER_CASES, trials: int = 20, seed: int = 0,
+                   client: Any = None, log: Any = None) -> xr.Dataset:
+    """Every case x ``trials`` trials (on ``client``, a dask.distributed Client, one task per trial;
+    None: serially in this process). Returns the results as a Dataset (dims case, trial, robot)."""
+    if trials < 1:
+        raise ValueError(f"trials = {trials} must be >= 1")
+    if problem.nominal_plan is None:
+        problem.nominal_plan = problem.plan(problem.maps)
+    jobs = [(c, k, trial_seed(seed, c, k)) for c in range(len(cases)) for k in range(trials)]
+    if client is not None:
+        shared = client.scatter(problem, broadcast=True)
+        futures = [client.submit(run_trial, shared, cases[c], s, pure=False) for c, _, s in jobs]
+        results = client.gather(futures)
+    else:
+        results = []
+        for c, k, s in jobs:
+            results.append(run_trial(problem, cases[c], s))
+            if log:
+                r = results[-1]
+                log(f"{cases[c].name}, trial {k}: {r['status']}, closed loop {np.round(r['closed_error'] * 1e6, 1)} um "
+                    f"in {r['closed_time'] / problem.nominal_plan.total_time_s:.2f} x the plan, open loop "
+                    f"{np.round(r['open_error'] * 1e6, 1)} um ({r['wall']:.1f} s)")
+    C, T, n = len(cases), trials, len(problem.robots)
+    grid = lambda key: np.array([r[key] for r in results]).reshape(C, T, *np.shape(results[0][key]))  # noqa: E731
+    body = np.array([r.body.radius_m for r in problem.robots])
+    return xr.Dataset(
+        {
+            "closed_error": (("case", "trial", "robot"), grid("closed_error"),
+                             {"units": "m", "long_name": "closed loop: true final distance from the target"}),
+            "estimated_error": (("case", "trial", "robot"), grid("estimated_error"),
+                                {"units": "m", "long_name": "closed loop: estimated final distance from the target"}),
+            "open_error": (("case", "trial", "robot"), grid("open_error"),
+                           {"units": "m", "long_name": "open loop (nominal plan): true final distance from the target"}),
+            "closed_time": (("case", "trial"), grid("closed_time"), {"units": "s", "long_name": "closed loop: robot time"}),
+            "oracle_time": (("case", "trial"), grid("oracle_time"),
+                            {"units": "s", "long_name": "plan on the true robots' speed maps (inf: infeasible)"}),
+            "status": (("case", "trial"), grid("status").astype(str)),
+            "steps": (("case", "trial"), grid("steps"), {"long_name": "chunks commanded"}),
+            "switches": (("case", "trial"), grid("switches"), {"long_name": "frequency switches"}),
+            "wall": (("case", "trial"), grid("wall"), {"units": "s", "long_name": "closed loop: wall time of the trial"}),
+            "seed": (("case", "trial"), np.array([s for _, _, s in jobs]).reshape(C, T)),
+            "body_length": ("robot", 2 * body, {"units": "m", "long_name": "body length 2 r_m"}),
+        },
+        coords={"case": [c.name for c in cases], "trial": np.arange(T), "robot": problem.names,
+                "time_target": ("case", [c.time_target for c in cases])},
+        attrs={"nominal_time_s": problem.nominal_plan.total_time_s, "tolerance_m": problem.controller.tolerance_m,
+               "base_seed": seed, "noise_m": ",".join(f"{c.noise_m:g}" for c in cases),
+               "scatter": ",".join(str(c.scatter) for c in cases),
+               "oracle_frequencies": 0 if problem.oracle_frequencies_Hz is None else len(problem.oracle_frequencies_Hz)},
+    )
+
+
+def summarize(ds: xr.Dataset) -> list[dict[str, Any]]:
+    """One row per case, loop (closed / open) and robot (and "all"): final error median, 95th
+    percentile and max (um and body lengths), the fraction within the tolerance, and (closed loop)
+    the fraction of trials with every robot within it in at most the case's time target, with the
+    time ratios to the nominal plan (median, 95th percentile, max) and of the oracle plan."""
+    tol = ds.attrs["tolerance_m"]
+    T0 = ds.attrs["nominal_time_s"]
+    rows = []
+    for c in ds.case.values:
+        d = ds.sel(case=c)
+        ratio = d.closed_time.values / T0
+        all_in = (d.closed_error.values <= tol).all(axis=1)
+        target = float(d.time_target)
+        for loop in ("closed", "open"):
+            err = d[f"{loop}_error"]
+            for r in [*ds.robot.values, "all"]:
+                e = err.values.ravel() if r == "all" else err.sel(robot=r).values
+                bl = float(ds.body_length.max() if r == "all" else ds.body_length.sel(robot=r))
+                row = {"case": str(c), "loop": loop, "robot": str(r), "trials": int(d.sizes["trial"]),
+                       "median_um": float(np.median(e)) * 1e6, "p95_um": float(np.percentile(e, 95)) * 1e6,
+                       "max_um": float(np.max(e)) * 1e6, "median_bl": float(np.median(e)) / bl,
+                       "p95_bl": float(np.percentile(e, 95)) / bl, "max_bl": float(np.max(e)) / bl,
+                       "within_tol": float(np.mean(e <= tol))}
+                if loop == "closed" and r == "all":
+                    oracle = d.oracle_time.values / T0
+                    row.update(all_within_tol=float(np.mean(all_in)),
+                               all_within_tol_in_time=float(np.mean(all_in & (ratio <= target))),
+                               time_target=target, time_ratio_median=float(np.median(ratio)),
+                               time_ratio_p95=float(np.percentile(ratio, 95)), time_ratio_max=float(np.max(ratio)),
+                               oracle_ratio_median=float(np.median(oracle)) if np.isfinite(oracle).any() else math.nan,
+                               closed_over_oracle_median=float(np.median(d.closed_time.values / d.oracle_time.values)),
+                               converged=float(np.mean(d.status.values == "converged")),
+                               wall_median_s=float(np.median(d.wall.values)))
+                if loop == "open" and r == "all":
+                    row.update(all_within_tol=float(np.mean((d.open_error.values <= tol).all(axis=1))), time_ratio_median=1.0)
+                rows.append(row)
+    return rows
