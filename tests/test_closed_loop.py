@@ -13,10 +13,9 @@ import pytest
 from paddlebot.cluster import dask_client
 from paddlebot.control.closed_loop import ControllerSettings, run_closed_loop
 from paddlebot.control.estimator import Estimator
-from paddlebot.control.montecarlo import Case, Problem, run_montecarlo, run_trial, summarize, trial_seed
+from paddlebot.control.montecarlo import Case, Problem, run_montecarlo, summarize, trial_plant, trial_seed
 from paddlebot.control.plan import Phase
-from paddlebot.control.plant import (ReplayMismatchError, ReplayPlant, SimulatedPlant, SystematicFactor,
-                                     draw_true_robots)
+from paddlebot.control.plant import ReplayMismatchError, ReplayPlant, SimulatedPlant, SystematicFactor, draw_true_robots
 from paddlebot.control.request import load_plan_request, request_robots
 from paddlebot.control.twin import NominalTwin
 from paddlebot.params import SolverSettings
@@ -109,16 +108,15 @@ def test_montecarlo_case_meets_the_target(problem, montecarlo):
 
 
 def test_replay_gives_the_same_decisions(problem, montecarlo, tmp_path):
-    out = run_trial(problem, Case("scatter 20 %", 0.2), trial_seed(0, 0, 0), keep=True)
+    plant = trial_plant(problem, Case("scatter 20 %", 0.2), trial_seed(0, 0, 0))
+    first = run_closed_loop(plant, problem.robots, problem.maps, problem.targets_m, problem.controller, solver=COARSE)
     # the trial ran on a dask worker in the Monte Carlo gives the same numbers here
-    np.testing.assert_array_equal(out["closed_error"], montecarlo.closed_error.isel(case=0, trial=0).values)
-    files = out["plant"].write_log(tmp_path)
+    np.testing.assert_array_equal(first.true_errors_m(), montecarlo.closed_error.isel(case=0, trial=0).values)
+    files = plant.write_log(tmp_path)
     replay = ReplayPlant(files["phase_table"], files["positions"])
-    again = run_closed_loop(replay, problem.robots, problem.maps, problem.targets_m,
-                            ControllerSettings(tolerance_m=TOL), solver=COARSE)
-    assert again.executed.phases == out["result"].executed.phases
-    assert again.status == out["status"]
-    np.testing.assert_array_equal(again.dataset.estimate.values, out["dataset"].estimate.values)
+    again = run_closed_loop(replay, problem.robots, problem.maps, problem.targets_m, problem.controller, solver=COARSE)
+    assert again.executed.phases == first.executed.phases and again.status == first.status
+    np.testing.assert_array_equal(again.dataset.estimate.values, first.dataset.estimate.values)
     with pytest.raises(ReplayMismatchError, match="phase 0"):
         ReplayPlant(files["phase_table"], files["positions"]).apply(Phase(axis="x", frequency_Hz=1.0, n_cycles=3))
 
@@ -130,7 +128,7 @@ def test_the_workspace_box_is_respected(problem):
     res = run_closed_loop(plant, problem.robots, problem.maps, problem.targets_m,
                           ControllerSettings(tolerance_m=TOL, workspace_m=(tuple(lo), tuple(hi))), solver=COARSE)
     true = res.dataset.true_position.values
-    assert np.all(true >= lo) and np.all(true <= hi)
+    assert np.all(true >= lo) and np.all(true <= hi)  # never outside, true positions included
     # the phases are played in an order (and cut) that keeps inside, and the loop still gets there
     assert res.converged and np.all(res.true_errors_m() <= TOL)
     assert true[:, :, 1].max() > 15e-3  # the box did bind

@@ -246,5 +246,75 @@ def plan(
     console.print(f"wrote {out}")
 
 
+@app.command()
+def control(
+    request_toml: Path = typer.Argument(..., help="plan request (TOML)"),
+    trials: int = typer.Option(20, "--trials", help="seeded trials per case"),
+    scatter: str = typer.Option("0.2", "--scatter", help="fabrication scatter (cv), one case per comma-separated value"),
+    noise_um: float = typer.Option(2.0, "--noise-um", help="tracker noise, sd per coordinate (um)"),
+    systematic: bool = typer.Option(False, "--systematic", help="add a case: each robot's speed x a smooth factor in [0.6, 2]"),
+    frame_rate: float = typer.Option(0.1, "--frame-rate", help="tracker frames per second (phase-locked)"),
+    seed: int = typer.Option(0, "--seed", help="base seed of the trials"),
+    margin_mm: float = typer.Option(10.0, "--workspace-margin-mm", help="workspace box: the nominal path +- this"),
+    oracle: int = typer.Option(50, "--oracle-frequencies", help="plan on the true maps at this many frequencies (0: no)"),
+    out: Path = typer.Option(Path("out/control"), "--out", help="output directory"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
+    serial: bool = typer.Option(False, "--serial", help="run the trials in this process (no Dask)"),
+) -> None:
+    """Closed-loop control in simulation: Monte Carlo of closed against open loop; writes figures, a table, control.md."""
+    import contextlib
+    import sys
+
+    from .cluster import dask_client
+    from .control.montecarlo import Case, ControlRequestError
+    from .control.planner import InfeasiblePlanError
+    from .params import load_robot
+    from .report.closed_loop import run_control_request
+    from .studies.speedmap import SpeedMapError, speed_map
+
+    try:
+        levels = [float(v) for v in scatter.split(",")]
+    except ValueError:
+        _fail(f"--scatter {scatter!r}: give coefficients of variation, e.g. 0.2 or 0,0.1,0.2")
+    if any(not (0 <= v <= 2) for v in levels):
+        _fail(f"--scatter {scatter}: each coefficient of variation must lie in [0, 2]")
+    if trials < 1:
+        _fail(f"--trials {trials}: must be >= 1")
+    if not (0 <= noise_um <= 1e4):
+        _fail(f"--noise-um {noise_um:g}: must lie in [0, 10000] um")
+    if not (0 < frame_rate <= 1e3):
+        _fail(f"--frame-rate {frame_rate:g}: must lie in (0, 1000] frames per second")
+    if not (0 <= margin_mm <= 1e3):
+        _fail(f"--workspace-margin-mm {margin_mm:g}: must lie in [0, 1000] mm")
+    if not (oracle == 0 or 2 <= oracle <= 1000):
+        _fail(f"--oracle-frequencies {oracle}: 0 (no oracle) or 2-1000")
+    cases = [Case(f"scatter {v:.0%}", v, noise_um * 1e-6, frame_rate_Hz=frame_rate) for v in levels]
+    if systematic:
+        cases.append(Case("systematic factor 0.6-2", 0.0, noise_um * 1e-6, factor_range=(0.6, 2.0),
+                          frame_rate_Hz=frame_rate, time_target=2.0))
+    _out_dir(out)
+    cluster = contextlib.nullcontext(None) if serial else dask_client(scheduler, workers)
+    with cluster as client:
+        try:
+            res = run_control_request(request_toml, out, lambda cp, f: speed_map(load_robot(cp), f, client=client or "serial",
+                                                                                  progress=True),
+                                      cases=cases, trials=trials, seed=seed, client=client, oracle_frequencies=oracle,
+                                      workspace_margin_m=margin_mm * 1e-3, command="paddlebot " + " ".join(sys.argv[1:]),
+                                      log=lambda m: console.log(m))
+        except (ConfigError, ControlRequestError, InfeasiblePlanError, SpeedMapError) as e:
+            _fail(str(e))
+    t = Table(title=f"closed against open loop ({trials} trials per case)")
+    for c in ("case", "loop", "all within tol", "in time", "median / 95th / max error (um)", "time / nominal (median)"):
+        t.add_column(c)
+    for r in res["rows"]:
+        if r["robot"] == "all":
+            t.add_row(r["case"], r["loop"], f"{r['all_within_tol']:.0%}",
+                      f"{r['all_within_tol_in_time']:.0%}" if r["loop"] == "closed" else "-",
+                      f"{r['median_um']:.3g} / {r['p95_um']:.3g} / {r['max_um']:.3g}", f"{r['time_ratio_median']:.2f}")
+    console.print(t)
+    console.print(f"wrote {res['files']['control_md']} (figures and tables beside it)")
+
+
 def main() -> None:  # pragma: no cover
     app()

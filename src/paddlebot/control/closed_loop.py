@@ -1,19 +1,21 @@
 """Closed-loop independent control: re-plan from tracked positions after every chunk (receding horizon).
 
-:func:`run_closed_loop` drives a :class:`~paddlebot.control.plant.Plant` (docs/closed_loop.md):
+:func:`run_closed_loop` drives a :class:`~paddlebot.control.plant.Plant` (docs/closed_loop.md). Each
+step plans the remaining displacement with :func:`~paddlebot.control.planner.plan_motion` on the
+learned speed maps (:class:`~paddlebot.control.estimator.Estimator`) from the estimated positions,
+plays one chunk of it, and updates the estimates from the frames taken meanwhile:
 
-1. plan the remaining displacement with :func:`~paddlebot.control.planner.plan_motion` on the
-   learned speed maps (:class:`~paddlebot.control.estimator.Estimator`), from the estimated
-   positions, aiming past the switch transients the nominal twin predicts (the targets are shifted
-   by the predicted transients, scaled by what was learned of them, and the plan is redone until
-   its own transients are the ones assumed);
-2. command one *chunk* of one of the plan's phases: a short probe of a frequency whose speed is not
-   yet known for every robot (probes first, when it matters), else the phase being played (no switch, no
-   transient), else the plan's next phase, capped at ``max_chunk_s``; shortened so that no robot's
-   predicted position (``safety_sigmas`` sd included) leaves the workspace box;
-3. update the estimates from the frames taken during the chunk, and repeat until every robot's
-   estimated error is within ``stop_frac`` of the tolerance, the plan is empty, or the time budget
-   is spent.
+- far from the targets: a loose planner band; probes (<= ``probe_s``) of frequencies whose speed is
+  not yet known and matters first, then the longest phase (or the one being played: no switch),
+  at most ``max_chunk_s``;
+- the end game (within ``end_game_m``): frequencies >= ``end_game_min_Hz`` only (small switch
+  transients), the tolerance's band, the targets shifted by the transients the nominal twin
+  predicts for the plan's own sequence, and the plan played whole before looking again;
+- every chunk shortened so that no robot's predicted position (``safety_sigmas`` sd and
+  ``safety_margin_m`` included) leaves the workspace box;
+
+until every estimated error plus 2 sd is within ``stop_frac`` of the tolerance, the plan is empty,
+or the time budget is spent.
 """
 
 from __future__ import annotations
@@ -60,14 +62,16 @@ class ControllerSettings:
     probe_first: bool = True  # probe every unknown frequency of the plan before the long phases
     adjust_transients: bool = True  # aim past the predicted switch transients
     transient_iterations: int = 3
-    budget_factor: float = 3.0  # time budget = this x the first plan's time, unless time_budget_s
+    budget_factor: float = 3.0  # time budget = this x the first plan's time (or it + min_budget_s), unless time_budget_s
+    min_budget_s: float = 7200.0  # the end game's slow high frequencies can take this long for 0.2 mm
     time_budget_s: float | None = None
     max_steps: int = 400
-    workspace_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None  # (lo, hi) corners
+    # (low, high) corners of the workspace box (m); None: no box
+    workspace_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     safety_sigmas: float = 4.0  # a chunk is cut so that every predicted position, +- this many sd ...
     safety_margin_m: float = 5e-6  # ... and this margin, stays in the box
     min_cut_s: float = 60.0  # a chunk the box cuts shorter than this is not played (the plan is stuck)
-    plan_time_limit_s: float = 30.0  # MILP budget per re-plan (generous: a solve cut by the clock is not repeatable)
+    plan_time_limit_s: float = 30.0  # MILP budget per re-plan (generous: a solve cut short is not repeatable)
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
 
     def __post_init__(self) -> None:
@@ -196,7 +200,8 @@ class _Loop:
         """(plan, the order to play it in, committed). Far from the targets: a loose plan on the whole
         grid. Within ``end_game_m``: a tight plan at ``end_game_min_Hz`` and above (where switch
         transients are small, < 3 um), aimed past its own predicted transients (re-planned until they
-        agree), committed (played whole) once none of its phases needs a probe."""
+        agree) and committed (played whole) once none of its phases needs a probe; until then only
+        those probes are played."""
         pos = self.est.positions_m
         s = self.s
         if np.max(np.abs(self.targets - pos)) > s.end_game_m:
@@ -208,9 +213,11 @@ class _Loop:
         except InfeasiblePlanError:
             fmin = 0.0  # not reachable with the high frequencies alone: the whole grid
             res = self.plan(pos)
-        committed = not any(self.unknown(p) for p in res.plan.phases)
-        seq = self.order(res, committed)
-        if committed and s.adjust_transients:
+        unknown = [p for p in res.plan.phases if self.unknown(p)]
+        if unknown:  # probe those; the others wait (played uncommitted, nothing would aim past their transients)
+            return res, sorted(unknown, key=lambda p: not self.is_current(p)), False
+        seq = self.order(res, True)
+        if s.adjust_transients:
             offsets = np.zeros_like(pos)
             for _ in range(s.transient_iterations):
                 new = self.transient_offsets(seq)
@@ -219,7 +226,7 @@ class _Loop:
                 offsets = new
                 res = self.plan(pos, offsets, min_frequency_Hz=fmin)
                 seq = self.order(res, True)
-        return res, seq, committed
+        return res, seq, True
 
     # ------------------------------------------------------------------ chunks
     def inside(self, ph: Phase, n: int, transient_m: np.ndarray) -> bool:
@@ -316,7 +323,8 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
     L = _Loop(plant, robots, nominal_maps, targets_m, s, solver)
     L.est.initial(plant.initial().position_m)
     first = L.plan(L.est.positions_m, tolerance_m=s.tolerance_m)  # the open-loop plan: the request's own
-    L.budget = s.time_budget_s if s.time_budget_s is not None else s.budget_factor * first.total_time_s
+    L.budget = (s.time_budget_s if s.time_budget_s is not None
+                else max(s.budget_factor * first.total_time_s, first.total_time_s + s.min_budget_s))
     steps: list[dict] = []
     points = [_point(L, plant)]
     status = "max steps"
@@ -380,7 +388,8 @@ def _dataset(L: _Loop, steps: list[dict], points: list[dict], status: str, first
             "frequency": ("step", col("frequency_Hz"), {"units": "Hz"}),
             "cycles": ("step", col("cycles", np.int64)),
             "axis": ("step", col("axis", object).astype(str)),
-            "kind": ("step", col("kind", object).astype(str), {"long_name": "probe | chunk | phase (the whole rest)"}),
+            "kind": ("step", col("kind", object).astype(str),
+                     {"long_name": "probe | chunk | phase (the rest of one) | final (a committed end-game plan)"}),
             "plan_time": ("step", col("plan_time_s"), {"units": "s", "long_name": "remaining plan's time when chosen"}),
         },
         coords={"time": ("point", np.array([p["time_s"] for p in points]), {"units": "s"}),

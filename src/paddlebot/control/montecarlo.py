@@ -22,18 +22,22 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import xarray as xr
 
 from ..params import Robot, SolverSettings
+from ..speedmap_format import make_speed_map, read_speed_map
 from .closed_loop import ControllerSettings, run_closed_loop
+from .figures import piecewise_linear_trajectories
 from .planner import InfeasiblePlanError, PlannerWarning, plan_motion
 from .plant import SimulatedPlant
+from .request import SpeedMapFn, load_plan_request, request_frequencies, request_robots
 
-__all__ = ["Case", "Problem", "PAPER_CASES", "run_trial", "run_montecarlo", "summarize", "trial_seed",
-           "open_loop"]
+__all__ = ["Case", "Problem", "PAPER_CASES", "ControlRequestError", "problem_from_request", "run_trial",
+           "run_montecarlo", "summarize", "trial_seed", "trial_plant", "open_loop"]
 
 
 @dataclass(frozen=True)
@@ -86,12 +90,54 @@ class Problem:
                                time_limit_s=c.plan_time_limit_s, waveform=c.waveform, amplitude_T=c.amplitude_T)
 
 
+class ControlRequestError(ValueError):
+    """A plan request the closed loop cannot play."""
+
+
+def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, workspace_margin_m: float | None = 10e-3,
+                         oracle_frequencies: int = 50) -> Problem:
+    """The closed-loop problem of a PLAN_REQUEST: its robots (request names), their speed maps on the
+    request's grid from ``speed_map_fn`` (as ``run_plan_request``), starts, targets, tolerance,
+    directions, phase cap and drive; the nominal plan; a workspace box around the nominal plan's
+    path (piecewise linear) widened by ``workspace_margin_m`` (None: no box); the oracle on
+    ``oracle_frequencies`` log-spaced frequencies of the grid's range (0: none).
+
+    Raises ConfigError for a bad request and :class:`ControlRequestError` for one the closed loop
+    cannot play (directions = "any", or continuous phases).
+    """
+    req, configs = load_plan_request(request_path)
+    P = req.planner
+    if P.directions == "any":
+        raise ControlRequestError(f"{request_path}: planner.directions = 'any': the closed loop plays coordinate axes only "
+                         f"(use 'axes' or 'signed-axes')")
+    if not P.whole_cycles:
+        raise ControlRequestError(f"{request_path}: planner.whole_cycles = false: the closed loop plays whole cycles")
+    freqs = request_frequencies(req)
+    maps = []
+    for r, cp in zip(req.robots, configs):
+        d = read_speed_map(speed_map_fn(cp, freqs))
+        maps.append(make_speed_map(r.name, d.frequencies_Hz, d.speeds_m_s,
+                                   d.errors_m_s if np.isfinite(d.errors_m_s).any() else None, config=str(cp)))
+    controller = ControllerSettings(tolerance_m=P.position_tol_m, directions=P.directions, max_phases=P.max_phases,
+                                    waveform=P.waveform, amplitude_T=P.amplitude_T)
+    oracle = np.geomspace(freqs.min(), freqs.max(), oracle_frequencies) if oracle_frequencies else None
+    pb = Problem(request_robots(req, configs), maps, req.starts_m(), req.targets_m(), controller,
+                 oracle_frequencies_Hz=oracle)
+    pb.nominal_plan = pb.plan(maps)
+    if workspace_margin_m is not None:
+        path = np.vstack(list(piecewise_linear_trajectories(pb.nominal_plan.plan, maps, pb.starts_m).values()))
+        box = (tuple(path.min(axis=0) - workspace_margin_m), tuple(path.max(axis=0) + workspace_margin_m))
+        pb.controller = replace(controller, workspace_m=box)
+    return pb
+
+
 def trial_seed(seed: int, case_index: int, trial: int) -> int:
     """The plant seed of one trial (independent streams per case and trial)."""
     return int(np.random.SeedSequence([seed, case_index, trial]).generate_state(1)[0])
 
 
-def _plant(problem: Problem, case: Case, seed: int) -> SimulatedPlant:
+def trial_plant(problem: Problem, case: Case, seed: int) -> SimulatedPlant:
+    """The simulated plant of one trial (its true robots and noise follow from ``seed``)."""
     return SimulatedPlant(problem.robots, problem.starts_m, scatter=case.scatter, noise_m=case.noise_m,
                           frame_rate_Hz=case.frame_rate_Hz, amplitude_factor=case.amplitude_factor,
                           factor_range=case.factor_range, seed=seed, settings=problem.solver,
@@ -111,13 +157,13 @@ def open_loop(plant: SimulatedPlant, plan: Any) -> tuple[np.ndarray, np.ndarray]
 def run_trial(problem: Problem, case: Case, seed: int, keep: bool = False) -> dict[str, Any]:
     """One trial (module docstring). Returns numbers per robot (m, s); with ``keep`` also the closed
     loop's dataset, the learned and true speed maps and the plant (for figures and logs)."""
-    closed_plant = _plant(problem, case, seed)
+    closed_plant = trial_plant(problem, case, seed)
     t0 = time.perf_counter()
     controller = replace(problem.controller, noise_m=max(case.noise_m, 1e-9))  # the tracker's stated noise
     cl = run_closed_loop(closed_plant, problem.robots, problem.maps, problem.targets_m, controller,
                          solver=problem.solver)
     wall = time.perf_counter() - t0
-    open_plant = _plant(problem, case, seed)
+    open_plant = trial_plant(problem, case, seed)
     t_open, track_open = open_loop(open_plant, problem.nominal_plan.plan)
     out: dict[str, Any] = {
         "closed_error": cl.true_errors_m(),
@@ -165,7 +211,7 @@ def run_montecarlo(problem: Problem, cases: Sequence[Case] = PAPER_CASES, trials
                 log(f"{cases[c].name}, trial {k}: {r['status']}, closed loop {np.round(r['closed_error'] * 1e6, 1)} um "
                     f"in {r['closed_time'] / problem.nominal_plan.total_time_s:.2f} x the plan, open loop "
                     f"{np.round(r['open_error'] * 1e6, 1)} um ({r['wall']:.1f} s)")
-    C, T, n = len(cases), trials, len(problem.robots)
+    C, T = len(cases), trials
     grid = lambda key: np.array([r[key] for r in results]).reshape(C, T, *np.shape(results[0][key]))  # noqa: E731
     body = np.array([r.body.radius_m for r in problem.robots])
     return xr.Dataset(
