@@ -164,7 +164,6 @@ class SimulatedPlant:
         if not amplitude_factor > 0:
             raise ValueError(f"amplitude_factor = {amplitude_factor!r} must be > 0")
         self.robots = [r.name for r in robots]
-        self.nominal = list(robots)
         truth_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)
         truth = np.random.default_rng(truth_seq)
         self.true_robots = draw_true_robots(robots, scatter, truth)
