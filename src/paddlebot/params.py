@@ -15,7 +15,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, ValidationError, model_serializer, model_validator
 from pydantic import Field as PField
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "Body",
     "Robot",
     "Field",
+    "CoilDriver",
     "SolverSettings",
     "ConfigError",
     "load_robot",
@@ -160,13 +161,63 @@ class Robot(_Model):
     body: Body = Body()
 
 
+class CoilDriver(_Model):
+    """One coil axis behind its driver, as the realized waveform needs it (docs/coils.md).
+
+    The coil is an R-L load; ``voltage`` mode: the driver applies the square wave +-R I0 (I0 the
+    current of the commanded amplitude), so the current rises with tau = L/R; ``current`` mode: a
+    current loop of first order with ``bandwidth_Hz``, its voltage clipped at +-``voltage_limit_V``.
+    ``tesla_per_amp``: the field per ampere along the axis where the robot is.
+    """
+
+    mode: Literal["voltage", "current"] = "current"
+    resistance_ohm: float = _rng(1e-4, 1e5, "ohm", default=6.0, description="winding resistance R")
+    inductance_H: float = _rng(1e-8, 100.0, "H", default=0.038, description="winding inductance L")
+    voltage_limit_V: float = _rng(1e-3, 1e5, "V", default=48.0, description="driver voltage limit")
+    current_limit_A: float = _rng(1e-4, 1e5, "A", default=10.0, description="driver current limit")
+    tesla_per_amp: float = _rng(1e-9, 10.0, "T/A", default=2e-3, description="field per ampere at the robot")
+    bandwidth_Hz: float = _rng(1e-3, 1e8, "Hz", default=1e3, description="current loop bandwidth (current mode)")
+
+    @property
+    def time_constant_s(self) -> float:
+        """L/R (s)."""
+        return self.inductance_H / self.resistance_ohm
+
+
 class Field(_Model):
-    """Uniform drive field along the swim axis."""
+    """Uniform drive field along the swim axis; with ``driver`` the square wave a coil and its
+    driver realize (paddlebot.coils.driver), else the ideal wave."""
 
     waveform: Literal["square", "sine"] = "square"
     amplitude_T: float = _rng(0.0, 1.0, "T", default=7e-3, description="amplitude B0")
     frequency_Hz: float = _rng(1e-3, 1e4, "Hz", default=0.7, description="drive frequency f")
     duty: float = _rng(0.01, 0.99, "", default=0.5, description="square wave: fraction of the period at +B0")
+    driver: CoilDriver | None = PField(default=None, description="coil and driver (None: the ideal wave)")
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> Any:
+        # an ideal field dumps as before the driver existed: cache keys and store hashes unchanged
+        d = handler(self)
+        if isinstance(d, dict) and d.get("driver", 0) is None:
+            d.pop("driver")
+        return d
+
+    @model_validator(mode="after")
+    def _check_driver(self) -> "Field":
+        d = self.driver
+        if d is None:
+            return self
+        if self.waveform != "square":
+            raise ValueError(f"waveform = {self.waveform!r}: a coil driver plays square waves only")
+        current = self.amplitude_T / d.tesla_per_amp
+        if current > d.current_limit_A * (1 + 1e-12):
+            raise ValueError(f"amplitude_T = {self.amplitude_T:g} needs {current:.4g} A, above the driver's "
+                             f"current_limit_A = {d.current_limit_A:g} A")
+        if current * d.resistance_ohm > d.voltage_limit_V * (1 + 1e-12):
+            raise ValueError(f"amplitude_T = {self.amplitude_T:g} needs {current * d.resistance_ohm:.4g} V "
+                             f"(R I = {d.resistance_ohm:g} ohm x {current:.4g} A), above the driver's "
+                             f"voltage_limit_V = {d.voltage_limit_V:g} V")
+        return self
 
     @property
     def period_s(self) -> float:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..field import S_T0, period_segments, prebend_segment
+from ..field import S_T0, period_segments, prebend_segment, segment_steps
 from ..params import Field, Robot, SolverSettings
 from ..physics import cilium as kern
 from . import stepper
@@ -141,8 +141,9 @@ class PaddleSystem:
         return self._record(y, segs)
 
     def _record(self, y: np.ndarray, segs: np.ndarray) -> dict[str, np.ndarray]:
-        m = self.settings.steps_per_stroke
-        rows = 1 + m * segs.shape[0]
+        ms = segment_steps(segs, self.settings.steps_per_stroke)  # per segment (field.S_W)
+        starts = np.concatenate([[0], np.cumsum(ms)])
+        rows = 1 + int(starts[-1])
         t = np.zeros(rows)
         th = np.zeros((rows, self.n))
         phi = np.zeros(rows)
@@ -153,12 +154,12 @@ class PaddleSystem:
         thc, phc, Xc = y[: self.n].copy(), float(y[self.n]), 0.0
         for k in range(segs.shape[0]):
             thc, phc, Xc, ok = stepper.integrate_segment(
-                self.P, thc, phc, Xc, segs[k], m, self.settings.grading,
-                self.K, self.b, self.ell, t, th, phi, X, k * m, self.method,
+                self.P, thc, phc, Xc, segs[k], int(ms[k]), self.settings.grading,
+                self.K, self.b, self.ell, t, th, phi, X, int(starts[k]), self.method,
             )
             if not ok:
                 raise DivergenceError(f"{DIVERGED}, while recording; refine solver.steps_per_stroke")
-        seg_index = np.repeat(np.arange(segs.shape[0]), m)
+        seg_index = np.repeat(np.arange(segs.shape[0]), ms)
         seg_index = np.concatenate([[0], seg_index])
         return {"t": t, "theta": th, "phi": phi, "X": X, "segment": seg_index}
 

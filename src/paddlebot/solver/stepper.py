@@ -32,7 +32,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ..field import S_C0, S_C1, S_OMEGA, S_PSI, S_SGN, S_T0, S_T1
+from ..field import MIN_SEGMENT_STEPS, S_C0, S_C1, S_C2, S_OMEGA, S_PSI, S_RATE, S_SGN, S_T0, S_T1, S_W
 from ..physics.cilium import (
     DISK_TORQUE,
     I_ALPHA0,
@@ -112,7 +112,17 @@ def _in_range(P, th):
 @nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def field_at(seg, t):
     """B_x (T) of one segment row of :func:`paddlebot.field.period_segments` at time t (s)."""
-    return seg[S_C0] + seg[S_C1] * math.sin(seg[S_OMEGA] * t + seg[S_PSI])
+    return (seg[S_C0] + seg[S_C1] * math.sin(seg[S_OMEGA] * t + seg[S_PSI])
+            + seg[S_C2] * math.exp(-seg[S_RATE] * (t - seg[S_T0])))
+
+
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
+def seg_steps(seg, steps):
+    """Time steps on segment ``seg`` at ``steps`` per stroke (:func:`paddlebot.field.segment_steps`)."""
+    w = seg[S_W]
+    if w == 1.0:
+        return steps
+    return max(int(np.rint(steps * w)), min(steps, MIN_SEGMENT_STEPS))
 
 
 @nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
@@ -383,7 +393,7 @@ def integrate_segments(P, th, phi, X, segs, steps, grading, K, b, ell, method=ME
     ok = True
     for k in range(segs.shape[0]):
         th, phi, X, ok = _integrate_segment_ws(
-            P, th, phi, X, segs[k], steps, grading, kd, kl, ku, b, ell, W3, W1,
+            P, th, phi, X, segs[k], seg_steps(segs[k], steps), grading, kd, kl, ku, b, ell, W3, W1,
             dummy1, dummy2, dummy1, dummy1, -1, method,
         )
         if not ok:
