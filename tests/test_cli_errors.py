@@ -59,6 +59,8 @@ CASES = [
      r"--out .*afile: is a file"),
     ("reproduce --out is a file", lambda t: ["reproduce", "--out", _write(t, "afile", "")],
      r"--out .*afile: is a file"),
+    ("reproduce --control-trials negative", lambda t: ["reproduce", "--control-trials", "-1", "--out", str(t / "o")],
+     r"--control-trials -1: must lie in \[0, 1000\]"),
     ("robot file missing", lambda t: ["simulate", str(t / "nope.toml")], r"nope\.toml: no such file"),
     ("plan request missing", lambda t: ["plan", str(t / "nope.toml")], r"nope\.toml: no such file"),
     ("robot file is a directory", lambda t: ["simulate", str(t)], r": is a directory, not a TOML file"),

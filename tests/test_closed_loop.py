@@ -40,9 +40,31 @@ def problem(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def montecarlo(problem):
+def records(tmp_path_factory):
+    return tmp_path_factory.mktemp("trials")
+
+
+@pytest.fixture(scope="module")
+def montecarlo(problem, records):
     with dask_client(workers=1) as client:
-        return run_montecarlo(problem, [Case("scatter 20 %", 0.2)], trials=2, seed=0, client=client)
+        return run_montecarlo(problem, [Case("scatter 20 %", 0.2)], trials=2, seed=0, client=client,
+                              record_dir=records)
+
+
+def test_an_interrupted_montecarlo_resumes_from_its_records(problem, montecarlo, records, monkeypatch):
+    import dataclasses
+
+    import paddlebot.control.montecarlo as mc
+
+    assert len(list(records.glob("trial_*.json"))) == 2
+    monkeypatch.setattr(mc, "run_trial", lambda *a, **k: pytest.fail("a recorded trial was run again"))
+    again = run_montecarlo(problem, [Case("scatter 20 %", 0.2)], trials=2, seed=0, record_dir=records)
+    for name in ("closed_error", "open_error", "closed_time", "oracle_time", "status", "steps"):
+        np.testing.assert_array_equal(again[name].values, montecarlo[name].values)
+    # another problem (targets moved 1 um) reads none of them: its trial runs (here: the stub above)
+    other = dataclasses.replace(problem, targets_m=problem.targets_m + 1e-6)
+    with pytest.raises(pytest.fail.Exception, match="run again"):
+        run_montecarlo(other, [Case("scatter 20 %", 0.2)], trials=1, seed=0, record_dir=records)
 
 
 def test_zero_scatter_and_noise_reproduce_the_open_loop_plan(problem):

@@ -188,12 +188,17 @@ def reproduce(
     quick: bool = typer.Option(False, "--quick", help="coarser grids (a few minutes on 2 cores)"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
     workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
+    control_trials: int = typer.Option(2, "--control-trials",
+                                       help="closed-loop trials per case (0: skip; the full study is `paddlebot control`)"),
 ) -> None:
-    """Reproduce the paper: Figs 3-8, Table 2 and the Sec 2.5 plan; writes figures and report.md."""
+    """Reproduce the paper: Figs 3-8, Table 2, the Sec 2.5 plan and its closed loop; writes figures and report.md."""
     from .report.reproduce import reproduce as run
 
+    if not (0 <= control_trials <= 1000):
+        _fail(f"--control-trials {control_trials}: must lie in [0, 1000]")
     _out_dir(out)
-    path = run(out, quick=quick, scheduler=scheduler, workers=workers, log=lambda m: console.log(m))
+    path = run(out, quick=quick, scheduler=scheduler, workers=workers, log=lambda m: console.log(m),
+               control_trials=control_trials)
     console.print(f"[green]done:[/green] {path} (figures beside it)")
 
 

@@ -18,6 +18,8 @@ body lengths) and the time ratios, closed and open loop side by side.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import time
 import warnings
@@ -28,8 +30,10 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import xarray as xr
 
+from .._version import VERSION_STAMP
 from ..params import Robot, SolverSettings
 from ..speedmap_format import make_speed_map, read_speed_map
+from ..studies.spec import json_sha256
 from .closed_loop import ControllerSettings, run_closed_loop
 from .figures import piecewise_linear_trajectories
 from .planner import InfeasiblePlanError, PlannerWarning, plan_motion
@@ -37,7 +41,7 @@ from .plant import SimulatedPlant
 from .request import SpeedMapFn, load_plan_request, request_frequencies, request_robots
 
 __all__ = ["Case", "Problem", "PAPER_CASES", "ControlRequestError", "problem_from_request", "run_trial",
-           "run_montecarlo", "summarize", "trial_seed", "trial_plant", "open_loop"]
+           "run_montecarlo", "TrialRecords", "problem_key", "summarize", "trial_seed", "trial_plant", "open_loop"]
 
 
 @dataclass(frozen=True)
@@ -189,28 +193,90 @@ def run_trial(problem: Problem, case: Case, seed: int, keep: bool = False) -> di
     return out
 
 
+def problem_key(problem: Problem) -> str:
+    """SHA-256 of everything a trial's result depends on besides its case and seed: the model
+    revision, the robots, maps, starts, targets, nominal plan, controller and simulator settings."""
+    plan = problem.nominal_plan.plan
+    return json_sha256({
+        "version": VERSION_STAMP,
+        "robots": [r.model_dump(mode="json") for r in problem.robots],
+        "maps": [hashlib.sha256(np.ascontiguousarray(m.values, dtype=float).tobytes()
+                                + np.ascontiguousarray(m.frequency.values, dtype=float).tobytes()).hexdigest()
+                 for m in problem.maps],
+        "starts": problem.starts_m.tolist(), "targets": problem.targets_m.tolist(),
+        "plan": [[p.label, p.frequency_Hz, p.n_cycles] for p in plan.phases],
+        "controller": repr(problem.controller),
+        "oracle": None if problem.oracle_frequencies_Hz is None else np.asarray(problem.oracle_frequencies_Hz).tolist(),
+        "solver": None if problem.solver is None else problem.solver.model_dump(mode="json"),
+    })
+
+
+class TrialRecords:
+    """Finished trials on disk (one JSON file each, keyed by the problem, the case and the seed), so an
+    interrupted Monte Carlo resumes where it stopped; a record of another problem is never read."""
+
+    def __init__(self, directory: str | Path, problem: Problem):
+        self.dir = Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.key = problem_key(problem)
+
+    def _path(self, case: Case, seed: int) -> Path:
+        return self.dir / f"trial_{json_sha256([self.key, repr(case), int(seed)])[:24]}.json"
+
+    def load(self, case: Case, seed: int) -> dict[str, Any] | None:
+        path = self._path(case, seed)
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None  # absent or torn (a run killed mid-write): computed again
+        return {k: np.asarray(v) if isinstance(v, list) else v for k, v in rec.items()}
+
+    def save(self, case: Case, seed: int, result: dict[str, Any]) -> None:
+        path = self._path(case, seed)
+        doc = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in result.items()}
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(doc, allow_nan=True))
+        tmp.replace(path)
+
+
 def run_montecarlo(problem: Problem, cases: Sequence[Case] = PAPER_CASES, trials: int = 20, seed: int = 0,
-                   client: Any = None, log: Any = None) -> xr.Dataset:
+                   client: Any = None, log: Any = None, record_dir: str | Path | None = None) -> xr.Dataset:
     """Every case x ``trials`` trials (on ``client``, a dask.distributed Client, one task per trial;
-    None: serially in this process). Returns the results as a Dataset (dims case, trial, robot)."""
+    None: serially in this process). With ``record_dir`` every finished trial is kept there and a
+    re-run computes only the missing ones. ``log(str)`` hears of each trial as it ends. Returns the
+    results as a Dataset (dims case, trial, robot)."""
     if trials < 1:
         raise ValueError(f"trials = {trials} must be >= 1")
     if problem.nominal_plan is None:
         problem.nominal_plan = problem.plan(problem.maps)
     jobs = [(c, k, trial_seed(seed, c, k)) for c in range(len(cases)) for k in range(trials)]
-    if client is not None:
+    records = TrialRecords(record_dir, problem) if record_dir is not None else None
+    results: list[Any] = [records.load(cases[c], s) if records else None for c, _, s in jobs]
+    todo = [i for i, r in enumerate(results) if r is None]
+    if log and records and len(todo) < len(jobs):
+        log(f"{len(jobs) - len(todo)} of {len(jobs)} trials already done ({records.dir})")
+
+    def finished(i: int, r: dict[str, Any]) -> None:
+        c, k, s = jobs[i]
+        results[i] = r
+        if records:
+            records.save(cases[c], s, r)
+        if log:
+            done = sum(x is not None for x in results)
+            log(f"[{done}/{len(jobs)}] {cases[c].name}, trial {k}: {r['status']}, closed loop "
+                f"{np.round(r['closed_error'] * 1e6, 1)} um in {r['closed_time'] / problem.nominal_plan.total_time_s:.2f} "
+                f"x the plan, open loop {np.round(r['open_error'] * 1e6, 1)} um ({r['wall']:.1f} s)")
+
+    if client is not None and todo:
+        from distributed import as_completed
+
         shared = client.scatter(problem, broadcast=True)
-        futures = [client.submit(run_trial, shared, cases[c], s, pure=False) for c, _, s in jobs]
-        results = client.gather(futures)
+        futures = {client.submit(run_trial, shared, cases[jobs[i][0]], jobs[i][2], pure=False): i for i in todo}
+        for fut in as_completed(futures):
+            finished(futures[fut], fut.result())
     else:
-        results = []
-        for c, k, s in jobs:
-            results.append(run_trial(problem, cases[c], s))
-            if log:
-                r = results[-1]
-                log(f"{cases[c].name}, trial {k}: {r['status']}, closed loop {np.round(r['closed_error'] * 1e6, 1)} um "
-                    f"in {r['closed_time'] / problem.nominal_plan.total_time_s:.2f} x the plan, open loop "
-                    f"{np.round(r['open_error'] * 1e6, 1)} um ({r['wall']:.1f} s)")
+        for i in todo:
+            finished(i, run_trial(problem, cases[jobs[i][0]], jobs[i][2]))
     C, T = len(cases), trials
     grid = lambda key: np.array([r[key] for r in results]).reshape(C, T, *np.shape(results[0][key]))  # noqa: E731
     body = np.array([r.body.radius_m for r in problem.robots])

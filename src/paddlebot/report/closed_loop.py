@@ -4,7 +4,7 @@
 runs the cases' trials (:func:`~paddlebot.control.montecarlo.run_montecarlo`), replays trial 0 of the
 last case in this process for the figures and the lab-protocol logs, and writes into ``out``:
 ``montecarlo.csv`` (one row per case, loop and robot), ``trials.csv`` (one row per trial and robot),
-``montecarlo.nc``, ``error_vs_time.png``, ``final_errors.png``, ``trajectories.png/.html``,
+``montecarlo.nc``, ``trials/`` (one record per finished trial: a re-run resumes), ``error_vs_time.png``, ``final_errors.png``, ``trajectories.png/.html``,
 ``speed_maps_learned.png``, ``example_log/`` (phase_table.csv, positions.csv) and ``control.md``.
 :func:`closed_loop_section` is the `paddlebot reproduce` section.
 """
@@ -230,7 +230,7 @@ def run_control_request(request_path: str | Path, out: str | Path, speed_map_fn:
     say("speed maps and the nominal plan")
     pb = problem_from_request(request_path, speed_map_fn, workspace_margin_m, oracle_frequencies)
     say(f"Monte Carlo: {len(cases)} case(s) x {trials} trial(s)" + (" on the cluster" if client is not None else ""))
-    ds = run_montecarlo(pb, cases, trials, seed, client=client, log=say if client is None else None)
+    ds = run_montecarlo(pb, cases, trials, seed, client=client, log=say, record_dir=out / "trials")
     files: dict[str, Path] = {}
     ds.to_netcdf(out / "montecarlo.nc", engine="h5netcdf")
     files["montecarlo_nc"] = out / "montecarlo.nc"
@@ -260,10 +260,11 @@ def run_control_request(request_path: str | Path, out: str | Path, speed_map_fn:
     return {"dataset": ds, "rows": summarize(ds), "files": files, "markdown": md}
 
 
-def closed_loop_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
-    """The `paddlebot reproduce` section: the Sec 2.5 signed-axes request in closed loop (quick: the
-    coarse frequency grid, 20 % scatter and the systematic factor, 2 trials each; else the four cases
-    of issue 10, 20 trials each). Writes into ``out/control``; returns (markdown, run_control_request's dict)."""
+def closed_loop_section(out: Path, client: Any, quick: bool, trials: int = 2) -> tuple[str, dict]:
+    """The `paddlebot reproduce` section: the Sec 2.5 signed-axes request in closed loop, 20 % scatter
+    and the systematic factor, ``trials`` trials each (quick: on the coarse frequency grid). The
+    full evaluation (four cases, 20 trials) is `paddlebot control`. Writes into ``out/control``;
+    returns (markdown, run_control_request's dict)."""
     from ..params import load_robot
     from ..studies.paper import EXAMPLES
     from ..studies.speedmap import speed_map
@@ -274,9 +275,12 @@ def closed_loop_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]
     req = EXAMPLES / "plans" / "paper_sec25_signed.toml"
     if quick:
         req = _quick_request(req, ctl)
-    cases = (PAPER_CASES[2], PAPER_CASES[3]) if quick else PAPER_CASES
-    res = run_control_request(req, ctl, lambda cp, f: speed_map(load_robot(cp), f, client=client), cases=cases,
-                              trials=2 if quick else 20, client=None if isinstance(client, str) else client,
-                              command="paddlebot reproduce" + (" --quick" if quick else ""))
+    res = run_control_request(req, ctl, lambda cp, f: speed_map(load_robot(cp), f, client=client),
+                              cases=(PAPER_CASES[2], PAPER_CASES[3]), trials=trials,
+                              client=None if isinstance(client, str) else client,
+                              command="paddlebot reproduce" + (" --quick" if quick else "")
+                              + f" --control-trials {trials}")
     body = res["markdown"].split("\n", 1)[1].replace("](", "](control/")
+    body = body.replace("interactive: trajectories.html", "interactive: control/trajectories.html")
+    body = body.replace("`example_log/`", "`control/example_log/`")
     return "## Closed-loop control (issue 10)\n" + body, res
