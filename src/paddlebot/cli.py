@@ -310,12 +310,15 @@ def control(
         except (ConfigError, ControlRequestError, InfeasiblePlanError, SpeedMapError) as e:
             _fail(str(e))
     t = Table(title=f"closed against open loop ({trials} trials per case)")
-    for c in ("case", "loop", "all within tol", "in time", "median / 95th / max error (um)", "time / nominal (median)"):
+    for c in ("case", "loop", "all within tol", "in time", "in time x max(nominal, oracle)",
+              "median / 95th / max error (um)", "time / nominal (median)"):
         t.add_column(c)
     for r in res["rows"]:
         if r["robot"] == "all":
+            closed = r["loop"] == "closed"
             t.add_row(r["case"], r["loop"], f"{r['all_within_tol']:.0%}",
-                      f"{r['all_within_tol_in_time']:.0%}" if r["loop"] == "closed" else "-",
+                      f"{r['all_within_tol_in_time']:.0%}" if closed else "-",
+                      f"{r['all_within_tol_in_oracle_time']:.0%}" if closed else "-",
                       f"{r['median_um']:.3g} / {r['p95_um']:.3g} / {r['max_um']:.3g}", f"{r['time_ratio_median']:.2f}")
     console.print(t)
     console.print(f"wrote {res['files']['control_md']} (figures and tables beside it)")

@@ -310,7 +310,8 @@ def run_montecarlo(problem: Problem, cases: Sequence[Case] = PAPER_CASES, trials
 def summarize(ds: xr.Dataset) -> list[dict[str, Any]]:
     """One row per case, loop (closed / open) and robot (and "all"): final error median, 95th
     percentile and max (um and body lengths), the fraction within the tolerance, and (closed loop)
-    the fraction of trials with every robot within it in at most the case's time target, with the
+    the fraction of trials with every robot within it in at most the case's time target (x the
+    nominal plan's time; and x the longer of it and the oracle's, the true robots' own plan), with the
     time ratios to the nominal plan (median, 95th percentile, max) and of the oracle plan."""
     tol = ds.attrs["tolerance_m"]
     T0 = ds.attrs["nominal_time_s"]
@@ -334,6 +335,9 @@ def summarize(ds: xr.Dataset) -> list[dict[str, Any]]:
                     oracle = d.oracle_time.values / T0
                     row.update(all_within_tol=float(np.mean(all_in)),
                                all_within_tol_in_time=float(np.mean(all_in & (ratio <= target))),
+                               # the same target against the true robots' own best plan (when it is longer)
+                               all_within_tol_in_oracle_time=float(np.mean(all_in & (
+                                   d.closed_time.values <= target * np.maximum(T0, d.oracle_time.values)))),
                                time_target=target, time_ratio_median=float(np.median(ratio)),
                                time_ratio_p95=float(np.percentile(ratio, 95)), time_ratio_max=float(np.max(ratio)),
                                oracle_ratio_median=float(np.median(oracle)) if np.isfinite(oracle).any() else math.nan,

@@ -116,9 +116,9 @@ def plot_learned_maps(nominal: Sequence[xr.DataArray], learned: Sequence[xr.Data
 
 # ----------------------------------------------------------------------------- tables
 _SUMMARY_COLUMNS = ["case", "loop", "robot", "trials", "median_um", "p95_um", "max_um", "median_bl", "p95_bl", "max_bl",
-                    "within_tol", "all_within_tol", "all_within_tol_in_time", "time_target", "time_ratio_median",
-                    "time_ratio_p95", "time_ratio_max", "oracle_ratio_median", "closed_over_oracle_median",
-                    "converged", "wall_median_s"]
+                    "within_tol", "all_within_tol", "all_within_tol_in_time", "all_within_tol_in_oracle_time",
+                    "time_target", "time_ratio_median", "time_ratio_p95", "time_ratio_max", "oracle_ratio_median",
+                    "closed_over_oracle_median", "converged", "wall_median_s"]
 
 
 def write_tables(ds: xr.Dataset, out: Path) -> tuple[Path, Path]:
@@ -176,16 +176,17 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
     lines += ["", "Workspace box (mm): " + ("none" if box is None else
               " x ".join(f"[{lo * 1e3:.1f}, {hi * 1e3:.1f}]" for lo, hi in zip(*box))) + ".", "",
               "## Final error and time, every robot", "",
-              "| case | loop | all robots within tol | ... and in the time target | median (um) | 95th pct (um) "
-              "| max (um) | max (body lengths) | time / nominal: median, 95th pct, max | oracle / nominal (median) "
-              "| closed / oracle (median) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| case | loop | all robots within tol | ... and in the time target | ... in the target x max(nominal, "
+              "oracle) | median (um) | 95th pct (um) | max (um) | max (body lengths) | time / nominal: median, 95th pct, "
+              "max | oracle / nominal (median) | closed / oracle (median) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r["robot"] != "all":
             continue
         closed = r["loop"] == "closed"
         lines.append(
             f"| {r['case']} | {r['loop']} | {r['all_within_tol']:.0%} | "
-            f"{(format(r['all_within_tol_in_time'], '.0%') if closed else '-')} | {_f(r['median_um'])} | "
+            f"{(format(r['all_within_tol_in_time'], '.0%') if closed else '-')} | "
+            f"{(format(r['all_within_tol_in_oracle_time'], '.0%') if closed else '-')} | {_f(r['median_um'])} | "
             f"{_f(r['p95_um'])} | {_f(r['max_um'])} | {_f(r['max_bl'])} | "
             + (f"{r['time_ratio_median']:.2f}, {r['time_ratio_p95']:.2f}, {r['time_ratio_max']:.2f} | "
                f"{_f(r['oracle_ratio_median'], '.2f')} | {_f(r['closed_over_oracle_median'], '.2f')} |" if closed
@@ -209,8 +210,10 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
               "`paddlebot.control.plant.ReplayPlant` replays them (docs/closed_loop.md).", "",
               "## Reading the numbers", "",
               "- The time target is set against the nominal plan, but the true robots' best plan (oracle) varies "
-              "with their scatter: two nearly proportional speed maps make any plan long. 'closed / oracle' is the "
-              "controller's own cost (probes, extra switches, the end game).",
+              "with their scatter: slower or nearly proportional true speed maps make any plan longer than the "
+              "nominal one, and no controller can beat the oracle (transients aside). 'closed / oracle' is the "
+              "controller's own cost (probes, extra switches, the end game); the column 'in the target x max(nominal, "
+              "oracle)' applies the time target to the longer of the two plans.",
               f"- The loop stops when every estimated error plus 2 sd is within {c.stop_frac:g} x the tolerance; "
               f"'max' is the true error, which the controller never sees.",
               "- Open loop misses by the switch transients (tens of um) even on the nominal robots, and by "
