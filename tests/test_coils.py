@@ -111,7 +111,7 @@ def test_current_mode_saturates_then_follows_the_loop():
     assert np.max(np.abs(v)) == pytest.approx(48.0)
     ms = segment_steps(segs, 32)
     assert [stepper.seg_steps(r, 32) for r in segs] == ms.tolist()
-    assert 32 <= ms[:len(ms) // 2].sum() <= 48  # a realized stroke costs <= 1.5 ideal ones
+    assert 32 <= ms[:len(ms) // 2].sum() <= 64  # a realized stroke costs <= 2 ideal ones
     # rise time and envelope: the 48 V driver reverses 5 A in ~9 ms (the estimate: ~8 ms)
     assert rise_time_s(d, 5.0, 1.0) == pytest.approx(0.0088, abs=5e-4)
     bmax, why = max_amplitude_T(d, 30.0)

@@ -1,4 +1,4 @@
-"""Command line: ``paddlebot simulate | sweep | reproduce | plan``."""
+"""Command line: ``paddlebot simulate | sweep | reproduce | plan | coils | control``."""
 
 from __future__ import annotations
 
@@ -226,16 +226,21 @@ def plan(
     _out_dir(out)
     with dask_client(scheduler, workers) as client:
         try:
-            outcome = run_plan_request(request_toml, out, lambda cp, f: speed_map(load_robot(cp), f, client=client,
-                                                                                  progress=True))
+            outcome = run_plan_request(request_toml, out, lambda cp, f, field=None: speed_map(
+                load_robot(cp), f, field=field, client=client, progress=True))
         except (InfeasiblePlanError, ConfigError, SpeedMapError) as e:
             _fail(str(e))
         console.print(outcome["summary"])
         if verify:
             result = outcome["result"]
+            field_fn = None
+            if req.coils is not None:  # realized waves at each robot's local amplitude
+                from .coils.planning import CoilDrive, load_request_coils
+
+                field_fn = CoilDrive(load_request_coils(request_toml, req.coils.config), req.coils.local_amplitude)
             with console.status("verifying: simulating the whole plan..."):
                 ver = verify_plan(result, request_robots(req, configs), req.planner.position_tol_m, out=out,
-                                  client=client)
+                                  client=client, field_fn=field_fn)
             t = Table(title=f"verification by simulation (request tolerance {ver.tolerance_m * 1e6:.3g} um)")
             for c in ("robot", "final (mm)", "error (um)", "met", "error / displacement"):
                 t.add_column(c)
@@ -244,10 +249,39 @@ def plan(
                           "yes" if r["met"] else "[red]no[/red]", f"{r['error_over_displacement']:.2%}")
             console.print(t)
             console.print(ver.verdict(), soft_wrap=True, markup=False)
+            if field_fn is not None:  # what a coil system adds to (or explains of) the verdict
+                from .coils.planning import explain_verification
+
+                with console.status("verifying: the non-uniformity's part..."):
+                    text, _ = explain_verification(field_fn.system, result, ver, request_robots(req, configs))
+                (out / "coils_verification.md").write_text("# Coil system and the verification\n\n" + text)
+                console.print(text, soft_wrap=True, markup=False)
             plot_trajectories_3d(ver.execution.trajectories(), out / "trajectories_simulated.png",
                                  out / "trajectories_simulated.html",
                                  targets_m={r: result.targets_m[i] for i, r in enumerate(result.robots)},
                                  title="simulated trajectories")
+    console.print(f"wrote {out}")
+
+
+@app.command()
+def coils(
+    coils_toml: Path = typer.Argument(..., help="coil system (TOML, examples/coils)"),
+    out: Path = typer.Option(Path("out/coils"), "--out", help="output directory"),
+    amplitude_mt: float = typer.Option(7.0, "--field-mT", help="amplitude for the realized waveforms (mT)"),
+) -> None:
+    """A coil system: |B| and non-uniformity over the workspace, each axis's frequency-amplitude envelope, realized waveforms."""
+    from .coils.config import load_coils
+    from .coils.figures import coil_report
+
+    if not (0 < amplitude_mt <= 1000):
+        _fail(f"--field-mT = {amplitude_mt:g} is outside the allowed range (0, 1000] mT")
+    try:
+        system = load_coils(coils_toml)
+        _out_dir(out)
+        res = coil_report(system, out, amplitude_T=amplitude_mt * 1e-3)
+    except (ConfigError, ValueError) as e:
+        _fail(str(e))
+    console.print(res["summary"], markup=False, soft_wrap=True)
     console.print(f"wrote {out}")
 
 

@@ -35,9 +35,12 @@ __all__ = ["current_pieces", "realized_segments", "segment_current", "segment_vo
 #: A piece shorter than this fraction of the period is dropped (merged into its neighbour).
 _MIN_PIECE = 1e-12
 #: Least share of its stroke's steps a segment gets: the cilium's fast response to a ramp of a few
-#: ms is resolved by no fewer (default robot 1 at 0.5 Hz, 48 links, 32 steps: a ramp of 4 + 4
-#: graded steps left a 1.7e-3 speed error, a quarter of the steps 2.6e-4, the ideal wave's 1.7e-4).
-MIN_STEP_SHARE = 0.25
+#: ms needs them (robot 1, 10 cm driver, 48 links, 32 steps: ramps of 4 + 4 graded steps left a
+#: 1.7e-3 speed error at 0.5 Hz; a quarter of the steps 2.6e-4 / 8.1e-4 at 0.5 / 5 Hz, half of
+#: them 1.7e-4 / 1.7e-4, as the ideal wave's 1.7e-4; with a quarter robot 3 needed 128 steps per
+#: stroke where the ideal needs 64, and the paper robots' points cost 1.66x the ideal's, with
+#: half 1.40x: docs/coils.md).
+MIN_STEP_SHARE = 0.5
 
 
 def _level(d: CoilDriver, i_ref: float, i_s: float, dur: float) -> list[tuple[float, float, float, float, bool]]:
@@ -113,7 +116,7 @@ def realized_segments(field: Field, grading: float = 3.0) -> np.ndarray:
     Step weights: each segment gets the share of its stroke's steps that the ideal stroke's graded
     mesh (exponent ``grading``, the solver default 3) puts on its time span, so the steps fall where
     an ideal stroke's would, and at least :data:`MIN_STEP_SHARE` of them: a realized stroke of
-    three segments costs 1.0-1.5x an ideal one."""
+    three segments costs 1.5-2x the steps of an ideal one."""
     d = field.driver
     if d is None:
         raise ValueError("realized_segments needs a field with a driver")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import Callable, Literal, Sequence
 
 import numpy as np
 import xarray as xr
@@ -170,16 +170,33 @@ def _run_phase(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarr
     return run.y, run.displacement_m, run.cycles_simulated
 
 
+#: With a ``field_fn``, a phase is rerun at the field of its path's midpoint when that amplitude
+#: differs from the start's by more than this fraction.
+MIDPOINT_RTOL = 1e-5
+
+
 def _execute_robot(robot: Robot, plan: Plan, settings: SolverSettings, mode: str,
-                   settle_tol: float) -> tuple[list[float], list[int]]:
-    """One robot through every phase: forward displacement and cycles simulated per phase."""
+                   settle_tol: float, start_m: np.ndarray | None = None,
+                   field_fn: Callable | None = None) -> tuple[list[float], list[int]]:
+    """One robot through every phase: forward displacement and cycles simulated per phase.
+
+    ``field_fn(phase, position_m)`` (e.g. coils.planning.CoilDrive) gives the field the robot feels
+    in a phase: first at its start position; when the amplitude at the midpoint of the path it then
+    swam differs by more than MIDPOINT_RTOL, the phase is rerun at the midpoint's field."""
     y = None
+    pos = np.zeros(3) if start_m is None else np.asarray(start_m, dtype=float)
     disp, simulated = [], []
     for phase in plan.phases:
-        field = phase.drive
+        field = phase.drive if field_fn is None else field_fn(phase, pos)
         if y is None:
             y = start_state(robot, field, settings)
+        y_in = y
         y, d, done = _run_phase(robot, field, settings, y, int(phase.n_cycles), mode, settle_tol)
+        if field_fn is not None:
+            mid = field_fn(phase, pos + 0.5 * d * phase.axis_vector)
+            if abs(mid.amplitude_T - field.amplitude_T) > MIDPOINT_RTOL * field.amplitude_T:
+                y, d, done = _run_phase(robot, mid, settings, y_in, int(phase.n_cycles), mode, settle_tol)
+        pos = pos + d * phase.axis_vector
         disp.append(d)
         simulated.append(done)
     return disp, simulated
@@ -193,12 +210,15 @@ def execute(
     mode: Literal["smart", "brute"] = "smart",
     settle_tol: float = 1e-5,
     client=None,
+    field_fn: Callable | None = None,
 ) -> Execution:
     """Simulate ``plan`` for ``robots`` (in ``plan.robots`` order) starting at ``starts_m`` (n, 3).
 
     Every phase must have whole cycles. Before the first phase each robot is pre-bent by half a
     period of -B0 (as in a single simulation). Returns positions at every phase boundary.
-    With a ``dask.distributed.Client`` the robots run in parallel, one task each.
+    With a ``dask.distributed.Client`` the robots run in parallel, one task each. ``field_fn``
+    (picklable): the field each robot feels in a phase at its position (see :func:`_execute_robot`;
+    None: the phase's ideal drive everywhere).
     """
     settings = settings or SolverSettings()
     starts = np.asarray(starts_m, dtype=float).reshape(len(robots), 3)
@@ -207,10 +227,11 @@ def execute(
     if not plan.is_whole_cycle:
         raise ValueError("execute needs a whole-cycle plan (plan with whole_cycles=True)")
     if client is not None:  # robots are independent: one task each
-        futures = [client.submit(_execute_robot, r, plan, settings, mode, settle_tol, pure=False) for r in robots]
+        futures = [client.submit(_execute_robot, r, plan, settings, mode, settle_tol, starts[i], field_fn, pure=False)
+                   for i, r in enumerate(robots)]
         per_robot = client.gather(futures)
     else:
-        per_robot = [_execute_robot(r, plan, settings, mode, settle_tol) for r in robots]
+        per_robot = [_execute_robot(r, plan, settings, mode, settle_tol, starts[i], field_fn) for i, r in enumerate(robots)]
     disp = np.array([d for d, _ in per_robot]).reshape(len(robots), plan.n_phases)
     simulated = np.array([c for _, c in per_robot], dtype=int).reshape(len(robots), plan.n_phases)
     axes = np.array([p.axis_vector for p in plan.phases]).reshape(plan.n_phases, 3)

@@ -31,6 +31,10 @@ Format (all keys optional except ``robots``; positions in mm, everything else SI
     write_samples = true
     max_samples = 20000000
 
+    [coils]                      # optional: plan for a real coil system (docs/coils.md)
+    config = "../coils/helmholtz_10cm.toml"   # relative to this file
+    local_amplitude = true       # verification: each robot feels the amplitude at its position
+
 :func:`run_plan_request` plans it with speed maps from an injected ``speed_map_fn`` and writes
 plan.toml/json, the field program, figures and a summary table.
 """
@@ -146,10 +150,16 @@ class RobotEntry(_M):
         return tuple(v) if isinstance(v, list) else v  # TOML arrays are lists
 
 
+class CoilsSection(_M):
+    config: str = PField(min_length=1)
+    local_amplitude: bool = True
+
+
 class PlanRequest(_M):
     robots: list[RobotEntry] = PField(min_length=1)
     planner: PlannerSection = PlannerSection()
     export: ExportSection = ExportSection()
+    coils: CoilsSection | None = None
 
     @model_validator(mode="after")
     def _check(self) -> "PlanRequest":
@@ -189,6 +199,10 @@ def load_plan_request(path: str | Path) -> tuple[PlanRequest, list[Path]]:
                               f"(paths are relative to the request file)")
         load_robot(cp)  # a broken robot file fails here, before any computing
         configs.append(cp)
+    if req.coils is not None:  # a broken coil file too
+        from ..coils.planning import load_request_coils
+
+        load_request_coils(path, req.coils.config)
     return req, configs
 
 
@@ -232,17 +246,27 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
     out.mkdir(parents=True, exist_ok=True)
     req, configs = load_plan_request(request_path)
     freqs = request_frequencies(req)
-    maps = [_as_speed_map(speed_map_fn(cp, freqs), r.name, cp, freqs) for r, cp in zip(req.robots, configs)]
     files: dict[str, Path] = {}
-    files["speed_maps_csv"] = _write_speed_maps(maps, out / "speed_maps.csv")
     P = req.planner
+    options = dict(directions=P.directions, whole_cycles=P.whole_cycles, position_tol_m=P.position_tol_m,
+                   max_phases=P.max_phases, travel_penalty=P.travel_penalty, n_directions=P.n_directions,
+                   waveform=P.waveform, amplitude_T=P.amplitude_T, time_limit_s=P.time_limit_s,
+                   max_speed_rel_error=P.max_speed_rel_error)
+    coils = None
     try:
-        result: PlanResult = plan_motion(
-            maps, req.starts_m(), req.targets_m(), directions=P.directions, whole_cycles=P.whole_cycles,
-            position_tol_m=P.position_tol_m, max_phases=P.max_phases, travel_penalty=P.travel_penalty,
-            n_directions=P.n_directions, waveform=P.waveform, amplitude_T=P.amplitude_T, time_limit_s=P.time_limit_s,
-            max_speed_rel_error=P.max_speed_rel_error,
-        )
+        if req.coils is None:
+            maps = [_as_speed_map(speed_map_fn(cp, freqs), r.name, cp, freqs) for r, cp in zip(req.robots, configs)]
+            files["speed_maps_csv"] = _write_speed_maps(maps, out / "speed_maps.csv")
+            result: PlanResult = plan_motion(maps, req.starts_m(), req.targets_m(), **options)
+        else:  # per-axis realized speed maps on the playable frequencies (paddlebot.coils.planning)
+            from ..coils.planning import load_request_coils, plan_with_coils
+
+            coils = load_request_coils(request_path, req.coils.config)
+            axis_maps, result, _ = plan_with_coils(coils, configs, [r.name for r in req.robots], req.starts_m(),
+                                                   req.targets_m(), freqs, speed_map_fn, options)
+            for a, m in axis_maps.items():
+                files[f"speed_maps_{a}_csv"] = _write_speed_maps(m, out / f"speed_maps_{a}.csv")
+            maps = next(iter(axis_maps.values()))
     except InfeasiblePlanError as err:
         (out / "summary.md").write_text(f"# Plan request {request_path.name}: infeasible\n\n{err}\n")
         raise
@@ -265,6 +289,15 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
         if E.write_samples:
             notes.append(f"sampled field program not written: {N} samples at {E.sample_rate_Hz:g} Hz exceed "
                          f"export.max_samples = {E.max_samples}; phase_table.csv describes the program")
+    if coils is not None:
+        from ..coils.export import write_coil_phase_table, write_coil_program
+
+        if E.write_samples and N <= E.max_samples:
+            files.update(write_coil_program(plan, coils, out, E.sample_rate_Hz, max_samples=E.max_samples))
+        else:
+            files["coil_phase_table"] = write_coil_phase_table(plan, coils, out / "coil_phase_table.csv")
+        notes.append(f"coil system {coils.name}: per-axis currents and voltages within the drivers' limits in "
+                     f"coil_phase_table.csv" + (" and coil_program.csv/.npz" if "coil_program_csv" in files else ""))
     files["field_program_png"] = plot_field_program(plan, out / "field_program.png")
     traj = piecewise_linear_trajectories(plan, maps, result.starts_m)
     tg = {r: result.targets_m[i] for i, r in enumerate(result.robots)}

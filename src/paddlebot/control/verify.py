@@ -107,13 +107,14 @@ def _um(v: float) -> str:
 
 
 def verify_plan(result: PlanResult, robots: Sequence[Robot], tolerance_m: float, out: Path | None = None,
-                client: Any = None) -> Verification:
+                client: Any = None, field_fn: Any = None) -> Verification:
     """Simulate ``result.plan`` for ``robots`` (in the plan's order) and compare with the targets.
 
     With ``out``: writes verification.csv/.md, execution.nc and, if ``out/summary.md`` exists,
-    replaces its "not verified" line with the verification table.
+    replaces its "not verified" line with the verification table. ``field_fn``: the field each
+    robot feels (execute; e.g. coils.planning.CoilDrive for realized waves at local amplitudes).
     """
-    ex = execute(result.plan, robots, result.starts_m, client=client)
+    ex = execute(result.plan, robots, result.starts_m, client=client, field_fn=field_fn)
     v = Verification(robots=list(result.robots), targets_m=result.targets_m, predicted_m=result.predicted_final_m,
                      simulated_m=ex.final_positions_m, tolerance_m=float(tolerance_m), execution=ex,
                      error_bound_m=result.position_error_bound_m)

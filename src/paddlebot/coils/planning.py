@@ -1,0 +1,246 @@
+"""Plans a coil system can play: envelope-filtered frequencies, per-axis realized speed maps, limits.
+
+A plan request with a ``[coils]`` section (control.request) is planned here:
+
+1. per axis, only the grid frequencies at which that axis's driver makes the commanded amplitude
+   (coils.driver.max_amplitude_T: current limit, R I <= V, and the rise within the envelope);
+2. per axis, the robots' speed maps under that axis's realized wave (coils.speeds);
+3. one plan per moving axis (control.planner.plan_motion on that axis's maps, the other
+   coordinates held), merged in x, y, z order; "any" directions are refused (a direction off the
+   axes mixes three drivers' edges);
+4. :func:`check_plan` checks every phase against the limits (a one-line CoilLimitError naming the
+   axis, the frequency and the limit).
+
+:class:`CoilDrive` gives execute/verify the field each robot feels in each phase: the realized wave
+scaled to the robot's local amplitude at the midpoint of its path through the phase.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import xarray as xr
+
+from ..params import ConfigError, Field
+from .config import AXES, CoilSystem, load_coils
+from .driver import max_amplitude_T, rise_time_s
+from .speeds import realized_field
+
+__all__ = ["CoilLimitError", "CoilDrive", "playable", "check_phase", "check_plan", "plan_with_coils",
+           "load_request_coils"]
+
+
+class CoilLimitError(ConfigError):
+    """A phase the coil system cannot play; the message names the axis, the frequency and the limit."""
+
+
+def load_request_coils(request_path: Path, config: str) -> CoilSystem:
+    """The coil system a plan request's ``[coils] config`` names (relative to the request)."""
+    p = (Path(request_path).parent / config).resolve()
+    if not p.is_file():
+        raise ConfigError(f"{request_path}: coils.config = {config!r}: no such file {p} (paths are relative to the "
+                          f"request file)")
+    return load_coils(p)
+
+
+def _limit_text(system: CoilSystem, axis: str, f: float, B0: float) -> str | None:
+    """Why ``axis`` cannot play ``B0`` at ``f`` (None: it can)."""
+    d = system.driver(axis)
+    env = system.envelope
+    bmax, why = max_amplitude_T(d, f, env.rise_level, env.max_rise_fraction)
+    if B0 <= bmax * (1 + 1e-9):
+        return None
+    I0 = B0 / d.tesla_per_amp
+    if why == "current":
+        return f"{B0 * 1e3:.4g} mT needs {I0:.4g} A, above the current limit of {d.current_limit_A:g} A"
+    if why == "voltage":
+        return (f"{B0 * 1e3:.4g} mT needs R I = {I0 * d.resistance_ohm:.4g} V, above the voltage limit of "
+                f"{d.voltage_limit_V:g} V")
+    tr = rise_time_s(d, min(I0, d.current_limit_A, d.voltage_limit_V / d.resistance_ohm), f, env.rise_level)
+    return (f"{B0 * 1e3:.4g} mT takes {tr * 1e3:.3g} ms to reach {env.rise_level:.0%} of itself with the "
+            f"{d.voltage_limit_V:g} V limit ({d.mode} mode), more than {env.max_rise_fraction:.0%} of the "
+            f"{0.5e3 / f:.3g} ms half period (envelope.max_rise_fraction); at most {bmax * 1e3:.3g} mT there")
+
+
+def playable(system: CoilSystem, axis: str, frequencies_Hz: np.ndarray, amplitude_T: float) -> np.ndarray:
+    """Which frequencies ``axis`` can play at ``amplitude_T`` (bool array)."""
+    return np.array([_limit_text(system, axis, float(f), amplitude_T) is None for f in frequencies_Hz])
+
+
+def check_phase(system: CoilSystem, phase: Any) -> None:
+    """CoilLimitError (one line) when ``phase`` is beyond its axis's driver."""
+    axis = _axis_of(phase)
+    why = _limit_text(system, axis, phase.frequency_Hz, phase.amplitude_T)
+    if why is not None:
+        raise CoilLimitError(f"axis {phase.label}, {phase.frequency_Hz:.4g} Hz: {why} ({system.name})")
+
+
+def check_plan(system: CoilSystem, plan: Any) -> None:
+    for p in plan.phases:
+        check_phase(system, p)
+
+
+def _axis_of(phase: Any) -> str:
+    label = phase.label
+    if label.strip("+-") not in AXES:
+        raise CoilLimitError(f"phase along {label}: a coil plan drives one axis at a time (x, y or z, either sign)")
+    return label.strip("+-")
+
+
+@dataclass
+class CoilDrive:
+    """The field a robot feels in a phase (execute/verify ``field_fn``): the phase axis's realized
+    wave, at the robot's local amplitude when ``local``."""
+
+    system: CoilSystem
+    local: bool = True
+
+    def __call__(self, phase: Any, position_m: np.ndarray | None) -> Field:
+        pos = position_m if self.local else None
+        return realized_field(self.system, _axis_of(phase), phase.frequency_Hz, phase.amplitude_T, pos)
+
+
+SpeedMapFn = Callable[..., xr.DataArray]
+
+
+def plan_with_coils(system: CoilSystem, configs: Sequence[Path], names: Sequence[str], starts_m: np.ndarray,
+                    targets_m: np.ndarray, frequencies_Hz: np.ndarray, speed_map_fn: SpeedMapFn,
+                    options: dict[str, Any]) -> tuple[dict[str, list[xr.DataArray]], Any, list[str]]:
+    """Plan with per-axis realized speed maps on each axis's playable frequencies.
+
+    ``speed_map_fn(config, frequencies, field)`` returns a robot's map under ``field``;
+    ``options``: plan_motion's keyword arguments (directions 'axes' or 'signed-axes').
+    Returns (maps per axis, the merged PlanResult, notes).
+    """
+    from ..control.planner import plan_motion
+    from ..control.request import _as_speed_map
+
+    if options.get("directions") == "any":
+        raise CoilLimitError("planner.directions = 'any' with [coils]: a direction off the axes mixes three drivers' "
+                             "edges; use 'axes' or 'signed-axes'")
+    B0 = float(options["amplitude_T"])
+    starts, targets = np.asarray(starts_m, float), np.asarray(targets_m, float)
+    moving = [a for i, a in enumerate(AXES) if np.any(np.abs(targets[:, i] - starts[:, i]) > 1e-12)] or ["x"]
+    maps: dict[str, list[xr.DataArray]] = {}
+    notes: list[str] = []
+    results = {}
+    limit = float(options.get("time_limit_s", 5.0))
+    for a in moving:
+        ok = playable(system, a, frequencies_Hz, B0)
+        if not ok.any():
+            raise CoilLimitError(f"axis {a}, {frequencies_Hz[0]:.4g} Hz: "
+                                 f"{_limit_text(system, a, float(frequencies_Hz[0]), B0)} ({system.name}); no grid "
+                                 f"frequency is playable")
+        f_ok = frequencies_Hz[ok]
+        if not ok.all():
+            notes.append(f"axis {a}: {int((~ok).sum())} of {ok.size} grid frequencies dropped, beyond the driver "
+                         f"(above {f_ok.max():.4g} Hz: {_limit_text(system, a, float(frequencies_Hz[~ok][0]), B0)})")
+        field = realized_field(system, a, float(f_ok[0]), B0)
+        maps[a] = [_as_speed_map(speed_map_fn(cp, f_ok, field), nm, cp, f_ok) for cp, nm in zip(configs, names)]
+        i = AXES.index(a)
+        tg = starts.copy()
+        tg[:, i] = targets[:, i]
+        results[a] = plan_motion(maps[a], starts, tg, **{**options, "time_limit_s": limit / len(moving)})
+    return maps, _merge(results, starts, targets, system, notes), notes
+
+
+def _merge(results: dict[str, Any], starts: np.ndarray, targets: np.ndarray, system: CoilSystem,
+           notes: list[str]) -> Any:
+    """One PlanResult from per-axis ones (phases in x, y, z order)."""
+    from ..control.plan import Plan
+    from ..control.planner import PlanResult
+
+    rs = [results[a] for a in AXES if a in results]
+    first = rs[0]
+    phases = [p for r in rs for p in r.plan.phases]
+    per_axis = {a: results[a].per_axis[a] for a in results}
+    meta = {**first.plan.meta, "targets_m": targets.tolist(), "coils": system.name,
+            "planned_per_axis": "one plan per axis on that axis's realized speed maps (paddlebot.coils.planning)"}
+    plan = Plan(phases=phases, robots=first.robots, meta=meta)
+    disp = sum(r.predicted_final_m - starts for r in rs)
+    final = starts + disp
+    bounds = [r.position_error_bound_m for r in rs]
+    bound = None if any(b is None for b in bounds) else sum(bounds)
+    warnings = list(dict.fromkeys(w for r in rs for w in r.warnings)) + notes
+    result = PlanResult(
+        plan=plan, robots=first.robots, starts_m=starts, targets_m=targets, predicted_final_m=final,
+        errors_m=final - targets, total_time_s=plan.total_duration_s,
+        gross_travel_m=sum(r.gross_travel_m for r in rs), per_axis=per_axis,
+        heterogeneity_index=min(r.heterogeneity_index for r in rs), condition=max(r.condition for r in rs),
+        warnings=warnings, position_error_bound_m=bound)
+    check_plan(system, plan)
+    return result
+
+
+def nonuniformity_displacement(system: CoilSystem, plan: Any, robots: Sequence[Any], positions_m: np.ndarray) -> np.ndarray:
+    """(n_robots, 3) m: how far each robot's final position moves because it feels its local
+    amplitude instead of the centre's, to first order: sum_p (U(B_local,p) - U(B_centre)) t_p axis_p,
+    with B_local at the midpoint of the robot's path through phase p (``positions_m``: (n, phases + 1,
+    3) positions at the phase boundaries) and both speeds at one fixed resolution (48 links, 32 steps
+    per stroke), so that their difference is the amplitude's effect and not the controlled
+    accuracy's choice of meshes."""
+    from ..params import SolverSettings
+    from ..simulation import steady_state
+
+    fixed = SolverSettings(accuracy="fixed")
+    out = np.zeros((len(robots), 3))
+    for i, robot in enumerate(robots):
+        for k, p in enumerate(plan.phases):
+            mid = 0.5 * (positions_m[i, k] + positions_m[i, k + 1])
+            f_loc = CoilDrive(system, True)(p, mid)
+            f_cen = CoilDrive(system, False)(p, None)
+            if f_loc.amplitude_T == f_cen.amplitude_T:
+                continue
+            du = steady_state(robot, f_loc, fixed).mean_speed_m_s - steady_state(robot, f_cen, fixed).mean_speed_m_s
+            out[i] += du * p.duration_s * p.axis_vector
+    return out
+
+
+def explain_verification(system: CoilSystem, result: Any, verification: Any, robots: Sequence[Any]
+                         ) -> tuple[str, dict[str, Any]]:
+    """What keeps a coil plan's simulated robots from the request's tolerance, as markdown.
+
+    The plan plays within every driver limit (check_plan; the envelope dropped the frequencies it
+    could not play, listed in the plan's warnings; the realized waves are in the speed maps), so
+    what is left is (a) the non-uniformity (:func:`nonuniformity_displacement`), (b) the speed maps'
+    own error bound, (c) the switch transients (the rest, as for an ideal field: docs/control.md).
+    """
+    check_plan(system, result.plan)
+    pos = verification.execution.dataset.position.values
+    d_nonuni = np.linalg.norm(nonuniformity_displacement(system, result.plan, robots, pos), axis=1)
+    err = verification.errors_m
+    bound = (result.position_error_bound_m if result.position_error_bound_m is not None
+             else np.full(len(err), np.nan))
+    tol = verification.tolerance_m
+    lines = [f"Coil system {system.name}: every phase plays within the drivers' current, voltage and rise limits "
+             f"(coil_phase_table.csv); the speed maps are those of the realized waves.", "",
+             "| robot | error (um) | from the non-uniformity (um) | speed-map error bound (um) "
+             "| what keeps it from the tolerance |", "|---|---|---|---|---|"]
+    why_all = []
+    for i, r in enumerate(verification.robots):
+        if err[i] <= tol:
+            why = "nothing: within the tolerance"
+        elif d_nonuni[i] > 0.5 * err[i]:
+            why = "the field's non-uniformity over its path (a smaller workspace or larger coils)"
+        elif np.isfinite(bound[i]) and bound[i] >= err[i]:
+            why = "the speed maps' error bound (tighten solver.accuracy_rtol) and the switch transients"
+        else:
+            why = "the switch transients (not a coil limit; closing the loop removes them)"
+        why_all.append(why)
+        lines.append(f"| {r} | {err[i] * 1e6:.1f} | {d_nonuni[i] * 1e6:.3g} | {bound[i] * 1e6:.3g} | {why} |")
+    lines.append("")
+    half = system.workspace_half_m()
+    for i, r in enumerate(verification.robots):
+        reach = np.max(np.abs(pos[i]), axis=0)  # the path is straight between phase boundaries
+        out = [f"|{a}| = {reach[c] * 1e3:.3g} mm" for c, a in enumerate(AXES) if reach[c] > half[c]]
+        if out:
+            lines.append(f"- {r}'s path leaves the workspace (+-{', '.join(f'{h * 1e3:g}' for h in half)} mm): it "
+                         f"reaches {', '.join(out)} (the signed phases swim out and back)")
+    dropped = [w for w in result.warnings if "grid frequencies dropped" in w]
+    if dropped:
+        lines += [""] + [f"- {w}" for w in dropped]
+    return "\n".join(lines) + "\n", {"errors_m": err, "nonuniformity_m": d_nonuni, "why": why_all,
+                                     "all_met": bool(np.all(err <= tol))}
