@@ -231,7 +231,9 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
     """Plan a PLAN_REQUEST and write everything a user needs into ``out_dir``.
 
     ``speed_map_fn(robot_config_path, frequencies_Hz)`` returns that robot's ``mean_speed`` map on
-    the requested grid (the sweep engine's cached speed maps in production; synthetic maps in tests).
+    the requested grid (the sweep engine's cached speed maps in production; synthetic maps in tests);
+    with a ``[coils]`` section it is called as ``speed_map_fn(config, frequencies_Hz, field)`` with
+    each axis's realized field (paddlebot.coils.planning), and the coil exports are written too.
 
     Writes: plan.toml, plan.json, field_program.csv/.npz (unless too many samples, see
     ``[export]``), phase_table.csv, field_program.png, trajectories.png/.html (predicted from the
