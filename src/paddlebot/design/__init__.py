@@ -1,0 +1,7 @@
+"""Design robots for independent control (issue 9): the design space and its limits
+(:mod:`.space`), batch evaluation on the sweep engine (:mod:`.evaluate`), the fastest single design
+(:mod:`.single`), robot-set co-design (:mod:`.coset`) and a run's outputs (:mod:`.report`)."""
+
+from .space import DesignSpace, load_design_space
+
+__all__ = ["DesignSpace", "load_design_space"]

@@ -1,0 +1,301 @@
+"""Robot-set co-design: K designs one field can steer independently along +x/+y/+z.
+
+The objective is the planner's own: for a set of speed maps U (K robots x band frequencies) and a
+target set (starts, targets), the plan time is the sum over the axes of the LP
+``min sum_k t_k  s.t.  sum_k U_i(f_k) t_k = e_{i,a}, t_k >= 0`` (docs/control.md, "Axes (LP)"),
+infinite when a target is outside the cone of the speed columns. Over the target sets (the paper's
+Sec 2.5 targets when K = 3, plus seeded random sets: starts and targets uniform in a box) the score
+is (number of infeasible sets, worst or mean time of the rest), compared lexicographically.
+
+Route: a library of single designs (one evaluated batch) -> screen K-subsets of its valid designs by
+a cheap separability proxy (smallest singular value of the row-normalised speed matrix times the
+slowest robot's top speed) -> the best ``candidates`` by the LP objective on the search sets ->
+swap search (replace one member by any library design while that improves) -> local refinement of
+each member in a box around it (differential evolution, batches on the sweep engine) -> fabrication
+scatter: every robot at the corners of +-rel in E, M and tau_d (same corner for all robots, and
+seeded random mixes), all target sets re-planned.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.optimize import differential_evolution, linprog
+
+from .evaluate import Evaluated, evaluate_designs
+from .single import BatchMap
+from .space import DesignSpace
+
+__all__ = ["TargetSet", "target_sets", "axis_time", "set_times", "score", "choose_subset", "refine_set",
+           "scatter_check", "ScatterReport", "set_objective", "PAPER_STARTS_MM", "PAPER_TARGETS_MM", "separability"]
+
+PAPER_STARTS_MM = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 3.0], [1.0, 3.0, 0.0]])
+PAPER_TARGETS_MM = np.array([[7.0, 11.0, 15.0], [3.0, 10.0, 13.0], [1.0, 5.0, 10.0]])
+_INFEASIBLE_WEIGHT = 1e9  # s per infeasible target set in the scalar objective
+_SCREEN_MAX = 20000  # subsets screened by the proxy (all of them when there are fewer)
+
+
+@dataclass(frozen=True)
+class TargetSet:
+    name: str
+    starts_m: np.ndarray
+    targets_m: np.ndarray
+
+    @property
+    def displacements_m(self) -> np.ndarray:
+        return self.targets_m - self.starts_m
+
+
+def target_sets(space: DesignSpace, n_random: int | None = None) -> list[TargetSet]:
+    """The paper's Sec 2.5 targets (when K = 3 and ``targets.paper``) and the first ``n_random``
+    (default all ``targets.random_sets``) seeded random sets: starts uniform in the box, targets
+    uniform in the box ahead of the start (``mode = "forward"``: every displacement in [0, box], as
+    in the paper's example) or anywhere in the box (``"box"``: robots must also move backward)."""
+    T, K = space.targets, space.n_robots
+    out = []
+    if T.paper and K == 3:
+        out.append(TargetSet("paper Sec 2.5", PAPER_STARTS_MM * 1e-3, PAPER_TARGETS_MM * 1e-3))
+    rng = np.random.default_rng(T.seed)
+    n = T.random_sets if n_random is None else n_random
+    for j in range(T.random_sets):
+        s = rng.uniform(0, T.box_mm, (K, 3)) * 1e-3
+        if T.mode == "forward":  # the target in the box ahead of the start (every displacement >= 0)
+            t = s + rng.uniform(0, T.box_mm, (K, 3)) * 1e-3
+        else:  # start and target anywhere in the box
+            t = rng.uniform(0, T.box_mm, (K, 3)) * 1e-3
+        if j < n:
+            out.append(TargetSet(f"random {j}", s, t))
+    return out
+
+
+def axis_time(U: np.ndarray, e: np.ndarray) -> tuple[float, float]:
+    """Shortest continuous plan time (s) moving robot i by e_i along one axis (min sum t, U t = e,
+    t >= 0 on the row-scaled LP) and 0; or, when that is infeasible, (inf, shortfall): the least
+    sum |U t - e|_i / max_i |e_i| over t >= 0 (scaled rows), how far the target is outside the cone."""
+    e = np.asarray(e, float)
+    if not np.any(np.abs(e) > 0):
+        return 0.0, 0.0
+    r = 1.0 / np.maximum(np.abs(U).max(axis=1), 1e-300)
+    A, b = U * r[:, None], e * r
+    bs = float(np.abs(b).max())
+    res = linprog(np.ones(U.shape[1]), A_eq=A, b_eq=b / bs, bounds=(0, None), method="highs")
+    if res.status == 0:
+        return float(res.x.sum() * bs), 0.0
+    n, m = A.shape
+    c = np.concatenate([np.zeros(m), np.ones(2 * n)])
+    Aeq = np.hstack([A, np.eye(n), -np.eye(n)])
+    res = linprog(c, A_eq=Aeq, b_eq=b / bs, bounds=(0, None), method="highs")
+    return math.inf, float(res.fun) if res.status == 0 else float(n)
+
+
+def set_times(U: np.ndarray, sets: Sequence[TargetSet]) -> np.ndarray:
+    """Plan time (s, sum over x, y, z; inf if infeasible) of each target set for speed maps U (K, F)."""
+    return _set_times(U, sets)[0]
+
+
+def _set_times(U: np.ndarray, sets: Sequence[TargetSet]) -> tuple[np.ndarray, np.ndarray]:
+    out, short = np.empty(len(sets)), np.zeros(len(sets))
+    for j, ts in enumerate(sets):
+        tot = 0.0
+        for a in range(3):
+            t, sh = axis_time(U, ts.displacements_m[:, a])
+            tot += t
+            short[j] += sh
+        out[j] = tot
+    return out, short
+
+
+def score(times: np.ndarray, objective: str, shortfall: np.ndarray | None = None) -> tuple[int, float, float]:
+    """(infeasible sets, worst or mean time of the feasible ones (s), scalar objective to minimise).
+
+    The scalar counts each infeasible set as ``1e9 s x (1 + its shortfall)`` (so the search is
+    pulled toward feasibility) and adds the worst or mean time of the feasible ones."""
+    ok = np.isfinite(times)
+    n_inf = int((~ok).sum())
+    agg = float(times[ok].max() if objective == "worst" else times[ok].mean()) if ok.any() else math.inf
+    sh = np.zeros(times.size) if shortfall is None else np.asarray(shortfall)
+    penalty = float(np.sum(_INFEASIBLE_WEIGHT * (1.0 + sh[~ok])))
+    return n_inf, agg, penalty + (agg if ok.any() else 0.0)
+
+
+def set_objective(U: np.ndarray, sets: Sequence[TargetSet], objective: str) -> tuple[int, float, float]:
+    """:func:`score` of the speed maps U (K, F) over the target sets."""
+    t, sh = _set_times(U, sets)
+    return score(t, objective, sh)
+
+
+def separability(U: np.ndarray) -> float:
+    """Smallest singular value of the row-normalised speed matrix / sqrt(F): the heterogeneity index."""
+    R = U / np.maximum(np.abs(U).max(axis=1, keepdims=True), 1e-300)
+    return float(np.linalg.svd(R / math.sqrt(U.shape[1]), compute_uv=False)[-1])
+
+
+def _proxy(U: np.ndarray, subsets: np.ndarray) -> np.ndarray:
+    top = np.abs(U).max(axis=1)
+    R = U / np.maximum(top[:, None], 1e-300) / math.sqrt(U.shape[1])
+    sv = np.linalg.svd(R[subsets], compute_uv=False)[:, -1]
+    return sv * top[subsets].min(axis=1)
+
+
+def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequence[TargetSet], objective: str,
+                  n_screen: int, seed: int = 0, history: list | None = None,
+                  log: Callable[[str], None] = lambda m: None) -> tuple[list[int], float]:
+    """The K-subset of ``candidates`` (rows of U) with the best planner objective (see module doc)."""
+    cand = list(candidates)
+    if len(cand) < k:
+        raise ValueError(f"only {len(cand)} valid designs in the library, {k} needed: enlarge search.library_size "
+                         "or widen the limits")
+    hist = history if history is not None else []
+    cache: dict[tuple[int, ...], float] = {}
+
+    def J(S: Sequence[int]) -> float:
+        key = tuple(sorted(S))
+        if key not in cache:
+            n_inf, agg, cache[key] = set_objective(U[list(key)], sets, objective)
+            hist.append({"stage": "subset", "evaluation": len(hist), "objective_s": cache[key],
+                         "infeasible": n_inf, "time_s": agg})
+        return cache[key]
+
+    n_all = math.comb(len(cand), k)
+    rng = np.random.default_rng(seed)
+    if n_all <= _SCREEN_MAX:
+        subs = np.array(list(itertools.combinations(cand, k)), dtype=int).reshape(-1, k)
+    else:
+        subs = np.array([rng.choice(cand, size=k, replace=False) for _ in range(_SCREEN_MAX)], dtype=int)
+    order = np.argsort(-_proxy(U, subs))
+    best, bestJ = None, math.inf
+    for s in subs[order[:n_screen]]:
+        j = J(s)
+        if j < bestJ:
+            best, bestJ = list(s), j
+    log(f"co-design: screened {len(subs)} subsets, {min(n_screen, len(subs))} planned; best objective {bestJ:.4g}")
+    improved = True
+    while improved:  # swap search
+        improved = False
+        for pos in range(k):
+            for c in cand:
+                if c in best:
+                    continue
+                S = best.copy()
+                S[pos] = c
+                j = J(S)
+                if j < bestJ * (1 - 1e-9):
+                    best, bestJ, improved = S, j, True
+    log(f"co-design: swap search done, objective {bestJ:.4g} ({len(cache)} subsets planned)")
+    return best, bestJ
+
+
+def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray, sets: Sequence[TargetSet], *,
+               client: Any = None, cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
+               progress: bool = False, history: list | None = None,
+               log: Callable[[str], None] = lambda m: None) -> tuple[list[dict[str, float]], np.ndarray, float]:
+    """Refine each member in turn: differential evolution in a box of half-width ``search.refine_box``
+    (unit cube) around it, the others fixed, on the set objective. Returns (values, U, objective)."""
+    S = space.search
+    hist = history if history is not None else []
+    values, U = list(values), U.copy()
+    bestJ = set_objective(U, sets, space.objective)[2]
+    if S.refine_maxiter == 0:
+        return values, U, bestJ
+    for i in range(len(values)):
+        u0 = space.encode(values[i])
+        lo, hi = np.clip(u0 - S.refine_box, 0, 1), np.clip(u0 + S.refine_box, 0, 1)
+        found: dict[str, Any] = {"J": bestJ}
+        gen = [0]
+
+        def batch(us: list[np.ndarray], i: int = i, found: dict = found, gen: list = gen) -> list[float]:
+            ev = evaluate_designs(space, [space.decode(u) for u in us], client=client, cache_dir=cache_dir,
+                                  point_fn=point_fn, progress=progress, label=f"refine robot {i + 1}: generation {gen[0]}")
+            out = []
+            for j, u in enumerate(us):
+                if ev.reasons[j] is not None:
+                    out.append(10 * _INFEASIBLE_WEIGHT * len(sets))
+                    continue
+                Ui = U.copy()
+                Ui[i] = ev.U[j]
+                Jv = set_objective(Ui, sets, space.objective)[2]
+                hist.append({"stage": f"refine {i + 1}", "evaluation": len(hist), "objective_s": Jv})
+                if Jv < found["J"]:
+                    found.update(J=Jv, u=u.copy(), row=ev.U[j].copy())
+                out.append(Jv)
+            gen[0] += 1
+            return out
+
+        differential_evolution(lambda u: 0.0, list(zip(lo, hi)), workers=BatchMap(batch), updating="deferred",
+                               popsize=S.refine_popsize, maxiter=S.refine_maxiter, seed=S.seed + i, x0=u0,
+                               polish=False, tol=0.0)
+        if "u" in found and found["J"] < bestJ:
+            values[i], U[i], bestJ = space.decode(found["u"]), found["row"], found["J"]
+        log(f"co-design: refined robot {i + 1}: objective {bestJ:.4g}")
+    return values, U, bestJ
+
+
+@dataclass
+class ScatterReport:
+    """The set re-planned with every robot perturbed (+-rel in the scatter parameters)."""
+
+    relative: float
+    parameters: list[str]
+    combinations: int
+    infeasible: int           # (combination, target set) pairs that became infeasible
+    sets: int
+    nominal_objective_s: float
+    worst_objective_s: float  # worst over the combinations of the worst/mean time
+    invalid_designs: list[str] = field(default_factory=list)  # perturbed designs breaking a constraint
+
+    @property
+    def holds(self) -> bool:
+        return self.infeasible == 0 and not self.invalid_designs
+
+
+def _corners(space: DesignSpace, values: dict[str, float]) -> list[dict[str, float]]:
+    rel = space.scatter.relative
+    params = list(space.scatter.parameters)
+    base = {p: values.get(p, _get(space.robot, p)) for p in params}
+    out = []
+    for signs in itertools.product((-1.0, 1.0), repeat=len(params)):
+        out.append({**values, **{p: base[p] * (1 + s * rel) for p, s in zip(params, signs)}})
+    return out
+
+
+def _get(robot: Any, dotted: str) -> float:
+    obj = robot
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return float(obj)
+
+
+def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequence[TargetSet], *, client: Any = None,
+                  cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
+                  n_random: int = 16, progress: bool = False) -> ScatterReport:
+    """Re-plan every target set with each robot at a corner of the scatter box (the same corner for
+    all robots, and ``n_random`` seeded mixes), on the search solver's maps."""
+    corners = [_corners(space, v) for v in values]
+    flat = [c for cs in corners for c in cs]
+    ev = evaluate_designs(space, flat, client=client, cache_dir=cache_dir, point_fn=point_fn, progress=progress,
+                          label="fabrication scatter")
+    nc = len(corners[0])
+    Urows = ev.U.reshape(len(values), nc, -1)
+    invalid = [f"robot {i + 1} corner {c}: {ev.reasons[i * nc + c]}" for i in range(len(values)) for c in range(nc)
+               if ev.reasons[i * nc + c] is not None]
+    nominal = evaluate_designs(space, values, client=client, cache_dir=cache_dir, point_fn=point_fn)
+    nomJ = set_objective(nominal.U, sets, space.objective)[1]
+    rng = np.random.default_rng(space.search.seed + 1)
+    combos = [[c] * len(values) for c in range(nc)] + [list(rng.integers(0, nc, len(values))) for _ in range(n_random)]
+    n_inf, worst = 0, 0.0
+    for combo in combos:
+        Uc = np.vstack([Urows[i, c] for i, c in enumerate(combo)])
+        if not np.isfinite(Uc).all():
+            n_inf += len(sets)
+            continue
+        ni, agg, _ = set_objective(Uc, sets, space.objective)
+        n_inf += ni
+        worst = max(worst, agg)
+    return ScatterReport(space.scatter.relative, list(space.scatter.parameters), len(combos), n_inf, len(sets),
+                         nomJ, worst, invalid)

@@ -1,0 +1,128 @@
+"""Evaluate a batch of designs at every frequency of the band: one list-mode sweep store per batch.
+
+A batch (a library, one generation of an optimiser, the scatter corners of a set) is one
+:class:`~paddlebot.studies.spec.SweepSpec` in ``list`` mode whose points are (design, frequency)
+pairs, run by the sweep engine (:func:`~paddlebot.studies.engine.run_batch`: Dask, progress bar,
+checksummed point records). Its store lives in ``<cache>/designs/<config hash>.zarr``, so the same
+batch asked again (a re-run, or a resumed optimiser replaying its seeded generations) is read
+back, and an interrupted batch computes only its missing points.
+
+Constraints checked from the simulation: every point of a design must solve, and its tip must stay
+within (margin, 180 deg - margin) over the whole stroke at every band frequency
+(:meth:`DesignSpace.tip_ok`). Designs that break an input limit (:meth:`DesignSpace.input_violation`)
+are not simulated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..studies.engine import run_batch
+from ..studies.speedmap import default_cache_dir
+from ..studies.spec import SweepSpec
+from .space import DesignSpace
+
+__all__ = ["Evaluated", "evaluate_designs", "tip_excess_deg"]
+
+
+@dataclass
+class Evaluated:
+    """A batch of designs on the band grid ``f`` (Hz): speeds ``U`` and their error estimates ``E``
+    (m/s, NaN where not solved), tip angle extremes (deg), and why a design is invalid (None: valid)."""
+
+    values: list[dict[str, float]]
+    f: np.ndarray
+    U: np.ndarray
+    E: np.ndarray
+    tip_min_deg: np.ndarray
+    tip_max_deg: np.ndarray
+    reasons: list[str | None] = field(default_factory=list)
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.array([r is None for r in self.reasons], dtype=bool)
+
+    @property
+    def best_speed_m_s(self) -> np.ndarray:
+        """Each design's largest forward speed on the band (m/s; NaN where nothing solved)."""
+        with np.errstate(all="ignore"):
+            return np.where(np.isfinite(self.U).any(axis=1), np.nanmax(np.where(np.isfinite(self.U), self.U, -np.inf),
+                                                                        axis=1), np.nan)
+
+    def subset(self, idx: Sequence[int]) -> "Evaluated":
+        idx = list(idx)
+        return Evaluated([self.values[i] for i in idx], self.f, self.U[idx], self.E[idx], self.tip_min_deg[idx],
+                         self.tip_max_deg[idx], [self.reasons[i] for i in idx])
+
+    @staticmethod
+    def concat(parts: Sequence["Evaluated"]) -> "Evaluated":
+        return Evaluated([v for p in parts for v in p.values], parts[0].f, np.vstack([p.U for p in parts]),
+                         np.vstack([p.E for p in parts]), np.vstack([p.tip_min_deg for p in parts]),
+                         np.vstack([p.tip_max_deg for p in parts]), [r for p in parts for r in p.reasons])
+
+
+def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *, client: Any = None,
+                     cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
+                     progress: bool = False, label: str = "designs") -> Evaluated:
+    """Simulate every design (a {dotted robot parameter: SI value} dict over ``space.robot``) at every
+    frequency of ``space.drive``; see the module docstring."""
+    f = space.drive.frequencies()
+    n, K = len(designs), f.size
+    U, E = np.full((n, K), np.nan), np.full((n, K), np.nan)
+    tmin, tmax = np.full((n, K), np.nan), np.full((n, K), np.nan)
+    reasons: list[str | None] = [space.input_violation(d) for d in designs]
+    run = [i for i in range(n) if reasons[i] is None]
+    if run:
+        keys = sorted({k for i in run for k in designs[i]})
+        axes: dict[str, list[Any]] = {}
+        for k in keys:
+            default = _get(space.robot, k)
+            col = []
+            for i in run:
+                v = designs[i].get(k, default)
+                col += [int(round(v)) if k == "n_paddles" else float(v)] * K
+            axes[f"robot.{k}"] = col
+        axes["field.frequency_Hz"] = [float(x) for x in f] * len(run)
+        spec = SweepSpec(name=f"design-{space.name}", mode="list", robot=space.robot, field=space.drive.field(),
+                         solver=space.solver, axes=axes)
+        root = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+        store = root / "designs" / f"{spec.config_hash()}.zarr"
+        ds = run_batch([(spec, store)], client=client, point_fn=point_fn, progress=progress, label=label)[0]
+        shape = (len(run), K)
+        status = ds["status"].values.reshape(shape)
+        errors = ds["error"].values.reshape(shape)
+        for name, arr in (("mean_speed", U), ("mean_speed_error", E), ("tip_angle_min_deg", tmin),
+                          ("tip_angle_max_deg", tmax)):
+            arr[run] = ds[name].values.astype(float).reshape(shape)
+        for j, i in enumerate(run):
+            bad = np.flatnonzero(status[j] != "ok")
+            if bad.size:
+                reasons[i] = f"simulation failed at {f[bad[0]]:.3g} Hz: {errors[j, bad[0]]}"
+                continue
+            ok = space.tip_ok(tmin[i], tmax[i])
+            if not ok.all():
+                k = int(np.flatnonzero(~ok)[0])
+                m = space.limits.tip_margin_deg
+                reasons[i] = (f"tip leaves ({m:g}, {180 - m:g}) deg at {f[k]:.3g} Hz "
+                              f"({tmin[i, k]:.1f} to {tmax[i, k]:.1f} deg)")
+    return Evaluated(list(designs), f, U, E, tmin, tmax, reasons)
+
+
+def _get(robot: Any, dotted: str) -> float:
+    obj = robot
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return float(obj)
+
+
+def tip_excess_deg(space: DesignSpace, ev: Evaluated, i: int) -> float:
+    """How far design ``i``'s tip goes beyond the allowed band (deg; 0 when within)."""
+    m = space.limits.tip_margin_deg
+    lo = np.nanmax(m - ev.tip_min_deg[i]) if np.isfinite(ev.tip_min_deg[i]).any() else 90.0
+    hi = np.nanmax(ev.tip_max_deg[i] - (180 - m)) if np.isfinite(ev.tip_max_deg[i]).any() else 90.0
+    return float(max(lo, hi, 0.0))

@@ -1,0 +1,294 @@
+"""A design run end to end, its files and figures, and the reproduce report's section.
+
+:func:`run_design` (what ``paddlebot design SPEC.toml`` runs): library -> fastest single design ->
+K-subset -> local refinement -> final error-controlled maps (constraints re-checked) -> robot TOML
+files, speed maps, a plan request for the paper's targets (+x/+y/+z), the plan verified by
+simulating it whole, the fabrication-scatter check, figures and ``design.md``. Every simulation
+batch is a sweep store in the cache, so a re-run (or a run after an interruption) recomputes only
+what is missing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.stats import qmc  # noqa: E402
+
+from ..control.plan import _toml_table  # noqa: E402
+from ..params import Robot, load_robot  # noqa: E402
+from ..speedmap_format import make_speed_map  # noqa: E402
+from .coset import (PAPER_STARTS_MM, PAPER_TARGETS_MM, choose_subset, refine_set, scatter_check,  # noqa: E402
+                    separability, set_objective, target_sets)
+from .evaluate import Evaluated, evaluate_designs  # noqa: E402
+from .single import fastest_design, final_space  # noqa: E402
+from .space import DesignSpace, load_design_space  # noqa: E402
+
+__all__ = ["run_design", "write_robot_toml", "design_section", "PAPER_SIGNED_PLAN_H"]
+
+#: The paper robots' signed-axes Sec 2.5 plan on the model's maps (docs/control.md, reproduce).
+PAPER_SIGNED_PLAN_H = 63.3
+
+
+def write_robot_toml(robot: Robot, path: Path, comment: str = "") -> Path:
+    """A robot file in the format of examples/robots (every physical key), usable by simulate/plan."""
+    d = robot.model_dump(mode="json")
+    d["cilium"] = {k: v for k, v in d["cilium"].items() if v is not None}
+    lines = [f"# {line}" for line in comment.splitlines()] + [""] if comment else []
+    _toml_table(lines, "robot", d)
+    path.write_text("\n".join(lines) + "\n")
+    load_robot(path)  # it must load as it is
+    return path
+
+
+def _library(space: DesignSpace) -> list[dict[str, float]]:
+    u = qmc.Sobol(space.dim, seed=space.search.seed).random(max(2, space.search.library_size))
+    base = {k: float(_get(space.robot, k)) for k in space.names}
+    return [space.decode(space.encode(base))] + [space.decode(x) for x in u[: space.search.library_size - 1]]
+
+
+def _get(robot: Any, dotted: str) -> float:
+    obj = robot
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return float(obj)
+
+
+def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any = None,
+               cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
+               final_point_fn: Callable[..., Any] | None = None, verify: bool = True, progress: bool = False,
+               log: Callable[[str], None] = lambda m: None) -> dict[str, Any]:
+    """Run a design study and write its outputs into ``out`` (see the module docstring).
+
+    ``point_fn`` / ``final_point_fn``: the search's and the final maps' point functions (default the
+    simulator; tests pass synthetic ones, and ``verify=False`` since a synthetic map has no plan to
+    simulate). Returns a dict of results and file paths.
+    """
+    t0 = time.perf_counter()
+    if not isinstance(space, DesignSpace):
+        space = load_design_space(space)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    kw = dict(client=client, cache_dir=cache_dir, point_fn=point_fn, progress=progress)
+    history: list[dict[str, Any]] = []
+    timings: dict[str, float] = {}
+
+    def lap(name: str, t: float) -> None:
+        timings[name] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    lib = evaluate_designs(space, _library(space), label="design library", **kw)
+    lap("library", t)
+    log(f"library: {int(lib.valid.sum())} of {len(lib.values)} designs within the limits")
+    t = time.perf_counter()
+    single = fastest_design(space, library=lib, final_point_fn=final_point_fn, log=log, **kw)
+    lap("fastest design", t)
+    history += single.history
+    log(f"fastest design: {single.speed_m_s * 1e6:.4g} um/s at {single.frequency_Hz:.3g} Hz")
+    best_single = evaluate_designs(space, [single.values], **kw)
+    pool = Evaluated.concat([lib, best_single])
+    search_sets = target_sets(space, space.search.search_sets)
+    all_sets = target_sets(space)
+    K = space.n_robots
+    cand = [i for i in np.flatnonzero(pool.valid) if np.nanmax(pool.U[i]) > 0]
+    t = time.perf_counter()
+    if K == 1:
+        chosen = [int(np.nanargmax(np.where(pool.valid, pool.best_speed_m_s, -np.inf)))]
+    else:
+        chosen, _ = choose_subset(pool.U, cand, K, search_sets, space.objective, space.search.candidates,
+                                  seed=space.search.seed, history=history, log=log)
+    lap("subset", t)
+    t = time.perf_counter()
+    values, U, _ = refine_set(space, [pool.values[i] for i in chosen], pool.U[chosen], search_sets, history=history,
+                              log=log, **kw)
+    lap("refine", t)
+    # final maps with the default, error-controlled settings: those `paddlebot plan` computes
+    t = time.perf_counter()
+    fs = final_space(space)
+    final = evaluate_designs(fs, values, client=client, cache_dir=cache_dir, point_fn=final_point_fn,
+                             progress=progress, label="chosen designs: final maps")
+    lap("final maps", t)
+    n_inf, agg, _ = set_objective(final.U, all_sets, space.objective)
+    robots = [space.robot_of(v, f"design{i + 1}") for i, v in enumerate(values)]
+    files: dict[str, Path] = {}
+    for i, r in enumerate(robots):
+        files[f"robot{i + 1}"] = write_robot_toml(
+            r, out / f"design{i + 1}.toml",
+            f"Co-designed robot {i + 1} of {K} (paddlebot design, space {space.name!r}).\n"
+            + "\n".join(f"{k} = {v:.6g}" for k, v in values[i].items()))
+    fsingle = write_robot_toml(single.robot, out / "fastest.toml", "The fastest single design (paddlebot design).")
+    files["fastest"] = fsingle
+    maps = [make_speed_map(r.name, final.f, final.U[i], final.E[i]) for i, r in enumerate(robots)]
+    files["speed_maps_csv"] = _write_maps_csv(maps, out / "speed_maps.csv")
+    req = _write_request(space, out, robots)
+    files["plan_request"] = req
+    plan_info: dict[str, Any] = {"feasible": False}
+    t = time.perf_counter()
+    if np.isfinite(final.U).all():
+        plan_info = _plan_and_verify(req, out / "plan", final, robots, space, client, verify)
+    lap("plan and verify", t)
+    t = time.perf_counter()
+    scatter = scatter_check(space, values, all_sets, **kw)
+    lap("scatter", t)
+    files["speed_maps_png"] = _plot_maps(maps, out / "speed_maps.png", plan_info.get("plan"))
+    files["history_png"] = _plot_history(history, out / "history.png")
+    files["library_png"] = _plot_library(pool, chosen, out / "library.png")
+    result = {
+        "space": space, "single": single, "values": values, "robots": robots, "final": final, "library": pool,
+        "chosen": chosen, "sets_infeasible": n_inf, "sets": len(all_sets), "objective_time_s": agg,
+        "paper_time_s": (float(set_objective(final.U, all_sets[:1], "worst")[1]) if space.targets.paper and K == 3
+                         else math.nan),
+        "plan": plan_info, "scatter": scatter, "history": history, "files": files, "timings": timings,
+        "wall_s": time.perf_counter() - t0,
+    }
+    (out / "history.json").write_text(json.dumps(history, default=float))
+    files["history_json"] = out / "history.json"
+    files["design_md"] = out / "design.md"
+    files["design_md"].write_text(design_markdown(result))
+    return result
+
+
+def _write_maps_csv(maps: list, path: Path) -> Path:
+    f = maps[0].frequency.values
+    rows = ["frequency_Hz," + ",".join(f"{m.attrs['robot']}_m_per_s,{m.attrs['robot']}_error_m_per_s" for m in maps)]
+    for k in range(f.size):
+        rows.append(repr(float(f[k])) + "," + ",".join(
+            f"{float(m.values[k])!r},{float(m.mean_speed_error.values[k])!r}" for m in maps))
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
+    """plan_request.toml: the paper's Sec 2.5 targets (K = 3; else the first random set), +x/+y/+z."""
+    K = len(robots)
+    if K == 3:
+        starts, targets, what = PAPER_STARTS_MM, PAPER_TARGETS_MM, "the paper's Sec 2.5 targets"
+    else:
+        ts = target_sets(space.model_copy(update={"targets": space.targets.model_copy(update={"paper": False})}), 1)[0]
+        starts, targets, what = ts.starts_m * 1e3, ts.targets_m * 1e3, "the first random target set"
+    D, P = space.drive, space.planner
+    lines = [f"# PLAN_REQUEST: the co-designed robots ({space.name}) steered to {what} along +x/+y/+z only.", ""]
+    for i, r in enumerate(robots):
+        lines += ["[[robots]]", f'name = "{r.name}"', f'config = "design{i + 1}.toml"',
+                  f"start_mm = [{', '.join(repr(float(v)) for v in starts[i])}]",
+                  f"target_mm = [{', '.join(repr(float(v)) for v in targets[i])}]", ""]
+    lines += ["[planner]", 'directions = "axes"', "whole_cycles = true", f"position_tol_m = {P.position_tol_m!r}"]
+    if P.max_phases is not None:
+        lines.append(f"max_phases = {P.max_phases}")
+    lines += [f'waveform = "{D.waveform}"', f"amplitude_T = {D.amplitude_T!r}", "",
+              "[planner.frequencies_Hz]", f"min = {D.frequency_min_Hz!r}", f"max = {D.frequency_max_Hz!r}",
+              f"count = {D.frequency_count}", 'spacing = "log"', "",
+              "[export]", f"sample_rate_Hz = {max(500.0, 20 * D.frequency_max_Hz)!r}", "write_samples = false", ""]
+    path = out / "plan_request.toml"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _plan_and_verify(req: Path, plan_dir: Path, final: Evaluated, robots: list[Robot], space: DesignSpace,
+                     client: Any, verify: bool) -> dict[str, Any]:
+    from ..control.planner import InfeasiblePlanError
+    from ..control.request import load_plan_request, request_robots, run_plan_request
+    from ..control.verify import verify_plan
+
+    by_name = {r.name: i for i, r in enumerate(robots)}
+
+    def maps(cp: Path, f: np.ndarray):
+        i = by_name[load_robot(cp).name]
+        return make_speed_map(robots[i].name, final.f, final.U[i], final.E[i])
+
+    try:
+        outcome = run_plan_request(req, plan_dir, maps)
+    except InfeasiblePlanError as err:
+        return {"feasible": False, "reason": str(err)}
+    res = outcome["result"]
+    info = {"feasible": True, "result": res, "plan": outcome["plan"], "time_s": float(res.total_time_s),
+            "phases": len(res.plan.phases), "predicted_error_m": res.error_norms_m}
+    if verify:
+        rq, configs = load_plan_request(req)
+        ver = verify_plan(res, request_robots(rq, configs), rq.planner.position_tol_m, out=plan_dir, client=client)
+        info.update(verification=ver, simulated_error_m=ver.errors_m, all_met=ver.all_met)
+    return info
+
+
+def _plot_maps(maps: list, path: Path, plan: Any) -> Path:
+    from ..control.figures import plot_speed_maps
+
+    return plot_speed_maps(maps, path, plan, title="co-designed set: speed maps (error-controlled)")
+
+
+def _plot_history(history: list[dict[str, Any]], path: Path) -> Path:
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    sp = [h["speed_um_s"] for h in history if h["stage"] == "single"]
+    if sp:
+        y = np.array(sp, float)
+        a1.plot(np.arange(y.size), y, ".", ms=3, color="0.6", label="evaluated (valid)")
+        a1.plot(np.arange(y.size), np.fmax.accumulate(np.nan_to_num(y, nan=-np.inf)), "C0-", label="best so far")
+        a1.legend()
+    a1.set(xlabel="evaluation", ylabel="best speed on the band (um/s)", title="fastest single design")
+    co = [h for h in history if h["stage"] != "single"]
+    if co:
+        J = np.array([h["objective_s"] for h in co], float)
+        feas = J < 1e9
+        x = np.arange(J.size)
+        a2.semilogy(x[feas], J[feas] / 3600, ".", ms=3, color="0.6", label="feasible subsets / candidates")
+        best = np.minimum.accumulate(J)
+        a2.semilogy(x[best < 1e9], best[best < 1e9] / 3600, "C1-", label="best so far")
+        a2.legend()
+    a2.set(xlabel="evaluation (subset search, then refinement)", ylabel="planned time (h)", title="robot-set co-design")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _plot_library(pool: Evaluated, chosen: list[int], path: Path) -> Path:
+    """Speed against separability: each valid design's best speed and the median heterogeneity
+    index of its pairs with the other valid designs (how differently shaped its map is)."""
+    fig, ax = plt.subplots(figsize=(6, 4.5), constrained_layout=True)
+    V = np.flatnonzero(pool.valid)
+    if V.size >= 2:
+        sep = np.array([np.median([separability(pool.U[[i, j]]) for j in V if j != i]) for i in V])
+        ax.scatter(pool.best_speed_m_s[V] * 1e6, sep, s=12, c="0.5", label="library (within the limits)")
+        sel = [k for k, i in enumerate(V) if i in chosen]
+        ax.scatter(pool.best_speed_m_s[V][sel] * 1e6, sep[sel], s=60, c="C3", marker="*", label="chosen set")
+        ax.legend()
+    ax.set(xlabel="best forward speed on the band (um/s)", ylabel="separability (median pairwise heterogeneity)",
+           title="design library: speed against separability")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _um(v: float) -> str:
+    return f"{v * 1e6:.4g}"
+
+
+def design_markdown(r: dict[str, Any]) -> str:
+    """design.md: the chosen set, the fastest design, the plan, the checks and the trade-offs."""
+    from .report_md import design_markdown as md
+
+    return md(r)
+
+
+def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dict]:
+    """The reproduce report's section: co-design 3 robots for the paper's targets (+x/+y/+z only),
+    plan and verify by simulation, beside the paper robots' 63.3 h signed-axes plan. Figures go to
+    ``out/design``. Quick: a small library, no local refinement (~1 min on 2 cores; cached after)."""
+    from .report_md import section_markdown
+
+    spec = Path(__file__).resolve().parents[3] / "examples" / "design" / "paper_targets.toml"
+    space = load_design_space(spec)
+    if quick:
+        space = space.model_copy(update={"search": space.search.model_copy(update={
+            "library_size": 48, "single_maxiter": 0, "refine_maxiter": 0, "search_sets": 2, "candidates": 20}),
+            "targets": space.targets.model_copy(update={"random_sets": 20})})
+    res = run_design(space, out / "design", client=client)
+    return section_markdown(res, "design"), res

@@ -1,0 +1,107 @@
+"""The markdown of a design run: ``design.md`` and the reproduce report's section."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["design_markdown", "section_markdown"]
+
+PAPER_SIGNED_PLAN_H = 63.3
+
+
+def _h(s: float) -> str:
+    return f"{s / 3600:.3g} h" if math.isfinite(s) else "infeasible"
+
+
+def _plan_lines(r: dict[str, Any]) -> list[str]:
+    p, tol = r["plan"], r["space"].planner.position_tol_m
+    if not p.get("feasible"):
+        return [f"The plan request (plan_request.toml) is **infeasible** on the final maps: {p.get('reason', 'maps incomplete')}"]
+    lines = [f"Plan for the request (+x/+y/+z only, whole cycles): **{_h(p['time_s'])}** in {p['phases']} phases, "
+             f"{PAPER_SIGNED_PLAN_H / (p['time_s'] / 3600):.1f}x shorter than the paper robots' {PAPER_SIGNED_PLAN_H} h "
+             "signed-axes plan."]
+    if "verification" in p:
+        errs = ", ".join(f"{e * 1e6:.1f}" for e in p["simulated_error_m"])
+        lines.append(f"Verified by simulating the whole plan: final errors {errs} um against the request's "
+                     f"{tol * 1e6:.3g} um tolerance: " + ("**met** by every robot." if p["all_met"] else
+                                                          "**not met** (switch transients; see plan/verification.md)."))
+    else:
+        lines.append("Not verified by simulation (verify=False).")
+    return lines
+
+
+def design_markdown(r: dict[str, Any]) -> str:
+    sp, s = r["space"], r["single"]
+    K = len(r["robots"])
+    L = ["# Design study " + sp.name, "",
+         f"Design space: {sp.dim} parameters ({', '.join(sp.names)}); drive {sp.drive.amplitude_T * 1e3:g} mT "
+         f"{sp.drive.waveform}, band {sp.drive.frequency_min_Hz:g}-{sp.drive.frequency_max_Hz:g} Hz "
+         f"({sp.drive.frequency_count} frequencies); tip within ({sp.limits.tip_margin_deg:g}, "
+         f"{180 - sp.limits.tip_margin_deg:g}) deg at every band frequency; E in "
+         f"[{sp.limits.youngs_modulus_Pa[0]:g}, {sp.limits.youngs_modulus_Pa[1]:g}] Pa, M <= "
+         f"{sp.limits.max_magnetization_A_per_m:g} A/m, L/d in [{sp.limits.aspect_ratio[0]:g}, {sp.limits.aspect_ratio[1]:g}].",
+         f"Library: {int(r['library'].valid.sum())} of {len(r['library'].values)} designs within the limits. "
+         f"Wall time {r['wall_s']:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in r["timings"].items()) + ").", "",
+         "## Fastest single design", "",
+         f"**{s.speed_m_s * 1e6:.4g} um/s** (+- {s.speed_error_m_s * 1e6:.2g}) at {s.frequency_Hz:.3g} Hz and "
+         f"{sp.drive.amplitude_T * 1e3:g} mT = {s.body_lengths_per_s:.3g} body lengths/s (body diameter "
+         f"{2 * s.robot.body.radius_m * 1e6:.0f} um); file fastest.toml.",
+         f"- active bounds: {', '.join(s.active_bounds) or 'none'}; tip {s.tip_min_deg:.1f} <-> {s.tip_max_deg:.1f} deg "
+         f"over the band" + (" (the tip margin binds)" if s.tip_limit_active else ""),
+         f"- the same cilium without its disk: {s.no_disk_speed_m_s * 1e6:.4g} um/s (best over the band, at "
+         f"{s.no_disk_frequency_Hz:.3g} Hz)" + (f"; that design breaks a limit: {s.no_disk_reason}" if s.no_disk_reason else "")
+         + f"; the disk multiplies the speed by {s.disk_gain:.3g}",
+         f"- final (error-controlled) check: {s.valid_final or 'within every limit'}", "",
+         f"| parameter | value |", "|---|---|"] + [f"| {k} | {v:.4g} |" for k, v in s.values.items()]
+    L += ["", f"## Co-designed set (K = {K}, objective: {sp.objective} planned time)", "",
+          f"Target sets: {r['sets']} (" + ("the paper's Sec 2.5 targets + " if sp.targets.paper and K == 3 else "")
+          + f"{sp.targets.random_sets} seeded random sets, {sp.targets.mode} in a {sp.targets.box_mm:g} mm box). "
+          f"On the final maps (continuous LP): {r['sets'] - r['sets_infeasible']} feasible, {sp.objective} time "
+          f"{_h(r['objective_time_s'])}" + (f"; the paper's targets {_h(r['paper_time_s'])}" if math.isfinite(r.get("paper_time_s", math.nan)) else "") + ".", ""]
+    names = sorted({k for v in r["values"] for k in v})
+    L += ["| robot | " + " | ".join(names) + " | best speed (um/s) | tip range (deg) | valid (final maps) |",
+          "|---" * (len(names) + 4) + "|"]
+    fin = r["final"]
+    for i, v in enumerate(r["values"]):
+        L.append(f"| design{i + 1} | " + " | ".join(f"{v[n]:.4g}" for n in names)
+                 + f" | {np.nanmax(fin.U[i]) * 1e6:.3g} | {np.nanmin(fin.tip_min_deg[i]):.0f}-{np.nanmax(fin.tip_max_deg[i]):.0f} "
+                 f"| {fin.reasons[i] or 'yes'} |")
+    L += [""] + _plan_lines(r) + [""]
+    sc = r["scatter"]
+    L += ["## Fabrication scatter", "",
+          f"Every robot at the corners of +-{sc.relative:.0%} in {', '.join(sc.parameters)} ({sc.combinations} "
+          f"combinations: the same corner for all, and seeded mixes), all {sc.sets} target sets re-planned on the search "
+          f"maps: {sc.infeasible} (combination, set) pairs infeasible; {sp.objective} time {_h(sc.worst_objective_s)} at "
+          f"worst vs {_h(sc.nominal_objective_s)} nominal."
+          + (f" Perturbed designs breaking a limit: {'; '.join(sc.invalid_designs[:4])}." if sc.invalid_designs else ""),
+          "", "## Trade-offs", "",
+          "- Speed against the tip margin: the fastest cilia are long, soft and strongly magnetized, and their tip swings "
+          "past 180 deg at the low end of the band (it would hit the body); the margin at the band's lowest frequency is "
+          "what bounds the speed, so a coil system that need not go below ~1 Hz allows faster robots.",
+          "- Speed against separability: along +x/+y/+z only each robot must have frequencies where it moves while the "
+          "others barely move or go backward; the fastest designs all peak at similar frequencies, so the chosen set "
+          "trades top speed for maps that cross and reverse (library.png).",
+          "- Plan time against switch transients: fewer, longer phases leave fewer transients; the open-loop plan's "
+          "simulated error is set by the phase switches, not by the plan's length (docs/control.md).",
+          "- Search accuracy: the search uses one coarse resolution (~10-20 % speed error); the chosen designs are "
+          "re-simulated with the error-controlled solver, and the plan and its verification use those maps.", "",
+          "## Files", ""] + [f"- {k}: {v.name}" for k, v in r["files"].items()] + [
+          "", "![speed maps](speed_maps.png) ![history](history.png) ![library](library.png)", ""]
+    return "\n".join(L)
+
+
+def section_markdown(r: dict[str, Any], rel: str) -> str:
+    """The reproduce report's section (figures under ``rel``)."""
+    s, p = r["single"], r["plan"]
+    L = ["## Co-designed robots (issue 9)", "",
+         f"Three robots co-designed for the paper's Sec 2.5 targets along +x/+y/+z only (examples/design/paper_targets.toml, "
+         f"quick settings: {len(r['library'].values)}-design library), beside the paper's robots, whose +x/+y/+z request is "
+         f"infeasible and whose signed-axes plan takes {PAPER_SIGNED_PLAN_H} h.", ""]
+    L += _plan_lines(r)
+    L += ["", f"Fastest single design within the default limits: {s.speed_m_s * 1e6:.4g} um/s at {s.frequency_Hz:.3g} Hz, "
+          f"{r['space'].drive.amplitude_T * 1e3:g} mT ({s.body_lengths_per_s:.3g} body lengths/s).", "",
+          f"![co-designed speed maps]({rel}/speed_maps.png) ![library]({rel}/library.png)", ""]
+    return "\n".join(L)
