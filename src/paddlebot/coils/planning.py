@@ -17,6 +17,7 @@ scaled to the robot's local amplitude at the midpoint of its path through the ph
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -194,7 +195,9 @@ def nonuniformity_displacement(system: CoilSystem, plan: Any, robots: Sequence[A
             f_cen = CoilDrive(system, False)(p, None)
             if f_loc.amplitude_T == f_cen.amplitude_T:
                 continue
-            du = steady_state(robot, f_loc, fixed).mean_speed_m_s - steady_state(robot, f_cen, fixed).mean_speed_m_s
+            with warnings.catch_warnings():  # the contact warning was given when the maps were made
+                warnings.filterwarnings("ignore", category=RuntimeWarning, message=".*leaves.*")
+                du = steady_state(robot, f_loc, fixed).mean_speed_m_s - steady_state(robot, f_cen, fixed).mean_speed_m_s
             out[i] += du * p.duration_s * p.axis_vector
     return out
 
