@@ -168,3 +168,30 @@ def test_examples_load():
     for p in EX.glob("*.toml"):
         s = load_coils(p)
         assert all(1.5e-3 < s.centre_T_per_A[a] < 2.5e-3 for a in "xyz")
+
+
+def test_coil_program_is_the_realized_current_and_voltage_within_limits(tmp_path):
+    from paddlebot.coils.export import coil_phase_table, write_coil_program
+    from paddlebot.coils.speeds import realized_field
+    from paddlebot.control.plan import Phase, Plan
+
+    s = load_coils(EX / "helmholtz_10cm.toml")
+    plan = Plan(phases=[Phase(axis="x", frequency_Hz=5.0, n_cycles=2), Phase(axis="-z", frequency_Hz=2.0, n_cycles=1)],
+                robots=["a"])
+    files = write_coil_program(plan, s, tmp_path, 2000.0)
+    z = np.load(files["coil_program_npz"])
+    t, Ix, Iz, Vx, Vz = z["time"], z["Ix"], z["Iz"], z["Vx"], z["Vz"]
+    first = t < 0.4
+    f = realized_field(s, "x", 5.0, 7e-3)
+    np.testing.assert_allclose(Ix[first], value_at_phase(period_segments(f), t[first] * 5.0) / f.driver.tesla_per_amp,
+                               rtol=0, atol=1e-12)
+    assert np.all(Iz[first] == 0) and np.all(Ix[~first] == 0) and np.all(z["Iy"] == 0)
+    assert np.max(np.abs(Vx)) == pytest.approx(48.0) and np.max(np.abs(Vz)) <= 48.0 + 1e-9
+    # a -z phase: the z coil carries the negated wave (the field points along -z in the first half cycle,
+    # once the edge from the previous half's level has passed)
+    q = np.argmin(np.abs(t - (0.4 + 0.125)))
+    assert Iz[q] == pytest.approx(-7e-3 / s.centre_T_per_A["z"], rel=1e-9) and z["Bz"][q] < 0
+    rows = coil_phase_table(plan, s)
+    assert [r["axis"] for r in rows] == ["x", "z"] and rows[1]["sign"] == -1
+    header = files["coil_program_csv"].read_text().splitlines()[0]
+    assert header.startswith("time_s,Ix_A,Vx_V,Bx_T") and header.endswith("phase")
