@@ -358,5 +358,46 @@ def control(
     console.print(f"wrote {res['files']['control_md']} (figures and tables beside it)")
 
 
+@app.command()
+def design(
+    spec_toml: Path = typer.Argument(..., help="design space (TOML, [design] section)"),
+    out: Path = typer.Option(Path("out/design"), "--out", help="output directory"),
+    verify: bool = typer.Option(True, "--verify/--no-verify", help="simulate the chosen set's whole plan"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
+) -> None:
+    """Design robots for independent control: fastest single design and a co-designed set (resumable)."""
+    from .cluster import dask_client
+    from .design.report import run_design
+    from .design.space import load_design_space
+    from .studies.store import StoreError
+
+    if workers is not None and workers < 1:
+        _fail(f"--workers {workers}: must be >= 1")
+    try:
+        space = load_design_space(spec_toml)
+    except ConfigError as e:
+        _fail(str(e))
+    _out_dir(out)
+    with dask_client(scheduler, workers) as client:
+        try:
+            res = run_design(space, out, client=client, verify=verify, progress=True, log=lambda m: console.log(m))
+        except (ConfigError, StoreError, ValueError, RuntimeError) as e:
+            _fail(str(e))
+    s, p = res["single"], res["plan"]
+    console.print(f"fastest single design: {s.speed_m_s * 1e6:.4g} um/s at {s.frequency_Hz:.3g} Hz "
+                  f"({s.body_lengths_per_s:.3g} body lengths/s)", soft_wrap=True)
+    if p.get("feasible"):
+        line = f"co-designed set: plan {p['time_s'] / 3600:.3g} h along +x/+y/+z ({p['phases']} phases)"
+        if "verification" in p:
+            line += "; " + p["verification"].verdict()
+        console.print(line, soft_wrap=True, markup=False)
+    else:
+        console.print(f"co-designed set: the plan request is infeasible: {p.get('reason', '')}", soft_wrap=True,
+                      markup=False)
+    console.print(f"wrote {res['files']['design_md']} (robot files, maps, plan request and figures beside it)",
+                  soft_wrap=True)
+
+
 def main() -> None:  # pragma: no cover
     app()

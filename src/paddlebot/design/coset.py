@@ -7,10 +7,11 @@ infinite when a target is outside the cone of the speed columns. Over the target
 Sec 2.5 targets when K = 3, plus seeded random sets: starts and targets uniform in a box) the score
 is (number of infeasible sets, worst or mean time of the rest), compared lexicographically.
 
-Route: a library of single designs (one evaluated batch) -> screen K-subsets of its valid designs by
+Route: a library of single designs (one evaluated batch) -> (all K-subsets when there are at most
+200) screen K-subsets of its valid designs by
 a cheap separability proxy (smallest singular value of the row-normalised speed matrix times the
 slowest robot's top speed) -> the best ``candidates`` by the LP objective on the search sets ->
-swap search (replace one member by any library design while that improves) -> local refinement of
+swap search from the best three (replace one member by any library design while that improves) -> local refinement of
 each member in a box around it (differential evolution, batches on the sweep engine) -> fabrication
 scatter: every robot at the corners of +-rel in E, M and tau_d (same corner for all robots, and
 seeded random mixes), all target sets re-planned.
@@ -39,6 +40,8 @@ PAPER_STARTS_MM = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 3.0], [1.0, 3.0, 0.0]])
 PAPER_TARGETS_MM = np.array([[7.0, 11.0, 15.0], [3.0, 10.0, 13.0], [1.0, 5.0, 10.0]])
 _INFEASIBLE_WEIGHT = 1e9  # s per infeasible target set in the scalar objective
 _SCREEN_MAX = 20000  # subsets screened by the proxy (all of them when there are fewer)
+_SWAP_STARTS = 3  # swap searches, from the best screened subsets
+_EXHAUSTIVE = 200  # at most this many K-subsets: plan every one
 
 
 @dataclass(frozen=True)
@@ -169,24 +172,27 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
     else:
         subs = np.array([rng.choice(cand, size=k, replace=False) for _ in range(_SCREEN_MAX)], dtype=int)
     order = np.argsort(-_proxy(U, subs))
-    best, bestJ = None, math.inf
-    for s in subs[order[:n_screen]]:
-        j = J(s)
-        if j < bestJ:
-            best, bestJ = list(s), j
-    log(f"co-design: screened {len(subs)} subsets, {min(n_screen, len(subs))} planned; best objective {bestJ:.4g}")
-    improved = True
-    while improved:  # swap search
-        improved = False
-        for pos in range(k):
-            for c in cand:
-                if c in best:
-                    continue
-                S = best.copy()
-                S[pos] = c
-                j = J(S)
-                if j < bestJ * (1 - 1e-9):
-                    best, bestJ, improved = S, j, True
+    if n_all <= _EXHAUSTIVE:  # few enough to plan them all: the exact optimum
+        n_screen = n_all
+    screened = sorted(((J(sub), list(sub)) for sub in subs[order[:n_screen]]), key=lambda x: x[0])
+    log(f"co-design: screened {len(subs)} subsets, {min(n_screen, len(subs))} planned; best objective "
+        f"{screened[0][0]:.4g}")
+    best, bestJ = screened[0][1], screened[0][0]
+    for J0, start in screened[:_SWAP_STARTS]:  # swap search from the best few screened subsets
+        cur, curJ, improved = start, J0, True
+        while improved:
+            improved = False
+            for pos in range(k):
+                for c in cand:
+                    if c in cur:
+                        continue
+                    S = cur.copy()
+                    S[pos] = c
+                    j = J(S)
+                    if j < curJ * (1 - 1e-9):
+                        cur, curJ, improved = S, j, True
+        if curJ < bestJ:
+            best, bestJ = cur, curJ
     log(f"co-design: swap search done, objective {bestJ:.4g} ({len(cache)} subsets planned)")
     return best, bestJ
 

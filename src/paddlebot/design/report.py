@@ -51,7 +51,7 @@ def write_robot_toml(robot: Robot, path: Path, comment: str = "") -> Path:
 
 
 def _library(space: DesignSpace) -> list[dict[str, float]]:
-    u = qmc.Sobol(space.dim, seed=space.search.seed).random(max(2, space.search.library_size))
+    u = qmc.LatinHypercube(space.dim, seed=space.search.seed).random(max(2, space.search.library_size))
     base = {k: float(_get(space.robot, k)) for k in space.names}
     return [space.decode(space.encode(base))] + [space.decode(x) for x in u[: space.search.library_size - 1]]
 
