@@ -211,17 +211,25 @@ def explain_verification(system: CoilSystem, result: Any, verification: Any, rob
     what is left is (a) the non-uniformity (:func:`nonuniformity_displacement`), (b) the speed maps'
     own error bound, (c) the switch transients (the rest, as for an ideal field: docs/control.md).
     """
+    from .field import amplitude_factor
+
     check_plan(system, result.plan)
     pos = verification.execution.dataset.position.values
     d_nonuni = np.linalg.norm(nonuniformity_displacement(system, result.plan, robots, pos), axis=1)
+    # the amplitude each robot felt: the phase axis's factor at the midpoints of its path
+    span = []
+    for i in range(len(robots)):
+        fac = [float(amplitude_factor(system, _axis_of(p), 0.5 * (pos[i, k] + pos[i, k + 1]).reshape(1, 3))[0])
+               for k, p in enumerate(result.plan.phases)]
+        span.append((min(fac), max(fac)))
     err = verification.errors_m
     bound = (result.position_error_bound_m if result.position_error_bound_m is not None
              else np.full(len(err), np.nan))
     tol = verification.tolerance_m
     lines = [f"Coil system {system.name}: every phase plays within the drivers' current, voltage and rise limits "
              f"(coil_phase_table.csv); the speed maps are those of the realized waves.", "",
-             "| robot | error (um) | from the non-uniformity (um) | speed-map error bound (um) "
-             "| what keeps it from the tolerance |", "|---|---|---|---|---|"]
+             "| robot | error (um) | amplitude on its path (% of the centre's) | from the non-uniformity (um) "
+             "| speed-map error bound (um) | what keeps it from the tolerance |", "|---|---|---|---|---|---|"]
     why_all = []
     for i, r in enumerate(verification.robots):
         if err[i] <= tol:
@@ -233,7 +241,9 @@ def explain_verification(system: CoilSystem, result: Any, verification: Any, rob
         else:
             why = "the switch transients (not a coil limit; closing the loop removes them)"
         why_all.append(why)
-        lines.append(f"| {r} | {err[i] * 1e6:.1f} | {d_nonuni[i] * 1e6:.3g} | {bound[i] * 1e6:.3g} | {why} |")
+        lo, hi = span[i]
+        lines.append(f"| {r} | {err[i] * 1e6:.1f} | {100 * lo:.3f} - {100 * hi:.3f} | {d_nonuni[i] * 1e6:.3g} "
+                     f"| {bound[i] * 1e6:.3g} | {why} |")
     lines.append("")
     half = system.workspace_half_m()
     for i, r in enumerate(verification.robots):
@@ -246,4 +256,5 @@ def explain_verification(system: CoilSystem, result: Any, verification: Any, rob
     if dropped:
         lines += [""] + [f"- {w}" for w in dropped]
     return "\n".join(lines) + "\n", {"errors_m": err, "nonuniformity_m": d_nonuni, "why": why_all,
+                                     "amplitude_span": span,
                                      "all_met": bool(np.all(err <= tol))}
