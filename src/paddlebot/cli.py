@@ -336,8 +336,8 @@ def control(
     cluster = contextlib.nullcontext(None) if serial else dask_client(scheduler, workers)
     with cluster as client:
         try:
-            res = run_control_request(request_toml, out, lambda cp, f: speed_map(load_robot(cp), f, client=client or "serial",
-                                                                                  progress=True),
+            res = run_control_request(request_toml, out, lambda cp, f, field=None: speed_map(
+                                          load_robot(cp), f, field=field, client=client or "serial", progress=True),
                                       cases=cases, trials=trials, seed=seed, client=client, oracle_frequencies=oracle,
                                       workspace_margin_m=margin_mm * 1e-3, command="paddlebot " + " ".join(sys.argv[1:]),
                                       log=lambda m: console.log(m))

@@ -121,7 +121,8 @@ class _Loop:
     """One closed-loop run's state (see :func:`run_closed_loop`)."""
 
     def __init__(self, plant: Plant, robots: Sequence[Robot], maps: Sequence[xr.DataArray], targets_m: np.ndarray,
-                 s: ControllerSettings, solver: SolverSettings | None) -> None:
+                 s: ControllerSettings, solver: SolverSettings | None,
+                 twin_field: Callable[[Phase], Any] | None = None) -> None:
         self.plant, self.s = plant, s
         self.names = list(plant.robots)
         if [r.name for r in robots] != self.names or [str(m.attrs.get("robot")) for m in maps] != self.names:
@@ -129,7 +130,7 @@ class _Loop:
                              f"{[m.attrs.get('robot') for m in maps]} must match the plant's {self.names}")
         self.targets = np.asarray(targets_m, dtype=float).reshape(len(self.names), 3)
         self.est = Estimator(maps, s.noise_m, s.estimator)
-        self.twin = NominalTwin(robots, solver, maps)
+        self.twin = NominalTwin(robots, solver, maps, field_of=twin_field)
         self.t = 0.0
         self.current: tuple | None = None  # (axis, frequency) being played
         self.box = None if s.workspace_m is None else tuple(np.asarray(c, float) for c in s.workspace_m)
@@ -311,16 +312,19 @@ class _Loop:
 
 def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequence[xr.DataArray],
                     targets_m: Any, settings: ControllerSettings | None = None,
-                    solver: SolverSettings | None = None, log: Callable[[str], None] | None = None
-                    ) -> ClosedLoopResult:
+                    solver: SolverSettings | None = None, log: Callable[[str], None] | None = None,
+                    twin_field: Callable[[Phase], Any] | None = None) -> ClosedLoopResult:
     """Drive ``plant`` until every robot is within ``settings.tolerance_m`` of ``targets_m`` (n, 3; m).
 
     ``robots`` and ``nominal_maps`` are the model (nominal designs and their speed maps, in the
     plant's robot order). The truth of a simulated plant (``true_positions_m``) is recorded in the
-    result for evaluation; no decision reads it.
+    result for evaluation; no decision reads it. ``twin_field(phase)``: the field the nominal twin
+    plays (a coil system's realized wave at the centre: control.coil_loop.LoopCoils.centre_field;
+    default the phase's ideal drive); the maps must then be of the realized waves, on frequencies
+    the drivers play (the planner commands nothing else).
     """
     s = settings or ControllerSettings()
-    L = _Loop(plant, robots, nominal_maps, targets_m, s, solver)
+    L = _Loop(plant, robots, nominal_maps, targets_m, s, solver, twin_field)
     L.est.initial(plant.initial().position_m)
     first = L.plan(L.est.positions_m, tolerance_m=s.tolerance_m)  # the open-loop plan: the request's own
     L.budget = (s.time_budget_s if s.time_budget_s is not None

@@ -79,6 +79,8 @@ class Problem:
     oracle_frequencies_Hz: np.ndarray | None = None  # None: no oracle plans
     solver: SolverSettings | None = None  # the simulator's settings (plant and twin)
     nominal_plan: Any = None  # PlanResult; filled by run_montecarlo
+    coils: Any = None  # control.coil_loop.LoopCoils: realized waves, local amplitudes, the envelope; None: ideal
+    notes: list[str] = field(default_factory=list)  # for control.md (e.g. the coil system and its envelope)
 
     @property
     def names(self) -> list[str]:
@@ -106,8 +108,13 @@ def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, wor
     path (piecewise linear) widened by ``workspace_margin_m`` (None: no box); the oracle on
     ``oracle_frequencies`` log-spaced frequencies of the grid's range (0: none).
 
+    With a ``[coils]`` section (as ``paddlebot plan``): the grid is cut to the frequencies every
+    axis's driver plays at the amplitude (the envelope's intersection), the maps are the reference
+    axis's realized-wave maps (``speed_map_fn(config, frequencies, field)``), and the plants play the
+    realized waves at each robot's local amplitude (``coils.local_amplitude``; control.coil_loop).
+
     Raises ConfigError for a bad request and :class:`ControlRequestError` for one the closed loop
-    cannot play (directions = "any", or continuous phases).
+    cannot play (directions = "any", or continuous phases, or no frequency every axis plays).
     """
     req, configs = load_plan_request(request_path)
     P = req.planner
@@ -117,16 +124,35 @@ def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, wor
     if not P.whole_cycles:
         raise ControlRequestError(f"{request_path}: planner.whole_cycles = false: the closed loop plays whole cycles")
     freqs = request_frequencies(req)
+    coils, notes, drive = None, [], None
+    if req.coils is not None:
+        from ..coils.planning import load_request_coils
+        from .coil_loop import LoopCoils
+
+        if P.waveform != "square":
+            raise ControlRequestError(f"{request_path}: planner.waveform = {P.waveform!r} with [coils]: a coil driver "
+                                      f"plays square waves only")
+        coils = LoopCoils(load_request_coils(Path(request_path), req.coils.config), req.coils.local_amplitude)
+        ok = coils.playable(freqs, P.amplitude_T)
+        if not ok.any():
+            raise ControlRequestError(f"{request_path}: planner.amplitude_T = {P.amplitude_T:g} T: no grid frequency is "
+                                      f"playable on every axis of {coils.system.name} (at {freqs[0]:.4g} Hz "
+                                      f"{coils.why_not(float(freqs[0]), P.amplitude_T)})")
+        notes.append(coils.describe(freqs, freqs[ok], P.amplitude_T))
+        freqs = freqs[ok]
+        drive = coils.reference_field(float(freqs[0]), P.amplitude_T)
     maps = []
     for r, cp in zip(req.robots, configs):
-        d = read_speed_map(speed_map_fn(cp, freqs))
+        d = read_speed_map(speed_map_fn(cp, freqs) if drive is None else speed_map_fn(cp, freqs, drive))
         maps.append(make_speed_map(r.name, d.frequencies_Hz, d.speeds_m_s,
                                    d.errors_m_s if np.isfinite(d.errors_m_s).any() else None, config=str(cp)))
     controller = ControllerSettings(tolerance_m=P.position_tol_m, directions=P.directions, max_phases=P.max_phases,
                                     waveform=P.waveform, amplitude_T=P.amplitude_T)
     oracle = np.geomspace(freqs.min(), freqs.max(), oracle_frequencies) if oracle_frequencies else None
+    if oracle is not None and coils is not None:
+        oracle = oracle[coils.playable(oracle, P.amplitude_T)]
     pb = Problem(request_robots(req, configs), maps, req.starts_m(), req.targets_m(), controller,
-                 oracle_frequencies_Hz=oracle)
+                 oracle_frequencies_Hz=oracle, coils=coils, notes=notes)
     pb.nominal_plan = pb.plan(maps)
     if workspace_margin_m is not None:
         path = np.vstack(list(piecewise_linear_trajectories(pb.nominal_plan.plan, maps, pb.starts_m).values()))
@@ -146,7 +172,7 @@ def trial_plant(problem: Problem, case: Case, seed: int) -> SimulatedPlant:
                           frame_rate_Hz=case.frame_rate_Hz, amplitude_factor=case.amplitude_factor,
                           factor_range=case.factor_range, seed=seed, settings=problem.solver,
                           frequency_range_Hz=(float(problem.maps[0].frequency.min()),
-                                              float(problem.maps[0].frequency.max())))
+                                              float(problem.maps[0].frequency.max())), coils=problem.coils)
 
 
 def open_loop(plant: SimulatedPlant, plan: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -165,7 +191,8 @@ def run_trial(problem: Problem, case: Case, seed: int, keep: bool = False) -> di
     t0 = time.perf_counter()
     controller = replace(problem.controller, noise_m=max(case.noise_m, 1e-9))  # the tracker's stated noise
     cl = run_closed_loop(closed_plant, problem.robots, problem.maps, problem.targets_m, controller,
-                         solver=problem.solver)
+                         solver=problem.solver,
+                         twin_field=None if problem.coils is None else problem.coils.centre_field)
     wall = time.perf_counter() - t0
     open_plant = trial_plant(problem, case, seed)
     t_open, track_open = open_loop(open_plant, problem.nominal_plan.plan)
@@ -208,6 +235,7 @@ def problem_key(problem: Problem) -> str:
         "controller": repr(problem.controller),
         "oracle": None if problem.oracle_frequencies_Hz is None else np.asarray(problem.oracle_frequencies_Hz).tolist(),
         "solver": None if problem.solver is None else problem.solver.model_dump(mode="json"),
+        **({} if problem.coils is None else {"coils": problem.coils.key()}),  # ideal problems keep their keys
     })
 
 

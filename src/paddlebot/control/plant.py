@@ -9,7 +9,8 @@ first phase, with the robots at rest.
   (lognormal, median = nominal, one coefficient of variation per dotted parameter, seeded), run
   through the simulator (the cilium state carries across phases: :class:`~.twin.RobotSet`); optional
   field-amplitude error and systematic model error (each robot's displacement scaled by a smooth
-  factor of log f); tracker noise (Gaussian, per coordinate) at a frame rate. Frames are
+  factor of log f); optional coil system (control.coil_loop: each robot feels the realized wave of
+  the phase's axis at its own amplitude); tracker noise (Gaussian, per coordinate) at a frame rate. Frames are
   phase-locked to the drive: one every ``round(f / frame_rate)`` cycles at a cycle start, and one
   at the end of every phase, so the stroke within a cycle does not blur the track.
 - :class:`ReplayPlant`: replays a logged run (the commanded phase table and the positions CSV, the
@@ -27,7 +28,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Protocol, Sequence
+from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 import xarray as xr
@@ -147,6 +148,10 @@ class SimulatedPlant:
     factor_range : (lo, hi): each robot's displacement is scaled by its own
         :class:`SystematicFactor` in [lo, hi] (a model error the scatter does not produce); None: none.
     frequency_range_Hz : the f range the systematic factor's shape spans.
+    coils : a :class:`~paddlebot.control.coil_loop.LoopCoils`: each robot feels the realized wave of the
+        phase's axis at its own amplitude (at the chunk's start position; rerun at the midpoint of the
+        path it swam when that amplitude differs), and a phase beyond the drivers is refused
+        (CoilLimitError); None: the ideal wave everywhere.
     seed : seeds the true robots and factors (one stream) and the noise (another).
     initial_frames : frames taken before the first phase (at times -(k-1)/rate ... 0).
     """
@@ -156,7 +161,7 @@ class SimulatedPlant:
                  frame_rate_Hz: float = 0.1, amplitude_factor: float = 1.0,
                  factor_range: tuple[float, float] | None = None,
                  frequency_range_Hz: tuple[float, float] = (0.3, 25.0), seed: int = 0,
-                 settings: SolverSettings | None = None, initial_frames: int = 10) -> None:
+                 settings: SolverSettings | None = None, initial_frames: int = 10, coils: Any = None) -> None:
         if not (noise_m >= 0 and math.isfinite(noise_m)):
             raise ValueError(f"noise_m = {noise_m!r} must be >= 0 (m)")
         if not (frame_rate_Hz > 0 and math.isfinite(frame_rate_Hz)):
@@ -175,6 +180,7 @@ class SimulatedPlant:
         self.amplitude_factor = float(amplitude_factor)
         self.settings = settings or SolverSettings()
         self.initial_frames = int(initial_frames)
+        self.coils = coils
         self._pos = np.asarray(starts_m, dtype=float).reshape(len(robots), 3).copy()
         self._sim = RobotSet(self.true_robots, self.settings, field_of=self.true_field)
         self.time_s = 0.0
@@ -188,8 +194,12 @@ class SimulatedPlant:
         """(n, 3) true positions now (m); the controller never reads them."""
         return self._pos.copy()
 
-    def true_field(self, phase: Phase) -> Field:
-        """The field the robots feel when ``phase`` is commanded (amplitude error included)."""
+    def true_field(self, phase: Phase, position_m: np.ndarray | None = None) -> Field:
+        """The field a robot at ``position_m`` feels when ``phase`` is commanded (amplitude error
+        included; under coils the realized wave of the phase's axis, local amplitude at ``position_m``,
+        the centre's when None)."""
+        if self.coils is not None:
+            return self.coils.true_field(phase, np.zeros(3) if position_m is None else position_m, self.amplitude_factor)
         return Field(waveform=phase.waveform, amplitude_T=phase.amplitude_T * self.amplitude_factor,
                      frequency_Hz=phase.frequency_Hz)
 
@@ -201,14 +211,20 @@ class SimulatedPlant:
                         amplitude_T: float = 7e-3) -> list[xr.DataArray]:
         """The true robots' steady speeds (m/s, error-controlled, as the plant plays them) at
         ``frequencies_Hz`` under the commanded amplitude, systematic factor included (uncached:
-        throwaway robots)."""
+        throwaway robots). Under coils: the reference axis's realized wave at the centre."""
         f = np.asarray(frequencies_Hz, dtype=float)
+
+        def drive(fk: float) -> Field:
+            if self.coils is None:
+                return Field(waveform=waveform, amplitude_T=amplitude_T * self.amplitude_factor, frequency_Hz=fk)
+            ph = Phase(axis=self.coils.axis, waveform="square", frequency_Hz=fk, amplitude_T=amplitude_T, n_cycles=1)
+            return self.coils.true_field(ph, np.zeros(3), self.amplitude_factor)
+
         out = []
         for i, r in enumerate(self.true_robots):
             with warnings.catch_warnings():  # the stroke's own warnings (tip contact) once per map is enough
                 warnings.simplefilter("ignore", RuntimeWarning)
-                u = np.array([steady_state(r, Field(waveform=waveform, amplitude_T=amplitude_T * self.amplitude_factor,
-                                                    frequency_Hz=float(fk)), self.settings).mean_speed_m_s for fk in f])
+                u = np.array([steady_state(r, drive(float(fk)), self.settings).mean_speed_m_s for fk in f])
             out.append(make_speed_map(r.name, f, u * self.factor(i, f), truth="simulated plant"))
         return out
 
@@ -237,7 +253,8 @@ class SimulatedPlant:
             k = np.append(k, n)
         axis = phase.axis_vector
         pos = np.empty((k.size, len(self.robots), 3))
-        for i, run in enumerate(self._sim.play(phase)):
+        runs = self._sim.play(phase) if self.coils is None else self._play_coils(phase, n)
+        for i, run in enumerate(runs):
             d = run.displacement_after(k) * float(self.factor(i, f))
             pos[:, i, :] = self._pos[i] + d[:, None] * axis[None, :]
             self._pos[i] = pos[-1, i]
@@ -248,6 +265,23 @@ class SimulatedPlant:
         self.observations.append(obs)
         self.true_track.append((self.time_s, self._pos.copy()))
         return obs
+
+    def _play_coils(self, phase: Phase, n: int) -> list:
+        """Every robot through ``phase`` at its own field: the realized wave at the amplitude of its
+        start position, rerun from the same state at its path's midpoint when that differs (as
+        execute's field_fn; the amplitude is rounded, so small moves keep the cached orbit)."""
+        self.coils.check(phase)
+        runs = []
+        for i in range(len(self.robots)):
+            field = self.true_field(phase, self._pos[i])
+            run = self._sim.trial(i, field, n)
+            mid = self.true_field(phase, self._pos[i] + 0.5 * run.displacement_m * float(self.factor(i, phase.frequency_Hz))
+                                  * phase.axis_vector)
+            if mid != field:
+                field, run = mid, self._sim.trial(i, mid, n)
+            self._sim.commit(i, field, run)
+            runs.append(run)
+        return runs
 
     def write_log(self, out_dir: str | Path) -> dict[str, Path]:
         """The run in the lab protocol's files: ``phase_table.csv`` (what was commanded) and

@@ -48,7 +48,8 @@ class RobotSet:
     """Robots that keep their state (cilium shape) from phase to phase (module docstring).
 
     ``field_of(phase)`` is the field the robots feel when ``phase`` is commanded (default: the
-    phase's own drive).
+    phase's own drive); a caller that gives each robot its own field (a coil system's local
+    amplitude) runs it with :meth:`trial` and keeps it with :meth:`commit`.
     """
 
     def __init__(self, robots: Sequence[Robot], settings: SolverSettings | None = None,
@@ -63,7 +64,8 @@ class RobotSet:
 
     @staticmethod
     def _key(field: Field) -> tuple:
-        return (field.waveform, field.amplitude_T, field.frequency_Hz, field.duty)
+        """The whole field: waveform, amplitude, frequency, duty and the coil driver (None: ideal)."""
+        return (field.waveform, field.amplitude_T, field.frequency_Hz, field.duty, field.driver)
 
     def solved(self, i: int, field: Field, settings: SolverSettings | None = None) -> tuple:
         """(system, orbit, steady correction per cycle in m) of robot i under ``field`` (cached)."""
@@ -108,14 +110,22 @@ class RobotSet:
         disp = float(run.displacement_after(np.array([n]))[0])
         return PhaseRun(run.y, disp, run.cycles_simulated, n, run.cycle_m, run.orbit_m, run.tail_dev_m, run.tail_ratio)
 
+    def trial(self, i: int, field: Field, n: int) -> PhaseRun:
+        """Robot i through n cycles of ``field`` from its current state (nothing committed)."""
+        return self._run(i, field, n, self.y[i], self.on_orbit[i])
+
+    def commit(self, i: int, field: Field, run: PhaseRun) -> None:
+        """Robot i's state becomes the end of ``run`` (a run of ``field`` from its current state)."""
+        self.y[i] = run.y
+        self.on_orbit[i] = self._key(field) if run.ends_on_orbit else None
+
     def play(self, phase: Phase) -> list[PhaseRun]:
         """Every robot through ``phase`` (committed): one run each."""
         field = self.field_of(phase)
         runs = []
         for i in range(len(self.robots)):
-            run = self._run(i, field, int(phase.n_cycles), self.y[i], self.on_orbit[i])
-            self.y[i] = run.y
-            self.on_orbit[i] = self._key(field) if run.ends_on_orbit else None
+            run = self.trial(i, field, int(phase.n_cycles))
+            self.commit(i, field, run)
             runs.append(run)
         return runs
 
@@ -138,11 +148,14 @@ class NominalTwin(RobotSet):
 
     With ``speed_maps`` (the nominal maps, same drive as the phases) the steady motion at a grid
     frequency is the map's (the error-controlled speed the maps already hold, not solved again).
+    ``field_of``: the field the twin plays for a phase (under coils: the phase axis's realized wave
+    at the centre, control.coil_loop; default: the phase's ideal drive).
     """
 
     def __init__(self, robots: Sequence[Robot], settings: SolverSettings | None = None,
-                 speed_maps: Sequence[xr.DataArray] | None = None) -> None:
-        super().__init__(robots, settings)
+                 speed_maps: Sequence[xr.DataArray] | None = None,
+                 field_of: Callable[[Phase], Field] | None = None) -> None:
+        super().__init__(robots, settings, field_of)
         self._maps = [dict(zip(d.frequencies_Hz.tolist(), d.speeds_m_s.tolist()))
                       for d in (read_speed_map(m, k) for k, m in enumerate(speed_maps or []))]
 

@@ -175,6 +175,7 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
     box = c.workspace_m
     lines += ["", "Workspace box (mm): " + ("none" if box is None else
               " x ".join(f"[{lo * 1e3:.1f}, {hi * 1e3:.1f}]" for lo, hi in zip(*box))) + ".", "",
+              *[ln for n in problem.notes for ln in (n, "")],
               "## Final error and time, every robot", "",
               "| case | loop | all robots within tol | ... and in the time target | ... in the target x max(nominal, "
               "oracle) | median (um) | 95th pct (um) | max (um) | max (body lengths) | time / nominal: median, 95th pct, "
@@ -257,6 +258,12 @@ def run_control_request(request_path: str | Path, out: str | Path, speed_map_fn:
                                      title=f"closed loop, true trajectories ({title})")
     files["trajectories_png"], files["trajectories_html"] = png, html
     files.update({f"example_{k}": v for k, v in ex["plant"].write_log(out / "example_log").items()})
+    if pb.coils is not None:  # beside the (ideal) phase table: each phase's coil current, voltage, rise
+        from ..coils.export import write_coil_phase_table
+        from ..control.plan import Plan
+
+        files["example_coil_phase_table"] = write_coil_phase_table(
+            Plan(phases=ex["plant"].phases, robots=pb.names), pb.coils.system, out / "example_log" / "coil_phase_table.csv")
     md = control_markdown(ds, pb, cases, Path(request_path).name, case.name, command)
     files["control_md"] = out / "control.md"
     files["control_md"].write_text(md)
