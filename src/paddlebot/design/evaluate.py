@@ -68,9 +68,10 @@ class Evaluated:
 
 def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *, client: Any = None,
                      cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
-                     progress: bool = False, label: str = "designs") -> Evaluated:
+                     progress: bool = False, label: str = "designs", chunk: int | None = None) -> Evaluated:
     """Simulate every design (a {dotted robot parameter: SI value} dict over ``space.robot``) at every
-    frequency of ``space.drive``; see the module docstring."""
+    frequency of ``space.drive``; see the module docstring. ``chunk``: designs per store (the
+    library's 32, so a smaller library that is a prefix of a larger one shares its stores)."""
     f = space.drive.frequencies()
     n, K = len(designs), f.size
     U, E = np.full((n, K), np.nan), np.full((n, K), np.nan)
@@ -79,26 +80,32 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
     run = [i for i in range(n) if reasons[i] is None]
     if run:
         keys = sorted({k for i in run for k in designs[i]})
-        axes: dict[str, list[Any]] = {}
-        for k in keys:
-            default = _get(space.robot, k)
-            col = []
-            for i in run:
-                v = designs[i].get(k, default)
-                col += [int(round(v)) if k == "n_paddles" else float(v)] * K
-            axes[f"robot.{k}"] = col
-        axes["field.frequency_Hz"] = [float(x) for x in f] * len(run)
-        spec = SweepSpec(name=f"design-{space.name}", mode="list", robot=space.robot, field=space.drive.field(),
-                         solver=space.solver, axes=axes)
         root = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-        store = root / "designs" / f"{spec.config_hash()}.zarr"
-        ds = run_batch([(spec, store)], client=client, point_fn=point_fn, progress=progress, label=label)[0]
+        size = chunk or len(run)
+        parts = [run[a:a + size] for a in range(0, len(run), size)]
+        sweeps = []
+        for part in parts:
+            axes: dict[str, list[Any]] = {}
+            for k in keys:
+                default = _get(space.robot, k)
+                col = []
+                for i in part:
+                    v = designs[i].get(k, default)
+                    col += [int(round(v)) if k == "n_paddles" else float(v)] * K
+                axes[f"robot.{k}"] = col
+            axes["field.frequency_Hz"] = [float(x) for x in f] * len(part)
+            spec = SweepSpec(name=f"design-{space.name}", mode="list", robot=space.robot, field=space.drive.field(),
+                             solver=space.solver, axes=axes)
+            sweeps.append((spec, root / "designs" / f"{spec.config_hash()}.zarr"))
+        dss = run_batch(sweeps, client=client, point_fn=point_fn, progress=progress, label=label)
+        got = {name: np.concatenate([ds[name].values.reshape(-1) for ds in dss]) for name in
+               ("status", "error", "mean_speed", "mean_speed_error", "tip_angle_min_deg", "tip_angle_max_deg")}
         shape = (len(run), K)
-        status = ds["status"].values.reshape(shape)
-        errors = ds["error"].values.reshape(shape)
+        status = got["status"].reshape(shape)
+        errors = got["error"].reshape(shape)
         for name, arr in (("mean_speed", U), ("mean_speed_error", E), ("tip_angle_min_deg", tmin),
                           ("tip_angle_max_deg", tmax)):
-            arr[run] = ds[name].values.astype(float).reshape(shape)
+            arr[run] = got[name].astype(float).reshape(shape)
         for j, i in enumerate(run):
             bad = np.flatnonzero(status[j] != "ok")
             if bad.size:

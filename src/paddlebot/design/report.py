@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 from scipy.stats import qmc  # noqa: E402
 
 from ..control.plan import _toml_table  # noqa: E402
-from ..params import Robot, load_robot  # noqa: E402
+from ..params import Field, Robot, load_robot  # noqa: E402
 from ..speedmap_format import make_speed_map  # noqa: E402
 from .coset import (PAPER_STARTS_MM, PAPER_TARGETS_MM, choose_subset, refine_set, scatter_check,  # noqa: E402
                     separability, set_objective, target_sets)
@@ -37,21 +37,26 @@ __all__ = ["run_design", "write_robot_toml", "design_section", "PAPER_SIGNED_PLA
 
 #: The paper robots' signed-axes Sec 2.5 plan on the model's maps (docs/control.md, reproduce).
 PAPER_SIGNED_PLAN_H = 63.3
+LIBRARY_CHUNK = 32  # library designs per sweep store
 
 
-def write_robot_toml(robot: Robot, path: Path, comment: str = "") -> Path:
-    """A robot file in the format of examples/robots (every physical key), usable by simulate/plan."""
+def write_robot_toml(robot: Robot, path: Path, comment: str = "", field: Field | None = None) -> Path:
+    """A robot file in the format of examples/robots (every physical key, and the drive as [field]),
+    usable by simulate/plan."""
     d = robot.model_dump(mode="json")
     d["cilium"] = {k: v for k, v in d["cilium"].items() if v is not None}
     lines = [f"# {line}" for line in comment.splitlines()] + [""] if comment else []
     _toml_table(lines, "robot", d)
+    if field is not None:
+        _toml_table(lines, "field", field.model_dump(mode="json"))
     path.write_text("\n".join(lines) + "\n")
     load_robot(path)  # it must load as it is
     return path
 
 
 def _library(space: DesignSpace) -> list[dict[str, float]]:
-    u = qmc.LatinHypercube(space.dim, seed=space.search.seed).random(max(2, space.search.library_size))
+    # scrambled Halton: a sequence, so a smaller library is a prefix of a larger one (and shares its stores)
+    u = qmc.Halton(space.dim, seed=space.search.seed).random(max(2, space.search.library_size))
     base = {k: float(_get(space.robot, k)) for k in space.names}
     return [space.decode(space.encode(base))] + [space.decode(x) for x in u[: space.search.library_size - 1]]
 
@@ -86,7 +91,7 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
         timings[name] = time.perf_counter() - t
 
     t = time.perf_counter()
-    lib = evaluate_designs(space, _library(space), label="design library", **kw)
+    lib = evaluate_designs(space, _library(space), label="design library", chunk=LIBRARY_CHUNK, **kw)
     lap("library", t)
     log(f"library: {int(lib.valid.sum())} of {len(lib.values)} designs within the limits")
     t = time.perf_counter()
@@ -124,8 +129,10 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
         files[f"robot{i + 1}"] = write_robot_toml(
             r, out / f"design{i + 1}.toml",
             f"Co-designed robot {i + 1} of {K} (paddlebot design, space {space.name!r}).\n"
-            + "\n".join(f"{k} = {v:.6g}" for k, v in values[i].items()))
-    fsingle = write_robot_toml(single.robot, out / "fastest.toml", "The fastest single design (paddlebot design).")
+            + "\n".join(f"{k} = {v:.6g}" for k, v in values[i].items()),
+            field=space.drive.field().model_copy(update={"frequency_Hz": float(final.f[int(np.argmax(np.nan_to_num(final.U[i], nan=-np.inf)))])}))
+    fsingle = write_robot_toml(single.robot, out / "fastest.toml", "The fastest single design (paddlebot design).",
+                               field=space.drive.field().model_copy(update={"frequency_Hz": single.frequency_Hz}))
     files["fastest"] = fsingle
     maps = [make_speed_map(r.name, final.f, final.U[i], final.E[i]) for i, r in enumerate(robots)]
     files["speed_maps_csv"] = _write_maps_csv(maps, out / "speed_maps.csv")
@@ -214,9 +221,41 @@ def _plan_and_verify(req: Path, plan_dir: Path, final: Evaluated, robots: list[R
             "phases": len(res.plan.phases), "predicted_error_m": res.error_norms_m}
     if verify:
         rq, configs = load_plan_request(req)
-        ver = verify_plan(res, request_robots(rq, configs), rq.planner.position_tol_m, out=plan_dir, client=client)
+        rob = request_robots(rq, configs)
+        ver = verify_plan(res, rob, rq.planner.position_tol_m, out=plan_dir, client=client)
         info.update(verification=ver, simulated_error_m=ver.errors_m, all_met=ver.all_met)
+        if not ver.all_met:
+            info["corrected"] = _corrected_plan(res, ver, rob, final, robots, rq, plan_dir / "corrected", client)
     return info
+
+
+def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robots: list[Robot], rq: Any,
+                    out: Path, client: Any) -> dict[str, Any]:
+    """Pre-compensate the switch transients: re-plan aiming at target - (simulated - target) of the
+    first plan, simulate the whole new plan and compare with the true targets (model-based: the
+    transients of a fabricated robot differ by its scatter)."""
+    from ..control.execute import execute
+    from ..control.planner import InfeasiblePlanError, plan_motion
+    from ..control.verify import Verification
+
+    offset = ver.simulated_m - res.targets_m
+    maps = [make_speed_map(r.name, final.f, final.U[i], final.E[i]) for i, r in enumerate(robots)]
+    P = rq.planner
+    try:
+        res2 = plan_motion(maps, res.starts_m, res.targets_m - offset, directions="axes", whole_cycles=True,
+                           position_tol_m=P.position_tol_m, max_phases=P.max_phases, waveform=P.waveform,
+                           amplitude_T=P.amplitude_T, time_limit_s=P.time_limit_s)
+    except InfeasiblePlanError as err:
+        return {"feasible": False, "reason": str(err)}
+    ex = execute(res2.plan, rob, res.starts_m, client=client)
+    v2 = Verification(robots=list(res2.robots), targets_m=res.targets_m, predicted_m=res2.predicted_final_m + offset,
+                      simulated_m=ex.final_positions_m, tolerance_m=ver.tolerance_m, execution=ex,
+                      error_bound_m=res2.position_error_bound_m)
+    out.mkdir(parents=True, exist_ok=True)
+    res2.plan.to_toml(out / "plan.toml")
+    v2.write(out, res.starts_m)
+    return {"feasible": True, "time_s": float(res2.total_time_s), "phases": len(res2.plan.phases), "verification": v2,
+            "simulated_error_m": v2.errors_m, "all_met": v2.all_met, "offset_m": offset}
 
 
 def _plot_maps(maps: list, path: Path, plan: Any) -> Path:
@@ -281,14 +320,16 @@ def design_markdown(r: dict[str, Any]) -> str:
 def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dict]:
     """The reproduce report's section: co-design 3 robots for the paper's targets (+x/+y/+z only),
     plan and verify by simulation, beside the paper robots' 63.3 h signed-axes plan. Figures go to
-    ``out/design``. Quick: a small library, no local refinement (~1 min on 2 cores; cached after)."""
+    ``out/design``. Quick: the first 96 designs of the example's library (the same stores as
+    ``paddlebot design`` on the example, so cached after either), no optimiser generations or
+    refinement, 20 random target sets (< 90 s on 2 cores from a cold cache)."""
     from .report_md import section_markdown
 
     spec = Path(__file__).resolve().parents[3] / "examples" / "design" / "paper_targets.toml"
     space = load_design_space(spec)
     if quick:
         space = space.model_copy(update={"search": space.search.model_copy(update={
-            "library_size": 48, "single_maxiter": 0, "refine_maxiter": 0, "search_sets": 2, "candidates": 20}),
+            "library_size": 96, "single_maxiter": 0, "single_popsize": 2, "refine_maxiter": 0, "candidates": 30}),
             "targets": space.targets.model_copy(update={"random_sets": 20})})
     res = run_design(space, out / "design", client=client)
     return section_markdown(res, "design"), res

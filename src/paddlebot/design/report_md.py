@@ -30,6 +30,14 @@ def _plan_lines(r: dict[str, Any]) -> list[str]:
                                                           "**not met** (switch transients; see plan/verification.md)."))
     else:
         lines.append("Not verified by simulation (verify=False).")
+    c = p.get("corrected")
+    if c and c.get("feasible"):
+        errs = ", ".join(f"{e * 1e6:.1f}" for e in c["simulated_error_m"])
+        lines.append(f"Transient-compensated plan (plan/corrected/: the same request re-planned aiming at target minus "
+                     f"the first plan's simulated offset, then simulated whole): {_h(c['time_s'])}, final errors {errs} um: "
+                     + ("**within the tolerance** for every robot." if c["all_met"] else "still outside the tolerance.")
+                     + " The compensation uses the model's own transients: a fabricated robot's differ with its scatter, "
+                     "so on hardware this needs the closed loop.")
     return lines
 
 
