@@ -117,3 +117,23 @@ def test_a_short_closed_loop_under_coils_ends_within_tolerance_inside_the_envelo
     for ph in played:  # every chunk is one every axis's driver plays (the plant would have refused it)
         assert all(playable(problem.coils.system, a, np.array([ph.frequency_Hz]), ph.amplitude_T)[0] for a in AXES)
     assert max(res["dataset"].frequency.values) <= problem.maps[0].frequency.values.max()
+
+
+def test_control_command_with_coils_says_the_coil_system_and_envelope(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from paddlebot.cli import app
+    from paddlebot.control.plant import ReplayPlant
+
+    monkeypatch.setenv("PADDLEBOT_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["control", str(_request(tmp_path)), "--trials", "1", "--scatter", "0.1",
+                                   "--oracle-frequencies", "0", "--serial", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    md = (out / "control.md").read_text()
+    assert "Coil system helmholtz-10cm" in md and "Envelope at 7 mT" in md and "6 of 8 grid frequencies" in md
+    assert "| scatter 10% | closed | 100% |" in md
+    log = out / "example_log"
+    rows = (log / "coil_phase_table.csv").read_text().splitlines()
+    replay = ReplayPlant(log / "phase_table.csv", log / "positions.csv")  # the lab files stay the ideal table
+    assert len(rows) == len(replay.logged) + 1 and rows[0].startswith("index,axis,sign,frequency_Hz")

@@ -80,7 +80,7 @@ class LoopCoils:
 
         a = _axis_of(phase)
         q = float(amplitude_factor(self.system, a, np.asarray(position_m, float).reshape(1, 3))[0])
-        return round(q / self.amplitude_quantum) * self.amplitude_quantum
+        return round(round(q / self.amplitude_quantum) * self.amplitude_quantum, 12)  # 12 digits: no float fuzz
 
     def true_field(self, phase: Any, position_m: Sequence[float], amplitude_factor: float = 1.0) -> Field:
         """The field a robot at ``position_m`` feels: the realized wave of the phase's axis at its local

@@ -208,7 +208,9 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
               "![learned against true speed maps](speed_maps_learned.png)", "",
               "![trajectories](trajectories.png) (interactive: trajectories.html)", "",
               "The example's lab-protocol logs (commanded phase table, tracked positions) are in `example_log/`; "
-              "`paddlebot.control.plant.ReplayPlant` replays them (docs/closed_loop.md).", "",
+              "`paddlebot.control.plant.ReplayPlant` replays them (docs/closed_loop.md)."
+              + (" Beside them `coil_phase_table.csv`: each commanded phase as coil current, peak voltage and rise "
+                 "time (coils.export)." if problem.coils is not None else ""), "",
               "## Reading the numbers", "",
               "- The time target is set against the nominal plan, but the true robots' best plan (oracle) varies "
               "with their scatter: slower or nearly proportional true speed maps make any plan longer than the "
