@@ -108,8 +108,16 @@ def test_a_request_with_coils_sets_up_the_envelope_and_realized_maps(problem):
     assert all(p.frequency_Hz <= f_all[ok].max() for p in problem.nominal_plan.plan.phases)
 
 
-def test_a_short_closed_loop_under_coils_ends_within_tolerance_inside_the_envelope(problem):
-    res = run_trial(problem, Case("scatter 10 %", 0.1), trial_seed(0, 0, 0), keep=True)
+CASE = Case("scatter 10 %", 0.1)
+
+
+@pytest.fixture(scope="module")
+def trial(problem):
+    return run_trial(problem, CASE, trial_seed(0, 0, 0), keep=True)
+
+
+def test_a_short_closed_loop_under_coils_ends_within_tolerance_inside_the_envelope(problem, trial):
+    res = trial
     assert res["status"] == "converged"
     assert np.all(res["closed_error"] <= problem.controller.tolerance_m), res["closed_error"]
     played = res["plant"].phases
@@ -137,3 +145,18 @@ def test_control_command_with_coils_says_the_coil_system_and_envelope(tmp_path, 
     rows = (log / "coil_phase_table.csv").read_text().splitlines()
     replay = ReplayPlant(log / "phase_table.csv", log / "positions.csv")  # the lab files stay the ideal table
     assert len(rows) == len(replay.logged) + 1 and rows[0].startswith("index,axis,sign,frequency_Hz")
+
+
+def test_a_coil_run_replays_from_its_lab_files(problem, trial, tmp_path):
+    """The phase table stays the ideal command: the replay makes the same decisions."""
+    from dataclasses import replace
+
+    from paddlebot.control.closed_loop import run_closed_loop
+    from paddlebot.control.plant import ReplayPlant
+
+    files = trial["plant"].write_log(tmp_path)
+    controller = replace(problem.controller, noise_m=CASE.noise_m)  # as run_trial
+    again = run_closed_loop(ReplayPlant(files["phase_table"], files["positions"]), problem.robots, problem.maps,
+                            problem.targets_m, controller, solver=COARSE, twin_field=problem.coils.centre_field)
+    assert again.executed.phases == trial["result"].executed.phases and again.status == trial["status"]
+    np.testing.assert_array_equal(again.dataset.estimate.values, trial["dataset"].estimate.values)
