@@ -169,6 +169,7 @@ CASES = [
     ("string number", lambda t: _write(t, EX.replace("n_robots = 3", 'n_robots = "3"')),
      r"design\.n_robots = '3' must be a whole number"),
     ("base missing", lambda t: _write(t, EX.replace("default.toml", "nope.toml")), r"design\.base = .*no such file"),
+    ("malformed TOML", lambda t: _write(t, "[design\n"), r"spec\.toml: invalid TOML: .*line \d+"),
 ]
 
 
@@ -179,6 +180,14 @@ def test_cli_design_errors_are_one_line(tmp_path, argv, pattern):
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: "), res.output
     assert re.search(pattern, lines[0]), lines[0]
+
+
+def test_cli_design_out_is_a_file_is_one_line(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    res = runner.invoke(app, ["design", str(EXAMPLE), "--out", str(afile)])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1 and re.search(r"error: --out .*afile: is a file", lines[0]), res.output
 
 
 def test_design_section_reports_beside_the_paper_plan(tmp_path, monkeypatch):
@@ -197,3 +206,19 @@ def test_design_section_reports_beside_the_paper_plan(tmp_path, monkeypatch):
     assert md.startswith("## Co-designed robots") and "63.3 h" in md
     assert (tmp_path / "design" / "speed_maps.png").is_file()
     assert len(res["robots"]) == 3
+
+
+def test_a_co_designed_set_is_feasible_and_its_simulated_plan_meets_the_tolerance(tmp_path, monkeypatch):
+    """Real physics, coarse: a 2-robot set from a small library, planned along +x/+y/+z and simulated whole."""
+    monkeypatch.setenv("PADDLEBOT_CACHE_DIR", str(tmp_path / "cache"))
+    space = DesignSpace(n_robots=2, drive=Drive(frequency_min_Hz=1.0, frequency_max_Hz=10.0, frequency_count=8),
+                        search=Search(library_size=24, single_popsize=1, single_maxiter=0, refine_maxiter=0,
+                                      search_sets=2, candidates=10),
+                        targets=Targets(paper=False, random_sets=3, box_mm=0.5))
+    res = run_design(space, tmp_path / "out", client="serial", cache_dir=tmp_path / "cache")
+    assert res["final"].valid.all()
+    p = res["plan"]
+    assert p["feasible"], p.get("reason")
+    final = p.get("corrected", p)
+    assert final["simulated_error_m"].max() <= space.planner.position_tol_m
+    assert (tmp_path / "out" / "plan" / "verification.csv").is_file()

@@ -84,7 +84,7 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
         size = chunk or len(run)
         parts = [run[a:a + size] for a in range(0, len(run), size)]
         sweeps = []
-        for part in parts:
+        for c, part in enumerate(parts):
             axes: dict[str, list[Any]] = {}
             for k in keys:
                 default = _get(space.robot, k)
@@ -94,7 +94,8 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
                     col += [int(round(v)) if k == "n_paddles" else float(v)] * K
                 axes[f"robot.{k}"] = col
             axes["field.frequency_Hz"] = [float(x) for x in f] * len(part)
-            spec = SweepSpec(name=f"design-{space.name}", mode="list", robot=space.robot, field=space.drive.field(),
+            # one name per chunk: the engine's task keys are built from the sweep's name and point index
+            spec = SweepSpec(name=f"design-{space.name}-{c}", mode="list", robot=space.robot, field=space.drive.field(),
                              solver=space.solver, axes=axes)
             sweeps.append((spec, root / "designs" / f"{spec.config_hash()}.zarr"))
         dss = run_batch(sweeps, client=client, point_fn=point_fn, progress=progress, label=label)

@@ -207,6 +207,7 @@ def _plan_and_verify(req: Path, plan_dir: Path, final: Evaluated, robots: list[R
     from ..control.verify import verify_plan
 
     by_name = {r.name: i for i, r in enumerate(robots)}
+    client = None if isinstance(client, str) else client  # "serial": simulate the plan in this process
 
     def maps(cp: Path, f: np.ndarray):
         i = by_name[load_robot(cp).name]
