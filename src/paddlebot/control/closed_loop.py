@@ -63,6 +63,10 @@ class ControllerSettings:
     adjust_transients: bool = True  # aim past the predicted switch transients
     transient_iterations: int = 3
     budget_factor: float = 3.0  # time budget = this x the first plan's time (or it + min_budget_s), unless time_budget_s
+    # ... raised after each re-plan to the time spent + this x the plan on the learned maps (robots slower
+    # than their model need a longer plan than the first, nominal one), up to max_budget_factor x the first
+    replan_budget_factor: float = 1.5
+    max_budget_factor: float = 10.0
     min_budget_s: float = 7200.0  # the end game's slow high frequencies can take this long for 0.2 mm
     time_budget_s: float | None = None
     max_steps: int = 400
@@ -348,6 +352,9 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
         if not seq:
             status = "converged" if np.all(err <= s.tolerance_m) else "nothing to plan"
             break
+        if s.time_budget_s is None:
+            L.budget = min(max(L.budget, L.t + s.replan_budget_factor * res.total_time_s),
+                           max(s.max_budget_factor * first.total_time_s, L.budget))
         picks = L.chunks(seq, committed)
         if not picks:
             status = "workspace" if L.budget - L.t >= s.min_cut_s else "time budget"
