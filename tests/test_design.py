@@ -212,7 +212,7 @@ def test_a_co_designed_set_is_feasible_and_its_simulated_plan_meets_the_toleranc
     """Real physics, coarse: a 2-robot set from a small library, planned along +x/+y/+z and simulated whole."""
     monkeypatch.setenv("PADDLEBOT_CACHE_DIR", str(tmp_path / "cache"))
     space = DesignSpace(n_robots=2, drive=Drive(frequency_min_Hz=1.0, frequency_max_Hz=10.0, frequency_count=8),
-                        search=Search(library_size=24, single_popsize=1, single_maxiter=0, refine_maxiter=0,
+                        search=Search(library_size=64, single_popsize=1, single_maxiter=0, refine_maxiter=0,
                                       search_sets=2, candidates=10),
                         targets=Targets(paper=False, random_sets=3, box_mm=0.5))
     res = run_design(space, tmp_path / "out", client="serial", cache_dir=tmp_path / "cache")

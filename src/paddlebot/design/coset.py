@@ -2,7 +2,7 @@
 
 The objective is the planner's own: for a set of speed maps U (K robots x band frequencies) and a
 target set (starts, targets), the plan time is the sum over the axes of the LP
-``min sum_k t_k  s.t.  sum_k U_i(f_k) t_k = e_{i,a}, t_k >= 0`` (docs/control.md, "Axes (LP)"),
+``min sum_k t_k  s.t.  sum_k U_i(f_k) t_k = e_{i,a}, t_k >= 0`` (docs/control.md, "Axes (LP)", with the whole-cycle tolerance band),
 infinite when a target is outside the cone of the speed columns. Over the target sets (the paper's
 Sec 2.5 targets when K = 3, plus seeded random sets: starts and targets uniform in a box) the score
 is (number of infeasible sets, worst or mean time of the rest), compared lexicographically.
@@ -34,10 +34,11 @@ from .single import BatchMap
 from .space import DesignSpace
 
 __all__ = ["TargetSet", "target_sets", "axis_time", "set_times", "score", "choose_subset", "refine_set",
-           "scatter_check", "ScatterReport", "set_objective", "PAPER_STARTS_MM", "PAPER_TARGETS_MM", "separability"]
+           "scatter_check", "ScatterReport", "set_objective", "PAPER_STARTS_MM", "PAPER_TARGETS_MM", "separability", "BAND_M"]
 
 PAPER_STARTS_MM = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 3.0], [1.0, 3.0, 0.0]])
 PAPER_TARGETS_MM = np.array([[7.0, 11.0, 15.0], [3.0, 10.0, 13.0], [1.0, 5.0, 10.0]])
+BAND_M = 10e-6 / math.sqrt(3)  # the planner's whole-cycle band for the default 10 um tolerance (m)
 _INFEASIBLE_WEIGHT = 1e9  # s per infeasible target set in the scalar objective
 _SCREEN_MAX = 20000  # subsets screened by the proxy (all of them when there are fewer)
 _SWAP_STARTS = 3  # swap searches, from the best screened subsets
@@ -77,17 +78,24 @@ def target_sets(space: DesignSpace, n_random: int | None = None) -> list[TargetS
     return out
 
 
-def axis_time(U: np.ndarray, e: np.ndarray) -> tuple[float, float]:
-    """Shortest continuous plan time (s) moving robot i by e_i along one axis (min sum t, U t = e,
-    t >= 0 on the row-scaled LP) and 0; or, when that is infeasible, (inf, shortfall): the least
-    sum |U t - e|_i / max_i |e_i| over t >= 0 (scaled rows), how far the target is outside the cone."""
+def axis_time(U: np.ndarray, e: np.ndarray, band_m: float | None = None) -> tuple[float, float]:
+    """Shortest continuous plan time (s) moving robot i by e_i along one axis to within the planner's
+    whole-cycle band (min sum t s.t. |U t - e|_i <= band_m, t >= 0, row-scaled; default band: the
+    default 10 um tolerance / sqrt(3), as the planner's lower bound ``lp_band``) and 0; or, when
+    that is infeasible, (inf, shortfall): the least sum |U t - e|_i / max_i |e_i| over t >= 0
+    (scaled rows), how far the target is outside the cone. The band keeps a target that needs
+    exactly zero net motion of one robot (the paper's robot 3 along x) from flipping between
+    feasible and infeasible on round-off."""
     e = np.asarray(e, float)
     if not np.any(np.abs(e) > 0):
         return 0.0, 0.0
+    band = BAND_M if band_m is None else band_m
     r = 1.0 / np.maximum(np.abs(U).max(axis=1), 1e-300)
     A, b = U * r[:, None], e * r
     bs = float(np.abs(b).max())
-    res = linprog(np.ones(U.shape[1]), A_eq=A, b_eq=b / bs, bounds=(0, None), method="highs")
+    tol = band * r / bs
+    res = linprog(np.ones(U.shape[1]), A_ub=np.vstack([A, -A]), b_ub=np.concatenate([b / bs + tol, tol - b / bs]),
+                  bounds=(0, None), method="highs")
     if res.status == 0:
         return float(res.x.sum() * bs), 0.0
     n, m = A.shape
@@ -115,13 +123,17 @@ def _set_times(U: np.ndarray, sets: Sequence[TargetSet]) -> tuple[np.ndarray, np
 
 
 def score(times: np.ndarray, objective: str, shortfall: np.ndarray | None = None) -> tuple[int, float, float]:
-    """(infeasible sets, worst or mean time of the feasible ones (s), scalar objective to minimise).
+    """(infeasible sets, worst or mean time of the feasible ones, or the first set's time (s),
+    scalar objective to minimise).
 
     The scalar counts each infeasible set as ``1e9 s x (1 + its shortfall)`` (so the search is
     pulled toward feasibility) and adds the worst or mean time of the feasible ones."""
     ok = np.isfinite(times)
     n_inf = int((~ok).sum())
-    agg = float(times[ok].max() if objective == "worst" else times[ok].mean()) if ok.any() else math.inf
+    if objective == "first":  # the first set's time (the paper's targets), the others only feasible
+        agg = float(times[0]) if ok[0] else math.inf
+    else:
+        agg = float(times[ok].max() if objective == "worst" else times[ok].mean()) if ok.any() else math.inf
     sh = np.zeros(times.size) if shortfall is None else np.asarray(shortfall)
     penalty = float(np.sum(_INFEASIBLE_WEIGHT * (1.0 + sh[~ok])))
     return n_inf, agg, penalty + (agg if ok.any() else 0.0)
@@ -149,7 +161,9 @@ def _proxy(U: np.ndarray, subsets: np.ndarray) -> np.ndarray:
 def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequence[TargetSet], objective: str,
                   n_screen: int, seed: int = 0, history: list | None = None,
                   log: Callable[[str], None] = lambda m: None) -> tuple[list[int], float]:
-    """The K-subset of ``candidates`` (rows of U) with the best planner objective (see module doc)."""
+    """The K-subset of ``candidates`` (rows of U) with the best planner objective (see module doc),
+    in the order that assigns design j to robot j of the sets with fixed robots (the paper's):
+    the best of the K! assignments on those sets (K <= 4)."""
     cand = list(candidates)
     if len(cand) < k:
         raise ValueError(f"only {len(cand)} valid designs in the library, {k} needed: enlarge search.library_size "
@@ -157,10 +171,21 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
     hist = history if history is not None else []
     cache: dict[tuple[int, ...], float] = {}
 
+    assigned: dict[tuple[int, ...], list[int]] = {}
+    fixed = [i for i, ts in enumerate(sets) if not ts.name.startswith("random")]  # sets with robot identities
+
     def J(S: Sequence[int]) -> float:
-        key = tuple(sorted(S))
+        key = tuple(sorted(int(i) for i in S))
         if key not in cache:
-            n_inf, agg, cache[key] = set_objective(U[list(key)], sets, objective)
+            perm = list(key)
+            if fixed and k <= 4:  # which design takes which robot's targets: the best assignment on those sets
+                best_t = math.inf
+                for p in itertools.permutations(key):
+                    t = float(np.sum(_set_times(U[list(p)], [sets[i] for i in fixed])[0]))
+                    if t < best_t:
+                        best_t, perm = t, list(p)
+            assigned[key] = perm
+            n_inf, agg, cache[key] = set_objective(U[perm], sets, objective)
             hist.append({"stage": "subset", "evaluation": len(hist), "objective_s": cache[key],
                          "infeasible": n_inf, "time_s": agg})
         return cache[key]
@@ -194,7 +219,7 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
         if curJ < bestJ:
             best, bestJ = cur, curJ
     log(f"co-design: swap search done, objective {bestJ:.4g} ({len(cache)} subsets planned)")
-    return best, bestJ
+    return assigned[tuple(sorted(int(i) for i in best))], bestJ
 
 
 def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray, sets: Sequence[TargetSet], *,
@@ -250,10 +275,12 @@ class ScatterReport:
     parameters: list[str]
     combinations: int
     infeasible: int           # (combination, target set) pairs that became infeasible
-    sets: int
+    sets: int                 # target sets feasible at nominal (the ones checked)
     nominal_objective_s: float
     worst_objective_s: float  # worst over the combinations of the worst/mean time
     invalid_designs: list[str] = field(default_factory=list)  # perturbed designs breaking a constraint
+    first_nominal_s: float = math.nan  # the first set's (the paper's) time, nominal and worst under scatter
+    first_worst_s: float = math.nan
 
     @property
     def holds(self) -> bool:
@@ -291,17 +318,23 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
     invalid = [f"robot {i + 1} corner {c}: {ev.reasons[i * nc + c]}" for i in range(len(values)) for c in range(nc)
                if ev.reasons[i * nc + c] is not None]
     nominal = evaluate_designs(space, values, client=client, cache_dir=cache_dir, point_fn=point_fn)
-    nomJ = set_objective(nominal.U, sets, space.objective)[1]
+    t_nom, sh_nom = _set_times(nominal.U, sets)
+    feasible = np.isfinite(t_nom)  # only sets feasible at nominal count as lost to scatter
+    nomJ = score(t_nom, space.objective, sh_nom)[1]
     rng = np.random.default_rng(space.search.seed + 1)
     combos = [[c] * len(values) for c in range(nc)] + [list(rng.integers(0, nc, len(values))) for _ in range(n_random)]
-    n_inf, worst = 0, 0.0
+    n_inf, worst, first = 0, 0.0, 0.0
+    sub = [ts for ts, ok in zip(sets, feasible) if ok]
     for combo in combos:
         Uc = np.vstack([Urows[i, c] for i, c in enumerate(combo)])
         if not np.isfinite(Uc).all():
-            n_inf += len(sets)
+            n_inf += len(sub)
             continue
-        ni, agg, _ = set_objective(Uc, sets, space.objective)
+        t, sh = _set_times(Uc, sub)
+        ni, agg, _ = score(t, space.objective, sh)
         n_inf += ni
         worst = max(worst, agg)
-    return ScatterReport(space.scatter.relative, list(space.scatter.parameters), len(combos), n_inf, len(sets),
-                         nomJ, worst, invalid)
+        first = max(first, float(t[0]) if t.size else math.nan)
+    return ScatterReport(space.scatter.relative, list(space.scatter.parameters), len(combos), n_inf, len(sub),
+                         nomJ, worst, invalid, first_nominal_s=float(t_nom[0]) if feasible[0] else math.inf,
+                         first_worst_s=first if feasible[0] else math.inf)

@@ -81,9 +81,11 @@ def design_markdown(r: dict[str, Any]) -> str:
     sc = r["scatter"]
     L += ["## Fabrication scatter", "",
           f"Every robot at the corners of +-{sc.relative:.0%} in {', '.join(sc.parameters)} ({sc.combinations} "
-          f"combinations: the same corner for all, and seeded mixes), all {sc.sets} target sets re-planned on the search "
-          f"maps: {sc.infeasible} (combination, set) pairs infeasible; {sp.objective} time {_h(sc.worst_objective_s)} at "
-          f"worst vs {_h(sc.nominal_objective_s)} nominal."
+          f"combinations: the same corner for all, and seeded mixes); the {sc.sets} target sets feasible at nominal "
+          f"re-planned on the search maps: {sc.infeasible} (combination, set) pairs became infeasible; "
+          f"{sp.objective} time {_h(sc.worst_objective_s)} at worst vs {_h(sc.nominal_objective_s)} nominal"
+          + (f"; the paper's targets {_h(sc.first_worst_s)} at worst vs {_h(sc.first_nominal_s)}"
+             if sp.targets.paper and K == 3 else "") + "."
           + (f" Perturbed designs breaking a limit: {'; '.join(sc.invalid_designs[:4])}." if sc.invalid_designs else ""),
           "", "## Trade-offs", "",
           "- Speed against the tip margin: the fastest cilia are long, soft and strongly magnetized, and their tip swings "
@@ -104,12 +106,16 @@ def design_markdown(r: dict[str, Any]) -> str:
 def section_markdown(r: dict[str, Any], rel: str) -> str:
     """The reproduce report's section (figures under ``rel``)."""
     s, p = r["single"], r["plan"]
+    sc = r["scatter"]
     L = ["## Co-designed robots (issue 9)", "",
          f"Three robots co-designed for the paper's Sec 2.5 targets along +x/+y/+z only (examples/design/paper_targets.toml, "
          f"quick settings: {len(r['library'].values)}-design library), beside the paper's robots, whose +x/+y/+z request is "
          f"infeasible and whose signed-axes plan takes {PAPER_SIGNED_PLAN_H} h.", ""]
     L += _plan_lines(r)
     L += ["", f"Fastest single design within the default limits: {s.speed_m_s * 1e6:.4g} um/s at {s.frequency_Hz:.3g} Hz, "
-          f"{r['space'].drive.amplitude_T * 1e3:g} mT ({s.body_lengths_per_s:.3g} body lengths/s).", "",
+          f"{r['space'].drive.amplitude_T * 1e3:g} mT ({s.body_lengths_per_s:.3g} body lengths/s). "
+          f"Random forward target sets feasible: {r['sets'] - r['sets_infeasible'] - 1} of {r['sets'] - 1}; under "
+          f"+-{sc.relative:.0%} scatter in E, M, tau_d the paper's targets take {_h(sc.first_worst_s)} at worst "
+          f"({sc.infeasible} (combination, set) pairs lost).", "",
           f"![co-designed speed maps]({rel}/speed_maps.png) ![library]({rel}/library.png)", ""]
     return "\n".join(L)

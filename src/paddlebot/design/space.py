@@ -178,7 +178,7 @@ class DesignSpace(_M):
     robot: Robot = Robot()
     solver: SolverSettings = SolverSettings(accuracy="fixed", segments=24, steps_per_stroke=24)  # search settings
     n_robots: int = PField(default=3, ge=1, le=20)
-    objective: Literal["worst", "mean"] = "worst"
+    objective: Literal["worst", "mean", "first"] = "worst"  # first: the paper's targets' time, every set feasible
     vary: dict[str, tuple[float, float]] = PField(default_factory=lambda: dict(DEFAULT_VARY))
     limits: Limits = Limits()
     drive: Drive = Drive()
