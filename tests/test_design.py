@@ -197,7 +197,8 @@ def test_design_section_reports_beside_the_paper_plan(tmp_path, monkeypatch):
 
     def fake(space, out, client=None, **kw):
         small = space.model_copy(update={"vary": VARY, "drive": Drive(frequency_min_Hz=1.0, frequency_max_Hz=10.0,
-                                                                      frequency_count=6)})
+                                                                      frequency_count=6),
+                                         "search": space.search.model_copy(update={"library_size": 16})})
         return real(small, out, client="serial", cache_dir=tmp_path / "c", point_fn=SyntheticPoint(),
                     final_point_fn=SyntheticPoint(), verify=False)
 

@@ -160,10 +160,11 @@ def _proxy(U: np.ndarray, subsets: np.ndarray) -> np.ndarray:
 
 def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequence[TargetSet], objective: str,
                   n_screen: int, seed: int = 0, history: list | None = None,
-                  log: Callable[[str], None] = lambda m: None) -> tuple[list[int], float]:
+                  log: Callable[[str], None] = lambda m: None, ranked: list | None = None) -> tuple[list[int], float]:
     """The K-subset of ``candidates`` (rows of U) with the best planner objective (see module doc),
     in the order that assigns design j to robot j of the sets with fixed robots (the paper's):
-    the best of the K! assignments on those sets (K <= 4)."""
+    the best of the K! assignments on those sets (K <= 4). ``ranked`` (a list) receives every
+    planned subset as (objective, ordered subset), best first."""
     cand = list(candidates)
     if len(cand) < k:
         raise ValueError(f"only {len(cand)} valid designs in the library, {k} needed: enlarge search.library_size "
@@ -219,6 +220,8 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
         if curJ < bestJ:
             best, bestJ = cur, curJ
     log(f"co-design: swap search done, objective {bestJ:.4g} ({len(cache)} subsets planned)")
+    if ranked is not None:  # every planned subset, best first (ordered as assigned)
+        ranked.extend((Jv, assigned[key]) for key, Jv in sorted(cache.items(), key=lambda kv: kv[1]))
     return assigned[tuple(sorted(int(i) for i in best))], bestJ
 
 
@@ -284,7 +287,9 @@ class ScatterReport:
 
     @property
     def holds(self) -> bool:
-        return self.infeasible == 0 and not self.invalid_designs
+        """Every set feasible at nominal stays feasible at every combination (perturbed designs that
+        break a constraint are reported in ``invalid_designs``, not counted here)."""
+        return self.infeasible == 0
 
 
 def _corners(space: DesignSpace, values: dict[str, float]) -> list[dict[str, float]]:

@@ -109,12 +109,22 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     if K == 1:
         chosen = [int(np.nanargmax(np.where(pool.valid, pool.best_speed_m_s, -np.inf)))]
     else:
+        ranked: list = []
         chosen, _ = choose_subset(pool.U, cand, K, search_sets, space.objective, space.search.candidates,
-                                  seed=space.search.seed, history=history, log=log)
+                                  seed=space.search.seed, history=history, log=log, ranked=ranked)
     lap("subset", t)
+    t = time.perf_counter()
+    margin = {"tried": 0, "held": None}
+    if K > 1 and space.scatter.relative > 0 and space.search.scatter_candidates > 0:
+        chosen, margin = _with_margin(space, pool, ranked, search_sets, chosen, kw, log)
+    lap("scatter margin", t)
     t = time.perf_counter()
     values, U, _ = refine_set(space, [pool.values[i] for i in chosen], pool.U[chosen], search_sets, history=history,
                               log=log, **kw)
+    if margin["held"] and values != [pool.values[i] for i in chosen]:
+        if not scatter_check(space, values, search_sets, n_random=4, **kw).holds:  # refinement lost the margin
+            values, U = [pool.values[i] for i in chosen], pool.U[chosen]
+            log("co-design: the refined set loses the scatter margin; kept the unrefined set")
     lap("refine", t)
     # final maps with the default, error-controlled settings: those `paddlebot plan` computes
     t = time.perf_counter()
@@ -154,7 +164,7 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
         "chosen": chosen, "sets_infeasible": n_inf, "sets": len(all_sets), "objective_time_s": agg,
         "paper_time_s": (float(set_objective(final.U, all_sets[:1], "worst")[1]) if space.targets.paper and K == 3
                          else math.nan),
-        "plan": plan_info, "scatter": scatter, "history": history, "files": files, "timings": timings,
+        "plan": plan_info, "scatter": scatter, "margin": margin, "history": history, "files": files, "timings": timings,
         "wall_s": time.perf_counter() - t0,
     }
     (out / "history.json").write_text(json.dumps(history, default=float))
@@ -162,6 +172,23 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     files["design_md"] = out / "design.md"
     files["design_md"].write_text(design_markdown(result))
     return result
+
+
+def _with_margin(space: DesignSpace, pool: Evaluated, ranked: list, sets: list, chosen: list[int], kw: dict,
+                 log: Callable[[str], None]) -> tuple[list[int], dict[str, Any]]:
+    """The best planned subset that keeps every search set feasible with each robot at the corners
+    of the scatter box (perturbed designs that break a limit are reported, not refused); the best
+    subset if none does."""
+    tried = 0
+    for J, S in ranked[: space.search.scatter_candidates]:
+        if J >= 1e9:  # infeasible already at nominal
+            break
+        tried += 1
+        if scatter_check(space, [pool.values[i] for i in S], sets, n_random=4, **kw).holds:
+            log(f"co-design: subset {tried} of the ranking keeps its targets feasible under scatter")
+            return list(S), {"tried": tried, "held": True}
+    log(f"co-design: none of the best {tried} subsets keeps its targets under scatter; kept the best")
+    return chosen, {"tried": tried, "held": False}
 
 
 def _write_maps_csv(maps: list, path: Path) -> Path:

@@ -79,7 +79,13 @@ def design_markdown(r: dict[str, Any]) -> str:
                  f"| {fin.reasons[i] or 'yes'} |")
     L += [""] + _plan_lines(r) + [""]
     sc = r["scatter"]
-    L += ["## Fabrication scatter", "",
+    mg = r.get("margin", {})
+    margin_line = ("" if not mg.get("tried") else
+                   f"Selection with margin: of the {mg['tried']} best planned subsets, the set above is "
+                   + ("the best that keeps the search's target sets feasible with every robot at every corner of the "
+                      "scatter box." if mg["held"] else
+                      "the best; **none of them** kept the search's target sets feasible at every corner of the scatter box."))
+    L += ["## Fabrication scatter", "", margin_line, "",
           f"Every robot at the corners of +-{sc.relative:.0%} in {', '.join(sc.parameters)} ({sc.combinations} "
           f"combinations: the same corner for all, and seeded mixes); the {sc.sets} target sets feasible at nominal "
           f"re-planned on the search maps: {sc.infeasible} (combination, set) pairs became infeasible; "
@@ -112,7 +118,10 @@ def section_markdown(r: dict[str, Any], rel: str) -> str:
          f"quick settings: {len(r['library'].values)}-design library), beside the paper's robots, whose +x/+y/+z request is "
          f"infeasible and whose signed-axes plan takes {PAPER_SIGNED_PLAN_H} h.", ""]
     L += _plan_lines(r)
-    L += ["", f"Fastest single design within the default limits: {s.speed_m_s * 1e6:.4g} um/s at {s.frequency_Hz:.3g} Hz, "
+    quick = r["space"].search.single_maxiter == 0
+    L += ["", ("Fastest library design (quick: no optimiser generations; `paddlebot design` on the example runs them)"
+               if quick else "Fastest single design within the default limits")
+          + f": {s.speed_m_s * 1e6:.4g} um/s at {s.frequency_Hz:.3g} Hz, "
           f"{r['space'].drive.amplitude_T * 1e3:g} mT ({s.body_lengths_per_s:.3g} body lengths/s). "
           f"Random forward target sets feasible: {r['sets'] - r['sets_infeasible'] - 1} of {r['sets'] - 1}; under "
           f"+-{sc.relative:.0%} scatter in E, M, tau_d the paper's targets take {_h(sc.first_worst_s)} at worst "
