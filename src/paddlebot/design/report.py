@@ -357,7 +357,8 @@ def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dic
     space = load_design_space(spec)
     if quick:
         space = space.model_copy(update={"search": space.search.model_copy(update={
-            "library_size": 96, "single_maxiter": 0, "single_popsize": 2, "refine_maxiter": 0, "candidates": 30}),
+            "library_size": 96, "single_maxiter": 0, "single_popsize": 2, "refine_maxiter": 0, "candidates": 30,
+            "scatter_candidates": 6}),
             "targets": space.targets.model_copy(update={"random_sets": 20})})
     res = run_design(space, out / "design", client=client)
     return section_markdown(res, "design"), res
