@@ -308,7 +308,7 @@ def _plot_history(history: list[dict[str, Any]], path: Path) -> Path:
         x = np.arange(J.size)
         a2.semilogy(x[feas], J[feas] / 3600, ".", ms=3, color="0.6", label="feasible subsets / candidates")
         best = np.minimum.accumulate(J)
-        a2.semilogy(x[best < 1e9], best[best < 1e9] / 3600, "C1-", label="best so far")
+        a2.semilogy(x[best < 1e9], best[best < 1e9] / 3600, "C1-", label="best so far (before the scatter-margin filter)")
         a2.legend()
     a2.set(xlabel="evaluation (subset search, then refinement)", ylabel="planned time (h)", title="robot-set co-design")
     fig.savefig(path, dpi=120)
