@@ -175,6 +175,20 @@ def test_scheduler_address_list_mode(client):
     assert ds["field.frequency_Hz"].values.tolist() == [0.7, 1.5, 3.0]
 
 
+def test_two_sweeps_of_one_name_in_one_batch_keep_their_own_results(client):
+    """Dask task keys once came from the sweep's name and point index only: a second sweep of the
+    same name got the first one's futures (and results)."""
+    from paddlebot.studies.engine import run_batch
+
+    a = SweepSpec(name="same", base=DEFAULT_TOML, axes={"robot.disk.radius_m": [5e-6, 10e-6]})
+    b = SweepSpec(name="same", base=DEFAULT_TOML, axes={"robot.disk.radius_m": [20e-6, 25e-6]})
+    got = run_batch([(a, None), (b, None)], client=client, point_fn=SyntheticPoint(), progress=False)
+    ref = [run_sweep(spec, client="serial", point_fn=SyntheticPoint(), progress=False) for spec in (a, b)]
+    for ds, r in zip(got, ref):
+        np.testing.assert_array_equal(ds.mean_speed.values, r.mean_speed.values)
+    assert not np.array_equal(got[0].mean_speed.values, got[1].mean_speed.values)
+
+
 def test_failing_points_recorded_and_resume_skips_them(client, tmp_path):
     spec = _grid_spec("fail")
     store = tmp_path / "fail.zarr"

@@ -228,7 +228,9 @@ def _run_jobs(
                 job0, i0, _ = group[0]
                 fut = ex.submit(
                     _evaluate_many, point_fn, [_payload(job.spec, i, tab) for job, i, tab in group],
-                    key=f"paddlebot-{job0.spec.name}-{i0}-{len(group)}-{token}", pure=False,
+                    # the chunk's offset in this batch makes the key unique: two sweeps of one name
+                    # (e.g. speed maps of two robots named alike) must not share a task
+                    key=f"paddlebot-{job0.spec.name}-{i0}-{c0}-{len(group)}-{token}", pure=False,
                 )
                 futures[fut] = [(job, i) for job, i, _ in group]
             for fut in as_completed(list(futures)):
