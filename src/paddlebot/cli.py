@@ -191,7 +191,8 @@ def reproduce(
     control_trials: int = typer.Option(2, "--control-trials",
                                        help="closed-loop trials per case (0: skip; the full study is `paddlebot control`)"),
 ) -> None:
-    """Reproduce the paper: Figs 3-8, Table 2, the Sec 2.5 plan and its closed loop; writes figures and report.md."""
+    """Reproduce the paper: Figs 3-8, Table 2, the Sec 2.5 plan, a co-designed robot set, the closed loop and
+    real coils; writes figures and report.md."""
     from .report.reproduce import reproduce as run
 
     if not (0 <= control_trials <= 1000):

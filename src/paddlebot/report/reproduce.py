@@ -176,31 +176,36 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
     ``control_trials``: seeded closed-loop trials per case in the closed-loop section (0 skips it;
     the full evaluation of docs/closed_loop.md is ``paddlebot control ... --trials 20``)."""
     from ..coils.report import coils_section
+    from ..design.report import design_section
     from .closed_loop import closed_loop_section
 
     from ..studies import paper
 
     out.mkdir(parents=True, exist_ok=True)
     warnings.filterwarnings("ignore", category=RuntimeWarning, message=".*leaves.*")
-    log("1/6 default robot: steady cycle (Figs 3-4)")
+    log("1/7 default robot: steady cycle (Figs 3-4)")
     single_md, _ = single_robot(out)
     with dask_client(scheduler, workers) as client:
-        log("2/6 Table 2 and Figs 5-7 sweeps" + (" (quick grids)" if quick else ""))
+        log("2/7 Table 2 and Figs 5-7 sweeps" + (" (quick grids)" if quick else ""))
         results = paper.run_studies(out, quick=quick, client=client, progress=progress)
         paper.plot_studies(results, out)
-        log("3/6 Fig 8 speed maps")
+        log("3/7 Fig 8 speed maps")
         maps = paper.fig8_maps(quick=quick, client=client, progress=progress)
         paper.plot_fig8(maps, out)
-        log("4/6 Sec 2.5 control plan, verified by simulation")
+        log("4/7 Sec 2.5 control plan, verified by simulation")
         plan_md, _ = plan_section(out, client, quick)
+        # the co-design is always the quick one (96 library designs, no optimiser generations):
+        # the full one is `paddlebot design examples/design/paper_targets.toml` (minutes)
+        log("5/7 robot-set co-design for the Sec 2.5 targets along +x/+y/+z (quick library)")
+        design_md, _ = design_section(out, client, quick=True)
         control_md = ""
         if control_trials > 0:
-            log(f"5/6 closed-loop control: {control_trials} trial(s) per case")
+            log(f"6/7 closed-loop control: {control_trials} trial(s) per case")
             control_md, _ = closed_loop_section(out, client, quick, trials=control_trials)
         # the coil case is always the quick one (10 plan frequencies, 6 map frequencies): its full
         # version, 200 realized-wave frequencies per axis, is minutes from a cold cache
         # (`paddlebot plan examples/plans/paper_sec25_coils10.toml`, benchmarks/bench_coils.py)
-        log("6/6 real coils: the 10 cm and 5 cm triads, the Sec 2.5 plan on the 10 cm one")
+        log("7/7 real coils: the 10 cm and 5 cm triads, the Sec 2.5 plan on the 10 cm one")
         coils_md, _ = coils_section(out, client, quick=True)
     text = "\n".join([
         f"# paddlebot {VERSION_STAMP}: the paper's results, reproduced", "",
@@ -208,7 +213,7 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
         "Model decisions: ../shared/design.md and docs/model.md. " + ("**Quick run (coarse grids).**" if quick else ""), "",
         single_md, paper.report_sections(results, maps), "",
         "![Table 2](table2.png) ![Fig 5](fig5.png) ![Fig 6](fig6.png) ![Fig 7](fig7.png) ![Fig 8](fig8.png)", "",
-        plan_md, "", control_md, "", coils_md,
+        plan_md, "", design_md, "", control_md, "", coils_md,
     ])
     path = out / "report.md"
     path.write_text(text)
