@@ -295,4 +295,5 @@ def closed_loop_section(out: Path, client: Any, quick: bool, trials: int = 2) ->
     body = res["markdown"].split("\n", 1)[1].replace("](", "](control/")
     body = body.replace("interactive: trajectories.html", "interactive: control/trajectories.html")
     body = body.replace("`example_log/`", "`control/example_log/`")
+    body = body.replace("\n## ", "\n### ")  # subsections of the report's section
     return "## Closed-loop control (issue 10)\n" + body, res
