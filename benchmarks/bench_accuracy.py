@@ -6,7 +6,9 @@
 Points: the robots of examples/robots/*.toml at log-spaced frequencies in 0.3-25 Hz, and seeded
 random designs drawn as in tests/test_fuzz.py (eight parameters 0.3-3x the default, 0.1-30 Hz;
 draws the validation rejects are skipped). Each point is solved with the default (controlled)
-settings, timed on one core after compilation; its reference
+settings (solver.accuracy.solve_controlled, the solve inside steady_state), timed on one core
+after compilation and counted in link-steps (links x time steps integrated over every level: the
+cost without the machine, to compare runs on a shared or loaded machine); its reference
 (paddlebot.solver.accuracy.reference_displacement) is the Richardson extrapolant of the two meshes
 two and four times finer than the finest one the controlled solve used (same zoning) at four times
 its steps per stroke, whose own error is ~1/16-1/64 of the controlled one's or less.
@@ -38,7 +40,7 @@ from rich.table import Table  # noqa: E402
 
 from paddlebot.params import ConfigError, Field, SolverSettings, load_robot  # noqa: E402
 from paddlebot.simulation import SimulationError, steady_state  # noqa: E402
-from paddlebot.solver.accuracy import reference_displacement  # noqa: E402
+from paddlebot.solver.accuracy import reference_displacement, solve_controlled  # noqa: E402
 from test_fuzz import _design  # noqa: E402  (the fuzz test's design generator: one home)
 
 #: The fixed defaults before the controlled accuracy (MODEL_REVISION m4).
@@ -95,31 +97,33 @@ def main(argv: list[str] | None = None) -> int:
         for group, name, robot, field in points(args.frequencies, args.designs, args.seed):
             rec: dict = {"name": name}
             try:
-                st, rec["t"] = _timed(lambda: steady_state(robot, field, settings), args.repeats)
+                c, rec["t"] = _timed(lambda: solve_controlled(robot, field, settings), args.repeats)
             except SimulationError as err:
                 failed.append(f"{group} {name}: {err}")
                 rows[group].append(rec | {"failed": True})
                 continue
-            rec.update(U=st.mean_speed_m_s, est=st.mean_speed_error_m_s, n=st.segments, M=st.steps_per_stroke,
-                       failed=False)
+            f = field.frequency_Hz
+            rec.update(U=-c.displacement_m * f, est=c.error_m * f, n=c.segments, M=c.steps_per_stroke,
+                       work=c.link_steps, failed=False)
             try:
                 old, rec["t_old"] = _timed(lambda: steady_state(robot, field, OLD_DEFAULTS), args.repeats)
                 rec["U_old"] = old.mean_speed_m_s
             except SimulationError:
                 rec["t_old"], rec["U_old"] = math.nan, math.nan
             if not args.no_reference:
-                ref = -reference_displacement(robot, field, settings) * field.frequency_Hz  # forward
+                ref = -reference_displacement(robot, field, settings, c) * f  # forward
                 rec.update(ref=ref, tol=max(settings.accuracy_atol_m_s, settings.accuracy_rtol * abs(ref)))
             rows[group].append(rec)
             if args.verbose:
                 extra = "" if args.no_reference else (f" ref {rec['ref'] * 1e6:+.5f} err/tol {abs(rec['U'] - rec['ref']) / rec['tol']:.3f}"
                                                       f" est/tol {rec['est'] / rec['tol']:.3f}")
                 print(f"{group:6s} {name:28s} U {rec['U'] * 1e6:+.5f} um/s{extra} {rec['n']} links {rec['M']} steps "
-                      f"{rec['t'] * 1e3:.1f} ms (old {rec['t_old'] * 1e3:.1f} ms)", flush=True)
+                      f"{rec['work'] / 1e3:.0f}k link-steps {rec['t'] * 1e3:.1f} ms (old {rec['t_old'] * 1e3:.1f} ms)", flush=True)
 
     table = Table(title=f"controlled mean speed (atol {settings.accuracy_atol_m_s:g} m/s, rtol {settings.accuracy_rtol:g}), one core")
     cols = ("points", "SimulationError", "true err <= tol", "estimate >= true err", "median ms", "p95 ms",
-            "old: median ms", "old: p95 ms", "old: err <= tol", "links (median/max)", "steps (median/max)")
+            "old: median ms", "old: p95 ms", "old: err <= tol", "links (median/max)", "steps (median/max)",
+            "k link-steps (median/p95)")
     for c in ("group",) + cols:
         table.add_column(c, justify="right")
     for group, recs in list(rows.items()) + [("all", rows["robots"] + rows["random"])]:
@@ -142,7 +146,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             row += [f"{np.mean([abs(r['U_old'] - r['ref']) <= r['tol'] for r in ok if math.isfinite(r['U_old'])]):.1%}"]
         ns, ms = [r["n"] for r in ok], [r["M"] for r in ok]
-        row += [f"{statistics.median(ns):g}/{max(ns)}", f"{statistics.median(ms):g}/{max(ms)}"]
+        work = np.array([r["work"] for r in ok]) / 1e3
+        row += [f"{statistics.median(ns):g}/{max(ns)}", f"{statistics.median(ms):g}/{max(ms)}",
+                f"{np.median(work):.0f}/{np.percentile(work, 95):.0f}"]
         table.add_row(*row)
     Console(width=200).print(table)
     if not args.no_reference:

@@ -11,7 +11,7 @@ import pytest
 from paddlebot.params import ConfigError, Field, Robot, SolverSettings, load_robot
 from paddlebot.physics import cilium as kern
 from paddlebot.simulation import SimulationError, steady_state
-from paddlebot.solver.accuracy import reference_displacement, solve_controlled, transfer_matrix
+from paddlebot.solver.accuracy import STEP_ORDER, reference_displacement, solve_controlled, step_error, transfer_matrix
 from test_fuzz import _design
 
 ROBOTS = "examples/robots/"
@@ -81,7 +81,8 @@ def test_the_summary_carries_the_estimate_and_the_resolution_and_stays_json():
     fixed = steady_state(Robot(), Field(), SolverSettings(accuracy="fixed"))
     d = ctl.as_dict()
     assert 0.0 < d["mean_speed_error_m_s"] <= _tolerance(SolverSettings(), ctl.mean_speed_m_s)
-    assert (d["segments"], d["steps_per_stroke"]) == (48, 32)
+    # the finest mesh and step count the control reached: 6/12/24 links, one step doubling (m6)
+    assert (d["segments"], d["steps_per_stroke"]) == (24, 64)
     assert json.loads(json.dumps(d)) == d
     assert math.isnan(fixed.mean_speed_error_m_s) and fixed.segments == 48
     assert SolverSettings(accuracy="fixed").model_dump()["accuracy"] == "fixed"
@@ -102,3 +103,20 @@ def test_a_level_starts_from_the_coarser_orbit_interpolated_along_the_arc():
 
     T, c = transfer_matrix(P_c, P_f)
     np.testing.assert_allclose(T @ arc(P_c) + c * a0, arc(P_f), rtol=0, atol=1e-14)
+
+
+def test_the_step_estimate_uses_the_observed_halving_ratio_capped_at_the_method_order():
+    """d(M) = D + c M^-p: with M and M/2 only, half the change (exact for p = log2 3, conservative
+    above); with M/4 too, the observed ratio 2^p, exact for 1.6 <= p <= 3; a pre-asymptotic M/4
+    (ratio 30) is capped at 2^3, so the estimate stays >= the error of an order-3 tail; a step error
+    that does not shrink (ratio 1) is taken as four times the change."""
+    D, c = 1.0, 5.0
+    for p in (math.log2(3.0), 2.0, 3.0):
+        d = {m: D + c * m**-p for m in (16, 32, 64)}
+        two = step_error({32: d[32], 16: d[16]}, 32)
+        assert two == pytest.approx(0.5 * abs(d[32] - d[16]), rel=1e-12) and two >= abs(d[32] - D) * (1 - 1e-12)
+        assert step_error(d, 64) == pytest.approx(abs(d[64] - D), rel=1e-9)
+    assert STEP_ORDER == 3
+    d = {16: D + 30 * 8e-4, 32: D + 8e-4 + 1e-4, 64: D + 1e-4}  # 30x then 8x-like: capped at 8
+    assert step_error(d, 64) == pytest.approx(8e-4 / 7, rel=1e-12)
+    assert step_error({16: D, 32: D + 1e-4, 64: D}, 64) == pytest.approx(4e-4, rel=1e-12)

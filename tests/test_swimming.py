@@ -47,16 +47,17 @@ def test_no_magnetic_torque_gives_exactly_zero_speed_while_the_lag_disk_still_sw
 
 
 def test_a_resolved_speed_is_reported_unchanged():
-    """One resolution: the orbit's displacement x f exactly. Controlled (MODEL_REVISION m5): the
-    default robot swims 0.63354 um/s, estimated error 0.0006 um/s (m4, 50 uniform links and 48
-    ROS2 steps: 0.63394); the reference of solver.accuracy.reference_displacement is 0.63323."""
+    """One resolution: the orbit's displacement x f exactly. Controlled (MODEL_REVISION m6, meshes
+    of 6/12/24 links, 64 steps per stroke): the default robot swims 0.63328 um/s, estimated error
+    0.0003 um/s (m5, 12/24/48 links and 32 steps: 0.63354; m4, 50 uniform links and 48 ROS2 steps:
+    0.63394); the reference of solver.accuracy.reference_displacement is 0.63323."""
     res = simulate(Robot(), Field(), SolverSettings(accuracy="fixed"))
     assert abs(res.orbit.displacement_m) > 1e3 * res.orbit.resolution_m
     assert res.steady.mean_speed_m_s == -res.orbit.displacement_m * 0.7
     assert math.isnan(res.steady.mean_speed_error_m_s)
     st = steady_state(Robot(), Field())
-    assert st.mean_speed_m_s == pytest.approx(0.633542e-6, rel=1e-5)
-    assert st.mean_speed_error_m_s == pytest.approx(6.0e-10, rel=0.05)
+    assert st.mean_speed_m_s == pytest.approx(0.633283e-6, rel=1e-5)
+    assert st.mean_speed_error_m_s == pytest.approx(2.89e-10, rel=0.05)
     assert st.displacement_per_cycle_m == st.mean_speed_m_s / 0.7
 
 
@@ -112,7 +113,7 @@ def test_default_robot_swims_forward_by_the_paddle_mechanism():
     assert float(ds.body_position[-1]) / T == pytest.approx(ds.attrs["series_mean_speed_m_s"], rel=1e-12)
     assert ds.attrs["series_mean_speed_m_s"] == pytest.approx(st.mean_speed_m_s, rel=5e-3)
     assert ds.attrs["mean_speed_m_s"] == st.mean_speed_m_s and ds.attrs["mean_speed_error_m_s"] == st.mean_speed_error_m_s
-    assert (ds.attrs["segments"], ds.attrs["steps_per_stroke"]) == (st.segments, st.steps_per_stroke) == (48, 32)
+    assert (ds.attrs["segments"], ds.attrs["steps_per_stroke"]) == (st.segments, st.steps_per_stroke) == (24, 64)
     # N counts once: more paddles is faster but far below N times faster (body drag is small)
     one = steady_state(set_dotted(Robot(), "n_paddles", 1), Field()).mean_speed_m_s
     assert one < st.mean_speed_m_s < 5 * one

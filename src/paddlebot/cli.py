@@ -59,7 +59,7 @@ def simulate(
     frequency: Optional[float] = typer.Option(None, "--frequency", help="drive frequency (Hz)"),
     field_mt: Optional[float] = typer.Option(None, "--field-mT", help="field amplitude (mT)"),
     waveform: Optional[str] = typer.Option(None, "--waveform", help="square | sine"),
-    segments: Optional[int] = typer.Option(None, "--segments", help="cilium segments"),
+    segments: Optional[int] = typer.Option(None, "--segments", help="cilium links (fixed: the mesh; controlled: the finest first mesh)"),
     out: Path = typer.Option(Path("out/simulate"), "--out", help="output directory"),
 ) -> None:
     """Simulate one robot to its periodic steady state; print the mean speed, write Fig 3 and Fig 4."""
@@ -88,7 +88,7 @@ def simulate(
         if changes:
             field = set_dotted(field, changes)
         if segments is not None:
-            solver = set_dotted(solver, "segments", segments)
+            solver = set_dotted(solver, {"segments": segments, "accuracy_segments": segments})
     except ConfigError as e:
         _fail(str(e))
     with console.status(f"simulating {robot.name} at {field.frequency_Hz:g} Hz to its periodic steady state..."):

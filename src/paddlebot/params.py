@@ -228,12 +228,13 @@ class SolverSettings(_Model):
     """Numerical settings (docs/model.md, Numerics).
 
     ``accuracy = "controlled"`` (default): the mean speed is extrapolated from three nested meshes
-    of about segments/4, segments/2 and segments links (Richardson, second order; the coarsest is
+    of about accuracy_segments/4, /2 and x1 links (Richardson, second order; the coarsest is
     refined where the cilium's length scales need it) at ``steps_per_stroke``,
     with an error estimate; the resolution is doubled (links up to ``max_segments``, steps up to
     ``max_steps_per_stroke``) until the estimate is within max(``accuracy_atol_m_s``,
     ``accuracy_rtol`` |U|), else a SimulationError says what was reached. ``"fixed"``: one solve at
-    ``segments`` and ``steps_per_stroke``, no estimate (for references and tests).
+    ``segments`` and ``steps_per_stroke``, no estimate (for references and tests); ``segments`` is
+    also the mesh on which control.execute marches a plan's switch transients.
     """
 
     accuracy: Literal["controlled", "fixed"] = PField(
@@ -241,7 +242,10 @@ class SolverSettings(_Model):
     )
     accuracy_atol_m_s: float = _rng(1e-15, 1e-3, "m/s", default=1e-9, description="absolute speed tolerance")
     accuracy_rtol: float = _rng(1e-8, 0.5, "", default=1e-3, description="relative speed tolerance")
-    segments: int = PField(default=48, ge=4, le=2000, description="cilium links (controlled: the finest first mesh)")
+    segments: int = PField(default=48, ge=4, le=2000,
+                           description="cilium links of one resolution (fixed; the mesh a plan's transients are marched on)")
+    accuracy_segments: int = PField(default=24, ge=4, le=2000,
+                                    description="controlled: links of the finest of the three first meshes")
     max_segments: int = PField(default=384, ge=4, le=2000, description="most links a controlled solve refines to")
     mesh: Literal["zoned", "uniform"] = PField(
         default="zoned", description="links: zoned (a joint where the magnetization starts) or uniform"
@@ -261,10 +265,10 @@ class SolverSettings(_Model):
 
     @model_validator(mode="after")
     def _check(self) -> "SolverSettings":
-        if self.accuracy == "controlled" and (self.max_segments < self.segments
+        if self.accuracy == "controlled" and (self.max_segments < self.accuracy_segments
                                               or self.max_steps_per_stroke < self.steps_per_stroke):
             raise ValueError(f"max_segments = {self.max_segments} and max_steps_per_stroke = "
-                             f"{self.max_steps_per_stroke} must be >= segments = {self.segments} and "
+                             f"{self.max_steps_per_stroke} must be >= accuracy_segments = {self.accuracy_segments} and "
                              f"steps_per_stroke = {self.steps_per_stroke}")
         return self
 

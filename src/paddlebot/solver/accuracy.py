@@ -41,6 +41,7 @@ class ControlledOrbit:
     step_error_m: float
     periods: int
     levels: list[tuple[int, int, float]] = field(default_factory=list)  # (segments, steps, displacement m)
+    link_steps: int = 0  # links x time steps integrated over every level: a machine-independent cost
 
     @property
     def segments(self) -> int:
@@ -101,6 +102,30 @@ def warm_start(src: tuple[PaddleSystem, PeriodicOrbit],
 COARSE_MAX_PERIODS = 100
 
 
+#: The step order of ROS34PW2 (the tableau's): the observed halving ratio is capped at 2^3.
+STEP_ORDER = 3
+#: The smallest observed order the step estimate assumes with two step counts (ratio 3 per halving).
+STEP_ORDER_FLOOR = math.log2(3.0)
+
+
+def step_error(d_by_steps: dict[int, float], steps: int) -> float:
+    """Step error estimate of the displacement at ``steps`` per stroke from the same mesh at
+    steps/2 (and steps/4 when solved): |d(M) - d(M/2)| / (q - 1) with q the halving ratio.
+
+    With two counts q = 2^STEP_ORDER_FLOOR = 3 (half the change: exact for that order,
+    conservative above). With three, q is the observed ratio |d(M/4) - d(M/2)| / |d(M/2) - d(M)|,
+    capped at 2^STEP_ORDER (a pre-asymptotic M/4 looks super-convergent; the method's order is the
+    most it can have in the limit) and floored at 1.25 (no convergence seen: four times the change).
+    """
+    d, half = d_by_steps[steps], d_by_steps[steps // 2]
+    change = abs(d - half)
+    q = 2.0**STEP_ORDER_FLOOR
+    quarter = d_by_steps.get(steps // 4) if steps % 4 == 0 else None
+    if quarter is not None and change > 0.0:
+        q = min(max(abs(half - quarter) / change, 1.25), 2.0**STEP_ORDER)
+    return change / (q - 1.0)
+
+
 class _Unresolved(Exception):
     """A mesh below the finest found no steady state within COARSE_MAX_PERIODS."""
 
@@ -117,7 +142,7 @@ class _Levels:
 
     def __init__(self, robot: Robot, field: Field, settings: SolverSettings) -> None:
         self.robot, self.field, self.settings = robot, field, settings
-        n0 = max(2, round(settings.segments / 4))
+        n0 = max(2, round(settings.accuracy_segments / 4))
         if settings.mesh == "zoned":
             self.b0, self.m0 = kern.resolved_zones(robot, field.frequency_Hz, field.amplitude_T, n0)
         else:
@@ -182,6 +207,11 @@ class _Levels:
     def periods(self) -> int:
         return sum(sys_.periods_integrated for sys_, _ in self.solved.values())
 
+    @property
+    def link_steps(self) -> int:
+        return sum(sys_.periods_integrated * sys_.n * 2 * sys_.settings.steps_per_stroke
+                   for sys_, _ in self.solved.values())
+
 
 def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
     """The steady state of ``robot`` under ``field`` with its displacement per period extrapolated to
@@ -201,7 +231,7 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
             )
         try:
             d = [lv.get(k, steps, coarse=k < top)[1].displacement_m for k in (top - 2, top - 1, top)]
-            d_half = lv.get(top - 1, steps // 2)[1].displacement_m
+            lv.get(top - 1, steps // 2)  # the step estimate's half-step solve
         except _Unresolved as err:
             top = err.k + 3  # the meshes move above the unresolved one
             continue
@@ -217,14 +247,14 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
             continue
         r_fine = d[2] + (d[2] - d[1]) / 3.0
         r_coarse = d[1] + (d[1] - d[0]) / 3.0
-        # the step error of d(M): |d(M) - d(M/2)| = (2^p - 1) e(M) >= 2 e(M) for an order p >= log2(3)
-        # (ROS34PW2 is third order; 2-3 is observed)
-        e_space, e_step = abs(r_fine - r_coarse), 0.5 * abs(d[1] - d_half)
+        mid = {m: o.displacement_m for (kk, m), (_, o) in lv.solved.items() if kk == top - 1}
+        e_space, e_step = abs(r_fine - r_coarse), step_error(mid, steps)
         tol = max(s.accuracy_atol_m_s / f, s.accuracy_rtol * abs(r_fine))
         if e_space + e_step <= tol:
             system, orbit = lv.get(top, steps)
             levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
-            return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels)
+            return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels,
+                                   lv.link_steps)
         can_space = lv.segments(top + 1) <= s.max_segments
         can_step = 2 * steps <= s.max_steps_per_stroke
         if can_step and (e_step >= e_space or not can_space):
