@@ -339,6 +339,12 @@ def _picard_step(V: np.ndarray, AV: np.ndarray, G: np.ndarray) -> np.ndarray:
 #: Halvings of a Newton step that does not reduce |G| before it is taken anyway.
 _BACKTRACKS = 3
 
+#: Relative residual of a Newton step's GMRES solve. A slow mode (Floquet multiplier 0.999 on a
+#: robot at 27 Hz) makes M - I ill-conditioned, so a residual of 1e-3 left the step ~1x wrong along
+#: it and Newton stalled for 10+ iterations (118 periods on one mesh); 1e-6 costs a GMRES iteration
+#: or two more and 4 % fewer periods over the accuracy benchmark (1e-9: no better).
+_GMRES_RTOL = 1e-6
+
 
 def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_newton: int = 20,
            first: tuple[np.ndarray, float] | None = None,
@@ -407,8 +413,8 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
                     yp, _ = system.period(y + eps * v)
                     return (yp - base) / eps - v
 
-                # solve to a fraction of the tolerance: more GMRES iterations are cheaper than another Newton step
-                delta, V, Hbar = _gmres(matvec, -G, rtol=1e-3, atol=0.05 * tol)
+                # solve tightly: more GMRES iterations are cheaper than another Newton step
+                delta, V, Hbar = _gmres(matvec, -G, rtol=_GMRES_RTOL, atol=0.05 * tol)
                 k = Hbar.shape[1]
                 basis = (V[:, :k], V @ Hbar) if k else None
             # far from the orbit the period map is strongly nonlinear: a GMRES step that diverges or
