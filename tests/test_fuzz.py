@@ -64,9 +64,9 @@ def test_random_designs_give_a_finite_speed_or_a_simulation_error():
         ok += 1
     # every failure says what to change (a setting to raise, or a parameter to reduce)
     assert all("raise solver." in msg or "reduce " in msg for msg in failed), failed
-    # the solver handles nearly all plausible designs. Seen for this seed (MODEL_REVISION m5): 194
-    # of 200; 3 find no steady state within solver.max_periods (a slow mode outlasting them, or a
-    # response that does not repeat with the period), and their errors say how many periods they
-    # need; 3 do not meet the speed tolerance within solver.max_segments / max_steps_per_stroke
-    # (estimate 1.7-2x the tolerance at 208-368 links), and say which to raise.
+    # the solver handles nearly all plausible designs. Seen for this seed (MODEL_REVISION m6): 197
+    # of 200 (m5: 194); 1 finds no steady state within solver.max_periods (a response that does
+    # not repeat with the period), and its error says so; 2 do not meet the speed tolerance within
+    # solver.max_segments (estimate 2x the tolerance at 208 links and 512 steps; meshes of 156-624
+    # links needed), and say which to raise.
     assert ok >= 0.95 * N_DESIGNS, (ok, failed)
