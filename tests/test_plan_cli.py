@@ -63,3 +63,33 @@ def test_two_robots_sharing_one_config_are_verified_under_their_request_names(tm
     assert [r["robot"] for r in rows] == ["A", "B"]
     # the same robot under the same program moves the same way: equal simulated errors
     assert float(rows[0]["error_um"]) == pytest.approx(float(rows[1]["error_um"]), abs=1e-6)
+
+
+def test_plan_computes_speed_maps_at_the_requests_amplitude(tmp_path, monkeypatch):
+    """Regression: `paddlebot plan` computed every speed map at 7 mT whatever planner.amplitude_T said."""
+    import numpy as np
+
+    import paddlebot.studies.speedmap as sm
+    from paddlebot.params import Field, load_robot
+    from paddlebot.speedmap_format import make_speed_map
+
+    seen = []
+
+    def fake(robot, freqs, field=None, **kw):
+        seen.append(field)
+        return make_speed_map(robot.name, freqs, 1e-6 * np.ones(len(freqs)))
+
+    monkeypatch.setattr(sm, "speed_map", fake)
+    cfg = (EX / "robots" / "robot1.toml").as_posix()
+    req = tmp_path / "amp.toml"
+    req.write_text(
+        f'[[robots]]\nname = "A"\nconfig = "{cfg}"\nstart_mm = [0.0, 0.0, 0.0]\ntarget_mm = [0.05, 0.02, 0.0]\n'
+        '[planner]\nwhole_cycles = true\namplitude_T = 12e-3\nwaveform = "sine"\n'
+        '[planner.frequencies_Hz]\nmin = 0.5\nmax = 5.0\ncount = 4\n[export]\nsample_rate_Hz = 100.0\n')
+    res = runner.invoke(app, ["plan", str(req), "--out", str(tmp_path / "out"), "--no-verify", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert seen and all(f.amplitude_T == 12e-3 and f.waveform == "sine" for f in seen)
+    # the cache key of a map includes the field's amplitude: 7 mT and 12 mT maps are different stores
+    robot, f = load_robot(cfg), np.array([0.5, 5.0])
+    assert sm.speed_map_key(robot, f, Field(amplitude_T=12e-3)) != sm.speed_map_key(robot, f, Field(amplitude_T=7e-3))
+    assert sm.speed_map_key(robot, f, Field()) == sm.speed_map_key(robot, f, Field(amplitude_T=7e-3))

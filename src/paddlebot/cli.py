@@ -215,7 +215,7 @@ def plan(
     from .cluster import dask_client
     from .control.figures import plot_trajectories_3d
     from .control.planner import InfeasiblePlanError
-    from .control.request import load_plan_request, request_robots, run_plan_request
+    from .control.request import load_plan_request, request_field, request_robots, run_plan_request
     from .control.verify import verify_plan
     from .params import load_robot
     from .studies.speedmap import SpeedMapError, speed_map
@@ -225,10 +225,11 @@ def plan(
     except ConfigError as e:
         _fail(str(e))
     _out_dir(out)
+    drive = request_field(req)  # the maps at the request's amplitude and waveform ([coils]: each axis's field)
     with dask_client(scheduler, workers) as client:
         try:
             outcome = run_plan_request(request_toml, out, lambda cp, f, field=None: speed_map(
-                load_robot(cp), f, field=field, client=client, progress=True))
+                load_robot(cp), f, field=field or drive, client=client, progress=True))
         except (InfeasiblePlanError, ConfigError, SpeedMapError) as e:
             _fail(str(e))
         console.print(outcome["summary"])

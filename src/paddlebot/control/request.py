@@ -51,7 +51,7 @@ import xarray as xr
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
-from ..params import ConfigError, Robot, load_robot, load_toml, validate
+from ..params import ConfigError, Field, Robot, load_robot, load_toml, validate
 from ..speedmap_format import make_speed_map, read_speed_map
 from .export import (
     DEFAULT_MAX_SAMPLES,
@@ -68,7 +68,7 @@ from .figures import (
 from .plan import Plan
 from .planner import InfeasiblePlanError, PlanResult, plan_motion
 
-__all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_frequencies", "request_robots",
+__all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_frequencies", "request_field", "request_robots",
            "SpeedMapFn", "UNVERIFIED_LINE"]
 
 #: The line summary.md carries until the plan is verified by simulation (control.verify replaces it).
@@ -215,6 +215,13 @@ def request_robots(req: PlanRequest, configs: list[Path]) -> list[Robot]:
 def request_frequencies(req: PlanRequest) -> np.ndarray:
     """The planner's frequency grid (Hz)."""
     return req.planner.frequencies_Hz.values()
+
+
+def request_field(req: PlanRequest) -> Field:
+    """The drive the request plans for: ``[planner]``'s waveform and amplitude_T (the frequency is
+    swept). Speed maps for the plan must be computed in this field (its amplitude is part of the
+    speed-map cache key); a ``[coils]`` request passes each axis's realized field instead."""
+    return Field(waveform=req.planner.waveform, amplitude_T=req.planner.amplitude_T)
 
 
 def _as_speed_map(da: Any, name: str, config: Path, freqs: np.ndarray) -> xr.DataArray:
