@@ -78,7 +78,14 @@ def main() -> None:
                           + ", ".join(f"{e * 1e6:.1f}" for e in c["simulated_error_m"]) + " um")
     else:
         f.add_row("co-designed plan", "infeasible")
-    f.add_row("target sets feasible", f"{res['sets'] - res['sets_infeasible']} of {res['sets']}")
+    f.add_row("target sets feasible (sampled)", f"{res['sets'] - res['sets_infeasible']} of {res['sets']}")
+    bc = res.get("box")
+    if bc is not None:
+        f.add_row("whole box (exact, vertices)", (f"feasible; worst case {bc.worst_s / 3600:.3g} h" if bc.feasible else
+                                                  f"{bc.n_infeasible} of {len(bc.vertices)} vertices infeasible"))
+    sc = res["scatter"]
+    f.add_row("+-10 % scatter (final set)", f"{sc.infeasible} (combination, set) pairs lost of {sc.combinations} x {sc.sets}; "
+              f"box lost at {sc.box_lost} of {sc.combinations}; paper targets worst {sc.first_worst_s / 3600:.3g} h")
     con.print(f)
     tmp.cleanup()
 

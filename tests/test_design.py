@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from paddlebot.cli import app
-from paddlebot.design.coset import choose_subset, set_objective, target_sets
+from paddlebot.design.coset import Box, TargetSet, axis_time, box_check, choose_subset, set_objective, set_times, target_sets
 from paddlebot.design.evaluate import evaluate_designs
 from paddlebot.design.report import design_section, run_design
 from paddlebot.design.single import fastest_design
@@ -223,3 +223,89 @@ def test_a_co_designed_set_is_feasible_and_its_simulated_plan_meets_the_toleranc
     final = p.get("corrected", p)
     assert final["simulated_error_m"].max() <= space.planner.position_tol_m
     assert (tmp_path / "out" / "plan" / "verification.csv").is_file()
+
+
+def _fig8_maps() -> np.ndarray:
+    f = np.geomspace(0.3, 25.0, 40)
+    return np.vstack([read_speed_map(m).speeds_m_s for m in synthetic_speed_maps(10, f, seed=1)])
+
+
+@pytest.mark.parametrize("subset", [(0, 4, 7), (1, 4, 7)])
+def test_box_worst_case_is_the_maximum_over_the_whole_forward_box(subset):
+    """The exact worst case (at a vertex of [0, b]^K) bounds every sampled set's time and equals the
+    brute-force maximum over a grid of the box (vertices included); every sampled set is feasible."""
+    U = _fig8_maps()[list(subset)]
+    box = Box(10e-3)
+    bc = box_check(U, box, cone=True)
+    assert bc.feasible and bc.cone.all() and bc.vertices.shape == (7, 3)
+    g = np.linspace(0.0, 10e-3, 6)
+    grid = np.array([axis_time(U, np.array(d))[0] for d in itertools.product(g, g, g)])
+    assert np.isfinite(grid).all()
+    assert grid.max() == pytest.approx(bc.worst_axis_s, rel=1e-9)  # attained at the maximizing vertex
+    assert np.all(grid <= bc.worst_axis_s * (1 + 1e-9))
+    sets = target_sets(_space(targets=Targets(paper=False, random_sets=60)))
+    t = set_times(U, sets)
+    assert np.isfinite(t).all() and np.all(t <= bc.worst_s * (1 + 1e-9))
+    # "worst" takes the exact worst case; "first" keeps the first set's time with the box as constraint
+    assert set_objective(U, sets, "worst", box)[1] == pytest.approx(bc.worst_s)
+    assert set_objective(U, sets, "first", box)[:2] == (0, pytest.approx(t[0]))
+
+
+def test_box_feasibility_criterion_agrees_with_sampled_sets():
+    """Over the 3-subsets of a synthetic library that hold map 4: the box is feasible iff the cone criterion holds
+    (every e_i in the cone of the speed columns); a feasible box makes every sampled forward set
+    feasible; a sampled set that is infeasible means an infeasible box, and the infeasible vertex,
+    as a target set, is infeasible."""
+    maps = _fig8_maps()
+    box = Box(10e-3)
+    sets = target_sets(_space(targets=Targets(paper=False, random_sets=5)))
+    n_feasible, n_sampled_infeasible = 0, 0
+    for sub in [c for c in itertools.combinations(range(10), 3) if 4 in c]:
+        U = maps[list(sub)]
+        bc = box_check(U, box, cone=True)
+        assert bc.feasible == bool(bc.cone.all()), sub
+        if sub[0] == 0:  # the search's fast path (single-robot vertices first) decides the same
+            assert box_check(U, box, complete=False).feasible == bc.feasible
+        sampled_ok = np.isfinite(set_times(U, sets)).all()
+        n_feasible += bc.feasible
+        n_sampled_infeasible += not sampled_ok
+        assert sampled_ok or not bc.feasible, sub
+        if not bc.feasible:
+            v = bc.vertices[int(np.flatnonzero(np.isinf(bc.times_s))[0])]
+            vs = TargetSet("vertex", np.zeros((3, 3)), np.tile(v[:, None], (1, 3)))
+            assert np.isinf(set_times(U, [vs])[0]), sub
+    assert n_feasible == 2 and n_sampled_infeasible > 20  # a few random sets find most infeasible boxes
+    U = maps[[2, 4, 7]]
+    assert set_objective(U, sets, "first", box)[0] == int(np.sum(~np.isfinite(set_times(U, sets)))) + 1
+
+
+def test_box_mode_checks_signed_vertices():
+    f = np.geomspace(0.3, 25.0, 40)
+    U = _fig8_maps()[[0, 4, 7]]
+    bc = box_check(U, Box(10e-3, "box"), cone=True)
+    assert bc.vertices.shape == (8, 3) and bc.cone.shape == (3, 2)
+    assert bc.feasible == bool(bc.cone.all())
+    # a map that reverses for every robot at its own frequency makes every signed displacement feasible
+    bumps = np.vstack([3e-6 * np.exp(-0.5 * (np.log(f / c) / 0.12) ** 2) for c in (0.5, 1.5, 4.5)])
+    rev = np.vstack([bumps[i] - 0.5 * 3e-6 * np.exp(-0.5 * (np.log(f / (c * 4)) / 0.12) ** 2)
+                     for i, c in enumerate((0.5, 1.5, 4.5))])
+    ok = box_check(np.vstack([rev, ]), Box(10e-3, "box"), cone=True)
+    forward_only = box_check(bumps, Box(10e-3, "box"), cone=True)
+    assert box_check(bumps, Box(10e-3), cone=True).feasible and not forward_only.feasible
+    assert ok.feasible == bool(ok.cone.all())
+
+
+def test_co_design_with_the_exact_box_finds_the_best_all_feasible_set():
+    """The pairwise screen keeps the only two box-feasible triples of the synthetic library, and the
+    search returns the better one (brute force over every assignment), feasible over the whole box."""
+    maps = _fig8_maps()
+    box = Box(10e-3)
+    sets = target_sets(_space(targets=Targets(random_sets=2)))
+    ranked: list = []
+    S, J = choose_subset(maps, range(10), 3, sets, "first", n_screen=5, box=box, ranked=ranked)
+    assert sorted(S) in ([0, 4, 7], [1, 4, 7])
+    brute = min(set_objective(maps[list(p)], sets, "first", box)[2]
+                for c in ((0, 4, 7), (1, 4, 7)) for p in itertools.permutations(c))
+    assert J == pytest.approx(brute, rel=1e-9) and J < 1e9
+    assert box_check(maps[S], box).feasible
+    assert sum(Jv < 1e9 for Jv, _ in ranked) == 2  # only the two feasible triples score without a penalty

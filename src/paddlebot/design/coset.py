@@ -34,7 +34,8 @@ from .single import BatchMap
 from .space import DesignSpace
 
 __all__ = ["TargetSet", "target_sets", "axis_time", "set_times", "score", "choose_subset", "refine_set",
-           "scatter_check", "ScatterReport", "set_objective", "PAPER_STARTS_MM", "PAPER_TARGETS_MM", "separability", "BAND_M"]
+           "scatter_check", "ScatterReport", "set_objective", "PAPER_STARTS_MM", "PAPER_TARGETS_MM", "separability", "BAND_M",
+           "Box", "BoxCheck", "box_check", "box_vertices", "cone_contains", "space_box"]
 
 PAPER_STARTS_MM = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 3.0], [1.0, 3.0, 0.0]])
 PAPER_TARGETS_MM = np.array([[7.0, 11.0, 15.0], [3.0, 10.0, 13.0], [1.0, 5.0, 10.0]])
@@ -105,6 +106,120 @@ def axis_time(U: np.ndarray, e: np.ndarray, band_m: float | None = None) -> tupl
     return math.inf, float(res.fun) if res.status == 0 else float(n)
 
 
+
+# ---- exact feasibility and worst case over the whole target distribution --------------------------
+
+@dataclass(frozen=True)
+class Box:
+    """The target distribution as a box of per-axis displacements: along each of x, y, z, every
+    robot's displacement component lies in [0, box_m] (``mode = "forward"``) or [-box_m, box_m]
+    (``"box"``: start and target anywhere in a box of side box_m), independently per robot and axis."""
+
+    box_m: float
+    mode: str = "forward"
+    axes: int = 3
+
+    def bounds(self) -> tuple[float, float]:
+        return (0.0, self.box_m) if self.mode == "forward" else (-self.box_m, self.box_m)
+
+
+def space_box(space: DesignSpace) -> Box | None:
+    """The design space's target distribution as a :class:`Box` (None when ``targets.exact`` is off)."""
+    T = space.targets
+    return Box(T.box_mm * 1e-3, T.mode) if T.exact else None
+
+
+def box_vertices(k: int, box: Box) -> np.ndarray:
+    """The vertices of the displacement box [lo, hi]^K but the zero one (it needs no motion), (n, K)
+    in m. Forward: the 2^K - 1 vertices b 1_S (S a nonempty subset of the robots), the K
+    single-robot ones b e_i first; box: the 2^K vertices (+-b, ..., +-b)."""
+    lo, hi = box.bounds()
+    V = np.array(list(itertools.product((lo, hi), repeat=k)), float)
+    V = V[np.any(V != 0, axis=1)]
+    return V[np.argsort(np.count_nonzero(V == hi, axis=1) if lo == 0 else np.zeros(len(V)), kind="stable")]
+
+
+def cone_contains(U: np.ndarray, signed: bool = False) -> np.ndarray:
+    """(K,) or (K, 2): whether +e_i (and -e_i when ``signed``) lies in the cone spanned by the speed
+    columns {U(f_j)} (exactly, no tolerance band, rows scaled as the planner's): the band-free
+    criterion for every displacement of the forward box [0, b]^K (or of [-b, b]^K) being reachable
+    along one axis, at every scale b."""
+    K = U.shape[0]
+    r = 1.0 / np.maximum(np.abs(U).max(axis=1), 1e-300)
+    A = U * r[:, None]
+    out = np.zeros((K, 2 if signed else 1), bool)
+    for i in range(K):
+        for j, s in enumerate((1.0, -1.0)[: out.shape[1]]):
+            e = np.zeros(K)
+            e[i] = s  # the cone is invariant to the target's scale: 1 in row i's scaled units
+            res = linprog(np.zeros(U.shape[1]), A_eq=A, b_eq=e, bounds=(0, None), method="highs")
+            out[i, j] = res.status == 0
+    return out if signed else out[:, 0]
+
+
+@dataclass(frozen=True)
+class BoxCheck:
+    """Exact feasibility and worst-case plan time of a set of speed maps over a :class:`Box`.
+
+    ``T(D)``, the least one-axis plan time of displacement D (the planner's LP with its whole-cycle
+    band, :func:`axis_time`), is convex in D (the value of an LP whose right-hand side is D), so
+    every D in the box is feasible iff every vertex is (the feasible displacements, cone + band, are
+    convex), and its maximum over the box is attained at a vertex. With the same speed maps along
+    x, y and z and independent axes, the worst-case plan time over the distribution is ``axes`` x
+    the worst vertex's. ``times_s`` holds each vertex's T (inf: infeasible); vertices beyond the
+    first infeasible single-robot one are not planned (``nan``) when ``complete`` is False."""
+
+    box: Box
+    vertices: np.ndarray
+    times_s: np.ndarray
+    shortfall: np.ndarray
+    cone: np.ndarray | None = None  # the band-free criterion per robot (and sign), when computed
+
+    @property
+    def feasible(self) -> bool:
+        return bool(np.all(np.isfinite(self.times_s)))
+
+    @property
+    def n_infeasible(self) -> int:
+        return int(np.sum(~np.isfinite(self.times_s) & ~np.isnan(self.times_s)))
+
+    @property
+    def worst_axis_s(self) -> float:
+        return float(np.max(self.times_s)) if self.feasible else math.inf
+
+    @property
+    def worst_s(self) -> float:
+        """The worst-case plan time over the distribution (every axis at the worst vertex)."""
+        return self.box.axes * self.worst_axis_s
+
+    @property
+    def worst_vertex_m(self) -> np.ndarray:
+        t = np.where(np.isnan(self.times_s), -np.inf, self.times_s)
+        return self.vertices[int(np.argmax(t))]
+
+    @property
+    def total_shortfall(self) -> float:
+        return float(np.nansum(self.shortfall))
+
+
+def box_check(U: np.ndarray, box: Box, band_m: float | None = None, complete: bool = True,
+              cone: bool = False) -> BoxCheck:
+    """Exact check of speed maps U (K, F) over the whole displacement box (see :class:`BoxCheck`):
+    the LP at each vertex (2^K - 1 forward, 2^K signed). With ``complete=False`` the single-robot
+    vertices come first and, when one of them is infeasible, the others are skipped (the box is
+    infeasible anyway: the search's fast path). ``cone``: also the band-free cone criterion."""
+    U = np.asarray(U, float)
+    V = box_vertices(U.shape[0], box)
+    times, short = np.full(len(V), np.nan), np.full(len(V), np.nan)
+    n_single = int(np.sum(np.count_nonzero(V, axis=1) == 1)) if box.mode == "forward" else len(V)
+    for j, v in enumerate(V):
+        if not complete and j == n_single and not np.all(np.isfinite(times[:n_single])):
+            break
+        times[j], short[j] = axis_time(U, v, band_m)
+    cc = cone_contains(U, signed=box.mode != "forward") if cone else None
+    return BoxCheck(box, V, times, short, cc)
+
+
 def set_times(U: np.ndarray, sets: Sequence[TargetSet]) -> np.ndarray:
     """Plan time (s, sum over x, y, z; inf if infeasible) of each target set for speed maps U (K, F)."""
     return _set_times(U, sets)[0]
@@ -122,27 +237,41 @@ def _set_times(U: np.ndarray, sets: Sequence[TargetSet]) -> tuple[np.ndarray, np
     return out, short
 
 
-def score(times: np.ndarray, objective: str, shortfall: np.ndarray | None = None) -> tuple[int, float, float]:
+def score(times: np.ndarray, objective: str, shortfall: np.ndarray | None = None,
+          box: BoxCheck | None = None) -> tuple[int, float, float]:
     """(infeasible sets, worst or mean time of the feasible ones, or the first set's time (s),
     scalar objective to minimise).
 
-    The scalar counts each infeasible set as ``1e9 s x (1 + its shortfall)`` (so the search is
-    pulled toward feasibility) and adds the worst or mean time of the feasible ones."""
+    ``box`` (a :class:`BoxCheck`): the whole target distribution as a constraint, counted as one
+    more set when any of its displacements is infeasible; ``"worst"`` then also takes its exact
+    worst-case time. The scalar counts each infeasible set (and an infeasible box) as
+    ``1e9 s x (1 + its shortfall)`` (so the search is pulled toward feasibility) and adds the worst
+    or mean time of the feasible ones."""
+    times = np.asarray(times, float)
     ok = np.isfinite(times)
     n_inf = int((~ok).sum())
-    if objective == "first":  # the first set's time (the paper's targets), the others only feasible
-        agg = float(times[0]) if ok[0] else math.inf
+    box_ok = box is None or box.feasible
+    if objective == "first":  # the first set's time (the paper's targets), the others (and the box) only feasible
+        agg = float(times[0]) if times.size and ok[0] else (box.worst_s if box is not None and not times.size
+                                                            else math.inf)
     else:
         agg = float(times[ok].max() if objective == "worst" else times[ok].mean()) if ok.any() else math.inf
+        if objective == "worst" and box is not None and box_ok:  # the exact worst case over the distribution
+            agg = box.worst_s if not ok.any() else max(agg, box.worst_s)
     sh = np.zeros(times.size) if shortfall is None else np.asarray(shortfall)
     penalty = float(np.sum(_INFEASIBLE_WEIGHT * (1.0 + sh[~ok])))
-    return n_inf, agg, penalty + (agg if ok.any() else 0.0)
+    if not box_ok:
+        n_inf += 1
+        penalty += _INFEASIBLE_WEIGHT * (1.0 + box.total_shortfall)
+    return n_inf, agg, penalty + (agg if math.isfinite(agg) else 0.0)
 
 
-def set_objective(U: np.ndarray, sets: Sequence[TargetSet], objective: str) -> tuple[int, float, float]:
-    """:func:`score` of the speed maps U (K, F) over the target sets."""
+def set_objective(U: np.ndarray, sets: Sequence[TargetSet], objective: str,
+                  box: Box | None = None) -> tuple[int, float, float]:
+    """:func:`score` of the speed maps U (K, F) over the target sets, and over the whole box of
+    displacements (:func:`box_check`) when ``box`` is given."""
     t, sh = _set_times(U, sets)
-    return score(t, objective, sh)
+    return score(t, objective, sh, box_check(U, box, complete=False) if box is not None else None)
 
 
 def separability(U: np.ndarray) -> float:
@@ -160,8 +289,10 @@ def _proxy(U: np.ndarray, subsets: np.ndarray) -> np.ndarray:
 
 def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequence[TargetSet], objective: str,
                   n_screen: int, seed: int = 0, history: list | None = None,
-                  log: Callable[[str], None] = lambda m: None, ranked: list | None = None) -> tuple[list[int], float]:
-    """The K-subset of ``candidates`` (rows of U) with the best planner objective (see module doc),
+                  log: Callable[[str], None] = lambda m: None, ranked: list | None = None,
+                  box: Box | None = None) -> tuple[list[int], float]:
+    """The K-subset of ``candidates`` (rows of U) with the best planner objective (see module doc;
+    with ``box``, every displacement of the target distribution must be feasible: :func:`box_check`),
     in the order that assigns design j to robot j of the sets with fixed robots (the paper's):
     the best of the K! assignments on those sets (K <= 4). ``ranked`` (a list) receives every
     planned subset as (objective, ordered subset), best first."""
@@ -175,34 +306,57 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
     assigned: dict[tuple[int, ...], list[int]] = {}
     fixed = [i for i, ts in enumerate(sets) if not ts.name.startswith("random")]  # sets with robot identities
 
+    pair_ok: dict[tuple[int, int], bool] = {}
+
+    def pairs_ok(S: Sequence[int]) -> bool:
+        """Every pair of S makes its own box feasible: necessary for S's box (each vertex of a pair's
+        box is the projection of one of S's, and dropping the other robots' rows relaxes the LP), so
+        it screens subsets without planning them."""
+        if box is None or k < 3:
+            return True
+        for pr in itertools.combinations(sorted(int(i) for i in S), 2):
+            if pr not in pair_ok:
+                pair_ok[pr] = box_check(U[list(pr)], box, complete=False).feasible
+            if not pair_ok[pr]:
+                return False
+        return True
+
     def J(S: Sequence[int]) -> float:
         key = tuple(sorted(int(i) for i in S))
         if key not in cache:
+            bc = box_check(U[list(key)], box, complete=False) if box is not None else None
             perm = list(key)
-            if fixed and k <= 4:  # which design takes which robot's targets: the best assignment on those sets
-                best_t = math.inf
+            if fixed and k <= 4 and (bc is None or bc.feasible):  # which design takes which robot's targets:
+                best_t = math.inf                                   # the best assignment on those sets
                 for p in itertools.permutations(key):
                     t = float(np.sum(_set_times(U[list(p)], [sets[i] for i in fixed])[0]))
                     if t < best_t:
                         best_t, perm = t, list(p)
             assigned[key] = perm
-            n_inf, agg, cache[key] = set_objective(U[perm], sets, objective)
+            t, sh = _set_times(U[perm], sets)
+            n_inf, agg, cache[key] = score(t, objective, sh, bc)
             hist.append({"stage": "subset", "evaluation": len(hist), "objective_s": cache[key],
                          "infeasible": n_inf, "time_s": agg})
         return cache[key]
 
     n_all = math.comb(len(cand), k)
     rng = np.random.default_rng(seed)
-    if n_all <= _SCREEN_MAX:
+    cliques = _cliques(cand, k, pairs_ok) if box is not None and k >= 3 else None
+    if cliques:  # the subsets whose every pair keeps its box feasible: plan them all (up to _SCREEN_MAX)
+        subs = np.array(cliques, dtype=int).reshape(-1, k)
+        n_screen = len(subs)
+        what = f"{len(subs)} of {n_all} subsets pass the pairwise box screen"
+    elif n_all <= _SCREEN_MAX:
         subs = np.array(list(itertools.combinations(cand, k)), dtype=int).reshape(-1, k)
+        what = f"screened {len(subs)} subsets" + (" (none passes the pairwise box screen)" if cliques == [] else "")
     else:
         subs = np.array([rng.choice(cand, size=k, replace=False) for _ in range(_SCREEN_MAX)], dtype=int)
+        what = f"screened {len(subs)} random subsets" + (" (none passes the pairwise box screen)" if cliques == [] else "")
     order = np.argsort(-_proxy(U, subs))
     if n_all <= _EXHAUSTIVE:  # few enough to plan them all: the exact optimum
         n_screen = n_all
     screened = sorted(((J(sub), list(sub)) for sub in subs[order[:n_screen]]), key=lambda x: x[0])
-    log(f"co-design: screened {len(subs)} subsets, {min(n_screen, len(subs))} planned; best objective "
-        f"{screened[0][0]:.4g}")
+    log(f"co-design: {what}, {min(n_screen, len(subs))} planned; best objective {screened[0][0]:.4g}")
     best, bestJ = screened[0][1], screened[0][0]
     for J0, start in screened[:_SWAP_STARTS]:  # swap search from the best few screened subsets
         cur, curJ, improved = start, J0, True
@@ -214,6 +368,8 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
                         continue
                     S = cur.copy()
                     S[pos] = c
+                    if curJ < _INFEASIBLE_WEIGHT and not pairs_ok(S):  # cannot beat a feasible set
+                        continue
                     j = J(S)
                     if j < curJ * (1 - 1e-9):
                         cur, curJ, improved = S, j, True
@@ -225,19 +381,44 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
     return assigned[tuple(sorted(int(i) for i in best))], bestJ
 
 
+def _cliques(cand: Sequence[int], k: int, pairs_ok: Callable[[Sequence[int]], bool]) -> list[tuple[int, ...]]:
+    """The k-subsets of ``cand`` whose every pair passes ``pairs_ok`` (at most _SCREEN_MAX), grown
+    one member at a time so that a failing pair prunes every superset."""
+    out: list[tuple[int, ...]] = []
+    cand = sorted(int(c) for c in cand)
+
+    def grow(S: tuple[int, ...], start: int) -> None:
+        if len(out) >= _SCREEN_MAX:
+            return
+        if len(S) == k:
+            out.append(S)
+            return
+        for j in range(start, len(cand)):
+            c = cand[j]
+            if all(pairs_ok((a, c)) for a in S):
+                grow(S + (c,), j + 1)
+
+    grow((), 0)
+    return out
+
+
 def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray, sets: Sequence[TargetSet], *,
                client: Any = None, cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
                progress: bool = False, history: list | None = None,
-               log: Callable[[str], None] = lambda m: None) -> tuple[list[dict[str, float]], np.ndarray, float]:
+               log: Callable[[str], None] = lambda m: None,
+               states: list | None = None) -> tuple[list[dict[str, float]], np.ndarray, float]:
     """Refine each member in turn: differential evolution in a box of half-width ``search.refine_box``
-    (unit cube) around it, the others fixed, on the set objective. Returns (values, U, objective)."""
+    (unit cube) around it, the others fixed, on the set objective (with the exact box constraint
+    when ``targets.exact``). Returns (values, U, objective); ``states`` (a list) receives each
+    improved set as (values, U, objective), in order."""
     S = space.search
+    box = space_box(space)
     hist = history if history is not None else []
     values, U = list(values), U.copy()
-    bestJ = set_objective(U, sets, space.objective)[2]
+    bestJ = set_objective(U, sets, space.objective, box)[2]
     if S.refine_maxiter == 0:
         return values, U, bestJ
-    for i in range(len(values)):
+    for rnd, i in itertools.product(range(S.refine_rounds), range(len(values))):  # rounds over the members
         u0 = space.encode(values[i])
         lo, hi = np.clip(u0 - S.refine_box, 0, 1), np.clip(u0 + S.refine_box, 0, 1)
         found: dict[str, Any] = {"J": bestJ}
@@ -253,7 +434,7 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
                     continue
                 Ui = U.copy()
                 Ui[i] = ev.U[j]
-                Jv = set_objective(Ui, sets, space.objective)[2]
+                Jv = set_objective(Ui, sets, space.objective, box)[2]
                 hist.append({"stage": f"refine {i + 1}", "evaluation": len(hist), "objective_s": Jv})
                 if Jv < found["J"]:
                     found.update(J=Jv, u=u.copy(), row=ev.U[j].copy())
@@ -262,11 +443,14 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
             return out
 
         differential_evolution(lambda u: 0.0, list(zip(lo, hi)), workers=BatchMap(batch), updating="deferred",
-                               popsize=S.refine_popsize, maxiter=S.refine_maxiter, seed=S.seed + i, x0=u0,
+                               popsize=S.refine_popsize, maxiter=S.refine_maxiter, seed=S.seed + i + 1000 * rnd, x0=u0,
                                polish=False, tol=0.0)
         if "u" in found and found["J"] < bestJ:
             values[i], U[i], bestJ = space.decode(found["u"]), found["row"], found["J"]
-        log(f"co-design: refined robot {i + 1}: objective {bestJ:.4g}")
+            if states is not None:
+                states.append((list(values), U.copy(), bestJ))
+        log(f"co-design: refined robot {i + 1}" + (f" (round {rnd + 1})" if S.refine_rounds > 1 else "")
+            + f": objective {bestJ:.4g}")
     return values, U, bestJ
 
 
@@ -284,12 +468,17 @@ class ScatterReport:
     invalid_designs: list[str] = field(default_factory=list)  # perturbed designs breaking a constraint
     first_nominal_s: float = math.nan  # the first set's (the paper's) time, nominal and worst under scatter
     first_worst_s: float = math.nan
+    box: Box | None = None             # the whole distribution (targets.exact): checked at every combination
+    box_nominal: BoxCheck | None = None
+    box_lost: int = 0                  # combinations at which a displacement of the box becomes infeasible
+    box_worst_s: float = math.nan      # worst-case time over the box, worst over the combinations that keep it
 
     @property
     def holds(self) -> bool:
-        """Every set feasible at nominal stays feasible at every combination (perturbed designs that
-        break a constraint are reported in ``invalid_designs``, not counted here)."""
-        return self.infeasible == 0
+        """Every set feasible at nominal stays feasible at every combination, and so does the whole
+        box of displacements when it was at nominal (perturbed designs that break a constraint are
+        reported in ``invalid_designs``, not counted here)."""
+        return self.infeasible == 0 and self.box_lost == 0
 
 
 def _corners(space: DesignSpace, values: dict[str, float]) -> list[dict[str, float]]:
@@ -323,18 +512,27 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
     invalid = [f"robot {i + 1} corner {c}: {ev.reasons[i * nc + c]}" for i in range(len(values)) for c in range(nc)
                if ev.reasons[i * nc + c] is not None]
     nominal = evaluate_designs(space, values, client=client, cache_dir=cache_dir, point_fn=point_fn)
+    box = space_box(space)
+    box_nom = box_check(nominal.U, box) if box is not None and np.isfinite(nominal.U).all() else None
     t_nom, sh_nom = _set_times(nominal.U, sets)
     feasible = np.isfinite(t_nom)  # only sets feasible at nominal count as lost to scatter
     nomJ = score(t_nom, space.objective, sh_nom)[1]
     rng = np.random.default_rng(space.search.seed + 1)
     combos = [[c] * len(values) for c in range(nc)] + [list(rng.integers(0, nc, len(values))) for _ in range(n_random)]
-    n_inf, worst, first = 0, 0.0, 0.0
+    n_inf, worst, first, box_lost, box_worst = 0, 0.0, 0.0, 0, 0.0
     sub = [ts for ts, ok in zip(sets, feasible) if ok]
+    check_box = box_nom is not None and box_nom.feasible
     for combo in combos:
         Uc = np.vstack([Urows[i, c] for i, c in enumerate(combo)])
         if not np.isfinite(Uc).all():
             n_inf += len(sub)
+            box_lost += int(check_box)
             continue
+        if check_box:
+            bc = box_check(Uc, box, complete=False)
+            box_lost += int(not bc.feasible)
+            if bc.feasible:
+                box_worst = max(box_worst, bc.worst_s)
         t, sh = _set_times(Uc, sub)
         ni, agg, _ = score(t, space.objective, sh)
         n_inf += ni
@@ -342,4 +540,5 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
         first = max(first, float(t[0]) if t.size else math.nan)
     return ScatterReport(space.scatter.relative, list(space.scatter.parameters), len(combos), n_inf, len(sub),
                          nomJ, worst, invalid, first_nominal_s=float(t_nom[0]) if feasible[0] else math.inf,
-                         first_worst_s=first if feasible[0] else math.inf)
+                         first_worst_s=first if feasible[0] else math.inf, box=box, box_nominal=box_nom,
+                         box_lost=box_lost, box_worst_s=box_worst if check_box else math.nan)

@@ -27,8 +27,8 @@ from scipy.stats import qmc  # noqa: E402
 from ..control.plan import _toml_table  # noqa: E402
 from ..params import Field, Robot, load_robot  # noqa: E402
 from ..speedmap_format import make_speed_map  # noqa: E402
-from .coset import (PAPER_STARTS_MM, PAPER_TARGETS_MM, choose_subset, refine_set, scatter_check,  # noqa: E402
-                    separability, set_objective, target_sets)
+from .coset import (PAPER_STARTS_MM, PAPER_TARGETS_MM, box_check, choose_subset, refine_set,  # noqa: E402
+                    scatter_check, separability, set_objective, set_times, space_box, target_sets)
 from .evaluate import Evaluated, evaluate_designs  # noqa: E402
 from .single import fastest_design, final_space  # noqa: E402
 from .space import DesignSpace, load_design_space  # noqa: E402
@@ -100,7 +100,8 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     history += single.history
     log(f"fastest design: {single.speed_m_s * 1e6:.4g} um/s at {single.frequency_Hz:.3g} Hz")
     best_single = evaluate_designs(space, [single.values], **kw)
-    pool = Evaluated.concat([lib, best_single])
+    pool = _dedup(Evaluated.concat([lib, best_single] + ([single.evaluated] if single.evaluated is not None else [])))
+    log(f"co-design pool: {len(pool.values)} designs (library, fastest design and every design its search simulated)")
     search_sets = target_sets(space, space.search.search_sets)
     all_sets = target_sets(space)
     K = space.n_robots
@@ -111,7 +112,8 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     else:
         ranked: list = []
         chosen, _ = choose_subset(pool.U, cand, K, search_sets, space.objective, space.search.candidates,
-                                  seed=space.search.seed, history=history, log=log, ranked=ranked)
+                                  seed=space.search.seed, history=history, log=log, ranked=ranked,
+                                  box=space_box(space))
     lap("subset", t)
     t = time.perf_counter()
     margin = {"tried": 0, "held": None}
@@ -119,11 +121,21 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
         chosen, margin = _with_margin(space, pool, ranked, search_sets, chosen, kw, log)
     lap("scatter margin", t)
     t = time.perf_counter()
+    states: list = []
     values, U, _ = refine_set(space, [pool.values[i] for i in chosen], pool.U[chosen], search_sets, history=history,
-                              log=log, **kw)
-    if margin["held"] and values != [pool.values[i] for i in chosen]:
-        if not scatter_check(space, values, search_sets, n_random=4, **kw).holds:  # refinement lost the margin
+                              log=log, states=states, **kw)
+    if margin["held"] is not None and states:  # the last refined state that keeps the subset's margin (else none)
+        for j, (v, Uv, _) in enumerate(reversed(states)):
+            level = _margin_level(scatter_check(space, v, search_sets, n_random=4, **kw))
+            if level >= margin["level"]:
+                values, U = v, Uv
+                if j:
+                    log(f"co-design: the last {j} refinement step(s) lose the scatter margin; kept the one before")
+                margin.update(refined_steps=len(states) - j, level=level, held=level > 0)
+                break
+        else:
             values, U = [pool.values[i] for i in chosen], pool.U[chosen]
+            margin["refined_steps"] = 0
             log("co-design: the refined set loses the scatter margin; kept the unrefined set")
     lap("refine", t)
     # final maps with the default, error-controlled settings: those `paddlebot plan` computes
@@ -132,7 +144,11 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     final = evaluate_designs(fs, values, client=client, cache_dir=cache_dir, point_fn=final_point_fn,
                              progress=progress, label="chosen designs: final maps")
     lap("final maps", t)
-    n_inf, agg, _ = set_objective(final.U, all_sets, space.objective)
+    box = space_box(space) or space_box(space.model_copy(update={"targets": space.targets.model_copy(
+        update={"exact": True})}))  # reported even when the search did not use it
+    final_box = box_check(final.U, box, cone=True) if np.isfinite(final.U).all() else None
+    _, agg, _ = set_objective(final.U, all_sets, space.objective, space_box(space))
+    n_inf = int(np.sum(~np.isfinite(set_times(final.U, all_sets))))  # the sampled sets (the box: final_box)
     robots = [space.robot_of(v, f"design{i + 1}") for i, v in enumerate(values)]
     files: dict[str, Path] = {}
     for i, r in enumerate(robots):
@@ -161,7 +177,7 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     files["library_png"] = _plot_library(pool, chosen, out / "library.png")
     result = {
         "space": space, "single": single, "values": values, "robots": robots, "final": final, "library": pool,
-        "chosen": chosen, "sets_infeasible": n_inf, "sets": len(all_sets), "objective_time_s": agg,
+        "chosen": chosen, "sets_infeasible": n_inf, "sets": len(all_sets), "objective_time_s": agg, "box": final_box,
         "paper_time_s": (float(set_objective(final.U, all_sets[:1], "worst")[1]) if space.targets.paper and K == 3
                          else math.nan),
         "plan": plan_info, "scatter": scatter, "margin": margin, "history": history, "files": files, "timings": timings,
@@ -174,21 +190,45 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     return result
 
 
+def _dedup(ev: Evaluated) -> Evaluated:
+    """The designs once each (the optimiser's population repeats its library seeds), first kept."""
+    seen, keep = set(), []
+    for i, v in enumerate(ev.values):
+        key = tuple(sorted((k, float(f"{x:.12g}")) for k, x in v.items()))
+        if key not in seen:
+            seen.add(key)
+            keep.append(i)
+    return ev.subset(keep)
+
+
+def _margin_level(sc: Any) -> int:
+    """2: every set and the whole box stay feasible under the scatter; 1: the sets only; 0: neither."""
+    return 2 if sc.holds else 1 if sc.infeasible == 0 else 0
+
+
 def _with_margin(space: DesignSpace, pool: Evaluated, ranked: list, sets: list, chosen: list[int], kw: dict,
                  log: Callable[[str], None]) -> tuple[list[int], dict[str, Any]]:
-    """The best planned subset that keeps every search set feasible with each robot at the corners
-    of the scatter box (perturbed designs that break a limit are reported, not refused); the best
-    subset if none does."""
-    tried = 0
+    """The best planned subset that keeps every search set, and the whole box of displacements
+    (``targets.exact``), feasible with each robot at the corners of the scatter box (perturbed
+    designs that break a limit are reported, not refused); if none does, the best that keeps the
+    search sets (the box feasible at nominal only); the best subset if none does that either."""
+    tried, fallback = 0, None
     for J, S in ranked[: space.search.scatter_candidates]:
         if J >= 1e9:  # infeasible already at nominal
             break
         tried += 1
-        if scatter_check(space, [pool.values[i] for i in S], sets, n_random=4, **kw).holds:
-            log(f"co-design: subset {tried} of the ranking keeps its targets feasible under scatter")
-            return list(S), {"tried": tried, "held": True}
+        level = _margin_level(scatter_check(space, [pool.values[i] for i in S], sets, n_random=4, **kw))
+        if level == 2:
+            log(f"co-design: subset {tried} of the ranking keeps its targets (and the box) feasible under scatter")
+            return list(S), {"tried": tried, "held": True, "level": 2, "rank": tried}
+        if level == 1 and fallback is None:
+            fallback = (list(S), tried)
+    if fallback is not None:
+        log(f"co-design: none of the best {tried} subsets keeps the whole box under scatter; subset {fallback[1]} "
+            "keeps the search's target sets")
+        return fallback[0], {"tried": tried, "held": True, "level": 1, "rank": fallback[1]}
     log(f"co-design: none of the best {tried} subsets keeps its targets under scatter; kept the best")
-    return chosen, {"tried": tried, "held": False}
+    return chosen, {"tried": tried, "held": False, "level": 0, "rank": 1}
 
 
 def _write_maps_csv(maps: list, path: Path) -> Path:

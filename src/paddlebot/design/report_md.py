@@ -68,7 +68,8 @@ def design_markdown(r: dict[str, Any]) -> str:
           f"Target sets: {r['sets']} (" + ("the paper's Sec 2.5 targets + " if sp.targets.paper and K == 3 else "")
           + f"{sp.targets.random_sets} seeded random sets, {sp.targets.mode} in a {sp.targets.box_mm:g} mm box). "
           f"On the final maps (continuous LP): {r['sets'] - r['sets_infeasible']} feasible, {sp.objective} time "
-          f"{_h(r['objective_time_s'])}" + (f"; the paper's targets {_h(r['paper_time_s'])}" if math.isfinite(r.get("paper_time_s", math.nan)) else "") + ".", ""]
+          f"{_h(r['objective_time_s'])}" + (f"; the paper's targets {_h(r['paper_time_s'])}" if math.isfinite(r.get("paper_time_s", math.nan)) else "") + ".",
+          "", box_line(r), ""]
     names = sorted({k for v in r["values"] for k in v})
     L += ["| robot | " + " | ".join(names) + " | best speed (um/s) | tip range (deg) | valid (final maps) |",
           "|---" * (len(names) + 4) + "|"]
@@ -80,11 +81,16 @@ def design_markdown(r: dict[str, Any]) -> str:
     L += [""] + _plan_lines(r) + [""]
     sc = r["scatter"]
     mg = r.get("margin", {})
+    exact = sp.targets.exact
     margin_line = ("" if not mg.get("tried") else
-                   f"Selection with margin: of the {mg['tried']} best planned subsets, the set above is "
-                   + ("the best that keeps the search's target sets feasible with every robot at every corner of the "
-                      "scatter box." if mg["held"] else
-                      "the best; **none of them** kept the search's target sets feasible at every corner of the scatter box."))
+                   f"Selection with margin: of the {mg['tried']} best planned subsets, the set above (rank {mg.get('rank', 1)}) is "
+                   + ("the best that keeps the search's target sets" + (" and the whole box of displacements" if exact else "")
+                      + " feasible with every robot at every corner of the scatter box." if mg.get("level") == 2 else
+                      "the best that keeps the search's target sets feasible with every robot at every corner of the scatter "
+                      "box; **none of them** keeps the whole box feasible there (the box is feasible at nominal)."
+                      if mg.get("level") == 1 else
+                      "the best; **none of them** kept the search's target sets feasible at every corner of the scatter box.")
+                   + ("" if "refined_steps" not in mg else f" Refinement steps kept: {mg['refined_steps']}."))
     L += ["## Fabrication scatter", "", margin_line, "",
           f"Every robot at the corners of +-{sc.relative:.0%} in {', '.join(sc.parameters)} ({sc.combinations} "
           f"combinations: the same corner for all, and seeded mixes); the {sc.sets} target sets feasible at nominal "
@@ -92,6 +98,10 @@ def design_markdown(r: dict[str, Any]) -> str:
           f"{sp.objective} time {_h(sc.worst_objective_s)} at worst vs {_h(sc.nominal_objective_s)} nominal"
           + (f"; the paper's targets {_h(sc.first_worst_s)} at worst vs {_h(sc.first_nominal_s)}"
              if sp.targets.paper and K == 3 else "") + "."
+          + (f" The whole box of displacements (feasible at nominal on these maps) became infeasible at {sc.box_lost} of "
+             f"the {sc.combinations} combinations" + (f"; its worst-case time where it holds: {_h(sc.box_worst_s)}"
+                                                      if math.isfinite(sc.box_worst_s) and sc.box_worst_s > 0 else "") + "."
+             if sc.box_nominal is not None and sc.box_nominal.feasible else "")
           + (f" Perturbed designs breaking a limit: {'; '.join(sc.invalid_designs[:4])}." if sc.invalid_designs else ""),
           "", "## Trade-offs", "",
           "- Speed against the tip margin: the fastest cilia are long, soft and strongly magnetized, and their tip swings "
@@ -109,6 +119,27 @@ def design_markdown(r: dict[str, Any]) -> str:
     return "\n".join(L)
 
 
+def box_line(r: dict[str, Any]) -> str:
+    """The exact check over the whole target distribution, on the final maps."""
+    bc, sp = r.get("box"), r["space"]
+    if bc is None:
+        return "Exact check over the target distribution: not done (the final maps are incomplete)."
+    lo, hi = bc.box.bounds()
+    K = bc.vertices.shape[1]
+    rng = f"[{lo * 1e3:g}, {hi * 1e3:g}] mm"
+    head = (f"Exact over the whole distribution (every robot's displacement in {rng} along each of x, y, z: the "
+            f"{len(bc.vertices)} vertices of the box planned; T(D) is convex, so they decide feasibility and the worst case): ")
+    cone = ("" if bc.cone is None else f" Band-free criterion (each robot alone movable {'both ways' if lo < 0 else 'forward'}"
+            f", +-e_i in the cone of the speed columns): {'yes' if bc.cone.all() else 'no'} for {int(bc.cone.all(axis=-1).sum() if bc.cone.ndim > 1 else bc.cone.sum())} of {K} robots.")
+    if bc.feasible:
+        v = ", ".join(f"{x * 1e3:g}" for x in bc.worst_vertex_m)
+        return (head + f"**every target set of the distribution is feasible**; worst-case plan time **{_h(bc.worst_s)}** "
+                f"(each axis at the vertex ({v}) mm, {_h(bc.worst_axis_s)} per axis); sampled: {r['sets'] - r['sets_infeasible']} "
+                f"of {r['sets']} sets feasible." + cone)
+    return (head + f"**{bc.n_infeasible} vertices infeasible**: some target sets of the distribution cannot be reached "
+            f"along +x/+y/+z only; sampled: {r['sets'] - r['sets_infeasible']} of {r['sets']} sets feasible." + cone)
+
+
 def section_markdown(r: dict[str, Any], rel: str) -> str:
     """The reproduce report's section (figures under ``rel``)."""
     s, p = r["single"], r["plan"]
@@ -123,7 +154,11 @@ def section_markdown(r: dict[str, Any], rel: str) -> str:
                if quick else "Fastest single design within the default limits")
           + f": {s.speed_m_s * 1e6:.4g} um/s at {s.frequency_Hz:.3g} Hz, "
           f"{r['space'].drive.amplitude_T * 1e3:g} mT ({s.body_lengths_per_s:.3g} body lengths/s). "
-          f"Random forward target sets feasible: {r['sets'] - r['sets_infeasible'] - 1} of {r['sets'] - 1}; under "
+          f"Random forward target sets feasible: {r['sets'] - r['sets_infeasible'] - 1} of {r['sets'] - 1}"
+          + ("" if r.get("box") is None else
+             f" (the whole {r['space'].targets.box_mm:g} mm box: " + (f"feasible, worst case {_h(r['box'].worst_s)}" if r["box"].feasible
+                                                    else f"{r['box'].n_infeasible} vertices infeasible") + ")")
+          + "; under "
           f"+-{sc.relative:.0%} scatter in E, M, tau_d the paper's targets take {_h(sc.first_worst_s)} at worst "
           f"({sc.infeasible} (combination, set) pairs lost).", "",
           f"![co-designed speed maps]({rel}/speed_maps.png) ![library]({rel}/library.png)", ""]

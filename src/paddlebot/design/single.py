@@ -77,6 +77,7 @@ class SingleDesign:
     no_disk_reason: str | None
     evaluations: int
     history: list[dict[str, Any]] = field(default_factory=list)
+    evaluated: Evaluated | None = None  # every design the optimiser simulated (its generations), for the co-design pool
 
     @property
     def disk_gain(self) -> float:
@@ -99,10 +100,12 @@ def fastest_design(space: DesignSpace, *, client: Any = None, cache_dir: str | P
     history: list[dict[str, Any]] = []
     best: dict[str, Any] = {"J": np.inf}
     gen = [0]
+    batches: list[Evaluated] = []
 
     def batch(us: list[np.ndarray]) -> list[float]:
         ev = evaluate_designs(space, [space.decode(u) for u in us], client=client, cache_dir=cache_dir,
                               point_fn=point_fn, progress=progress, label=f"fastest design: generation {gen[0]}")
+        batches.append(ev)
         out = []
         for i, u in enumerate(us):
             if ev.reasons[i] is None:
@@ -150,4 +153,5 @@ def fastest_design(space: DesignSpace, *, client: Any = None, cache_dir: str | P
                         body_lengths_per_s=v / (2 * robot.body.radius_m), active_bounds=active, tip_min_deg=tmin,
                         tip_max_deg=tmax, tip_limit_active=min(tmin - m, 180 - m - tmax) < 3.0,
                         valid_final=ev.reasons[0], no_disk_speed_m_s=v0, no_disk_frequency_Hz=f0,
-                        no_disk_reason=ev.reasons[1], evaluations=len(history), history=history)
+                        no_disk_reason=ev.reasons[1], evaluations=len(history), history=history,
+                        evaluated=Evaluated.concat(batches) if batches else None)

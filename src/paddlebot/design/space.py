@@ -26,7 +26,7 @@ Format (SI units, as everywhere; defaults and their sources in ``docs/design.md`
     frequency_max_Hz = 25.0
     frequency_count = 24
 
-    [design.targets]   paper = true, random_sets = 100, box_mm = 10.0, seed = 0
+    [design.targets]   paper = true, random_sets = 100, box_mm = 10.0, mode = "forward", seed = 0, exact = true
     [design.scatter]   relative = 0.1, parameters = [E, M, tau_d dotted names]
     [design.search]    library_size, seed, single_popsize, single_maxiter, refine_popsize, ...
     [design.planner]   position_tol_m = 10e-6, max_phases = 3
@@ -142,6 +142,7 @@ class Targets(_M):
     box_mm: float = PField(default=10.0, gt=0.0, le=1000.0)
     mode: Literal["forward", "box"] = "forward"  # forward: target in the box ahead of the start; box: anywhere
     seed: int = PField(default=0, ge=0)
+    exact: bool = True             # the search's constraint: every displacement of the box feasible (its vertices)
 
 
 class Scatter(_M):
@@ -162,6 +163,7 @@ class Search(_M):
     refine_popsize: int = PField(default=3, ge=1, le=1000)
     refine_maxiter: int = PField(default=2, ge=0, le=10000)   # 0: no local refinement
     refine_box: float = PField(default=0.1, gt=0.0, le=1.0)   # half-width of the refinement box (unit cube)
+    refine_rounds: int = PField(default=1, ge=1, le=100)      # passes over the members
     search_sets: int = PField(default=4, ge=0, le=100000)    # random target sets used while searching
     candidates: int = PField(default=40, ge=1, le=100000)     # subsets screened by the planner's LP
     scatter_candidates: int = PField(default=16, ge=0, le=10000)  # best subsets tried for margin against scatter
