@@ -17,7 +17,7 @@ from paddlebot.control.montecarlo import Case, Problem, run_montecarlo, summariz
 from paddlebot.control.plan import Phase
 from paddlebot.control.plant import ReplayMismatchError, ReplayPlant, SimulatedPlant, SystematicFactor, draw_true_robots
 from paddlebot.control.request import load_plan_request, request_robots
-from paddlebot.control.twin import NominalTwin
+from paddlebot.control.twin import NominalTwin, transient_at
 from paddlebot.params import SolverSettings
 from paddlebot.studies.speedmap import speed_map
 
@@ -172,3 +172,36 @@ def test_systematic_factor_stays_in_its_range():
         k = SystematicFactor.draw(rng, 0.6, 2.0)(f)
         assert k.min() >= 0.6 - 1e-12 and k.max() <= 2.0 + 1e-12
         assert np.max(np.abs(np.diff(np.log(k)))) < 0.01  # smooth: < 1 % between neighbours 0.005 decades apart
+
+
+def test_the_twin_caches_runs_exactly_by_the_state_they_start_from(problem):
+    # a sequence with runs too short to reach their orbit (2 and 5 cycles): predicted, predicted again in
+    # part, then played, it gives bit for bit what a set that only plays it gives, and every played run
+    # comes from the cache (the twin predicts an end-game plan, then plays it)
+    robots = problem.robots[:2]
+    grid = problem.maps[0].frequency.values
+    seq = [Phase(axis="x", frequency_Hz=float(grid[k]), n_cycles=n) for k, n in ((10, 60), (30, 2), (20, 5), (36, 40))]
+    cached, fresh = NominalTwin(robots, COARSE, problem.maps[:2]), NominalTwin(robots, COARSE, problem.maps[:2])
+    predicted = cached.predict(seq)
+    np.testing.assert_array_equal(cached.predict(seq[:2]), predicted[:2])
+    calls = []
+    advance = cached._advance
+    cached._advance = lambda *a: calls.append(a) or advance(*a)
+    off_orbit = 0
+    for p, ph in enumerate(seq):
+        a, b = cached.play(ph), fresh.play(ph)
+        for i in range(len(robots)):
+            assert np.array_equal(a[i].y, b[i].y) and a[i].displacement_m == b[i].displacement_m
+            assert predicted[p, i] == transient_at(b[i], np.array([b[i].n_cycles]))[0]
+            off_orbit += not b[i].ends_on_orbit
+    assert not calls  # nothing simulated twice
+    assert off_orbit >= 2  # the short runs did stop off their orbit (their successors start off it)
+
+
+def test_the_twin_marches_on_the_coarser_mesh_the_controller_asks_for():
+    from paddlebot.control.closed_loop import _twin_settings
+
+    s = _twin_settings(SolverSettings(), 32, 16)
+    assert (s.segments, s.steps_per_stroke) == (32, 16)
+    assert _twin_settings(COARSE, 32, 16) == COARSE  # never finer than the solver's own
+    assert _twin_settings(None, None, None) == SolverSettings()

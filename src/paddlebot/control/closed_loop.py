@@ -76,6 +76,12 @@ class ControllerSettings:
     safety_margin_m: float = 5e-6  # ... and this margin, stays in the box
     min_cut_s: float = 60.0  # a chunk the box cuts shorter than this is not played (the plan is stuck)
     plan_time_limit_s: float = 30.0  # MILP budget per re-plan (generous: a solve cut short is not repeatable)
+    # the nominal twin marches its switch transients on at most this many links and steps per stroke
+    # (None: the solver's own); 32 x 16 against the default 48 x 32: within 0.25 um (5 % of one > 1 um)
+    # of the default's transients at a third of the cost (docs/closed_loop.md, Cost). The plant keeps
+    # the solver's.
+    twin_segments: int | None = 32
+    twin_steps_per_stroke: int | None = 16
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
 
     def __post_init__(self) -> None:
@@ -134,7 +140,8 @@ class _Loop:
                              f"{[m.attrs.get('robot') for m in maps]} must match the plant's {self.names}")
         self.targets = np.asarray(targets_m, dtype=float).reshape(len(self.names), 3)
         self.est = Estimator(maps, s.noise_m, s.estimator)
-        self.twin = NominalTwin(robots, solver, maps, field_of=twin_field)
+        self.twin = NominalTwin(robots, _twin_settings(solver, s.twin_segments, s.twin_steps_per_stroke), maps,
+                                field_of=twin_field)
         self.t = 0.0
         self.current: tuple | None = None  # (axis, frequency) being played
         self.box = None if s.workspace_m is None else tuple(np.asarray(c, float) for c in s.workspace_m)
@@ -252,12 +259,14 @@ class _Loop:
                 return False  # already outside (misplaced): only moves back toward the box
         return True
 
-    def safe_cycles(self, ph: Phase, n: int) -> int:
-        """The most cycles (<= n) of ph that :meth:`inside` allows (0: none)."""
+    def safe_cycles(self, ph: Phase, n: int, before: Sequence[Phase] = ()) -> int:
+        """The most cycles (<= n) of ph, played after ``before`` (phases of a committed plan), that
+        :meth:`inside` allows (0: none)."""
         if self.box is None:
             return n
-        # the transient is over within the first cycles: the whole chunk's stands for every length
-        tr = self.twin.predict([ph.model_copy(update={"n_cycles": n, "duration_s": n / ph.frequency_Hz})])[0]
+        # the transient is over within the first cycles: the whole chunk's stands for every length;
+        # the twin's state is the one ``before`` leaves (its runs are cached: the plan's own prediction)
+        tr = self.twin.predict([*before, ph.model_copy(update={"n_cycles": n, "duration_s": n / ph.frequency_Hz})])[-1]
         if self.inside(ph, n, tr):
             return n
         lo, hi = 0, n  # find the largest count that keeps every robot inside
@@ -266,11 +275,12 @@ class _Loop:
             lo, hi = (mid, hi) if self.inside(ph, mid, tr) else (lo, mid)
         return lo
 
-    def _cut(self, ph: Phase, cap: int) -> Phase | None:
-        """ph shortened to at most ``cap`` cycles, the time budget and the workspace (None: not even one cycle)."""
+    def _cut(self, ph: Phase, cap: int, before: Sequence[Phase] = ()) -> Phase | None:
+        """ph shortened to at most ``cap`` cycles, the time budget and the workspace (None: not even one
+        cycle); played after ``before`` (the phases of a committed plan before it)."""
         f = ph.frequency_Hz
         m = min(int(ph.n_cycles), cap, math.floor((self.budget - self.t) * f + 1e-9))
-        m = self.safe_cycles(ph, m) if m >= 1 else 0
+        m = self.safe_cycles(ph, m, before) if m >= 1 else 0
         return ph.model_copy(update={"n_cycles": m, "duration_s": m / f}) if m >= 1 else None
 
     def chunks(self, seq: Sequence[Phase], committed: bool) -> list[tuple[Phase, str]]:
@@ -282,7 +292,7 @@ class _Loop:
         if committed:
             out = []
             for ph in seq:
-                cut = self._cut(ph, int(ph.n_cycles))
+                cut = self._cut(ph, int(ph.n_cycles), [c for c, _ in out])
                 if cut is None:
                     break
                 out.append((cut, "final"))
@@ -372,6 +382,17 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
                     meta={"controller": "paddlebot.control.closed_loop.run_closed_loop", "status": status})
     ds = _dataset(L, steps, points, status, first)
     return ClosedLoopResult(status, first, executed, ds, L.est, L.targets)
+
+
+def _twin_settings(solver: SolverSettings | None, segments: int | None, steps: int | None) -> SolverSettings:
+    """The solver settings with at most ``segments`` links and ``steps`` steps per stroke (None: unchanged)."""
+    s = solver or SolverSettings()
+    update = {}
+    if segments is not None and s.segments > segments:
+        update["segments"] = int(segments)
+    if steps is not None and s.steps_per_stroke > steps:
+        update["steps_per_stroke"] = int(steps)
+    return s.model_copy(update=update) if update else s
 
 
 def _point(L: _Loop, plant: Plant) -> dict:

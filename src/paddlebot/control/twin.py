@@ -1,9 +1,12 @@
 """Robots played chunk by chunk through the simulator, and the nominal twin built on them.
 
 :class:`RobotSet` advances each robot through one phase at a time from the state the previous one
-left (:func:`paddlebot.control.execute.advance`), caching the periodic orbits and the runs that start
-on an orbit (a switch between two settled strokes is the same whenever it happens). The simulated
-plant's true robots are a :class:`RobotSet`; so is the controller's :class:`NominalTwin`.
+left (:func:`paddlebot.control.execute.advance`), caching the periodic orbits and the runs, exactly:
+a run that starts on an orbit per (orbit, field) (a switch between two settled strokes is the same
+whenever it happens, and serves every length once past its transient), any other per the history of
+its start state since the last orbit (so a sequence that the controller predicts and then plays, or
+predicts again, is simulated once). The simulated plant's true robots are a :class:`RobotSet`; so is
+the controller's :class:`NominalTwin` (on a coarser mesh: control.closed_loop, ``twin_segments``).
 
 Steady-state speed maps miss what happens at a phase switch: the cilia settle into the new
 frequency's stroke over a few to a few hundred cycles and move the robot by up to ~25 um whatever the
@@ -15,7 +18,7 @@ from its current state), so that the planner can aim past them.
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable, Hashable, Sequence
 
 import numpy as np
 import xarray as xr
@@ -58,9 +61,12 @@ class RobotSet:
         self.settings = settings or SolverSettings()
         self.field_of = field_of or (lambda p: p.drive)
         self.y: list[np.ndarray | None] = [None] * len(self.robots)
-        self.on_orbit: list[tuple | None] = [None] * len(self.robots)  # the field whose orbit y is on
+        # what each state is (_next_state): None a fresh robot, ("orbit", field key) on that field's
+        # orbit, else the id of (state before, field key, cycles) of the run that left it
+        self.state: list[Hashable] = [None] * len(self.robots)
         self._orbits: dict[tuple, tuple] = {}
         self._pairs: dict[tuple, PhaseRun] = {}
+        self._ids: dict[tuple, int] = {}
 
     @staticmethod
     def _key(field: Field) -> tuple:
@@ -92,32 +98,56 @@ class RobotSet:
         raise SimulationError(f"robot {self.robots[i].name!r} at {field.frequency_Hz:g} Hz: the transient after the "
                               f"switch diverged at every solver.steps_per_stroke up to {m * REFINEMENTS[-1]}")
 
-    def _run(self, i: int, field: Field, n: int, y: np.ndarray | None, from_orbit: tuple | None) -> PhaseRun:
-        """Robot i through n cycles of ``field`` from y; runs that start on a known orbit are cached."""
-        if from_orbit is None:
-            return self._advance(i, field, y, n)
-        key = (i, from_orbit, self._key(field))
+    def _next_state(self, state: Hashable, field: Field, run: PhaseRun) -> Hashable:
+        """What the state after ``run`` (``field`` from ``state``) is: the orbit, or the run's history."""
+        if run.ends_on_orbit:
+            return ("orbit", self._key(field))
+        return self._ids.setdefault((state, self._key(field), run.n_cycles), len(self._ids))
+
+    def _store(self, key: tuple, run: PhaseRun) -> None:
+        if len(self._pairs) < _PAIR_CACHE_MAX:
+            self._pairs[key] = run
+
+    def _run(self, i: int, field: Field, n: int, y: np.ndarray | None, state: Hashable) -> PhaseRun:
+        """Robot i through n cycles of ``field`` from y, whose history is ``state`` (:meth:`_next_state`).
+
+        Cached, exactly (the simulation is deterministic): a run from an orbit is kept per (robot,
+        orbit, field) and serves every length once it has reached the new orbit (a switch between two
+        settled strokes is the same whenever it happens); any other run, and one from an orbit that
+        stops before the new orbit, is kept per (robot, state, field, cycles), so a sequence the
+        controller predicted and then plays, or predicts again, is simulated once."""
+        fk = self._key(field)
+        exact = (i, state, fk, n)
+        run = self._pairs.get(exact)
+        if run is not None:
+            return run
+        if not (isinstance(state, tuple) and state[0] == "orbit"):
+            run = self._advance(i, field, y, n)
+            self._store(exact, run)
+            return run
+        key = (i, state, fk)
         run = self._pairs.get(key)
         if run is None or (run.n_cycles < n and not run.ends_on_orbit):
             run = self._advance(i, field, y, n)
-            if len(self._pairs) < _PAIR_CACHE_MAX:
-                self._pairs[key] = run
+            self._store(key, run)
         if run.n_cycles == n:
             return run
         if n <= run.cycles_simulated:  # not past the cached transient: its end state is not stored
-            return self._advance(i, field, y, n)
+            run = self._advance(i, field, y, n)
+            self._store(exact, run)
+            return run
         # the cached run reached the orbit within n cycles: the same transient, another length
         disp = float(run.displacement_after(np.array([n]))[0])
         return PhaseRun(run.y, disp, run.cycles_simulated, n, run.cycle_m, run.orbit_m, run.tail_dev_m, run.tail_ratio)
 
     def trial(self, i: int, field: Field, n: int) -> PhaseRun:
         """Robot i through n cycles of ``field`` from its current state (nothing committed)."""
-        return self._run(i, field, n, self.y[i], self.on_orbit[i])
+        return self._run(i, field, n, self.y[i], self.state[i])
 
     def commit(self, i: int, field: Field, run: PhaseRun) -> None:
         """Robot i's state becomes the end of ``run`` (a run of ``field`` from its current state)."""
+        self.state[i] = self._next_state(self.state[i], field, run)
         self.y[i] = run.y
-        self.on_orbit[i] = self._key(field) if run.ends_on_orbit else None
 
     def play(self, phase: Phase) -> list[PhaseRun]:
         """Every robot through ``phase`` (committed): one run each."""
@@ -131,15 +161,15 @@ class RobotSet:
 
     def predict(self, phases: Sequence[Phase]) -> np.ndarray:
         """(n_phases, n_robots) transient (m, forward) of each phase if ``phases`` were played in order
-        from the current states (nothing committed)."""
+        from the current states (nothing committed; the runs stay cached for when they are played)."""
         out = np.zeros((len(phases), len(self.robots)))
         for i in range(len(self.robots)):
-            y, orb = self.y[i], self.on_orbit[i]
+            y, state = self.y[i], self.state[i]
             for p, phase in enumerate(phases):
                 field = self.field_of(phase)
-                run = self._run(i, field, int(phase.n_cycles), y, orb)
+                run = self._run(i, field, int(phase.n_cycles), y, state)
                 out[p, i] = transient_at(run, np.array([run.n_cycles]))[0]
-                y, orb = run.y, (self._key(field) if run.ends_on_orbit else None)
+                y, state = run.y, self._next_state(state, field, run)
         return out
 
 
