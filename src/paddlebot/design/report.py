@@ -100,8 +100,10 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     history += single.history
     log(f"fastest design: {single.speed_m_s * 1e6:.4g} um/s at {single.frequency_Hz:.3g} Hz")
     best_single = evaluate_designs(space, [single.values], **kw)
-    pool = _dedup(Evaluated.concat([lib, best_single] + ([single.evaluated] if single.evaluated is not None else [])))
-    log(f"co-design pool: {len(pool.values)} designs (library, fastest design and every design its search simulated)")
+    extra = [single.evaluated] if single.evaluated is not None and space.search.pool_optimiser else []
+    pool = _dedup(Evaluated.concat([lib, best_single] + extra))
+    log(f"co-design pool: {len(pool.values)} designs (library, fastest design"
+        + (" and every design its search simulated)" if extra else ")"))
     search_sets = target_sets(space, space.search.search_sets)
     all_sets = target_sets(space)
     K = space.n_robots
@@ -131,7 +133,8 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
                 values, U = v, Uv
                 if j:
                     log(f"co-design: the last {j} refinement step(s) lose the scatter margin; kept the one before")
-                margin.update(refined_steps=len(states) - j, level=level, held=level > 0)
+                margin.update(refined_steps=len(states) - j, level=level, held=level > 0,
+                              subset_level=margin["level"])
                 break
         else:
             values, U = [pool.values[i] for i in chosen], pool.U[chosen]

@@ -82,15 +82,19 @@ def design_markdown(r: dict[str, Any]) -> str:
     sc = r["scatter"]
     mg = r.get("margin", {})
     exact = sp.targets.exact
-    margin_line = ("" if not mg.get("tried") else
-                   f"Selection with margin: of the {mg['tried']} best planned subsets, the set above (rank {mg.get('rank', 1)}) is "
-                   + ("the best that keeps the search's target sets" + (" and the whole box of displacements" if exact else "")
-                      + " feasible with every robot at every corner of the scatter box." if mg.get("level") == 2 else
-                      "the best that keeps the search's target sets feasible with every robot at every corner of the scatter "
-                      "box; **none of them** keeps the whole box feasible there (the box is feasible at nominal)."
-                      if mg.get("level") == 1 else
-                      "the best; **none of them** kept the search's target sets feasible at every corner of the scatter box.")
-                   + ("" if "refined_steps" not in mg else f" Refinement steps kept: {mg['refined_steps']}."))
+    what = {2: "the search's target sets" + (" and the whole box of displacements" if exact else "") + " feasible",
+            1: "the search's target sets feasible (not the whole box)", 0: "not even the search's target sets feasible"}
+    margin_line = ""
+    if mg.get("tried"):
+        sub = mg.get("subset_level", mg.get("level", 0))
+        margin_line = (f"Selection with margin: of the {mg['tried']} best planned subsets, "
+                       + (f"subset {mg.get('rank', 1)} is the best that keeps {what[sub]} with every robot at every corner "
+                          "of the scatter box" if sub > 0 else
+                          "**none** keeps the search's target sets feasible at every corner of the scatter box; the best was "
+                          "taken") + ".")
+        if "refined_steps" in mg:
+            margin_line += (f" Its refinement ({mg['refined_steps']} improving steps kept) keeps {what[mg['level']]} there."
+                            if mg["refined_steps"] else " Every refinement step loses that margin: the set is unrefined.")
     L += ["## Fabrication scatter", "", margin_line, "",
           f"Every robot at the corners of +-{sc.relative:.0%} in {', '.join(sc.parameters)} ({sc.combinations} "
           f"combinations: the same corner for all, and seeded mixes); the {sc.sets} target sets feasible at nominal "
