@@ -393,7 +393,8 @@ def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dic
     plan and verify by simulation, beside the paper robots' 63.3 h signed-axes plan. Figures go to
     ``out/design``. Quick: the first 96 designs of the example's library (the same stores as
     ``paddlebot design`` on the example, so cached after either), no optimiser generations or
-    refinement, 20 random target sets (< 90 s on 2 cores from a cold cache)."""
+    refinement, 20 random target sets, no exact box constraint (reported, not enforced: see
+    docs/design.md; < 90 s on 2 cores from a cold cache)."""
     from .report_md import section_markdown
 
     spec = Path(__file__).resolve().parents[3] / "examples" / "design" / "paper_targets.toml"
@@ -402,6 +403,8 @@ def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dic
         space = space.model_copy(update={"search": space.search.model_copy(update={
             "library_size": 96, "single_maxiter": 0, "single_popsize": 2, "refine_maxiter": 0, "candidates": 30,
             "scatter_candidates": 6}),
-            "targets": space.targets.model_copy(update={"random_sets": 20})})
+            # the exact box needs the full library and the refinement (a 96-design library's best
+            # all-feasible set takes ~116 h): quick plans the paper's targets, the box is reported
+            "targets": space.targets.model_copy(update={"random_sets": 20, "exact": False})})
     res = run_design(space, out / "design", client=client)
     return section_markdown(res, "design"), res

@@ -20,9 +20,10 @@ def _plan_lines(r: dict[str, Any]) -> list[str]:
     p, tol = r["plan"], r["space"].planner.position_tol_m
     if not p.get("feasible"):
         return [f"The plan request (plan_request.toml) is **infeasible** on the final maps: {p.get('reason', 'maps incomplete')}"]
+    ratio = PAPER_SIGNED_PLAN_H / (p['time_s'] / 3600)
     lines = [f"Plan for the request (+x/+y/+z only, whole cycles): **{_h(p['time_s'])}** in {p['phases']} phases, "
-             f"{PAPER_SIGNED_PLAN_H / (p['time_s'] / 3600):.1f}x shorter than the paper robots' {PAPER_SIGNED_PLAN_H} h "
-             "signed-axes plan."]
+             + (f"{ratio:.1f}x shorter than" if ratio >= 1 else f"{1 / ratio:.1f}x longer than")
+             + f" the paper robots' {PAPER_SIGNED_PLAN_H} h signed-axes plan."]
     if "verification" in p:
         errs = ", ".join(f"{e * 1e6:.1f}" for e in p["simulated_error_m"])
         lines.append(f"Verified by simulating the whole plan: final errors {errs} um against the request's "
@@ -157,13 +158,17 @@ def section_markdown(r: dict[str, Any], rel: str) -> str:
     L += ["", ("Fastest library design (quick: no optimiser generations; `paddlebot design` on the example runs them)"
                if quick else "Fastest single design within the default limits")
           + f": {s.speed_m_s * 1e6:.4g} um/s at {s.frequency_Hz:.3g} Hz, "
-          f"{r['space'].drive.amplitude_T * 1e3:g} mT ({s.body_lengths_per_s:.3g} body lengths/s). "
-          f"Random forward target sets feasible: {r['sets'] - r['sets_infeasible'] - 1} of {r['sets'] - 1}"
+          f"{r['space'].drive.amplitude_T * 1e3:g} mT ({s.body_lengths_per_s:.3g} body lengths/s)."
+          + ("" if r["space"].targets.exact else " Quick: the search plans the paper's targets without the exact box "
+             "constraint (`paddlebot design` on the example enforces it: every target set of the box feasible).")
+          + f" Random forward target sets feasible: {r['sets'] - r['sets_infeasible'] - 1} of {r['sets'] - 1}"
           + ("" if r.get("box") is None else
              f" (the whole {r['space'].targets.box_mm:g} mm box: " + (f"feasible, worst case {_h(r['box'].worst_s)}" if r["box"].feasible
                                                     else f"{r['box'].n_infeasible} vertices infeasible") + ")")
           + "; under "
-          f"+-{sc.relative:.0%} scatter in E, M, tau_d the paper's targets take {_h(sc.first_worst_s)} at worst "
-          f"({sc.infeasible} (combination, set) pairs lost).", "",
+          f"+-{sc.relative:.0%} scatter in E, M, tau_d the paper's targets "
+          + (f"take {_h(sc.first_worst_s)} at worst" if math.isfinite(sc.first_worst_s) else
+             "become infeasible at some combination")
+          + f" ({sc.infeasible} (combination, set) pairs lost).", "",
           f"![co-designed speed maps]({rel}/speed_maps.png) ![library]({rel}/library.png)", ""]
     return "\n".join(L)
