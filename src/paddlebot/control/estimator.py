@@ -79,6 +79,8 @@ class SpeedModel:
                                           [s.shift_sd**2], np.full(J - 1, s.shift_shape_sd**2)])
         self.obs: dict[object, tuple[float, float, float]] = {}  # key -> (f Hz, U m/s, variance)
         self._cache: tuple | None = None
+        self._at_f: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # posterior at one f, until the next observation
+        self._map: xr.DataArray | None = None  # speed_map(), until the next observation
 
     # ------------------------------------------------------------------ prior
     def _at(self, f_Hz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -106,6 +108,8 @@ class SpeedModel:
         jitter = (self.settings.speed_jitter_rel * (abs(u_m_s) + self.floor)) ** 2
         self.obs[key] = (float(f_Hz), float(u_m_s), float(var) + jitter)
         self._cache = None
+        self._at_f = {}
+        self._map = None
 
     def _solve(self) -> tuple:
         if self._cache is None:
@@ -121,8 +125,18 @@ class SpeedModel:
         return self._cache
 
     def posterior(self, f_Hz: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Posterior mean and sd of U at f (m/s)."""
-        at = self._at(np.atleast_1d(np.asarray(f_Hz, dtype=float)))
+        """Posterior mean and sd of U at f (m/s). At a single f kept until the next observation (the
+        controller asks for the same phases' speeds several times per step)."""
+        f = np.atleast_1d(np.asarray(f_Hz, dtype=float))
+        if f.shape != (1,):
+            return self._posterior(f)
+        hit = self._at_f.get(float(f[0]))
+        if hit is None:
+            hit = self._at_f[float(f[0])] = self._posterior(f)
+        return hit[0].copy(), hit[1].copy()
+
+    def _posterior(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        at = self._at(f)
         prior_var = np.einsum("ij,ij->i", self._features(*at) * self._prior_var, self._features(*at))
         prior_var = prior_var + self.settings.local_sd**2 * (np.abs(at[1]) + self.floor) ** 2
         at_o, L, alpha = self._solve()
@@ -142,9 +156,12 @@ class SpeedModel:
         return np.clip(r, 0.25, 4.0)
 
     def speed_map(self) -> xr.DataArray:
-        """The learned map on the nominal grid (posterior mean; ``mean_speed_error`` = posterior sd)."""
-        m, sd = self.posterior(self.f)
-        return make_speed_map(self.robot, self.f, m, sd, estimate="closed-loop posterior")
+        """The learned map on the nominal grid (posterior mean; ``mean_speed_error`` = posterior sd; a copy
+        of the one kept until the next observation)."""
+        if self._map is None:
+            m, sd = self.posterior(self.f)
+            self._map = make_speed_map(self.robot, self.f, m, sd, estimate="closed-loop posterior")
+        return self._map.copy(deep=True)
 
 
 class TransientModel:
