@@ -67,3 +67,36 @@ def test_requests_the_loop_cannot_play_end_in_one_line(tmp_path):
     assert res.exit_code == 2 and "planner.directions = 'any'" in res.output and "Traceback" not in res.output
     res = runner.invoke(app, ["control", str(tmp_path / "missing.toml"), "--serial", "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and "no such file" in res.output
+
+
+def test_control_computes_speed_maps_at_the_requests_amplitude(tmp_path, monkeypatch):
+    """Regression: `paddlebot control` computed the nominal speed maps at 7 mT whatever
+    planner.amplitude_T said (the plant played the request's amplitude)."""
+    import numpy as np
+
+    import paddlebot.report.closed_loop as rcl
+    import paddlebot.studies.speedmap as sm
+    from paddlebot.control.montecarlo import ControlRequestError
+    from paddlebot.speedmap_format import make_speed_map
+
+    seen = []
+
+    def fake_map(robot, freqs, field=None, **kw):
+        seen.append(field)
+        return make_speed_map(robot.name, freqs, 1e-6 * np.ones(len(freqs)))
+
+    def fake_run(request_path, out, speed_map_fn, **kw):
+        speed_map_fn(Path(EX / "robots" / "robot1.toml"), np.array([1.0, 2.0]))
+        raise ControlRequestError("stopped after the maps")
+
+    monkeypatch.setattr(sm, "speed_map", fake_map)
+    monkeypatch.setattr(rcl, "run_control_request", fake_run)
+    cfg = (EX / "robots" / "robot1.toml").as_posix()
+    req = tmp_path / "amp.toml"
+    req.write_text(
+        f'[[robots]]\nname = "A"\nconfig = "{cfg}"\nstart_mm = [0.0, 0.0, 0.0]\ntarget_mm = [0.05, 0.02, 0.0]\n'
+        '[planner]\nwhole_cycles = true\namplitude_T = 12e-3\ndirections = "signed-axes"\n'
+        '[planner.frequencies_Hz]\nmin = 0.5\nmax = 5.0\ncount = 4\n')
+    res = runner.invoke(app, ["control", str(req), "--out", str(tmp_path / "out"), "--trials", "1", "--serial"])
+    assert res.exit_code == 2 and "stopped after the maps" in res.output, res.output
+    assert seen and all(f is not None and f.amplitude_T == 12e-3 for f in seen)

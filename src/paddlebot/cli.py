@@ -310,6 +310,7 @@ def control(
     from .cluster import dask_client
     from .control.montecarlo import Case, ControlRequestError
     from .control.planner import InfeasiblePlanError
+    from .control.request import load_plan_request, request_field
     from .params import load_robot
     from .report.closed_loop import run_control_request
     from .studies.speedmap import SpeedMapError, speed_map
@@ -338,8 +339,10 @@ def control(
     cluster = contextlib.nullcontext(None) if serial else dask_client(scheduler, workers)
     with cluster as client:
         try:
+            drive = request_field(load_plan_request(request_toml)[0])  # the maps at the request's amplitude
             res = run_control_request(request_toml, out, lambda cp, f, field=None: speed_map(
-                                          load_robot(cp), f, field=field, client=client or "serial", progress=True),
+                                          load_robot(cp), f, field=field or drive, client=client or "serial",
+                                          progress=True),
                                       cases=cases, trials=trials, seed=seed, client=client, oracle_frequencies=oracle,
                                       workspace_margin_m=margin_mm * 1e-3, command="paddlebot " + " ".join(sys.argv[1:]),
                                       log=lambda m: console.log(m))
