@@ -188,7 +188,7 @@ def reproduce(
     quick: bool = typer.Option(False, "--quick", help="coarser grids (a few minutes on 2 cores)"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
     workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
-    control_trials: int = typer.Option(2, "--control-trials",
+    control_trials: int = typer.Option(1, "--control-trials",
                                        help="closed-loop trials per case (0: skip; the full study is `paddlebot control`)"),
 ) -> None:
     """Reproduce the paper: Figs 3-8, Table 2, the Sec 2.5 plan, a co-designed robot set, the closed loop and

@@ -158,11 +158,12 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
     T0 = ds.attrs["nominal_time_s"]
     bl = float(ds.body_length.max())
     c = problem.controller
+    n_trials = ds.sizes["trial"]
     lines = [f"# Closed-loop control of {request} (paddlebot {VERSION_STAMP})", "",
              f"Command: `{command}`", "",
              f"{len(problem.robots)} robots, nominal (open-loop) plan {T0 / 3600:.1f} h with "
              f"{len(problem.nominal_plan.plan.phases)} phases; tolerance {tol * 1e6:.3g} um "
-             f"({tol / bl:.3g} body lengths of {bl * 1e6:.0f} um); {ds.sizes['trial']} seeded trials per case "
+             f"({tol / bl:.3g} body lengths of {bl * 1e6:.0f} um); {n_trials} seeded trial{'s' * (n_trials != 1)} per case "
              f"(base seed {ds.attrs['base_seed']}). Each trial draws true robots, plays the closed loop on them and "
              f"the nominal plan on the same robots (open loop). The *oracle* is the plan made on the true robots' own "
              f"speed maps ({ds.attrs['oracle_frequencies']} frequencies): what a controller that knew them exactly "

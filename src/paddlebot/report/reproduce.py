@@ -170,10 +170,11 @@ def _any_direction_line(req_path: Path, client: Any, result: Any) -> list[str]:
 
 
 def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, workers: int | None = None,
-              progress: bool = True, log=print, control_trials: int = 2) -> Path:
+              progress: bool = True, log=print, control_trials: int = 1) -> Path:
     """Run everything and write ``out/report.md``; returns its path.
 
     ``control_trials``: seeded closed-loop trials per case in the closed-loop section (0 skips it;
+    default 1, which keeps the main job near 5 min on 2 cores: 2 per case took it to 5 min 40 s;
     the full evaluation of docs/closed_loop.md is ``paddlebot control ... --trials 20``)."""
     from ..coils.report import coils_section
     from ..design.report import design_section
