@@ -4,9 +4,11 @@ The speed error of the discretization is second order in the link length and sma
 (ROS34PW2, third order): on the zoned mesh (cilium.link_lengths) it is a smooth c / n^2, so three
 nested meshes of n/4, n/2 and n links (each zone's link count doubled per level) give two
 Richardson extrapolants R = d_n + (d_n - d_{n/2}) / 3 and their difference estimates the error of
-the finer one. The step error is estimated by half the change of the middle mesh's speed when its
-steps per stroke are halved (exact for an observed order log2 3, conservative above; the step
-error grows with n as the bending modes stiffen, so the coarsest mesh would underestimate it).
+the finer one. The step error is estimated on the middle mesh from its speed at M and M/2 steps
+per stroke (:func:`step_error`: half the change, exact for an observed order log2 3 and conservative
+above; once the steps have been doubled, with the halving ratio observed over M/4, M/2, M, capped
+at the method's order 3). It grows with n as the bending modes stiffen, so the coarsest mesh would
+underestimate it.
 The reported speed is the finer extrapolant; the estimate is the sum of both, and the resolution
 is doubled, in whichever dimension has the larger share, until the estimate meets
 max(atol, rtol |U|) (docs/model.md, *Accuracy*).
