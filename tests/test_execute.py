@@ -24,10 +24,11 @@ def test_smart_execution_equals_brute_force_marching():
     brute = execute(plan, robots, starts, mode="brute")
     travel = np.abs(brute.dataset.phase_displacement.values)
     diff = np.abs(smart.dataset.phase_displacement.values - brute.dataset.phase_displacement.values)
-    # the orbit takes over once the state is within 1e-5 of the swing; the neglected transient tail
-    # is below 1e-4 of the phase's travel (a few nm here)
-    assert np.all(diff <= 1e-4 * travel + 1e-10)
-    np.testing.assert_allclose(smart.final_positions_m, brute.final_positions_m, rtol=0, atol=1e-9)
+    # the orbit takes over once the state is within 1e-5 of the swing (the neglected transient is
+    # below 1e-4 of the phase's travel), or a geometric tail is summed to tail_tol_m = 1 nm (measured
+    # within 2 tolerances: execute._tail_converged)
+    assert np.all(diff <= 1e-4 * travel + 2e-9)
+    np.testing.assert_allclose(smart.final_positions_m, brute.final_positions_m, rtol=0, atol=3e-9)
     # it is smart: some phases were mostly advanced along the orbit
     assert (smart.dataset.cycles_simulated.values < np.array([20, 250, 60])).all()
     # positions move along the phase axes only
@@ -42,3 +43,30 @@ def test_execute_rejects_mismatched_robots_and_continuous_plans():
         execute(plan, [r1], np.zeros((1, 3)))
     with pytest.raises(ValueError, match="do not match"):
         execute(Plan(robots=["other"], phases=[]), [r1], np.zeros((1, 3)))
+
+
+def test_summed_tail_and_its_end_state_match_marching():
+    """A switch to 25 Hz decays over ~100 cycles (ratio 0.96 per cycle): the smart run sums the tail
+    well before the orbit is reached, to its tolerance, and extrapolates the state it ends in; a run
+    resized to another length agrees with a fresh one."""
+    from paddlebot.control.execute import advance
+    from paddlebot.params import Field, SolverSettings
+    from paddlebot.solver.periodic import solve_orbit
+
+    robot, s = load_robot(ROBOTS / "robot1.toml"), SolverSettings()
+    y0 = solve_orbit(robot, Field(frequency_Hz=3.0), s)[1].y0
+    solved = solve_orbit(robot, Field(frequency_Hz=25.0), s)
+    field = Field(frequency_Hz=25.0)
+    for n in (90, 300):
+        smart = advance(robot, field, s, y0, n, solved=solved, correction_m=0.0)
+        brute = advance(robot, field, s, y0, n, mode="brute", solved=solved, correction_m=0.0)
+        assert smart.tail_ratio > 0 and smart.cycles_simulated < n / 2  # the tail was summed early
+        assert abs(smart.displacement_m - brute.displacement_m) < 2e-9  # tail_tol_m = 1 nm (2 allowed)
+        # the state it ends in: the orbit's plus the decayed deviation, as marching gives it
+        swing = solved[1].swing_rad
+        assert np.max(np.abs(smart.y - brute.y)) < 1e-3 * swing
+        assert smart.ends_on_orbit == (np.max(np.abs(brute.y - solved[1].y0)) < 1e-5 * swing) or n == 90
+    resized = advance(robot, field, s, y0, 90, solved=solved, correction_m=0.0).resized(300)
+    fresh = advance(robot, field, s, y0, 300, solved=solved, correction_m=0.0)
+    assert abs(resized.displacement_m - fresh.displacement_m) < 2e-9
+    assert np.max(np.abs(resized.y - fresh.y)) < 1e-3 * solved[1].swing_rad

@@ -6,7 +6,8 @@ targets in mm), so a phase is executed smartly (design.md 7): the periodic orbit
 field is found by shooting; cycles are then simulated one by one from the state the previous
 phase left until the state is on that orbit (to ``settle_tol`` of the tip swing) or until the
 transient is a single slow mode decaying at a steady ratio, whose geometric tail is then summed in
-closed form; every remaining whole cycle adds the orbit's displacement per cycle. ``mode="brute"`` simulates every cycle
+closed form (to ``tail_tol_m``: :func:`_tail_converged`); every remaining whole cycle adds the
+orbit's displacement per cycle. ``mode="brute"`` simulates every cycle
 (tests compare the two). The body turns to the phase's field axis at each phase switch (the
 steering input, design.md 4) keeping its cilium shape; it swims along that axis.
 """
@@ -14,7 +15,7 @@ steering input, design.md 4) keeping its cilium shape; it swims along that axis.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Literal, Sequence
 
 import numpy as np
@@ -62,11 +63,21 @@ class PhaseRun:
     orbit_m: float  # the same per cycle on the orbit (m, body x; 0 in brute mode)
     tail_dev_m: float = 0.0  # last simulated cycle's excess over the orbit, when a geometric tail was summed
     tail_ratio: float = 0.0  # its ratio per cycle (0: no tail)
+    on_orbit: bool = False  # the phase ended on the periodic orbit (``y`` is then exactly its start state)
+    orbit_y0: np.ndarray | None = None  # with a tail: the orbit's start state,
+    tail_state: np.ndarray | None = None  # the state's deviation from it after the simulated cycles,
+    settle_abs: float = 0.0  # and the deviation (rad) within which a state is on the orbit
 
     @property
     def ends_on_orbit(self) -> bool:
         """True when the phase ended on the periodic orbit (``y`` is then exactly the orbit's start state)."""
-        return self.cycles_simulated < self.n_cycles
+        return self.on_orbit
+
+    @property
+    def extends(self) -> bool:
+        """True when the run gives any length past its simulated cycles (:meth:`resized`): it reached
+        the orbit or summed a geometric tail."""
+        return self.on_orbit or self.tail_ratio > 0.0
 
     def displacement_after(self, cycles: np.ndarray) -> np.ndarray:
         """Forward displacement (m) after each of ``cycles`` (whole cycles, 0..n_cycles) of the phase."""
@@ -80,6 +91,57 @@ class PhaseRun:
             x = x + self.tail_dev_m * r * (1.0 - r**extra) / (1.0 - r)
         return FORWARD * x
 
+    def resized(self, n: int) -> PhaseRun:
+        """The same run as a phase of ``n`` cycles: n >= cycles_simulated, and past n_cycles only a run
+        that :attr:`extends`."""
+        if n < self.cycles_simulated or (n > self.n_cycles and not self.extends):
+            raise ValueError(f"a run of {self.n_cycles} cycles ({self.cycles_simulated} simulated) cannot give {n}")
+        y, on = self.y, self.on_orbit
+        if self.tail_ratio:
+            y, on = _tail_end(self.orbit_y0, self.tail_state, self.tail_ratio, n - self.cycles_simulated,
+                              self.settle_abs)
+        return replace(self, y=y, displacement_m=float(self.displacement_after(np.array([n]))[0]), n_cycles=n,
+                       on_orbit=on)
+
+
+#: Largest state deviation from the orbit, in tip swings, at which a geometric tail may be summed
+#: (the transient's last cycles must be in the linear regime of the period map).
+TAIL_LINEAR_DEV = 1.0
+
+
+#: How far the ratio of successive changes of the tail estimates may move between cycles for the
+#: Aitken bound to be trusted (:func:`_tail_converged`; a transient still leaving its nonlinear
+#: regime turns the estimates round, and a single ratio there can look small).
+TAIL_RHO_STEADY = 0.05
+
+
+def _tail_converged(est: list[float], tail_tol_m: float) -> bool:
+    """Whether the single-mode estimates of a phase's displacement (one per cycle; the last four are
+    used) have converged to within ``tail_tol_m`` (m).
+
+    Each estimate sums the geometric tail at the latest ratio. Its error decays like the next mode's
+    ratio rho = d2 / d1 of the estimates' successive changes, so what is left is about
+    |d2| rho / (1 - rho) (Aitken's delta-squared); |d2| / (1 - rho) bounds it, trusted only when rho
+    is steady (:data:`TAIL_RHO_STEADY`) and the changes are already small. On 45 switches of the
+    paper's robots (0.3-25 Hz, phases of 60-400 cycles) the error of the sum stayed below 2 tolerances."""
+    if len(est) < 4:
+        return False
+    d0, d1, d2 = est[-3] - est[-4], est[-2] - est[-3], est[-1] - est[-2]
+    if d1 == 0.0 or d0 == 0.0:
+        return d2 == 0.0 and d1 == 0.0
+    rho = d2 / d1
+    return (0.0 <= rho < 1.0 and abs(rho - d1 / d0) < TAIL_RHO_STEADY
+            and abs(d2) / (1.0 - rho) < tail_tol_m and abs(d1) < 10.0 * tail_tol_m)
+
+
+def _tail_end(y0: np.ndarray, dev: np.ndarray, r: float, rest: int, settle_abs: float) -> tuple[np.ndarray, bool]:
+    """The state ``rest`` cycles after a deviation ``dev`` from an orbit's y0 that decays at ratio r per
+    cycle, and whether it is on the orbit (to ``settle_abs``; then exactly y0)."""
+    left = r**rest * dev
+    if np.max(np.abs(left)) <= settle_abs:
+        return y0.copy(), True
+    return y0 + left, False
+
 
 def start_state(robot: Robot, field: Field, settings: SolverSettings) -> np.ndarray:
     """A robot's state before its first phase: pre-bent by half a period of -B0 of ``field``."""
@@ -90,12 +152,13 @@ def start_state(robot: Robot, field: Field, settings: SolverSettings) -> np.ndar
 def advance(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray | None, n_cycles: int,
             mode: str = "smart", settle_tol: float = 1e-5,
             solved: tuple[PaddleSystem, PeriodicOrbit] | None = None,
-            correction_m: float | None = None) -> PhaseRun:
+            correction_m: float | None = None, tail_tol_m: float = 1e-9) -> PhaseRun:
     """Advance one robot through ``n_cycles`` of ``field`` from state ``y`` (None: a fresh robot, pre-bent).
 
     ``solved``: the (system, orbit) of :func:`solve_orbit` for this robot and field, and
     ``correction_m`` its :func:`steady_correction`, when the caller keeps them (else computed here).
-    Smart mode: see the module docstring.
+    Smart mode: see the module docstring; ``tail_tol_m`` bounds the error of a summed tail (m). After
+    a tail the end state is the orbit's plus the last simulated deviation decayed at the tail's ratio.
     """
     if y is None:
         y = start_state(robot, field, settings)
@@ -114,36 +177,46 @@ def advance(robot: Robot, field: Field, settings: SolverSettings, y: np.ndarray 
     tol = settle_tol * orbit.swing_rad
     d_star = orbit.displacement_m
     done = 0
-    ratios: list[float] = []
-    prev_dev = None
+    prev_dev = 0.0
+    est: list[float] = []  # the phase's displacement, estimated after each cycle with a single-mode tail
     tail = (0.0, 0.0)
+    on_orbit = False
     while done < n_cycles:
         if np.max(np.abs(y - orbit.y0)) <= tol:
-            break  # on the orbit
+            on_orbit = True
+            break
         y, d = system.period(y)
         total += d
         cycle.append(d)
         done += 1
         dev = d - d_star
-        if prev_dev is not None and prev_dev != 0.0:
-            ratios.append(dev / prev_dev)
+        r = dev / prev_dev if prev_dev != 0.0 else 0.0
         prev_dev = dev
+        rest = n_cycles - done
+        if not 0.0 < r < 1.0 or rest == 0:
+            est.clear()
+            continue
         # once the transient is a single slow mode (the per-cycle excess displacement decays
         # geometrically at a steady ratio), sum its geometric tail instead of marching it out
-        if (len(ratios) >= 3 and 0.0 < ratios[-1] < 1.0
-                and max(ratios[-3:]) - min(ratios[-3:]) < 1e-3 * ratios[-1]
-                and np.max(np.abs(y - orbit.y0)) < 1e-2 * orbit.swing_rad):
-            r = ratios[-1]
-            m = n_cycles - done
-            total += dev * r * (1.0 - r**m) / (1.0 - r)
+        tail_m = dev * r * (1.0 - r**rest) / (1.0 - r)
+        est.append(total + tail_m + rest * d_star)
+        if (_tail_converged(est, tail_tol_m)
+                and np.max(np.abs(y - orbit.y0)) < TAIL_LINEAR_DEV * orbit.swing_rad):
+            total += tail_m
             tail = (dev, r)
             break
     rest = n_cycles - done
-    if rest:
+    extra = {}
+    if tail[1]:
+        extra = dict(orbit_y0=orbit.y0, tail_state=y - orbit.y0, settle_abs=tol)
+        y, on_orbit = _tail_end(orbit.y0, y - orbit.y0, tail[1], rest, tol)
+        total += rest * d_star
+    elif rest:
         total += rest * d_star
         y = orbit.y0.copy()
     total += n_cycles * corr
-    return PhaseRun(y, FORWARD * total, done, n_cycles, np.array(cycle) + corr, d_star + corr, *tail)
+    return PhaseRun(y, FORWARD * total, done, n_cycles, np.array(cycle) + corr, d_star + corr, *tail,
+                    on_orbit=on_orbit, **extra)
 
 
 def steady_correction(robot: Robot, field: Field, settings: SolverSettings, orbit: PeriodicOrbit) -> float:

@@ -127,7 +127,7 @@ class RobotSet:
             return run
         key = (i, state, fk)
         run = self._pairs.get(key)
-        if run is None or (run.n_cycles < n and not run.ends_on_orbit):
+        if run is None or (run.n_cycles < n and not run.extends):
             run = self._advance(i, field, y, n)
             self._store(key, run)
         if run.n_cycles == n:
@@ -136,9 +136,9 @@ class RobotSet:
             run = self._advance(i, field, y, n)
             self._store(exact, run)
             return run
-        # the cached run reached the orbit within n cycles: the same transient, another length
-        disp = float(run.displacement_after(np.array([n]))[0])
-        return PhaseRun(run.y, disp, run.cycles_simulated, n, run.cycle_m, run.orbit_m, run.tail_dev_m, run.tail_ratio)
+        # the cached run reached the orbit, or summed its tail, within n cycles: the same transient,
+        # another length
+        return run.resized(n)
 
     def trial(self, i: int, field: Field, n: int) -> PhaseRun:
         """Robot i through n cycles of ``field`` from its current state (nothing committed)."""

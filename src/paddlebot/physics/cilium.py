@@ -34,6 +34,7 @@ import numpy as np
 from ..params import Robot
 from . import resistance
 from .resistance import PROJECTED_FLOOR
+from .trig import sincos_into
 
 # Parameter vector layout: N_PARAMS scalars, then the n link lengths (P[N_PARAMS + k] = ds_k, m).
 # I_DS is the mean link length L / n; I_TIPW the weight w of the end-angle extrapolation
@@ -419,10 +420,11 @@ def resistance_generators_into(P, th, phi, u, v, dg, lo):
     ct = P[I_CT]
     cn = P[I_CN]
     sxx, sxy, syy = disk_components(P, end_angle(th, P[I_TIPW]), phi)
+    sincos_into(th, dg, lo)  # cos, sin of the angles, in dg and lo until row j of them is written
     for j in range(n - 1, -1, -1):
         ds = P[N_PARAMS + j]
-        c = math.cos(th[j])
-        s = math.sin(th[j])
+        c = dg[j]
+        s = lo[j]
         cxx = ct * c * c + cn * s * s
         cxy = (ct - cn) * c * s
         cyy = ct * s * s + cn * c * c
@@ -617,18 +619,26 @@ def sss_factor_solve(u, v, dg, lo, up, r):
 
 @nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def body_speed_dot(P, th, phi, dth):
-    """a(theta, phi) . dth without forming a (one backward pass, no allocation)."""
+    """a(theta, phi) . dth without forming a (one backward pass)."""
+    n = th.shape[0]
+    return body_speed_dot_into(P, th, phi, dth, np.empty(n), np.empty(n))
+
+
+@nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
+def body_speed_dot_into(P, th, phi, dth, cw, sw):
+    """:func:`body_speed_dot` without allocating: cw, sw (length n) are scratch for cos and sin."""
     if P[I_BFIXED] != 0.0:
         return 0.0
     n = th.shape[0]
     ct = P[I_CT]
     cn = P[I_CN]
     sxx, sxy, syy = disk_components(P, end_angle(th, P[I_TIPW]), phi)
+    sincos_into(th, cw, sw)
     acc = 0.0
     for j in range(n - 1, -1, -1):
         ds = P[N_PARAMS + j]
-        c = math.cos(th[j])
-        s = math.sin(th[j])
+        c = cw[j]
+        s = sw[j]
         cxx = ct * c * c + cn * s * s
         cxy = (ct - cn) * c * s
         wx = (sxx + 0.5 * ds * cxx) * (-s) + (sxy + 0.5 * ds * cxy) * c

@@ -40,7 +40,7 @@ from ..physics.cilium import (
     I_SMAX,
     I_SMIN,
     I_TIPW,
-    body_speed_dot,
+    body_speed_dot_into,
     disk_rate,
     end_angle,
     generalized_forces_banded,
@@ -201,7 +201,7 @@ def ros2_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
         th2[i] = 0.5 * (th[i] + th_new)
         z[i] = th_new - th[i]
         th[i] = th_new
-    dX = body_speed_dot(P, th2, 0.5 * (phi + phi_new), z)
+    dX = body_speed_dot_into(P, th2, 0.5 * (phi + phi_new), z, dg2, lo2)  # the stage factor's slots are free
     return phi_new, dX
 
 
@@ -324,7 +324,7 @@ def ros34_step_into(P, th, phi, t, h, seg, kd, kl, ku, b, ell, W3, W1):
             Y[i] = th[i] + d1_ * k1[i] + d2_ * k2[i] + d3_ * k3[i] + d4_ * k4[i]
             z[i] = e1 * k1[i] + e2 * k2[i] + e3 * k3[i] + e4 * k4[i]
         phg = min(max(phi + d1_ * kp1 + d2_ * kp2 + d3_ * kp3 + d4_ * kp4, lo_s), hi_s)
-        dX += 0.5 * body_speed_dot(P, Y, phg, z)
+        dX += 0.5 * body_speed_dot_into(P, Y, phg, z, W1[V_DG2], W1[V_LO2])  # the stage factor's slots are free
     for i in range(n):
         th[i] += B[0] * k1[i] + B[1] * k2[i] + B[2] * k3[i] + B[3] * k4[i]
     return phi_new, dX
