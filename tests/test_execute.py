@@ -70,3 +70,29 @@ def test_summed_tail_and_its_end_state_match_marching():
     fresh = advance(robot, field, s, y0, 300, solved=solved, correction_m=0.0)
     assert abs(resized.displacement_m - fresh.displacement_m) < 2e-9
     assert np.max(np.abs(resized.y - fresh.y)) < 1e-3 * solved[1].swing_rad
+
+
+@pytest.mark.parametrize("r1, r2, a2", [(0.96, 0.8, 0.5), (0.9, 0.6, -2.0), (0.99, 0.95, 0.3), (0.7, 0.69, 1.0)])
+def test_tail_rule_stops_within_its_tolerance_on_two_decaying_modes(r1, r2, a2):
+    """Per-cycle excess displacements of two modes, dev_k = a1 r1^k + a2 r2^k (m): the single-mode
+    estimates of the phase's total are taken only once the Aitken bound says they are within
+    tail_tol_m, and then they are (here within 2 tolerances, as on the simulated switches)."""
+    from paddlebot.control.execute import _tail_converged
+
+    n, tol = 2000, 1e-9
+    k = np.arange(n)
+    dev = 1e-7 * r1**k + a2 * 1e-7 * r2**k
+    true = dev.sum()
+    est, total, stopped = [], 0.0, None
+    for c in range(1, n):
+        total += dev[c - 1]
+        r, rest = dev[c - 1] / dev[c - 2] if c > 1 else 0.0, n - c
+        if not 0.0 < r < 1.0:
+            est.clear()
+            continue
+        est.append(total + dev[c - 1] * r * (1.0 - r**rest) / (1.0 - r))
+        if _tail_converged(est, tol):
+            stopped = c
+            break
+    assert stopped is not None and stopped < n // 2
+    assert abs(est[-1] - true) < 2 * tol
