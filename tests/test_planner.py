@@ -354,3 +354,23 @@ def test_speed_map_errors_bound_the_position_error_and_can_exclude_frequencies(c
     assert any("dropped" in w and "error estimate exceeds 0.05" in w for w in strict.warnings)
     with pytest.raises(ValueError, match="max_speed_rel_error = 0.001: no frequency"):
         plan_motion(with_err, starts, targets, directions="signed-axes", max_speed_rel_error=1e-3)
+
+
+def test_lp_memo_returns_the_same_answer_as_a_fresh_solve_and_a_copy():
+    """control.lp memoises HiGHS on its exact inputs: a repeat gives what a solve gives, as a copy
+    (mutating one answer does not change the next), and other inputs are solved anew."""
+    from scipy.optimize import linprog
+
+    from paddlebot.control import lp
+
+    rng = np.random.default_rng(7)
+    A, c = rng.uniform(0.1, 1.0, (3, 8)), rng.uniform(1.0, 2.0, 8)
+    b = A @ rng.uniform(0.0, 1.0, 8)
+    fresh = linprog(c, A_eq=A, b_eq=b, bounds=(0, None), method="highs")
+    first = lp._linprog(c, A_eq=A, b_eq=b, bounds=(0, None), method="highs")
+    first.x[:] = -1.0
+    again = lp._linprog(c, A_eq=A, b_eq=b, bounds=(0, None), method="highs")
+    np.testing.assert_array_equal(again.x, fresh.x)
+    assert again.fun == fresh.fun
+    other = lp._linprog(c, A_eq=A, b_eq=1.5 * b, bounds=(0, None), method="highs")
+    assert other.fun == pytest.approx(1.5 * fresh.fun, rel=1e-9)

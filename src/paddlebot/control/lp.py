@@ -7,6 +7,9 @@ solutions are polished by solving the active square system exactly.
 
 from __future__ import annotations
 
+import copy
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +22,34 @@ _LP_FEAS_TOL = 1e-10  # HiGHS primal and dual feasibility tolerance on the scale
 _ACTIVE_REL = 1e-12  # a duration below this fraction of the largest counts as inactive
 _POLISH_RESID = 1e-11  # polished solution kept if its residual is below this fraction of |b|
 _POLISH_COST = 1e-9  # ... and it costs at most this fraction more
+_LP_MEMO_MAX = 2048  # LP results kept by _linprog
+_LP_MEMO: OrderedDict = OrderedDict()
+
+
+def _linprog(c: np.ndarray, **kwargs):
+    """scipy's ``linprog`` (HiGHS), memoised on its exact inputs (a copy of the result each time).
+
+    The receding-horizon controller solves many LPs again that it has solved before (300 of 837 in
+    one closed-loop trial); HiGHS is deterministic, so a repeat needs no solve."""
+    h = hashlib.blake2b(digest_size=20)
+    for name, v in (("c", c), *kwargs.items()):
+        h.update(name.encode())
+        if isinstance(v, np.ndarray):
+            h.update(repr((v.dtype.str, v.shape)).encode())
+            h.update(np.ascontiguousarray(v).tobytes())
+        else:
+            h.update(repr(v).encode())
+    key = h.digest()
+    res = _LP_MEMO.get(key)
+    if res is None:
+        res = linprog(c, **kwargs)
+        _LP_MEMO[key] = res
+        if len(_LP_MEMO) > _LP_MEMO_MAX:
+            _LP_MEMO.popitem(last=False)
+    else:
+        _LP_MEMO.move_to_end(key)
+    return copy.deepcopy(res)
+
 
 @dataclass
 class LPSolution:
@@ -45,7 +76,7 @@ def solve_lp(A: np.ndarray, b: np.ndarray, c: np.ndarray, robot_of_row: np.ndarr
     r = row_scale(A, robot_of_row)
     As, bs = A * r[:, None], b * r
     bscale = float(np.abs(bs).max()) or 1.0
-    res = linprog(c, A_eq=As, b_eq=bs / bscale, bounds=(0, None), method="highs",
+    res = _linprog(c, A_eq=As, b_eq=bs / bscale, bounds=(0, None), method="highs",
                   options={"primal_feasibility_tolerance": _LP_FEAS_TOL, "dual_feasibility_tolerance": _LP_FEAS_TOL})
     if res.status != 0:
         return LPSolution(None, None, res.status, res.message, r, bscale)
@@ -77,7 +108,7 @@ def lp_band(A: np.ndarray, b: np.ndarray, c: np.ndarray, tol: float, robot_of_ro
     scale = float(np.abs(b * r).max()) or 1.0
     A_ub = np.vstack([As, -As])  # variables x' = x / scale
     b_ub = np.concatenate([(b + tol) * r, -(b - tol) * r]) / scale
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=(0, None), method="highs")
+    res = _linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=(0, None), method="highs")
     return float(res.fun) * scale if res.status == 0 else None
 
 
