@@ -66,18 +66,17 @@ def test_a_link_turned_a_full_circle_is_a_diverged_step():
     system.period(y)
 
 
-def test_a_singular_newton_picard_system_falls_back_to_marching(monkeypatch):
+def test_a_singular_newton_picard_system_falls_back_to_marching():
     fixed = SolverSettings(accuracy="fixed")
-    ref = steady_state(Robot(), Field(), fixed)
-
-    def singular(*args):
-        raise np.linalg.LinAlgError("Singular matrix")
-
-    monkeypatch.setattr(periodic, "_picard_step", singular)
-    st = steady_state(Robot(), Field(), fixed)
-    assert st.method == "march"
+    ref = periodic.solve_orbit(Robot(), Field(), fixed)[1]
+    system = PaddleSystem(Robot(), Field(), fixed)
+    # a warm start whose basis has AV = 0: V^T AV is singular at the first Newton-Picard step
+    V = np.zeros((system.n + 1, 2))
+    V[0, 0] = V[1, 1] = 1.0
+    orbit = periodic.periodic_orbit(system, ref.y0 + 1e-3, (V, np.zeros_like(V)))
+    assert orbit.method == "march"
     # both are converged to solver.speed_rtol = 1e-4 of the speed
-    assert st.mean_speed_m_s == pytest.approx(ref.mean_speed_m_s, rel=3e-4)
+    assert orbit.displacement_m == pytest.approx(ref.displacement_m, rel=3e-4)
 
 
 def test_a_march_that_runs_out_of_periods_says_how_many_are_needed():

@@ -70,12 +70,11 @@ def transfer_matrix(P_from: np.ndarray, P_to: np.ndarray) -> tuple[np.ndarray, n
     c = np.zeros(n_to + 1)
     j = np.clip(np.searchsorted(nodes, s_to) - 1, 0, nodes.size - 2)
     w = (s_to - nodes[j]) / (nodes[j + 1] - nodes[j])
-    for i in range(n_to):
-        for node, wt in ((j[i], 1.0 - w[i]), (j[i] + 1, w[i])):
-            if node == 0:
-                c[i] += wt
-            else:
-                T[i, node - 1] += wt
+    rows = np.arange(n_to)
+    for node, wt in ((j, 1.0 - w), (j + 1, w)):
+        clamp = node == 0
+        c[rows[clamp]] += wt[clamp]
+        np.add.at(T, (rows[~clamp], node[~clamp] - 1), wt[~clamp])
     T[n_to, n_from] = 1.0
     return T, c
 

@@ -27,7 +27,7 @@ import numpy as np
 from ..field import S_T0, period_segments, prebend_segment, segment_steps
 from ..params import Field, Robot, SolverSettings
 from ..physics import cilium as kern
-from . import stepper
+from . import shooting, stepper
 
 
 class SimulationError(RuntimeError):
@@ -141,27 +141,25 @@ class PaddleSystem:
         return self._record(y, segs)
 
     def _record(self, y: np.ndarray, segs: np.ndarray) -> dict[str, np.ndarray]:
-        ms = segment_steps(segs, self.settings.steps_per_stroke)  # per segment (field.S_W)
-        starts = np.concatenate([[0], np.cumsum(ms)])
-        rows = 1 + int(starts[-1])
-        t = np.zeros(rows)
-        th = np.zeros((rows, self.n))
-        phi = np.zeros(rows)
-        X = np.zeros(rows)
-        t[0] = segs[0, S_T0]
-        th[0] = y[: self.n]
-        phi[0] = y[self.n]
-        thc, phc, Xc = y[: self.n].copy(), float(y[self.n]), 0.0
-        for k in range(segs.shape[0]):
-            thc, phc, Xc, ok = stepper.integrate_segment(
-                self.P, thc, phc, Xc, segs[k], int(ms[k]), self.settings.grading,
-                self.K, self.b, self.ell, t, th, phi, X, int(starts[k]), self.method,
-            )
-            if not ok:
-                raise DivergenceError(f"{DIVERGED}, while recording; refine solver.steps_per_stroke")
-        seg_index = np.repeat(np.arange(segs.shape[0]), ms)
-        seg_index = np.concatenate([[0], seg_index])
-        return {"t": t, "theta": th, "phi": phi, "X": X, "segment": seg_index}
+        rec, ms, starts = _record_arrays(segs, self.settings.steps_per_stroke, self.n)
+        _, _, ok = shooting.record_period(self.P, self.K, self.b, self.ell, segs, ms, starts, self.settings.grading,
+                                          self.method, np.asarray(y, dtype=float), rec["t"], rec["theta"],
+                                          rec["phi"], rec["X"])
+        if not ok:
+            raise DivergenceError(f"{DIVERGED}, while recording; refine solver.steps_per_stroke")
+        return rec
+
+
+def _record_arrays(segs: np.ndarray, steps: int, n: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """Empty record rows for one pass through ``segs`` (``shooting.record_period`` fills them), the
+    steps per segment and each segment's first row."""
+    ms = segment_steps(segs, steps)  # per segment (field.S_W)
+    starts = np.concatenate([[0], np.cumsum(ms)])
+    rows = 1 + int(starts[-1])
+    seg_index = np.concatenate([[0], np.repeat(np.arange(segs.shape[0]), ms)])
+    rec = {"t": np.zeros(rows), "theta": np.zeros((rows, n)), "phi": np.zeros(rows), "X": np.zeros(rows),
+           "segment": seg_index}
+    return rec, np.ascontiguousarray(ms, dtype=np.int64), np.ascontiguousarray(starts[:-1], dtype=np.int64)
 
 
 @dataclass
@@ -293,151 +291,41 @@ def solve_orbit(robot: Robot, field: Field, settings: SolverSettings) -> tuple[P
     )
 
 
-def _gmres(matvec, b: np.ndarray, rtol: float, atol: float, kmax: int = 20):
-    """GMRES from x0 = 0 keeping its Arnoldi basis: returns (x, V, Hbar) with A V[:, :k] = V Hbar."""
-    n = b.size
-    beta = float(np.linalg.norm(b))
-    if beta == 0.0:
-        return np.zeros(n), np.zeros((n, 1)), np.zeros((1, 0))
-    V = np.zeros((n, kmax + 1))
-    H = np.zeros((kmax + 1, kmax))
-    V[:, 0] = b / beta
-    k = 0
-    yls = np.zeros(0)
-    for j in range(kmax):
-        w = matvec(V[:, j])
-        for _ in range(2):  # Gram-Schmidt twice: the basis is reused by later Newton steps
-            h = V[:, : j + 1].T @ w
-            w = w - V[:, : j + 1] @ h
-            H[: j + 1, j] += h
-        H[j + 1, j] = float(np.linalg.norm(w))
-        e1 = np.zeros(j + 2)
-        e1[0] = beta
-        yls = np.linalg.lstsq(H[: j + 2, : j + 1], e1, rcond=None)[0]
-        res = float(np.linalg.norm(H[: j + 2, : j + 1] @ yls - e1))
-        k = j + 1
-        breakdown = H[j + 1, j] <= 1e-14 * beta
-        if not breakdown:
-            V[:, j + 1] = w / H[j + 1, j]
-        if breakdown or res <= max(rtol * beta, atol):
-            break
-    x = V[:, :k] @ yls
-    return x, V[:, : k + 1], H[: k + 1, :k]
-
-
-def _picard_step(V: np.ndarray, AV: np.ndarray, G: np.ndarray) -> np.ndarray:
-    """Approximate Newton step for A delta = -G, A = M - I, from a subspace where A is known (Newton-Picard).
-
-    On span(V) (orthonormal columns) A V = AV is used; off it the period map's fast modes are
-    taken as fully decayed (M ~ 0, so A ~ -I): delta = G + (V + AV) c with V^T AV c = -V^T G.
-    Costs no period integrations.
-    """
-    c = np.linalg.solve(V.T @ AV, -(V.T @ G))
-    return G + (V + AV) @ c
-
-
-#: Halvings of a Newton step that does not reduce |G| before it is taken anyway.
-_BACKTRACKS = 3
-
-#: Relative residual of a Newton step's GMRES solve. A slow mode (Floquet multiplier 0.999 on a
-#: robot at 27 Hz) makes M - I ill-conditioned, so a residual of 1e-3 left the step ~1x wrong along
-#: it and Newton stalled for 10+ iterations (118 periods on one mesh); 1e-6 costs a GMRES iteration
-#: or two more and 4 % fewer periods over the accuracy benchmark (1e-9: no better).
-_GMRES_RTOL = 1e-6
-
-
 def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_newton: int = 20,
            first: tuple[np.ndarray, float] | None = None,
            basis: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[PeriodicOrbit | None, np.ndarray]:
-    """Newton-GMRES on G(y) = P(y) - y, with Newton-Picard steps that reuse the last Krylov basis.
+    """Newton-GMRES on G(y) = P(y) - y, with Newton-Picard steps that reuse the last Krylov basis
+    (compiled: :func:`shooting.shoot`).
 
     The basis (V, AV) with A V = AV is the last GMRES solve's Krylov space, or the one given (a warm
     start); GMRES is redone when a Newton-Picard step contracts G by less than 5x and one more at
     that rate would not reach the tolerance, or when it does not reduce |G| at all. Returns (orbit
-    or None, best state found); a GMRES-Newton step that still diverges after _BACKTRACKS
-    halvings, or a singular Newton-Picard system, ends it with None. When the state repeats but the per-period displacement does not yet (a robot whose net
-    motion is a tiny difference of large strokes), the state tolerance is tightened and Newton goes
-    on instead of giving up.
+    or None, best state found); a GMRES-Newton step that still diverges after shooting.BACKTRACKS
+    halvings, or a singular Newton-Picard system, ends it with None. When the state repeats but the
+    per-period displacement does not yet (a robot whose net motion is a tiny difference of large
+    strokes), the state tolerance is tightened and Newton goes on instead of giving up. The
+    converged orbit's check period is recorded, so that recording the steady state afterwards costs
+    nothing.
     """
     s = system.settings
     y1, d1 = first if first is not None else system.period(y)
-    best = y
-    try:
-        prev_gnorm = math.inf
-        for it in range(1, max_newton + 1):
-            G = y1 - y
-            gnorm = float(np.max(np.abs(G)))
-            if not np.isfinite(gnorm):
-                raise DivergenceError("shooting produced a non-finite state")
-            best = y1
-            # distance to the orbit: |G| underestimates it by 1 / (1 - rho) when a slow mode contracts
-            # by rho ~ 1 per period (high frequency), so estimate it from the last Krylov basis
-            dist = gnorm if basis is None else float(np.max(np.abs(_picard_step(*basis, G))))
-            if max(gnorm, dist) <= tol:
-                # The state is on the orbit to tol. One more period, from the state corrected by the
-                # (free) Newton-Picard step, checks the speed: its displacement minus that of the period
-                # from y measures the speed error of y itself, which a plain period-to-period change
-                # underestimates by 1 / (1 - rho) when the slow mode contracts by rho ~ 1 per period.
-                # It is recorded, so that recording the steady state afterwards costs nothing.
-                if basis is None:
-                    y_new = y1
-                else:
-                    y_new = y + _picard_step(*basis, G)
-                    y_new[-1] = min(max(y_new[-1], system.lo), system.hi)
-                rec = system.record(y_new)
-                system.periods_integrated += 1
-                y2 = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
-                d2 = float(rec["X"][-1])
-                res = max(gnorm, float(np.max(np.abs(y2 - y_new)))) / scale
-                dchange = _speed_change(system, d2, d1, scale)
-                if res <= s.state_tol and dchange <= s.speed_rtol:
-                    orbit = PeriodicOrbit(y_new, d2, res, dchange, "shooting", system.periods_integrated, it - 1,
-                                          scale, displacement_resolution(system, scale), basis)
-                    return orbit, y_new
-                tol = max(tol * 1e-2, 1e-13 * scale)
-                y, y1, d1 = y_new, y2, d2
-                prev_gnorm = math.inf
-                continue
-            picard = basis is not None and (gnorm <= 0.2 * prev_gnorm or gnorm**2 <= tol * prev_gnorm)
-            if picard:
-                # the last step contracted: take a Newton-Picard step on the subspace (no matvecs)
-                delta = _picard_step(*basis, G)
-            else:
-                base = y1
-
-                def matvec(v: np.ndarray, y=y, base=base) -> np.ndarray:
-                    nv = float(np.linalg.norm(v))
-                    if nv == 0.0:
-                        return np.zeros_like(v)
-                    eps = 1e-7 / nv
-                    yp, _ = system.period(y + eps * v)
-                    return (yp - base) / eps - v
-
-                # solve tightly: more GMRES iterations are cheaper than another Newton step
-                delta, V, Hbar = _gmres(matvec, -G, rtol=_GMRES_RTOL, atol=0.05 * tol)
-                k = Hbar.shape[1]
-                basis = (V[:, :k], V @ Hbar) if k else None
-            # far from the orbit the period map is strongly nonlinear: a GMRES step that diverges or
-            # does not reduce |G| is halved (up to _BACKTRACKS times, then taken as it is); such a
-            # Newton-Picard step (a poor subspace, e.g. a warm start's) gives way to GMRES from y
-            for halving in range(_BACKTRACKS + 1):
-                y_new = y + delta
-                y_new[-1] = min(max(y_new[-1], system.lo), system.hi)
-                try:
-                    y1_new, d1_new = system.period(y_new)
-                    reduced = float(np.max(np.abs(y1_new - y_new))) < gnorm
-                except DivergenceError:
-                    if not picard and halving == _BACKTRACKS:
-                        raise
-                    reduced = False
-                if reduced or picard or halving == _BACKTRACKS:
-                    break
-                delta = 0.5 * delta
-            if picard and not reduced:
-                basis, prev_gnorm = None, math.inf
-                continue
-            prev_gnorm = gnorm
-            y, y1, d1 = y_new, y1_new, d1_new
-    except (DivergenceError, np.linalg.LinAlgError):
-        pass  # a diverged Newton step or a singular Newton-Picard system: the caller marches from best
-    return None, best
+    n = y.size
+    if basis is None:
+        Vt = AVt = np.zeros((0, n))
+    else:
+        Vt, AVt = np.ascontiguousarray(basis[0].T), np.ascontiguousarray(basis[1].T)
+    rec, ms, starts = _record_arrays(system.segs, s.steps_per_stroke, system.n)
+    resolution = max(displacement_resolution(system, scale), system.speed_floor_m)
+    status, y0, d, res, dchange, its, periods, Vt, AVt = shooting.shoot(
+        system.P, system.K, system.b, system.ell, system.segs, s.steps_per_stroke, s.grading, system.method,
+        system.lo, system.hi, np.asarray(y, dtype=float), np.asarray(y1, dtype=float), float(d1), float(tol),
+        float(scale), s.state_tol, s.speed_rtol, resolution, max_newton, Vt, AVt, ms, starts,
+        rec["t"], rec["theta"], rec["phi"], rec["X"])
+    system.periods_integrated += periods
+    if status != shooting.OK:
+        return None, y0
+    system._last_record = (y0.copy(), {k: v.copy() for k, v in rec.items()})
+    basis_out = (Vt.T, AVt.T) if Vt.shape[0] else None
+    orbit = PeriodicOrbit(y0, d, res, dchange, "shooting", system.periods_integrated, its, scale,
+                          displacement_resolution(system, scale), basis_out)
+    return orbit, y0
