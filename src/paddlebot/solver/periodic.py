@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..field import S_T0, period_segments, prebend_segment, segment_steps
+from ..field import period_segments, prebend_segment, segment_steps
 from ..params import Field, Robot, SolverSettings
 from ..physics import cilium as kern
 from . import shooting, stepper
