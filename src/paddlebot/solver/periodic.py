@@ -196,10 +196,15 @@ def displacement_resolution(system: PaddleSystem, scale: float) -> float:
     return DISPLACEMENT_FLOOR * system.robot.cilium.length_m * scale
 
 
+def _speed_floor(system: PaddleSystem, scale: float) -> float:
+    """The floor (m) of the relative speed change's denominator: the displacement resolution, so a
+    robot with no net motion (a scallop) still converges, and ``system.speed_floor_m``."""
+    return max(displacement_resolution(system, scale), system.speed_floor_m)
+
+
 def _speed_change(system: PaddleSystem, d_new: float, d_old: float, scale: float) -> float:
-    """Relative change of the per-period displacement, floored at the displacement resolution so a
-    robot with no net motion (a scallop) still converges, and at ``system.speed_floor_m``."""
-    return abs(d_new - d_old) / max(abs(d_new), displacement_resolution(system, scale), system.speed_floor_m)
+    """Relative change of the per-period displacement, floored at :func:`_speed_floor`."""
+    return abs(d_new - d_old) / max(abs(d_new), _speed_floor(system, scale))
 
 
 def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None,
@@ -315,11 +320,10 @@ def _shoot(system: PaddleSystem, y: np.ndarray, tol: float, scale: float, max_ne
     else:
         Vt, AVt = np.ascontiguousarray(basis[0].T), np.ascontiguousarray(basis[1].T)
     rec, ms, starts = _record_arrays(system.segs, s.steps_per_stroke, system.n)
-    resolution = max(displacement_resolution(system, scale), system.speed_floor_m)
     status, y0, d, res, dchange, its, periods, Vt, AVt = shooting.shoot(
         system.P, system.K, system.b, system.ell, system.segs, s.steps_per_stroke, s.grading, system.method,
         system.lo, system.hi, np.asarray(y, dtype=float), np.asarray(y1, dtype=float), float(d1), float(tol),
-        float(scale), s.state_tol, s.speed_rtol, resolution, max_newton, Vt, AVt, ms, starts,
+        float(scale), s.state_tol, s.speed_rtol, _speed_floor(system, scale), max_newton, Vt, AVt, ms, starts,
         rec["t"], rec["theta"], rec["phi"], rec["X"])
     system.periods_integrated += periods
     if status != shooting.OK:
