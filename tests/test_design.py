@@ -309,3 +309,62 @@ def test_co_design_with_the_exact_box_finds_the_best_all_feasible_set():
     assert J == pytest.approx(brute, rel=1e-9) and J < 1e9
     assert box_check(maps[S], box).feasible
     assert sum(Jv < 1e9 for Jv, _ in ranked) == 2  # only the two feasible triples score without a penalty
+
+
+def test_axis_time_skips_a_frequency_with_an_unknown_speed():
+    """A NaN speed (no error-controlled steady state at that frequency) drops that frequency from the
+    LP, as the planner's stack_speed_maps does, instead of failing the whole study."""
+    maps = _fig8_maps()[[0, 4, 7]]
+    e = np.array([3e-3, 1e-3, 2e-3])
+    holed = maps.copy()
+    holed[1, 5] = np.nan
+    assert axis_time(holed, e) == pytest.approx(axis_time(np.delete(maps, 5, axis=1), e), rel=1e-12)
+    assert box_check(holed, Box(10e-3)).times_s == pytest.approx(box_check(np.delete(maps, 5, axis=1), Box(10e-3)).times_s)
+    assert axis_time(np.full((3, 4), np.nan), e)[0] == math.inf
+
+
+def test_scatter_aware_refinement_scores_the_margin_and_never_loses_it(tmp_path):
+    """search.refine_scatter: each candidate is re-planned at the scatter corners (here +-30 % in tau_d,
+    which the synthetic speed depends on); its objective is the nominal one plus 1e7 s per lost
+    combination, and the refined set loses no more combinations than the set it started from."""
+    from paddlebot.design.coset import (SEARCH_MIXES, _combos, _combos_lost, _corner_rows, refine_set, scatter_check,
+                                        space_box)
+    from paddlebot.design.space import Scatter
+
+    space = _space(scatter=Scatter(relative=0.3, parameters=("disk.time_constant_s",)),
+                   search=Search(library_size=12, refine_maxiter=2, refine_popsize=3, refine_scatter=True, search_sets=3))
+    kw = dict(client="serial", cache_dir=tmp_path, point_fn=SyntheticPoint())
+    lib = evaluate_designs(space, [space.decode(u) for u in np.random.default_rng(3).random((12, len(VARY)))], **kw)
+    sets = target_sets(space, 3)
+    S, _ = choose_subset(lib.U, list(np.flatnonzero(lib.valid)), 3, sets, "worst", n_screen=10)
+    start = [lib.values[i] for i in S]
+    combos = _combos(2, 3, space.search.seed, SEARCH_MIXES)
+    box = space_box(space)  # the whole distribution, as the search's constraint (targets.exact)
+    lost0 = _combos_lost(_corner_rows(space, start, **kw), combos, sets, box)
+    values, U, J = refine_set(space, start, lib.U[S], sets, **kw)
+    lost = _combos_lost(_corner_rows(space, values, **kw), combos, sets, box)
+    assert J == pytest.approx(set_objective(U, sets, space.objective, box)[2] + 1e7 * lost, rel=1e-12)
+    assert lost <= lost0
+    J0 = set_objective(lib.U[S], sets, space.objective, box)[2] + 1e7 * lost0
+    assert J <= J0
+    assert lost == 0 < lost0  # on these maps the margin is found (the start loses 4 combinations)
+    # the same combinations as the scatter check the search uses for its margin
+    assert scatter_check(space, values, sets, n_random=SEARCH_MIXES, **kw).holds
+    plain = space.model_copy(update={"search": space.search.model_copy(update={"refine_scatter": False})})
+    v_plain = refine_set(plain, start, lib.U[S], sets, **kw)[0]
+    assert _combos_lost(_corner_rows(space, v_plain, **kw), combos, sets, box) > 0  # the nominal objective alone loses it
+
+
+def test_a_final_map_without_a_speed_at_one_frequency_still_plans(tmp_path):
+    """The final (error-controlled) maps can fail where the coarse search maps did not: the study then
+    drops that frequency, as the planner does, and says so (it raised a linprog ValueError before)."""
+    space = _space(n_robots=2, search=Search(library_size=8, single_popsize=2, single_maxiter=1, refine_maxiter=0,
+                                             search_sets=2, candidates=5, scatter_candidates=0))
+    f_bad = float(space.drive.frequencies()[2])
+    lines: list[str] = []
+    res = run_design(space, tmp_path / "out", client="serial", cache_dir=tmp_path / "c", point_fn=SyntheticPoint(),
+                     final_point_fn=SyntheticPoint(fail_when={"field.frequency_Hz": [f_bad]}), verify=False,
+                     log=lines.append)
+    assert np.isnan(res["final"].U[:, 2]).all() and np.isfinite(np.delete(res["final"].U, 2, axis=1)).all()
+    assert res["box"] is not None and math.isfinite(res["objective_time_s"])
+    assert any("no error-controlled speed at" in m and f"{f_bad:.3g}" in m for m in lines)

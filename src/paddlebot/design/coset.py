@@ -41,6 +41,8 @@ PAPER_STARTS_MM = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 3.0], [1.0, 3.0, 0.0]])
 PAPER_TARGETS_MM = np.array([[7.0, 11.0, 15.0], [3.0, 10.0, 13.0], [1.0, 5.0, 10.0]])
 BAND_M = 10e-6 / math.sqrt(3)  # the planner's whole-cycle band for the default 10 um tolerance (m)
 _INFEASIBLE_WEIGHT = 1e9  # s per infeasible target set in the scalar objective
+_SCATTER_WEIGHT = 1e7  # s per scatter combination that loses a set or the box (refine_scatter): above any plan time
+SEARCH_MIXES = 4  # seeded mixed corners of the search's scatter checks (beside the same-corner combinations)
 _SCREEN_MAX = 20000  # subsets screened by the proxy (all of them when there are fewer)
 _SWAP_STARTS = 3  # swap searches, from the best screened subsets
 _EXHAUSTIVE = 200  # at most this many K-subsets: plan every one
@@ -86,10 +88,15 @@ def axis_time(U: np.ndarray, e: np.ndarray, band_m: float | None = None) -> tupl
     that is infeasible, (inf, shortfall): the least sum |U t - e|_i / max_i |e_i| over t >= 0
     (scaled rows), how far the target is outside the cone. The band keeps a target that needs
     exactly zero net motion of one robot (the paper's robot 3 along x) from flipping between
-    feasible and infeasible on round-off."""
+    feasible and infeasible on round-off. A frequency at which some robot's speed is unknown (NaN:
+    no steady state, or the error-controlled solve failed) is not used."""
     e = np.asarray(e, float)
     if not np.any(np.abs(e) > 0):
         return 0.0, 0.0
+    U = np.asarray(U, float)
+    U = U[:, np.isfinite(U).all(axis=0)]
+    if U.shape[1] == 0:
+        return math.inf, float(U.shape[0])
     band = BAND_M if band_m is None else band_m
     r = 1.0 / np.maximum(np.abs(U).max(axis=1), 1e-300)
     A, b = U * r[:, None], e * r
@@ -143,7 +150,9 @@ def cone_contains(U: np.ndarray, signed: bool = False) -> np.ndarray:
     """(K,) or (K, 2): whether +e_i (and -e_i when ``signed``) lies in the cone spanned by the speed
     columns {U(f_j)} (exactly, no tolerance band, rows scaled as the planner's): the band-free
     criterion for every displacement of the forward box [0, b]^K (or of [-b, b]^K) being reachable
-    along one axis, at every scale b."""
+    along one axis, at every scale b. Frequencies with a NaN speed are not used (as in :func:`axis_time`)."""
+    U = np.asarray(U, float)
+    U = U[:, np.isfinite(U).all(axis=0)]
     K = U.shape[0]
     r = 1.0 / np.maximum(np.abs(U).max(axis=1), 1e-300)
     A = U * r[:, None]
@@ -415,7 +424,14 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
     box = space_box(space)
     hist = history if history is not None else []
     values, U = list(values), U.copy()
+    ev_kw = dict(client=client, cache_dir=cache_dir, point_fn=point_fn, progress=progress)
+    robust = S.refine_scatter and space.scatter.relative > 0
+    nc = 2 ** len(space.scatter.parameters)
+    combos = _combos(nc, len(values), S.seed, SEARCH_MIXES)
+    corners = _corner_rows(space, values, **ev_kw) if robust else None
     bestJ = set_objective(U, sets, space.objective, box)[2]
+    if robust:
+        bestJ += _SCATTER_WEIGHT * _combos_lost(corners, combos, sets, box)
     if S.refine_maxiter == 0:
         return values, U, bestJ
     for rnd, i in itertools.product(range(S.refine_rounds), range(len(values))):  # rounds over the members
@@ -425,8 +441,9 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
         gen = [0]
 
         def batch(us: list[np.ndarray], i: int = i, found: dict = found, gen: list = gen) -> list[float]:
-            ev = evaluate_designs(space, [space.decode(u) for u in us], client=client, cache_dir=cache_dir,
-                                  point_fn=point_fn, progress=progress, label=f"refine robot {i + 1}: generation {gen[0]}")
+            designs = [space.decode(u) for u in us]
+            flat = designs + ([c for d in designs for c in _corners(space, d)] if robust else [])
+            ev = evaluate_designs(space, flat, label=f"refine robot {i + 1}: generation {gen[0]}", **ev_kw)
             out = []
             for j, u in enumerate(us):
                 if ev.reasons[j] is not None:
@@ -435,9 +452,16 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
                 Ui = U.copy()
                 Ui[i] = ev.U[j]
                 Jv = set_objective(Ui, sets, space.objective, box)[2]
+                rows = None
+                if robust and Jv < found["J"]:  # (the margin only adds: a worse nominal cannot win)
+                    rows = corners.copy()
+                    rows[i] = ev.U[len(us) + j * nc: len(us) + (j + 1) * nc]
+                    Jv += _SCATTER_WEIGHT * _combos_lost(rows, combos, sets, box)
+                elif robust:
+                    Jv += _SCATTER_WEIGHT  # at least as bad as the best: its margin need not be checked
                 hist.append({"stage": f"refine {i + 1}", "evaluation": len(hist), "objective_s": Jv})
                 if Jv < found["J"]:
-                    found.update(J=Jv, u=u.copy(), row=ev.U[j].copy())
+                    found.update(J=Jv, u=u.copy(), row=ev.U[j].copy(), corners=rows)
                 out.append(Jv)
             gen[0] += 1
             return out
@@ -447,6 +471,8 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
                                polish=False, tol=0.0)
         if "u" in found and found["J"] < bestJ:
             values[i], U[i], bestJ = space.decode(found["u"]), found["row"], found["J"]
+            if robust:
+                corners = found["corners"]
             if states is not None:
                 states.append((list(values), U.copy(), bestJ))
         log(f"co-design: refined robot {i + 1}" + (f" (round {rnd + 1})" if S.refine_rounds > 1 else "")
@@ -491,6 +517,35 @@ def _corners(space: DesignSpace, values: dict[str, float]) -> list[dict[str, flo
     return out
 
 
+def _combos(nc: int, k: int, seed: int, n_random: int) -> list[list[int]]:
+    """Scatter combinations of k robots over nc corners: each corner for all robots, then
+    ``n_random`` seeded mixes (one corner per robot)."""
+    rng = np.random.default_rng(seed + 1)
+    return [[c] * k for c in range(nc)] + [list(rng.integers(0, nc, k)) for _ in range(n_random)]
+
+
+def _corner_rows(space: DesignSpace, values: list[dict[str, float]], **ev_kw: Any) -> np.ndarray:
+    """Speed maps (K, corners, F) of each design at the corners of its scatter box."""
+    flat = [c for v in values for c in _corners(space, v)]
+    ev = evaluate_designs(space, flat, label="fabrication scatter", **ev_kw)
+    return ev.U.reshape(len(values), len(flat) // len(values), -1)
+
+
+def _combos_lost(rows: np.ndarray, combos: list[list[int]], sets: Sequence[TargetSet], box: Box | None) -> int:
+    """Scatter combinations (rows: (K, corners, F) speed maps) at which a target set or the box is
+    infeasible: the margin as a count (the search's scatter objective, ``search.refine_scatter``)."""
+    lost = 0
+    for combo in combos:
+        Uc = np.vstack([rows[i, c] for i, c in enumerate(combo)])
+        if not np.isfinite(Uc).all():
+            lost += 1
+        elif box is not None and not box_check(Uc, box, complete=False).feasible:
+            lost += 1
+        elif not np.all(np.isfinite(set_times(Uc, sets))):
+            lost += 1
+    return lost
+
+
 def _get(robot: Any, dotted: str) -> float:
     obj = robot
     for part in dotted.split("."):
@@ -517,8 +572,7 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
     t_nom, sh_nom = _set_times(nominal.U, sets)
     feasible = np.isfinite(t_nom)  # only sets feasible at nominal count as lost to scatter
     nomJ = score(t_nom, space.objective, sh_nom)[1]
-    rng = np.random.default_rng(space.search.seed + 1)
-    combos = [[c] * len(values) for c in range(nc)] + [list(rng.integers(0, nc, len(values))) for _ in range(n_random)]
+    combos = _combos(nc, len(values), space.search.seed, n_random)
     n_inf, worst, first, box_lost, box_worst = 0, 0.0, 0.0, 0, 0.0
     sub = [ts for ts, ok in zip(sets, feasible) if ok]
     check_box = box_nom is not None and box_nom.feasible

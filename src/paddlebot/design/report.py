@@ -27,7 +27,7 @@ from scipy.stats import qmc  # noqa: E402
 from ..control.plan import _toml_table  # noqa: E402
 from ..params import Field, Robot, load_robot  # noqa: E402
 from ..speedmap_format import make_speed_map  # noqa: E402
-from .coset import (PAPER_STARTS_MM, PAPER_TARGETS_MM, box_check, choose_subset, refine_set,  # noqa: E402
+from .coset import (PAPER_STARTS_MM, PAPER_TARGETS_MM, SEARCH_MIXES, box_check, choose_subset, refine_set,  # noqa: E402
                     scatter_check, separability, set_objective, set_times, space_box, target_sets)
 from .evaluate import Evaluated, evaluate_designs  # noqa: E402
 from .single import fastest_design, final_space  # noqa: E402
@@ -128,7 +128,7 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
                               log=log, states=states, **kw)
     if margin["held"] is not None and states:  # the last refined state that keeps the subset's margin (else none)
         for j, (v, Uv, _) in enumerate(reversed(states)):
-            level = _margin_level(scatter_check(space, v, search_sets, n_random=4, **kw))
+            level = _margin_level(scatter_check(space, v, search_sets, n_random=SEARCH_MIXES, **kw))
             if level >= margin["level"]:
                 values, U = v, Uv
                 if j:
@@ -149,7 +149,11 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     lap("final maps", t)
     box = space_box(space) or space_box(space.model_copy(update={"targets": space.targets.model_copy(
         update={"exact": True})}))  # reported even when the search did not use it
-    final_box = box_check(final.U, box, cone=True) if np.isfinite(final.U).all() else None
+    usable = np.isfinite(final.U).all(axis=0)  # the planner drops frequencies with an unknown speed, so does the LP
+    if not usable.all():
+        log(f"final maps: no error-controlled speed at {', '.join(f'{x:.3g}' for x in final.f[~usable])} Hz for some "
+            "robot; those frequencies are not used")
+    final_box = box_check(final.U, box, cone=True) if usable.any() else None
     _, agg, _ = set_objective(final.U, all_sets, space.objective, space_box(space))
     n_inf = int(np.sum(~np.isfinite(set_times(final.U, all_sets))))  # the sampled sets (the box: final_box)
     robots = [space.robot_of(v, f"design{i + 1}") for i, v in enumerate(values)]
@@ -169,7 +173,7 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     files["plan_request"] = req
     plan_info: dict[str, Any] = {"feasible": False}
     t = time.perf_counter()
-    if np.isfinite(final.U).all():
+    if usable.any():
         plan_info = _plan_and_verify(req, out / "plan", final, robots, space, client, verify)
     lap("plan and verify", t)
     t = time.perf_counter()
@@ -220,7 +224,7 @@ def _with_margin(space: DesignSpace, pool: Evaluated, ranked: list, sets: list, 
         if J >= 1e9:  # infeasible already at nominal
             break
         tried += 1
-        level = _margin_level(scatter_check(space, [pool.values[i] for i in S], sets, n_random=4, **kw))
+        level = _margin_level(scatter_check(space, [pool.values[i] for i in S], sets, n_random=SEARCH_MIXES, **kw))
         if level == 2:
             log(f"co-design: subset {tried} of the ranking keeps its targets (and the box) feasible under scatter")
             return list(S), {"tried": tried, "held": True, "level": 2, "rank": tried}
