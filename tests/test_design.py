@@ -368,3 +368,30 @@ def test_a_final_map_without_a_speed_at_one_frequency_still_plans(tmp_path):
     assert np.isnan(res["final"].U[:, 2]).all() and np.isfinite(np.delete(res["final"].U, 2, axis=1)).all()
     assert res["box"] is not None and math.isfinite(res["objective_time_s"])
     assert any("no error-controlled speed at" in m and f"{f_bad:.3g}" in m for m in lines)
+
+
+def test_a_refined_state_invalid_on_the_final_maps_is_not_kept(tmp_path):
+    """The refinement's last state is kept only when its designs are valid on the final
+    (error-controlled) maps too; when the final solve fails for one of them, the run goes back to
+    the last state that is (here the one before), and says why."""
+    space = _space(n_robots=2, search=Search(library_size=8, single_popsize=2, single_maxiter=1, refine_maxiter=2,
+                                             refine_popsize=2, search_sets=2, candidates=5, scatter_candidates=0))
+    kw = dict(client="serial", point_fn=SyntheticPoint(), verify=False)
+    first = run_design(space, tmp_path / "o1", cache_dir=tmp_path / "c1", final_point_fn=SyntheticPoint(), **kw)
+    assert first["margin"]["refined_steps"] >= 2
+    radius = first["values"][1]["disk.radius_m"]  # the last refinement step moved robot 2
+    assert radius != first["library"].values[first["chosen"][1]]["disk.radius_m"]
+    lines: list[str] = []
+    second = run_design(space, tmp_path / "o2", cache_dir=tmp_path / "c2", log=lines.append,
+                        final_point_fn=SyntheticPoint(fail_when={"robot.disk.radius_m": [radius]}), **kw)
+    assert second["final"].valid.all()
+    assert second["values"] != first["values"]
+    assert second["margin"]["refined_steps"] < first["margin"]["refined_steps"]
+    assert any("not valid on the final maps" in m for m in lines)
+    # every final solve fails: the study still completes, says so, and draws no speed-map figure
+    lines.clear()
+    third = run_design(space, tmp_path / "o3", cache_dir=tmp_path / "c3", log=lines.append,
+                       final_point_fn=SyntheticPoint(fail_when={"field.amplitude_T": [space.drive.amplitude_T]}), **kw)
+    assert not third["final"].valid.any() and not third["plan"]["feasible"]
+    assert "speed_maps_png" not in third["files"] and not (tmp_path / "o3" / "speed_maps.png").exists()
+    assert any("kept the unrefined set" in m for m in lines)

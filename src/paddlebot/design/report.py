@@ -124,28 +124,44 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     lap("scatter margin", t)
     t = time.perf_counter()
     states: list = []
-    values, U, _ = refine_set(space, [pool.values[i] for i in chosen], pool.U[chosen], search_sets, history=history,
-                              log=log, states=states, **kw)
-    if margin["held"] is not None and states:  # the last refined state that keeps the subset's margin (else none)
-        for j, (v, Uv, _) in enumerate(reversed(states)):
-            level = _margin_level(scatter_check(space, v, search_sets, n_random=SEARCH_MIXES, **kw))
-            if level >= margin["level"]:
-                values, U = v, Uv
-                if j:
-                    log(f"co-design: the last {j} refinement step(s) lose the scatter margin; kept the one before")
-                margin.update(refined_steps=len(states) - j, level=level, held=level > 0,
-                              subset_level=margin["level"])
-                break
-        else:
-            values, U = [pool.values[i] for i in chosen], pool.U[chosen]
-            margin["refined_steps"] = 0
-            log("co-design: the refined set loses the scatter margin; kept the unrefined set")
-    lap("refine", t)
+    unrefined = [pool.values[i] for i in chosen]
+    refine_set(space, unrefined, pool.U[chosen], search_sets, history=history, log=log, states=states, **kw)
     # final maps with the default, error-controlled settings: those `paddlebot plan` computes
-    t = time.perf_counter()
     fs = final_space(space)
-    final = evaluate_designs(fs, values, client=client, cache_dir=cache_dir, point_fn=final_point_fn,
-                             progress=progress, label="chosen designs: final maps")
+
+    def final_maps(v: list[dict[str, float]]) -> Evaluated:
+        return evaluate_designs(fs, v, client=client, cache_dir=cache_dir, point_fn=final_point_fn, progress=progress,
+                                label="chosen designs: final maps")
+
+    # the last refined state that keeps the subset's margin and whose designs are valid on the final
+    # maps too (a coarse search map can converge where the error-controlled solve finds no steady state)
+    for j, (v, _, _) in enumerate(reversed(states)):
+        level = (_margin_level(scatter_check(space, v, search_sets, n_random=SEARCH_MIXES, **kw))
+                 if margin["held"] is not None else None)
+        if level is not None and level < margin["level"]:
+            continue
+        final = final_maps(v)
+        if not final.valid.all():
+            log(f"co-design: refinement step {len(states) - j} is not valid on the final maps ("
+                + "; ".join(f"robot {i + 1}: {r}" for i, r in enumerate(final.reasons) if r is not None)[:300] + ")")
+            continue
+        values = v
+        if j:
+            log(f"co-design: kept refinement step {len(states) - j} of {len(states)} (the later ones lose the scatter "
+                "margin or are not valid on the final maps)")
+        margin["refined_steps"] = len(states) - j
+        if level is not None:
+            margin.update(level=level, held=level > 0, subset_level=margin["level"])
+        break
+    else:
+        values = unrefined
+        margin["refined_steps"] = 0
+        if states:
+            log("co-design: no refined state keeps the scatter margin and is valid on the final maps; kept the "
+                "unrefined set")
+    lap("refine", t)
+    t = time.perf_counter()
+    final = final_maps(values)
     lap("final maps", t)
     box = space_box(space) or space_box(space.model_copy(update={"targets": space.targets.model_copy(
         update={"exact": True})}))  # reported even when the search did not use it
@@ -179,7 +195,9 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     t = time.perf_counter()
     scatter = scatter_check(space, values, all_sets, **kw)
     lap("scatter", t)
-    files["speed_maps_png"] = _plot_maps(maps, out / "speed_maps.png", plan_info.get("plan"))
+    png = _plot_maps(maps, out / "speed_maps.png", plan_info.get("plan"))
+    if png is not None:
+        files["speed_maps_png"] = png
     files["history_png"] = _plot_history(history, out / "history.png")
     files["library_png"] = _plot_library(pool, chosen, out / "library.png")
     result = {
@@ -333,10 +351,15 @@ def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robo
             "simulated_error_m": v2.errors_m, "all_met": v2.all_met, "offset_m": offset}
 
 
-def _plot_maps(maps: list, path: Path, plan: Any) -> Path:
+def _plot_maps(maps: list, path: Path, plan: Any) -> Path | None:
+    """The chosen set's final maps (a map without any error-controlled speed is left out; none: no figure)."""
     from ..control.figures import plot_speed_maps
 
-    return plot_speed_maps(maps, path, plan, title="co-designed set: speed maps (error-controlled)")
+    shown = [m for m in maps if np.isfinite(m.values).any()]
+    if not shown:
+        return None
+    return plot_speed_maps(shown, path, plan if len(shown) == len(maps) else None,
+                           title="co-designed set: speed maps (error-controlled)")
 
 
 def _plot_history(history: list[dict[str, Any]], path: Path) -> Path:

@@ -95,7 +95,8 @@ def design_markdown(r: dict[str, Any]) -> str:
                           "taken") + ".")
         if "refined_steps" in mg:
             margin_line += (f" Its refinement ({mg['refined_steps']} improving steps kept) keeps {what[mg['level']]} there."
-                            if mg["refined_steps"] else " Every refinement step loses that margin: the set is unrefined.")
+                            if mg["refined_steps"] else " No refinement step keeps that margin and is valid on the final maps: "
+                            "the set is unrefined.")
     L += ["## Fabrication scatter", "", margin_line, "",
           f"Every robot at the corners of +-{sc.relative:.0%} in {', '.join(sc.parameters)} ({sc.combinations} "
           f"combinations: the same corner for all, and seeded mixes); the {sc.sets} target sets feasible at nominal "
