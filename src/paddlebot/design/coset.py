@@ -43,6 +43,7 @@ BAND_M = 10e-6 / math.sqrt(3)  # the planner's whole-cycle band for the default 
 _INFEASIBLE_WEIGHT = 1e9  # s per infeasible target set in the scalar objective
 _SCATTER_WEIGHT = 1e7  # s per scatter combination that loses a set or the box (refine_scatter): above any plan time
 SEARCH_MIXES = 4  # seeded mixed corners of the search's scatter checks (beside the same-corner combinations)
+REPORT_MIXES = 16  # ... and of the final set's scatter report
 _SCREEN_MAX = 20000  # subsets screened by the proxy (all of them when there are fewer)
 _SWAP_STARTS = 3  # swap searches, from the best screened subsets
 _EXHAUSTIVE = 200  # at most this many K-subsets: plan every one
@@ -415,11 +416,13 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
                client: Any = None, cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
                progress: bool = False, history: list | None = None,
                log: Callable[[str], None] = lambda m: None,
-               states: list | None = None) -> tuple[list[dict[str, float]], np.ndarray, float]:
+               states: list | None = None, mixes: int = SEARCH_MIXES) -> tuple[list[dict[str, float]], np.ndarray, float]:
     """Refine each member in turn: differential evolution in a box of half-width ``search.refine_box``
     (unit cube) around it, the others fixed, on the set objective (with the exact box constraint
-    when ``targets.exact``). Returns (values, U, objective); ``states`` (a list) receives each
-    improved set as (values, U, objective), in order."""
+    when ``targets.exact``; with ``search.refine_scatter``, plus 1e7 s per scatter combination, of
+    the 2^n corners for all robots and ``mixes`` seeded mixes, that loses a set or the box). Returns
+    (values, U, objective); ``states`` (a list) receives each improved set as (values, U, objective),
+    in order."""
     S = space.search
     box = space_box(space)
     hist = history if history is not None else []
@@ -427,7 +430,7 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
     ev_kw = dict(client=client, cache_dir=cache_dir, point_fn=point_fn, progress=progress)
     robust = S.refine_scatter and space.scatter.relative > 0
     nc = 2 ** len(space.scatter.parameters)
-    combos = _combos(nc, len(values), S.seed, SEARCH_MIXES)
+    combos = _combos(nc, len(values), S.seed, mixes)
     corners = _corner_rows(space, values, **ev_kw) if robust else None
     bestJ = set_objective(U, sets, space.objective, box)[2]
     if robust:
@@ -442,29 +445,29 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
 
         def batch(us: list[np.ndarray], i: int = i, found: dict = found, gen: list = gen) -> list[float]:
             designs = [space.decode(u) for u in us]
-            flat = designs + ([c for d in designs for c in _corners(space, d)] if robust else [])
-            ev = evaluate_designs(space, flat, label=f"refine robot {i + 1}: generation {gen[0]}", **ev_kw)
-            out = []
-            for j, u in enumerate(us):
-                if ev.reasons[j] is not None:
-                    out.append(10 * _INFEASIBLE_WEIGHT * len(sets))
-                    continue
+            label = f"refine robot {i + 1}: generation {gen[0]}"
+            ev = evaluate_designs(space, designs, label=label, **ev_kw)
+            J = np.full(len(us), 10 * _INFEASIBLE_WEIGHT * len(sets))
+            for j in np.flatnonzero(ev.valid):
                 Ui = U.copy()
                 Ui[i] = ev.U[j]
-                Jv = set_objective(Ui, sets, space.objective, box)[2]
-                rows = None
-                if robust and Jv < found["J"]:  # (the margin only adds: a worse nominal cannot win)
-                    rows = corners.copy()
-                    rows[i] = ev.U[len(us) + j * nc: len(us) + (j + 1) * nc]
-                    Jv += _SCATTER_WEIGHT * _combos_lost(rows, combos, sets, box)
-                elif robust:
-                    Jv += _SCATTER_WEIGHT  # at least as bad as the best: its margin need not be checked
-                hist.append({"stage": f"refine {i + 1}", "evaluation": len(hist), "objective_s": Jv})
-                if Jv < found["J"]:
-                    found.update(J=Jv, u=u.copy(), row=ev.U[j].copy(), corners=rows)
-                out.append(Jv)
+                J[j] = set_objective(Ui, sets, space.objective, box)[2]
+            rows: dict[int, np.ndarray] = {}
+            if robust:  # the corners of the candidates that beat the best so far (the margin only adds)
+                better = [int(j) for j in np.flatnonzero(ev.valid & (J < found["J"]))]
+                cor = _corner_rows(space, [designs[j] for j in better], label=label + " (scatter)", **ev_kw)
+                for n, j in enumerate(better):
+                    rows[j] = corners.copy()
+                    rows[j][i] = cor[n]
+                    J[j] += _SCATTER_WEIGHT * _combos_lost(rows[j], combos, sets, box)
+                J[ev.valid & ~np.isin(np.arange(len(us)), better)] += _SCATTER_WEIGHT  # not checked: no better
+            for j, u in enumerate(us):
+                if ev.valid[j]:
+                    hist.append({"stage": f"refine {i + 1}", "evaluation": len(hist), "objective_s": float(J[j])})
+                if J[j] < found["J"]:
+                    found.update(J=float(J[j]), u=u.copy(), row=ev.U[j].copy(), corners=rows.get(j))
             gen[0] += 1
-            return out
+            return [float(x) for x in J]
 
         differential_evolution(lambda u: 0.0, list(zip(lo, hi)), workers=BatchMap(batch), updating="deferred",
                                popsize=S.refine_popsize, maxiter=S.refine_maxiter, seed=S.seed + i + 1000 * rnd, x0=u0,
@@ -524,11 +527,15 @@ def _combos(nc: int, k: int, seed: int, n_random: int) -> list[list[int]]:
     return [[c] * k for c in range(nc)] + [list(rng.integers(0, nc, k)) for _ in range(n_random)]
 
 
-def _corner_rows(space: DesignSpace, values: list[dict[str, float]], **ev_kw: Any) -> np.ndarray:
+def _corner_rows(space: DesignSpace, values: list[dict[str, float]], label: str = "fabrication scatter",
+                 **ev_kw: Any) -> np.ndarray:
     """Speed maps (K, corners, F) of each design at the corners of its scatter box."""
+    nc = 2 ** len(space.scatter.parameters)
+    if not values:
+        return np.empty((0, nc, len(space.drive.frequencies())))
     flat = [c for v in values for c in _corners(space, v)]
-    ev = evaluate_designs(space, flat, label="fabrication scatter", **ev_kw)
-    return ev.U.reshape(len(values), len(flat) // len(values), -1)
+    ev = evaluate_designs(space, flat, label=label, **ev_kw)
+    return ev.U.reshape(len(values), nc, -1)
 
 
 def _combos_lost(rows: np.ndarray, combos: list[list[int]], sets: Sequence[TargetSet], box: Box | None) -> int:
@@ -555,7 +562,7 @@ def _get(robot: Any, dotted: str) -> float:
 
 def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequence[TargetSet], *, client: Any = None,
                   cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
-                  n_random: int = 16, progress: bool = False) -> ScatterReport:
+                  n_random: int = REPORT_MIXES, progress: bool = False) -> ScatterReport:
     """Re-plan every target set with each robot at a corner of the scatter box (the same corner for
     all robots, and ``n_random`` seeded mixes), on the search solver's maps."""
     corners = [_corners(space, v) for v in values]

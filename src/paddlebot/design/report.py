@@ -27,7 +27,7 @@ from scipy.stats import qmc  # noqa: E402
 from ..control.plan import _toml_table  # noqa: E402
 from ..params import Field, Robot, load_robot  # noqa: E402
 from ..speedmap_format import make_speed_map  # noqa: E402
-from .coset import (PAPER_STARTS_MM, PAPER_TARGETS_MM, SEARCH_MIXES, box_check, choose_subset, refine_set,  # noqa: E402
+from .coset import (PAPER_STARTS_MM, PAPER_TARGETS_MM, REPORT_MIXES, SEARCH_MIXES, box_check, choose_subset, refine_set,  # noqa: E402
                     scatter_check, separability, set_objective, set_times, space_box, target_sets)
 from .evaluate import Evaluated, evaluate_designs  # noqa: E402
 from .single import fastest_design, final_space  # noqa: E402
@@ -159,6 +159,9 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
         if states:
             log("co-design: no refined state keeps the scatter margin and is valid on the final maps; kept the "
                 "unrefined set")
+    if space.search.refine_final > 0 and K > 1:
+        values = _refine_on_final_maps(space, fs, values, final_maps, search_sets, margin, history, log, kw,
+                                       final_point_fn)
     lap("refine", t)
     t = time.perf_counter()
     final = final_maps(values)
@@ -193,7 +196,7 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
         plan_info = _plan_and_verify(req, out / "plan", final, robots, space, client, verify)
     lap("plan and verify", t)
     t = time.perf_counter()
-    scatter = scatter_check(space, values, all_sets, **kw)
+    scatter = scatter_check(fs, values, all_sets, **{**kw, "point_fn": final_point_fn})  # on the final maps
     lap("scatter", t)
     png = _plot_maps(maps, out / "speed_maps.png", plan_info.get("plan"))
     if png is not None:
@@ -213,6 +216,30 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     files["design_md"] = out / "design.md"
     files["design_md"].write_text(design_markdown(result))
     return result
+
+
+def _refine_on_final_maps(space: DesignSpace, fs: DesignSpace, values: list[dict[str, float]], final_maps: Callable,
+                          sets: list, margin: dict[str, Any], history: list, log: Callable[[str], None], kw: dict,
+                          final_point_fn: Callable[..., Any] | None) -> list[dict[str, float]]:
+    """``search.refine_final`` more refinement passes on the error-controlled maps (the coarse search
+    maps are ~10-20 % off, which the first refinement over-fits), with the scatter margin in the
+    objective on those maps and the final report's combinations; its last state is kept when it
+    keeps the margin there (it does by construction: checked again)."""
+    fsp = fs.model_copy(update={"search": fs.search.model_copy(update={
+        "refine_rounds": space.search.refine_final, "refine_scatter": space.scatter.relative > 0})})
+    fkw = {**kw, "point_fn": final_point_fn}
+    states: list = []
+    refine_set(fsp, values, final_maps(values).U, sets, history=history, log=log, states=states, mixes=REPORT_MIXES,
+               **fkw)
+    for j, (v, _, _) in enumerate(reversed(states)):
+        if not final_maps(v).valid.all() or (margin["held"] is not None and _margin_level(
+                scatter_check(fs, v, sets, n_random=REPORT_MIXES, **fkw)) < 2):
+            continue
+        margin["final_steps"] = len(states) - j
+        log(f"co-design: refinement on the final maps: kept step {len(states) - j} of {len(states)}")
+        return v
+    margin["final_steps"] = 0
+    return values
 
 
 def _dedup(ev: Evaluated) -> Evaluated:

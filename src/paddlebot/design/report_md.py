@@ -97,10 +97,13 @@ def design_markdown(r: dict[str, Any]) -> str:
             margin_line += (f" Its refinement ({mg['refined_steps']} improving steps kept) keeps {what[mg['level']]} there."
                             if mg["refined_steps"] else " No refinement step keeps that margin and is valid on the final maps: "
                             "the set is unrefined.")
+    if mg.get("final_steps"):
+        margin_line += (f" Then {mg['final_steps']} improving step(s) of the refinement on the final (error-controlled) "
+                        "maps, with the margin on those maps in its objective, are kept.")
     L += ["## Fabrication scatter", "", margin_line, "",
           f"Every robot at the corners of +-{sc.relative:.0%} in {', '.join(sc.parameters)} ({sc.combinations} "
           f"combinations: the same corner for all, and seeded mixes); the {sc.sets} target sets feasible at nominal "
-          f"re-planned on the search maps: {sc.infeasible} (combination, set) pairs became infeasible; "
+          f"re-planned on the final (error-controlled) maps: {sc.infeasible} (combination, set) pairs became infeasible; "
           f"{sp.objective} time {_h(sc.worst_objective_s)} at worst vs {_h(sc.nominal_objective_s)} nominal"
           + (f"; the paper's targets {_h(sc.first_worst_s)} at worst vs {_h(sc.first_nominal_s)}"
              if sp.targets.paper and K == 3 else "") + "."

@@ -165,6 +165,7 @@ class Search(_M):
     refine_box: float = PField(default=0.1, gt=0.0, le=1.0)   # half-width of the refinement box (unit cube)
     refine_rounds: int = PField(default=1, ge=1, le=100)      # passes over the members
     refine_scatter: bool = False  # the refinement's objective counts the scatter combinations that lose the margin
+    refine_final: int = PField(default=0, ge=0, le=100)       # more passes on the error-controlled (final) maps
     pool_optimiser: bool = True  # the fastest-design search's simulated designs join the co-design pool
     search_sets: int = PField(default=4, ge=0, le=100000)    # random target sets used while searching
     candidates: int = PField(default=40, ge=1, le=100000)     # subsets screened by the planner's LP
