@@ -395,3 +395,21 @@ def test_a_refined_state_invalid_on_the_final_maps_is_not_kept(tmp_path):
     assert not third["final"].valid.any() and not third["plan"]["feasible"]
     assert "speed_maps_png" not in third["files"] and not (tmp_path / "o3" / "speed_maps.png").exists()
     assert any("kept the unrefined set" in m for m in lines)
+
+
+def test_the_final_map_refinement_keeps_the_margin_on_the_final_maps(tmp_path):
+    """search.refine_final: a pass on the error-controlled maps with the scatter margin (on those
+    maps, the report's 24 combinations) in its objective; what it keeps holds in the final report,
+    which re-plans on the final maps too. The synthetic final maps differ from the search maps (a
+    speed offset proportional to the link count), so the two stages see different objectives."""
+    from paddlebot.design.space import Scatter
+
+    space = _space(n_robots=2, scatter=Scatter(relative=0.3, parameters=("disk.time_constant_s",)),
+                   search=Search(library_size=8, single_popsize=2, single_maxiter=1, refine_maxiter=2, refine_popsize=2,
+                                 search_sets=2, candidates=5, scatter_candidates=4, refine_final=1))
+    res = run_design(space, tmp_path / "o", client="serial", cache_dir=tmp_path / "c", point_fn=SyntheticPoint(),
+                     final_point_fn=SyntheticPoint(), verify=False)
+    mg = res["margin"]
+    assert mg["final_steps"] >= 1  # the final maps' objective differs, so the pass improves on the first stage's set
+    assert res["scatter"].holds and res["scatter"].box_lost == 0  # what it keeps holds in the final report
+    assert res["final"].valid.all()
