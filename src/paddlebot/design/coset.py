@@ -564,7 +564,8 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
                   cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
                   n_random: int = REPORT_MIXES, progress: bool = False) -> ScatterReport:
     """Re-plan every target set with each robot at a corner of the scatter box (the same corner for
-    all robots, and ``n_random`` seeded mixes), on the search solver's maps."""
+    all robots, and ``n_random`` seeded mixes), on the maps of ``space``'s solver (the search's; the final
+    report passes the final space, whose solver is the error-controlled default)."""
     corners = [_corners(space, v) for v in values]
     flat = [c for cs in corners for c in cs]
     ev = evaluate_designs(space, flat, client=client, cache_dir=cache_dir, point_fn=point_fn, progress=progress,
