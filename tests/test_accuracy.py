@@ -120,3 +120,60 @@ def test_the_step_estimate_uses_the_observed_halving_ratio_capped_at_the_method_
     d = {16: D + 30 * 8e-4, 32: D + 8e-4 + 1e-4, 64: D + 1e-4}  # 30x then 8x-like: capped at 8
     assert step_error(d, 64) == pytest.approx(8e-4 / 7, rel=1e-12)
     assert step_error({16: D, 32: D + 1e-4, 64: D}, 64) == pytest.approx(4e-4, rel=1e-12)
+
+
+def _synthetic_levels(monkeypatch, d_of, fail=lambda n, m: False):
+    """Replace every level's solve by d_of(links, steps) (m per period); ``fail`` marks the levels
+    that find no steady state. Returns the (links, steps) solved, in order."""
+    from types import SimpleNamespace
+
+    from paddlebot.solver import accuracy
+
+    solved = []
+
+    def solve(self, k, s):
+        n, m = s.segments, s.steps_per_stroke
+        solved.append((n, m))
+        if fail(n, m):
+            raise SimulationError(f"no periodic steady state on {n} links at {m} steps")
+        system = SimpleNamespace(n=n, settings=s, periods_integrated=4)
+        return system, SimpleNamespace(displacement_m=d_of(n, m))
+
+    monkeypatch.setattr(accuracy._Levels, "_solve", solve)
+    return solved
+
+
+def test_a_middle_mesh_without_its_quarter_step_solve_observes_its_ratio_before_doubling(monkeypatch):
+    """d(M) = D + B / M^3 on every mesh: no mesh error, a step error of order 3. Started at 64
+    steps, the middle mesh has 32 and 64 only, so the assumed ratio 3 gives half the change, 2 tol;
+    its solve at 16 steps shows the ratio 8 (change / 7 = 0.57 tol), within the tolerance: the speed
+    stops at 64 steps, where it used to double to 128 (a step doubling costs ~10x that solve)."""
+    from paddlebot.solver.accuracy import _Levels
+
+    D = 1e-6
+    settings = SolverSettings(steps_per_stroke=64)
+    tol = settings.accuracy_rtol * D  # the speed is far above the absolute tolerance
+    change = 4.0 * tol  # the middle mesh's change 32 -> 64 steps
+    B = change / (1 / 32**3 - 1 / 64**3)
+    solved = _synthetic_levels(monkeypatch, lambda n, m: D + B / m**3)
+    c = solve_controlled(Robot(), Field(), settings)
+    n_mid = _Levels(Robot(), Field(), settings).segments(1)
+    assert c.steps_per_stroke == 64 and (n_mid, 16) in solved and all(m <= 64 for _, m in solved)
+    assert c.step_error_m == pytest.approx(change / 7, rel=1e-9) and c.step_error_m < tol < change / 2
+    assert c.space_error_m == pytest.approx(0.0, abs=1e-9 * D)
+    assert c.displacement_m == pytest.approx(D + B / 64**3, rel=1e-12)
+
+
+def test_a_half_step_solve_without_a_steady_state_doubles_the_steps(monkeypatch):
+    """Seen at 27 Hz: 16 steps per stroke are too coarse for the middle mesh to find an orbit, and
+    the march fallback spent 2000 periods to fail. The half-step solve is capped like a coarse
+    mesh; without it the steps double (32 -> 64, whose half is the solved 32), and with no room to
+    double the error says which solve failed and what to raise."""
+    D = 1e-6
+    solved = _synthetic_levels(monkeypatch, lambda n, m: D + 1e-3 * D / n**2, fail=lambda n, m: m == 16)
+    c = solve_controlled(Robot(), Field(), SolverSettings())
+    assert c.steps_per_stroke == 64 and c.error_m <= 1e-3 * D
+    assert sorted({m for _, m in solved}) == [16, 32, 64]
+    _synthetic_levels(monkeypatch, lambda n, m: D, fail=lambda n, m: m == 16)
+    with pytest.raises(SimulationError, match=r"half-step solve.*max_steps_per_stroke = 32"):
+        solve_controlled(Robot(), Field(), SolverSettings(max_steps_per_stroke=32))

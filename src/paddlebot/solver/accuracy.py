@@ -6,9 +6,10 @@ nested meshes of n/4, n/2 and n links (each zone's link count doubled per level)
 Richardson extrapolants R = d_n + (d_n - d_{n/2}) / 3 and their difference estimates the error of
 the finer one. The step error is estimated on the middle mesh from its speed at M and M/2 steps
 per stroke (:func:`step_error`: half the change, exact for an observed order log2 3 and conservative
-above; once the steps have been doubled, with the halving ratio observed over M/4, M/2, M, capped
-at the method's order 3). It grows with n as the bending modes stiffen, so the coarsest mesh would
-underestimate it.
+above; with the halving ratio observed over M/4, M/2, M, capped at the method's order 3, once the
+steps have been doubled or when that ratio alone could bring the estimate within the tolerance:
+then the middle mesh is solved at M/4 too, :meth:`_Levels.quarter`). It grows with n as the
+bending modes stiffen, so the coarsest mesh would underestimate it.
 The reported speed is the finer extrapolant; the estimate is the sum of both, and the resolution
 is doubled, in whichever dimension has the larger share, until the estimate meets
 max(atol, rtol |U|) (docs/model.md, *Accuracy*).
@@ -109,22 +110,32 @@ STEP_ORDER = 3
 STEP_ORDER_FLOOR = math.log2(3.0)
 
 
+def step_ratio(d_by_steps: dict[int, float], steps: int) -> float | None:
+    """The observed halving ratio of the step error at ``steps`` per stroke,
+    |d(M/4) - d(M/2)| / |d(M/2) - d(M)|, capped at 2^STEP_ORDER (a pre-asymptotic M/4 looks
+    super-convergent; the method's order is the most it can have in the limit) and floored at 1.25
+    (no convergence seen); None without a solve at M/4."""
+    quarter = d_by_steps.get(steps // 4) if steps % 4 == 0 else None
+    change = abs(d_by_steps[steps] - d_by_steps[steps // 2])
+    if quarter is None or change == 0.0:
+        return None
+    return min(max(abs(d_by_steps[steps // 2] - quarter) / change, 1.25), 2.0**STEP_ORDER)
+
+
 def step_error(d_by_steps: dict[int, float], steps: int) -> float:
     """Step error estimate of the displacement at ``steps`` per stroke from the same mesh at
-    steps/2 (and steps/4 when solved): |d(M) - d(M/2)| / (q - 1) with q the halving ratio.
+    steps/2 (and steps/4 when solved): |d(M) - d(M/2)| / (q - 1) with q the halving ratio: the
+    observed one (:func:`step_ratio`) with three counts, else 2^STEP_ORDER_FLOOR = 3 (half the
+    change: exact for that order, conservative above)."""
+    q = step_ratio(d_by_steps, steps) or 2.0**STEP_ORDER_FLOOR
+    return abs(d_by_steps[steps] - d_by_steps[steps // 2]) / (q - 1.0)
 
-    With two counts q = 2^STEP_ORDER_FLOOR = 3 (half the change: exact for that order,
-    conservative above). With three, q is the observed ratio |d(M/4) - d(M/2)| / |d(M/2) - d(M)|,
-    capped at 2^STEP_ORDER (a pre-asymptotic M/4 looks super-convergent; the method's order is the
-    most it can have in the limit) and floored at 1.25 (no convergence seen: four times the change).
-    """
-    d, half = d_by_steps[steps], d_by_steps[steps // 2]
-    change = abs(d - half)
-    q = 2.0**STEP_ORDER_FLOOR
-    quarter = d_by_steps.get(steps // 4) if steps % 4 == 0 else None
-    if quarter is not None and change > 0.0:
-        q = min(max(abs(half - quarter) / change, 1.25), 2.0**STEP_ORDER)
-    return change / (q - 1.0)
+
+#: The fewest steps per stroke whose solve enters an observed halving ratio (16 -> 32 is
+#: pre-asymptotic: ratios 10-36 where the asymptotic one is 8).
+STEP_RATIO_MIN_STEPS = 16
+#: How much smaller the step estimate can get once the ratio is observed: (3 - 1) / (8 - 1).
+_BEST_RATIO_GAIN = (2.0**STEP_ORDER_FLOOR - 1.0) / (2.0**STEP_ORDER - 1.0)
 
 
 class _Unresolved(Exception):
@@ -204,6 +215,32 @@ class _Levels:
             return self.solved[(kk, m)]
         return None
 
+    def resolves(self, k: int, steps: int) -> bool:
+        """Solve mesh k at ``steps`` per stroke within COARSE_MAX_PERIODS; False when that finds no
+        steady state (a step too coarse for the stroke: seen at 16 steps and 27 Hz, where the march
+        fallback would spend 2000 periods to fail)."""
+        try:
+            self.get(k, steps, coarse=True)
+        except _Unresolved:
+            return False
+        return True
+
+    def by_steps(self, k: int) -> dict[int, float]:
+        """Mesh k's displacement per period (m) at each step count solved."""
+        return {m: o.displacement_m for (kk, m), (_, o) in self.solved.items() if kk == k}
+
+    def quarter(self, k: int, steps: int) -> bool:
+        """Solve mesh k at steps/4 too, when that is >= STEP_RATIO_MIN_STEPS and not yet solved, so
+        that its step error uses the observed halving ratio; False when nothing new was solved."""
+        quarter = steps // 4
+        if steps % 4 or quarter < STEP_RATIO_MIN_STEPS or (k, quarter) in self.solved:
+            return False
+        try:
+            self.get(k, quarter, coarse=True)
+        except (_Unresolved, DivergenceError):
+            return False
+        return True
+
     @property
     def periods(self) -> int:
         return sum(sys_.periods_integrated for sys_, _ in self.solved.values())
@@ -232,25 +269,38 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
             )
         try:
             d = [lv.get(k, steps, coarse=k < top)[1].displacement_m for k in (top - 2, top - 1, top)]
-            lv.get(top - 1, steps // 2)  # the step estimate's half-step solve
+            half_resolved = lv.resolves(top - 1, steps // 2)  # the step estimate's half-step solve
         except _Unresolved as err:
             top = err.k + 3  # the meshes move above the unresolved one
             continue
         except DivergenceError:
-            if 2 * steps > s.max_steps_per_stroke:
+            half_resolved, diverged = False, True
+        else:
+            diverged = False
+        if not half_resolved:  # the step is too coarse for the stroke: double it
+            if 2 * steps > s.max_steps_per_stroke and diverged:
                 raise SimulationError(
                     f"{where}: {DIVERGED} at every step count up to solver.max_steps_per_stroke = "
                     f"{s.max_steps_per_stroke}; reduce field.amplitude_T or cilium.magnetization_A_per_m (the "
                     f"torque that flips the magnetized tip at each switch is too strong for the step), or raise "
                     f"solver.max_steps_per_stroke"
                 ) from None
+            if 2 * steps > s.max_steps_per_stroke:
+                raise SimulationError(
+                    f"{where}: no steady state at {steps // 2} steps per stroke on {lv.segments(top - 1)} links "
+                    f"(the step estimate's half-step solve) within {COARSE_MAX_PERIODS} periods, and "
+                    f"{2 * steps} steps exceed solver.max_steps_per_stroke = {s.max_steps_per_stroke}; raise it"
+                )
             steps *= 2
             continue
         r_fine = d[2] + (d[2] - d[1]) / 3.0
         r_coarse = d[1] + (d[1] - d[0]) / 3.0
-        mid = {m: o.displacement_m for (kk, m), (_, o) in lv.solved.items() if kk == top - 1}
-        e_space, e_step = abs(r_fine - r_coarse), step_error(mid, steps)
+        e_space, e_step = abs(r_fine - r_coarse), step_error(lv.by_steps(top - 1), steps)
         tol = max(s.accuracy_atol_m_s / f, s.accuracy_rtol * abs(r_fine))
+        if tol < e_space + e_step and e_space + e_step * _BEST_RATIO_GAIN <= tol and lv.quarter(top - 1, steps):
+            # the assumed ratio 3 may be all that stands in the way: observe it (a solve at a quarter
+            # of the steps on the middle mesh, ~1/10 of a step doubling) before refining
+            e_step = step_error(lv.by_steps(top - 1), steps)
         if e_space + e_step <= tol:
             system, orbit = lv.get(top, steps)
             levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
