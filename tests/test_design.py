@@ -413,3 +413,20 @@ def test_the_final_map_refinement_keeps_the_margin_on_the_final_maps(tmp_path):
     assert mg["final_steps"] >= 1  # the final maps' objective differs, so the pass improves on the first stage's set
     assert res["scatter"].holds and res["scatter"].box_lost == 0  # what it keeps holds in the final report
     assert res["final"].valid.all()
+
+
+def test_a_design_cache_of_another_model_revision_is_recomputed_not_an_error(tmp_path, monkeypatch):
+    """The library's stores are a cache: after a MODEL_REVISION bump a re-run must compute afresh
+    (seen: StoreMismatchError, 'made by paddlebot 0.1.0+m8, this is 0.1.0+m9', from a cache the user
+    never named), and the old revision's store stays as it was."""
+    import paddlebot.design.evaluate as evaluate
+    import paddlebot.studies.store as store
+
+    space = _space()
+    designs = [{"disk.time_constant_s": 0.25}]
+    first = evaluate_designs(space, designs, client="serial", cache_dir=tmp_path, point_fn=SyntheticPoint())
+    monkeypatch.setattr(evaluate, "VERSION_STAMP", "0.1.0+m999")
+    monkeypatch.setattr(store, "VERSION_STAMP", "0.1.0+m999")
+    second = evaluate_designs(space, designs, client="serial", cache_dir=tmp_path, point_fn=SyntheticPoint())
+    np.testing.assert_array_equal(first.U, second.U)
+    assert len(list((tmp_path / "designs").glob("*.zarr"))) == 2

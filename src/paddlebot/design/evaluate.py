@@ -3,9 +3,11 @@
 A batch (a library, one generation of an optimiser, the scatter corners of a set) is one
 :class:`~paddlebot.studies.spec.SweepSpec` in ``list`` mode whose points are (design, frequency)
 pairs, run by the sweep engine (:func:`~paddlebot.studies.engine.run_batch`: Dask, progress bar,
-checksummed point records). Its store lives in ``<cache>/designs/<config hash>.zarr``, so the same
+checksummed point records). Its store lives in ``<cache>/designs/<key>.zarr``, the key the SHA-256
+of the batch's configuration and the package's version stamp (:func:`batch_key`), so the same
 batch asked again (a re-run, or a resumed optimiser replaying its seeded generations) is read
-back, and an interrupted batch computes only its missing points.
+back, an interrupted batch computes only its missing points, and another model revision computes
+afresh (its numbers differ) instead of meeting a store it may not reuse.
 
 Constraints checked from the simulation: every point of a design must solve, and its tip must stay
 within (margin, 180 deg - margin) over the whole stroke at every band frequency
@@ -22,9 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from .._version import VERSION_STAMP
 from ..studies.engine import run_batch
 from ..studies.speedmap import default_cache_dir
-from ..studies.spec import SweepSpec
+from ..studies.spec import SweepSpec, json_sha256
 from .space import DesignSpace
 
 __all__ = ["Evaluated", "evaluate_designs", "tip_excess_deg"]
@@ -97,7 +100,7 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
             # one name per chunk: the engine's task keys are built from the sweep's name and point index
             spec = SweepSpec(name=f"design-{space.name}-{c}", mode="list", robot=space.robot, field=space.drive.field(),
                              solver=space.solver, axes=axes)
-            sweeps.append((spec, root / "designs" / f"{spec.config_hash()}.zarr"))
+            sweeps.append((spec, root / "designs" / f"{batch_key(spec)}.zarr"))
         dss = run_batch(sweeps, client=client, point_fn=point_fn, progress=progress, label=label)
         got = {name: np.concatenate([ds[name].values.reshape(-1) for ds in dss]) for name in
                ("status", "error", "mean_speed", "mean_speed_error", "tip_angle_min_deg", "tip_angle_max_deg")}
@@ -119,6 +122,12 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
                 reasons[i] = (f"tip leaves ({m:g}, {180 - m:g}) deg at {f[k]:.3g} Hz "
                               f"({tmin[i, k]:.1f} to {tmax[i, k]:.1f} deg)")
     return Evaluated(list(designs), f, U, E, tmin, tmax, reasons)
+
+
+def batch_key(spec: SweepSpec) -> str:
+    """The cache key of a batch: SHA-256 of its configuration hash and the package's version stamp
+    (a store made by another model revision holds other numbers)."""
+    return json_sha256({"config": spec.config_hash(), "paddlebot_version": VERSION_STAMP})
 
 
 def _get(robot: Any, dotted: str) -> float:
