@@ -430,3 +430,24 @@ def test_a_design_cache_of_another_model_revision_is_recomputed_not_an_error(tmp
     second = evaluate_designs(space, designs, client="serial", cache_dir=tmp_path, point_fn=SyntheticPoint())
     np.testing.assert_array_equal(first.U, second.U)
     assert len(list((tmp_path / "designs").glob("*.zarr"))) == 2
+
+
+def test_a_set_infeasible_on_the_final_maps_gives_way_to_the_next_feasible_subset(tmp_path):
+    """The search's coarse maps can make a set look feasible that the error-controlled maps do not
+    (seen: the example with library seed 1, the paper's targets infeasible on the final maps). Here
+    one chosen design's final solve fails, so the chosen set has no final map: the run takes the
+    best planned subset that is feasible on the final maps instead, and says so; a final-map pass
+    never keeps a state infeasible at nominal (its margin would hold vacuously)."""
+    space = _space(n_robots=2, search=Search(library_size=8, single_popsize=2, single_maxiter=1, refine_maxiter=0,
+                                             refine_popsize=2, search_sets=2, candidates=8, scatter_candidates=0))
+    kw = dict(client="serial", point_fn=SyntheticPoint(), verify=False)
+    first = run_design(space, tmp_path / "o1", cache_dir=tmp_path / "c1", final_point_fn=SyntheticPoint(), **kw)
+    assert first["plan"]["feasible"] and "final_fallback" not in first["margin"]
+    radius = first["values"][0]["disk.radius_m"]
+    lines: list[str] = []
+    second = run_design(space, tmp_path / "o2", cache_dir=tmp_path / "c2", log=lines.append,
+                        final_point_fn=SyntheticPoint(fail_when={"robot.disk.radius_m": [radius]}), **kw)
+    assert second["margin"]["final_fallback"] >= 1 and any("replaces it (unrefined)" in m for m in lines)
+    assert second["final"].valid.all() and second["plan"]["feasible"]
+    assert all(v["disk.radius_m"] != radius for v in second["values"])
+    assert "is the first feasible there" in (tmp_path / "o2" / "design.md").read_text()

@@ -159,6 +159,8 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
         if states:
             log("co-design: no refined state keeps the scatter margin and is valid on the final maps; kept the "
                 "unrefined set")
+    if K > 1 and not _nominal_ok(space, final_maps(values), search_sets):
+        values = _feasible_on_final_maps(space, pool, ranked, values, final_maps, search_sets, margin, log)
     if space.search.refine_final > 0 and K > 1:
         values = _refine_on_final_maps(space, fs, values, final_maps, search_sets, margin, history, log, kw,
                                        final_point_fn)
@@ -232,13 +234,54 @@ def _refine_on_final_maps(space: DesignSpace, fs: DesignSpace, values: list[dict
     refine_set(fsp, values, final_maps(values).U, sets, history=history, log=log, states=states, mixes=REPORT_MIXES,
                **fkw)
     for j, (v, _, _) in enumerate(reversed(states)):
-        if not final_maps(v).valid.all() or (margin["held"] is not None and _margin_level(
+        # nominal feasibility first: with no set feasible at nominal the margin holds vacuously
+        if not _nominal_ok(space, final_maps(v), sets) or (margin["held"] is not None and _margin_level(
                 scatter_check(fs, v, sets, n_random=REPORT_MIXES, **fkw)) < 2):
             continue
         margin["final_steps"] = len(states) - j
         log(f"co-design: refinement on the final maps: kept step {len(states) - j} of {len(states)}")
         return v
     margin["final_steps"] = 0
+    return values
+
+
+def _nominal_ok(space: DesignSpace, final: Evaluated, sets: list) -> bool:
+    """Every design valid on the maps ``final``, and the target sets ``sets`` and (``targets.exact``)
+    the whole box of displacements feasible on them (frequencies without a speed dropped, as the
+    planner does)."""
+    if not final.valid.all():
+        return False
+    usable = np.isfinite(final.U).all(axis=0)
+    if not usable.any():
+        return False
+    U = final.U[:, usable]
+    box = space_box(space)
+    return bool(np.all(np.isfinite(set_times(U, sets)))) and (box is None or box_check(U, box, complete=False).feasible)
+
+
+def _feasible_on_final_maps(space: DesignSpace, pool: Evaluated, ranked: list, values: list[dict[str, float]],
+                            final_maps: Callable, sets: list, margin: dict[str, Any],
+                            log: Callable[[str], None]) -> list[dict[str, float]]:
+    """The set chosen on the coarse search maps is infeasible (or invalid) on the error-controlled
+    ones (seen: the example with library seed 1): the planned subsets of the ranking, best first,
+    up to ``search.candidates``, each with its final maps, until one keeps the search's target sets
+    (and the box) feasible on them; ``values`` if none does."""
+    tried = 0
+    for J, S in ranked[: space.search.candidates]:
+        if J >= 1e9:  # infeasible already on the search maps
+            break
+        v = [pool.values[i] for i in S]
+        if v == values:
+            continue
+        tried += 1
+        if _nominal_ok(space, final_maps(v), sets):
+            log(f"co-design: the chosen set is infeasible on the final maps; the planned subset {tried} of the ranking "
+                "(the chosen one skipped) is feasible there and replaces it (unrefined)")
+            margin.update(final_fallback=tried, refined_steps=0)
+            return v
+    log(f"co-design: the chosen set is infeasible on the final maps, and so are the {tried} other planned subsets "
+        "tried")
+    margin["final_fallback"] = 0
     return values
 
 

@@ -97,6 +97,11 @@ def design_markdown(r: dict[str, Any]) -> str:
             margin_line += (f" Its refinement ({mg['refined_steps']} improving steps kept) keeps {what[mg['level']]} there."
                             if mg["refined_steps"] else " No refinement step keeps that margin and is valid on the final maps: "
                             "the set is unrefined.")
+    if "final_fallback" in mg:
+        margin_line += (f" That set is infeasible on the final (error-controlled) maps; planned subset {mg['final_fallback']} "
+                        "of the ranking (the chosen one skipped) is the first feasible there, and replaces it unrefined."
+                        if mg["final_fallback"] else " That set is **infeasible on the final (error-controlled) maps**, "
+                        f"and so is every other planned subset tried (up to search.candidates = {sp.search.candidates}).")
     if mg.get("final_steps"):
         margin_line += (f" Then {mg['final_steps']} improving step(s) of the refinement on the final (error-controlled) "
                         "maps, with the margin on those maps in its objective, are kept.")
