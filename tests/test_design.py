@@ -50,6 +50,8 @@ def test_optimiser_recovers_the_known_optimum_and_its_designs_pass_the_constrain
     assert best.values["disk.radius_m"] == pytest.approx(30e-6, rel=0.02)
     assert best.values["disk.time_constant_s"] == pytest.approx(0.25, rel=0.1)
     assert "disk.radius_m (upper)" in best.active_bounds
+    assert "drive.frequency_min_Hz (band edge)" in best.active_bounds  # the optimum is at the band's 1 Hz
+    assert not any("frequency_max" in a for a in best.active_bounds)
     assert best.valid_final is None
     # every evaluated valid design is within the bounds and its tip within (margin, 180 - margin)
     ev = evaluate_designs(space, [best.values], client="serial", cache_dir=tmp_path, point_fn=SyntheticPoint())
@@ -188,6 +190,24 @@ def test_cli_design_out_is_a_file_is_one_line(tmp_path):
     res = runner.invoke(app, ["design", str(EXAMPLE), "--out", str(afile)])
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert res.exit_code == 2 and len(lines) == 1 and re.search(r"error: --out .*afile: is a file", lines[0]), res.output
+
+
+def test_cli_design_seed_overrides_the_spec_and_a_negative_one_is_one_line(tmp_path, monkeypatch):
+    import paddlebot.design.report as rep
+
+    seen = {}
+
+    def stop(space, out, **kw):  # the CLI hands run_design the space it will search
+        seen["seed"] = space.search.seed
+        raise RuntimeError("stopped after reading the space")
+
+    monkeypatch.setattr(rep, "run_design", stop)
+    res = runner.invoke(app, ["design", str(EXAMPLE), "--out", str(tmp_path / "o"), "--seed", "3", "--workers", "1"])
+    assert seen == {"seed": 3} and load_design_space(EXAMPLE).search.seed == 0
+    assert res.exit_code == 2 and "stopped after reading the space" in res.output
+    res = runner.invoke(app, ["design", str(EXAMPLE), "--out", str(tmp_path / "o"), "--seed", "-1"])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and lines == ["error: --seed -1: must be >= 0"], res.output
 
 
 def test_design_section_reports_beside_the_paper_plan(tmp_path, monkeypatch):

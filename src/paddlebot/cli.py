@@ -370,6 +370,8 @@ def design(
     verify: bool = typer.Option(True, "--verify/--no-verify", help="simulate the chosen set's whole plan"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
     workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="override design.search.seed (the library and the "
+                                       "optimisers' seed: the search's result depends on it, docs/design.md)"),
 ) -> None:
     """Design robots for independent control: fastest single design and a co-designed set (resumable)."""
     from .cluster import dask_client
@@ -379,10 +381,14 @@ def design(
 
     if workers is not None and workers < 1:
         _fail(f"--workers {workers}: must be >= 1")
+    if seed is not None and seed < 0:
+        _fail(f"--seed {seed}: must be >= 0")
     try:
         space = load_design_space(spec_toml)
     except ConfigError as e:
         _fail(str(e))
+    if seed is not None:
+        space = space.model_copy(update={"search": space.search.model_copy(update={"seed": seed})})
     _out_dir(out)
     with dask_client(scheduler, workers) as client:
         try:

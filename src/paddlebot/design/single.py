@@ -146,6 +146,9 @@ def fastest_design(space: DesignSpace, *, client: Any = None, cache_dir: str | P
     v0, f0 = speed_of(ev, 1, frequency_Hz)
     u = best["u"]
     active = [n + (" (lower)" if ui < 0.01 else " (upper)") for n, ui in zip(space.names, u) if ui < 0.01 or ui > 0.99]
+    if frequency_Hz is None and ev.f.size > 1 and k in (0, ev.f.size - 1):
+        # the best over the band at its edge: the coil system's band is what limits the speed there
+        active.append("drive.frequency_min_Hz (band edge)" if k == 0 else "drive.frequency_max_Hz (band edge)")
     m = space.limits.tip_margin_deg
     tmin, tmax = float(np.nanmin(ev.tip_min_deg[0])), float(np.nanmax(ev.tip_max_deg[0]))
     robot = space.robot_of(values, "fastest")
