@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_accuracy.py            # 4 robots x 12 frequencies + 50 designs
     .venv/bin/python benchmarks/bench_accuracy.py --quick    # 4 robots x 4 frequencies + 10 designs
+    .venv/bin/python benchmarks/bench_accuracy.py --solver state_tol=1e-5   # a settings variant
 
 Points: the robots of examples/robots/*.toml at log-spaced frequencies in 0.3-25 Hz, and seeded
 random designs drawn as in tests/test_fuzz.py (eight parameters 0.3-3x the default, 0.1-30 Hz;
@@ -27,6 +28,7 @@ import os
 import statistics
 import sys
 import time
+import tomllib
 import warnings
 from pathlib import Path
 
@@ -38,7 +40,7 @@ import numpy as np  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
-from paddlebot.params import ConfigError, Field, SolverSettings, load_robot  # noqa: E402
+from paddlebot.params import ConfigError, Field, SolverSettings, load_robot, validate  # noqa: E402
 from paddlebot.simulation import SimulationError, steady_state  # noqa: E402
 from paddlebot.solver.accuracy import reference_displacement, solve_controlled  # noqa: E402
 from test_fuzz import _design  # noqa: E402  (the fuzz test's design generator: one home)
@@ -66,6 +68,20 @@ def points(n_freq: int, n_designs: int, seed: int) -> list[tuple[str, str, objec
     return out
 
 
+def _variant(pairs: list[str]) -> SolverSettings:
+    """The default settings with KEY=VALUE changes (VALUE as TOML would read it), validated as a file's."""
+    table = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise ConfigError(f"{pair!r}: expected KEY=VALUE")
+        try:
+            table[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            table[key.strip()] = value.strip()
+    return validate(SolverSettings, table, "solver.") if table else SolverSettings()
+
+
 def _timed(fn, repeats: int):
     best, out = math.inf, None
     for _ in range(repeats):
@@ -84,10 +100,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=1, help="timing repeats per point (the fastest counts)")
     ap.add_argument("--no-reference", action="store_true", help="time only (no accuracy columns)")
     ap.add_argument("--verbose", action="store_true", help="one line per point")
+    ap.add_argument("--solver", action="append", default=[], metavar="KEY=VALUE",
+                    help="solve with this solver setting changed (repeatable); the references keep the defaults")
     args = ap.parse_args(argv)
     if args.quick:
         args.frequencies, args.designs = 4, 10
-    settings = SolverSettings()
+    try:
+        settings = _variant(args.solver)
+    except ConfigError as err:
+        print(f"error: --solver: {err}")
+        return 2
+    reference_settings = SolverSettings()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         steady_state(load_robot(ROOT / "examples" / "robots" / "default.toml"), Field(), settings)  # compile
@@ -111,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             except SimulationError:
                 rec["t_old"], rec["U_old"] = math.nan, math.nan
             if not args.no_reference:
-                ref = -reference_displacement(robot, field, settings, c) * f  # forward
+                ref = -reference_displacement(robot, field, reference_settings, c) * f  # forward
                 rec.update(ref=ref, tol=max(settings.accuracy_atol_m_s, settings.accuracy_rtol * abs(ref)))
             rows[group].append(rec)
             if args.verbose:
@@ -120,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{group:6s} {name:28s} U {rec['U'] * 1e6:+.5f} um/s{extra} {rec['n']} links {rec['M']} steps "
                       f"{rec['work'] / 1e3:.0f}k link-steps {rec['t'] * 1e3:.1f} ms (old {rec['t_old'] * 1e3:.1f} ms)", flush=True)
 
-    table = Table(title=f"controlled mean speed (atol {settings.accuracy_atol_m_s:g} m/s, rtol {settings.accuracy_rtol:g}), one core")
+    table = Table(title=f"controlled mean speed (atol {settings.accuracy_atol_m_s:g} m/s, rtol {settings.accuracy_rtol:g}"
+                        + "".join(f", {p}" for p in args.solver) + "), one core")
     cols = ("points", "SimulationError", "true err <= tol", "estimate >= true err", "median ms", "p95 ms",
             "old: median ms", "old: p95 ms", "old: err <= tol", "links (median/max)", "steps (median/max)",
             "k link-steps (median/p95)")
