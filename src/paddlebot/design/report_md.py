@@ -52,7 +52,9 @@ def design_markdown(r: dict[str, Any]) -> str:
          f"{180 - sp.limits.tip_margin_deg:g}) deg at every band frequency; E in "
          f"[{sp.limits.youngs_modulus_Pa[0]:g}, {sp.limits.youngs_modulus_Pa[1]:g}] Pa, M <= "
          f"{sp.limits.max_magnetization_A_per_m:g} A/m, L/d in [{sp.limits.aspect_ratio[0]:g}, {sp.limits.aspect_ratio[1]:g}].",
-         f"Library: {int(r['library'].valid.sum())} of {len(r['library'].values)} designs within the limits. "
+         f"Library: {int(r['library'].valid.sum())} of {len(r['library'].values)} designs within the limits; search "
+         f"seed {sp.search.seed} (the library and the optimisers: the optimum found depends on it, compare a few with "
+         f"`paddlebot design SPEC --seed N`, docs/design.md). "
          f"Wall time {r['wall_s']:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in r["timings"].items()) + ").", "",
          "## Fastest single design", "",
          f"**{s.speed_m_s * 1e6:.4g} um/s** (+- {s.speed_error_m_s * 1e6:.2g}) at {s.frequency_Hz:.3g} Hz and "
