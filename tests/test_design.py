@@ -120,7 +120,9 @@ def test_design_run_writes_usable_files_and_resumes_after_an_interruption(tmp_pa
         assert load_robot(tmp_path / "out1" / f"design{i}.toml").name == f"design{i}"
     for name in ("design.md", "speed_maps.png", "history.png", "library.png", "plan_request.toml", "speed_maps.csv"):
         assert (tmp_path / "out1" / name).is_file(), name
-    assert "search seed 0 (" in (tmp_path / "out1" / "design.md").read_text()  # which seed made it
+    md = (tmp_path / "out1" / "design.md").read_text()
+    assert "search seed 0 (" in md  # which seed made it
+    assert "the best found, not a bound" in md  # the fastest design is an optimiser's result
     # interrupted, then resumed: the resumed run computes only what the first did not store
     first, second = tmp_path / "m1", tmp_path / "m2"
     first.mkdir()

@@ -65,7 +65,10 @@ def design_markdown(r: dict[str, Any]) -> str:
          f"- the same cilium without its disk: {s.no_disk_speed_m_s * 1e6:.4g} um/s (best over the band, at "
          f"{s.no_disk_frequency_Hz:.3g} Hz)" + (f"; that design breaks a limit: {s.no_disk_reason}" if s.no_disk_reason else "")
          + f"; the disk multiplies the speed by {s.disk_gain:.3g}",
-         f"- final (error-controlled) check: {s.valid_final or 'within every limit'}", "",
+         f"- final (error-controlled) check: {s.valid_final or 'within every limit'}",
+         f"- search: {s.evaluations} designs in {sp.search.single_maxiter} generations of differential evolution "
+         f"(population {sp.search.single_popsize} x {sp.dim}, seed {sp.search.seed}): the best found, not a bound; "
+         f"more generations (`search.single_maxiter`) or other seeds can find faster designs (docs/design.md)", "",
          f"| parameter | value |", "|---|---|"] + [f"| {k} | {v:.4g} |" for k, v in s.values.items()]
     L += ["", f"## Co-designed set (K = {K}, objective: {sp.objective} planned time)", "",
           f"Target sets: {r['sets']} (" + ("the paper's Sec 2.5 targets + " if sp.targets.paper and K == 3 else "")
