@@ -10,6 +10,7 @@ error tolerance), <= 5 s on 2 workers, identical to serial (issue 8). Each run u
 
 from __future__ import annotations
 
+import argparse
 import tempfile
 import time
 
@@ -46,6 +47,7 @@ def run(workers: int) -> tuple[float, list]:
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     t1, m1 = run(1)
     t2, m2 = run(2)
     n = sum(m.size for m in m1)
