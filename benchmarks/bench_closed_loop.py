@@ -30,12 +30,12 @@ from rich.table import Table  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-import paddlebot.control.closed_loop as closed_loop  # noqa: E402
-import paddlebot.control.plant as plant_mod  # noqa: E402
-from paddlebot.control.closed_loop import run_closed_loop  # noqa: E402
-from paddlebot.control.execute import advance  # noqa: E402
-from paddlebot.control.montecarlo import Case, problem_from_request, trial_plant, trial_seed  # noqa: E402
-from paddlebot.control.twin import NominalTwin, transient_at  # noqa: E402
+import paddlebot.control.closedloop.controller as closed_loop  # noqa: E402
+import paddlebot.control.closedloop.plant as plant_mod  # noqa: E402
+from paddlebot.control.closedloop.controller import run_closed_loop  # noqa: E402
+from paddlebot.control.openloop.execute import advance  # noqa: E402
+from paddlebot.control.closedloop.montecarlo import Case, problem_from_request, trial_plant, trial_seed  # noqa: E402
+from paddlebot.control.closedloop.twin import NominalTwin, transient_at  # noqa: E402
 from paddlebot.params import Field, SolverSettings, load_robot  # noqa: E402
 from paddlebot.studies.speedmap import speed_map  # noqa: E402
 

@@ -33,7 +33,7 @@ def main() -> None:
     import os
 
     from paddlebot.cluster import dask_client
-    from paddlebot.design.report import design_section, run_design
+    from paddlebot.workflows.design import design_section, run_design
 
     tmp = tempfile.TemporaryDirectory()
     cache = args.cache or Path(tmp.name) / "cache"

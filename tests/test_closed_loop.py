@@ -11,13 +11,19 @@ import numpy as np
 import pytest
 
 from paddlebot.cluster import dask_client
-from paddlebot.control.closed_loop import ControllerSettings, run_closed_loop
-from paddlebot.control.estimator import Estimator
-from paddlebot.control.montecarlo import Case, Problem, run_montecarlo, summarize, trial_plant, trial_seed
-from paddlebot.control.plan import Phase
-from paddlebot.control.plant import ReplayMismatchError, ReplayPlant, SimulatedPlant, SystematicFactor, draw_true_robots
-from paddlebot.control.request import load_plan_request, request_robots
-from paddlebot.control.twin import NominalTwin, transient_at
+from paddlebot.control.closedloop.controller import ControllerSettings, run_closed_loop
+from paddlebot.control.closedloop.estimator import Estimator
+from paddlebot.control.closedloop.montecarlo import Case, Problem, run_montecarlo, summarize, trial_plant, trial_seed
+from paddlebot.control.openloop.plan import Phase
+from paddlebot.control.closedloop.plant import (
+    ReplayMismatchError,
+    ReplayPlant,
+    SimulatedPlant,
+    SystematicFactor,
+    draw_true_robots,
+)
+from paddlebot.control.openloop.request import load_plan_request, request_robots
+from paddlebot.control.closedloop.twin import NominalTwin, transient_at
 from paddlebot.params import SolverSettings
 from paddlebot.studies.speedmap import speed_map
 
@@ -54,7 +60,7 @@ def montecarlo(problem, records):
 def test_an_interrupted_montecarlo_resumes_from_its_records(problem, montecarlo, records, monkeypatch):
     import dataclasses
 
-    import paddlebot.control.montecarlo as mc
+    import paddlebot.control.closedloop.montecarlo as mc
 
     assert len(list(records.glob("trial_*.json"))) == 2
     monkeypatch.setattr(mc, "run_trial", lambda *a, **k: pytest.fail("a recorded trial was run again"))
@@ -199,7 +205,7 @@ def test_the_twin_caches_runs_exactly_by_the_state_they_start_from(problem):
 
 
 def test_the_twin_marches_on_the_coarser_mesh_the_controller_asks_for():
-    from paddlebot.control.closed_loop import _twin_settings
+    from paddlebot.control.closedloop.controller import _twin_settings
 
     s = _twin_settings(SolverSettings(), 32, 16)
     assert (s.segments, s.steps_per_stroke) == (32, 16)

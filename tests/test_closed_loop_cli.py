@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from paddlebot.cli import app
-from paddlebot.control.plant import ReplayPlant
+from paddlebot.control.closedloop.plant import ReplayPlant
 
 EX = Path(__file__).resolve().parents[1] / "examples"
 runner = CliRunner()
@@ -74,9 +74,9 @@ def test_control_computes_speed_maps_at_the_requests_amplitude(tmp_path, monkeyp
     planner.amplitude_T said (the plant played the request's amplitude)."""
     import numpy as np
 
-    import paddlebot.report.closed_loop as rcl
+    import paddlebot.workflows.closed_loop as rcl
     import paddlebot.studies.speedmap as sm
-    from paddlebot.control.montecarlo import ControlRequestError
+    from paddlebot.control.closedloop.montecarlo import ControlRequestError
     from paddlebot.speedmap_format import make_speed_map
 
     seen = []

@@ -10,11 +10,11 @@ import pytest
 
 from paddlebot.coils.config import AXES, load_coils
 from paddlebot.coils.planning import CoilLimitError, playable
-from paddlebot.control.coil_loop import LoopCoils
-from paddlebot.control.montecarlo import Case, problem_from_request, run_trial, trial_seed
-from paddlebot.control.plan import Phase
-from paddlebot.control.plant import SimulatedPlant
-from paddlebot.control.twin import RobotSet
+from paddlebot.control.closedloop.coil_loop import LoopCoils
+from paddlebot.control.closedloop.montecarlo import Case, problem_from_request, run_trial, trial_seed
+from paddlebot.control.openloop.plan import Phase
+from paddlebot.control.closedloop.plant import SimulatedPlant
+from paddlebot.control.closedloop.twin import RobotSet
 from paddlebot.params import Field, SolverSettings, load_robot
 from paddlebot.simulation import steady_state
 from paddlebot.studies.speedmap import speed_map
@@ -131,7 +131,7 @@ def test_control_command_with_coils_says_the_coil_system_and_envelope(tmp_path, 
     from typer.testing import CliRunner
 
     from paddlebot.cli import app
-    from paddlebot.control.plant import ReplayPlant
+    from paddlebot.control.closedloop.plant import ReplayPlant
 
     monkeypatch.setenv("PADDLEBOT_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "out"
@@ -151,8 +151,8 @@ def test_a_coil_run_replays_from_its_lab_files(problem, trial, tmp_path):
     """The phase table stays the ideal command: the replay makes the same decisions."""
     from dataclasses import replace
 
-    from paddlebot.control.closed_loop import run_closed_loop
-    from paddlebot.control.plant import ReplayPlant
+    from paddlebot.control.closedloop.controller import run_closed_loop
+    from paddlebot.control.closedloop.plant import ReplayPlant
 
     files = trial["plant"].write_log(tmp_path)
     controller = replace(problem.controller, noise_m=CASE.noise_m)  # as run_trial

@@ -13,8 +13,8 @@ from typer.testing import CliRunner
 from paddlebot.cli import app
 from paddlebot.coils.config import load_coils
 from paddlebot.coils.planning import CoilDrive, CoilLimitError, check_phase
-from paddlebot.control.execute import execute
-from paddlebot.control.plan import Phase, Plan
+from paddlebot.control.openloop.execute import execute
+from paddlebot.control.openloop.plan import Phase, Plan
 from paddlebot.params import Robot
 
 EX = Path(__file__).resolve().parents[1] / "examples"

@@ -1,11 +1,11 @@
-"""The reproduce report's coil section (paddlebot.coils.report.coils_section), quick mode."""
+"""The reproduce report's coil section (paddlebot.workflows.coils.coils_section), quick mode."""
 
 from __future__ import annotations
 
 import pytest
 
 from paddlebot.cluster import dask_client
-from paddlebot.coils.report import coils_section
+from paddlebot.workflows.coils import coils_section
 
 
 @pytest.mark.slow

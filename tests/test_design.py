@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from paddlebot.cli import app
 from paddlebot.design.coset import Box, TargetSet, axis_time, box_check, choose_subset, set_objective, set_times, target_sets
 from paddlebot.design.evaluate import evaluate_designs
-from paddlebot.design.report import design_section, run_design
+from paddlebot.workflows.design import design_section, run_design
 from paddlebot.design.single import fastest_design
 from paddlebot.design.space import DesignSpace, Drive, Limits, Search, Targets, load_design_space
 from paddlebot.params import load_robot
@@ -196,7 +196,7 @@ def test_cli_design_out_is_a_file_is_one_line(tmp_path):
 
 
 def test_cli_design_seed_overrides_the_spec_and_a_negative_one_is_one_line(tmp_path, monkeypatch):
-    import paddlebot.design.report as rep
+    import paddlebot.workflows.design as rep
 
     seen = {}
 
@@ -214,7 +214,7 @@ def test_cli_design_seed_overrides_the_spec_and_a_negative_one_is_one_line(tmp_p
 
 
 def test_design_section_reports_beside_the_paper_plan(tmp_path, monkeypatch):
-    import paddlebot.design.report as rep
+    import paddlebot.workflows.design as rep
 
     real = rep.run_design
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from paddlebot.field import period_segments
+from paddlebot.drive import period_segments
 from paddlebot.params import Field, Robot, set_dotted
 from paddlebot.physics import cilium as kern
 from paddlebot.physics.resistance import PROJECTED_FLOOR, disk_normal, disk_rotational_drag, disk_translational_tensor

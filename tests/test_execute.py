@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from paddlebot.control.execute import execute
-from paddlebot.control.plan import Phase, Plan
+from paddlebot.control.openloop.execute import execute
+from paddlebot.control.openloop.plan import Phase, Plan
 from paddlebot.params import load_robot
 
 ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
@@ -49,7 +49,7 @@ def test_summed_tail_and_its_end_state_match_marching():
     """A switch to 25 Hz decays over ~100 cycles (ratio 0.96 per cycle): the smart run sums the tail
     well before the orbit is reached, to its tolerance, and extrapolates the state it ends in; a run
     resized to another length agrees with a fresh one."""
-    from paddlebot.control.execute import advance
+    from paddlebot.control.openloop.execute import advance
     from paddlebot.params import Field, SolverSettings
     from paddlebot.solver.periodic import solve_orbit
 
@@ -77,7 +77,7 @@ def test_tail_rule_stops_within_its_tolerance_on_two_decaying_modes(r1, r2, a2):
     """Per-cycle excess displacements of two modes, dev_k = a1 r1^k + a2 r2^k (m): the single-mode
     estimates of the phase's total are taken only once the Aitken bound says they are within
     tail_tol_m, and then they are (here within 2 tolerances, as on the simulated switches)."""
-    from paddlebot.control.execute import _tail_converged
+    from paddlebot.control.openloop.execute import _tail_converged
 
     n, tol = 2000, 1e-9
     k = np.arange(n)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from paddlebot.report.reproduce import plan_section
+from paddlebot.workflows.reproduce import plan_section
 
 
 def test_paper_example_reaches_every_target_within_one_percent(tmp_path, monkeypatch):

@@ -1,4 +1,4 @@
-"""Tests of the control planner (paddlebot.control.planner) on synthetic speed maps.
+"""Tests of the control planner (paddlebot.control.openloop.planner) on synthetic speed maps.
 
 The simulator is not needed: speed maps are smooth analytic curves that cross and reverse
 (``synthetic_speed_maps``), so optima can be checked against brute-force enumeration.
@@ -310,7 +310,7 @@ def test_rounding_shortcut_equals_the_milp(case3):
     maps, starts, targets = case3
     wc = plan_motion(maps, starts, targets, whole_cycles=True, position_tol_m=10e-6)
     assert any(info["solver"] == "rounded lp" for info in wc.per_axis.values())
-    import paddlebot.control.block as pl
+    import paddlebot.control.openloop.block as pl
 
     orig = pl.MIP_GAP
     try:
@@ -361,7 +361,7 @@ def test_lp_memo_returns_the_same_answer_as_a_fresh_solve_and_a_copy():
     (mutating one answer does not change the next), and other inputs are solved anew."""
     from scipy.optimize import linprog
 
-    from paddlebot.control import lp
+    from paddlebot.control.openloop import lp
 
     rng = np.random.default_rng(7)
     A, c = rng.uniform(0.1, 1.0, (3, 8)), rng.uniform(1.0, 2.0, 8)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from _reference import ros34_step_dense
-from paddlebot.field import period_segments
+from paddlebot.drive import period_segments
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
 from paddlebot.physics import cilium as kern
 from paddlebot.simulation import steady_state

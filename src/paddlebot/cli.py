@@ -46,9 +46,9 @@ def _out_dir(out: Path, option: str = "--out") -> Path:
 
 def _in_range_of(model: type, field_name: str, value: float, scale: float, option: str, unit: str) -> None:
     """Check a CLI value given in the user's unit (value * scale is SI) against the model field's range."""
-    from .params import _range_of
+    from .params import range_of
 
-    lo, hi = _range_of(model, (field_name,))
+    lo, hi = range_of(model, (field_name,))
     if not (lo <= value * scale <= hi):  # also rejects NaN
         _fail(f"{option} = {value:g} is outside the allowed range [{lo / scale:g}, {hi / scale:g}] {unit}")
 
@@ -63,7 +63,7 @@ def simulate(
     out: Path = typer.Option(Path("out/simulate"), "--out", help="output directory"),
 ) -> None:
     """Simulate one robot to its periodic steady state; print the mean speed, write Fig 3 and Fig 4."""
-    from .report.figures import plot_cycle, plot_shapes
+    from .workflows.figures import plot_cycle, plot_shapes
     from .simulation import SimulationError
     from .simulation import simulate as run
 
@@ -193,7 +193,7 @@ def reproduce(
 ) -> None:
     """Reproduce the paper: Figs 3-8, Table 2, the Sec 2.5 plan, a co-designed robot set, the closed loop and
     real coils; writes figures and report.md."""
-    from .report.reproduce import reproduce as run
+    from .workflows.reproduce import reproduce as run
 
     if not (0 <= control_trials <= 1000):
         _fail(f"--control-trials {control_trials}: must lie in [0, 1000]")
@@ -213,10 +213,10 @@ def plan(
 ) -> None:
     """Plan independent control of several robots; write the plan, field program, figures, verification."""
     from .cluster import dask_client
-    from .control.figures import plot_trajectories_3d
-    from .control.planner import InfeasiblePlanError
-    from .control.request import load_plan_request, request_field, request_robots, run_plan_request
-    from .control.verify import verify_plan
+    from .control.openloop.figures import plot_trajectories_3d
+    from .control.openloop.planner import InfeasiblePlanError
+    from .control.openloop.request import load_plan_request, request_field, request_robots, run_plan_request
+    from .control.openloop.verify import verify_plan
     from .params import load_robot
     from .studies.speedmap import SpeedMapError, speed_map
 
@@ -308,11 +308,11 @@ def control(
     import sys
 
     from .cluster import dask_client
-    from .control.montecarlo import Case, ControlRequestError
-    from .control.planner import InfeasiblePlanError
-    from .control.request import load_plan_request, request_field
+    from .control.closedloop.montecarlo import Case, ControlRequestError
+    from .control.openloop.planner import InfeasiblePlanError
+    from .control.openloop.request import load_plan_request, request_field
     from .params import load_robot
-    from .report.closed_loop import run_control_request
+    from .workflows.closed_loop import run_control_request
     from .studies.speedmap import SpeedMapError, speed_map
 
     try:
@@ -375,7 +375,7 @@ def design(
 ) -> None:
     """Design robots for independent control: fastest single design and a co-designed set (resumable)."""
     from .cluster import dask_client
-    from .design.report import run_design
+    from .workflows.design import run_design
     from .design.space import load_design_space
     from .studies.store import StoreError
 

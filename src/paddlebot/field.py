@@ -29,7 +29,7 @@ from .params import Field
 __all__ = [
     "S_T0", "S_T1", "S_C0", "S_C1", "S_OMEGA", "S_PSI", "S_SGN", "S_C2", "S_RATE", "S_W", "N_COLUMNS",
     "SWITCH_TOL_CYCLES", "MIN_SEGMENT_STEPS", "segment_steps",
-    "waveform_segments", "period_segments", "prebend_segment", "segment_value", "value_at_phase", "field_value",
+    "waveform_segments", "prebend_segment", "segment_value", "value_at_phase",
 ]
 
 #: Segment table columns: start and end time (s), c0 (T), c1 (T), omega (rad/s), psi (rad), the
@@ -59,16 +59,6 @@ def waveform_segments(waveform: str, amplitude_T: float, frequency_Hz: float, du
     else:
         raise ValueError(f"waveform {waveform!r}: allowed 'square', 'sine'")
     return np.array([r + [0.0, 0.0, 1.0] for r in rows])
-
-
-def period_segments(field: Field) -> np.ndarray:
-    """Segment table (k, N_COLUMNS) for one period of ``field``: the ideal wave, or with
-    ``field.driver`` the square wave that coil and driver realize (:mod:`paddlebot.coils.driver`)."""
-    if field.driver is not None:
-        from .coils.driver import realized_segments  # the circuit lives with the coils
-
-        return realized_segments(field)
-    return waveform_segments(field.waveform, field.amplitude_T, field.frequency_Hz, field.duty)
 
 
 def segment_steps(segs: np.ndarray, steps: int) -> np.ndarray:
@@ -109,6 +99,3 @@ def value_at_phase(segs: np.ndarray, cycle_phase: np.ndarray) -> np.ndarray:
     return segment_value(segs[np.clip(k, 0, segs.shape[0] - 1)], frac * T)
 
 
-def field_value(field: Field, t_s: np.ndarray) -> np.ndarray:
-    """B_x(t) in T for times (s) measured from a period start (any t, periodic)."""
-    return value_at_phase(period_segments(field), np.asarray(t_s, dtype=float) * field.frequency_Hz)

@@ -287,14 +287,14 @@ def _format_error(err: ValidationError, model: type[BaseModel], prefix: str = ""
             lines.append(f"{where}: unknown key (value {value!r})")
         elif "ge" in ctx or "le" in ctx or e["type"] in ("greater_than_equal", "less_than_equal"):
             unit = _unit_of(model, e["loc"])
-            lo, hi = _range_of(model, e["loc"])
+            lo, hi = range_of(model, e["loc"])
             lines.append(
                 f"{where} = {value!r} is outside the allowed range [{lo:g}, {hi:g}] {unit}".rstrip()
                 + (" (wrong unit scale? values are SI)" if unit in ("m", "T", "s", "Pa") else "")
             )
         elif e["type"] in _TYPE_ERRORS:
             unit = _unit_of(model, e["loc"])
-            lo, hi = _range_of(model, e["loc"])
+            lo, hi = range_of(model, e["loc"])
             rng = f" in [{lo:g}, {hi:g}] {unit}".rstrip() if math.isfinite(lo) or math.isfinite(hi) else ""
             lines.append(f"{where} = {value!r} must be {_TYPE_ERRORS[e['type']]}{rng}")
         else:
@@ -329,7 +329,7 @@ def _unit_of(model: type[BaseModel], loc: tuple) -> str:
     return extra.get("unit", "") if isinstance(extra, dict) else ""
 
 
-def _range_of(model: type[BaseModel], loc: tuple) -> tuple[float, float]:
+def range_of(model: type[BaseModel], loc: tuple) -> tuple[float, float]:
     info = _field_info(model, loc)
     lo, hi = -math.inf, math.inf
     for meta in getattr(info, "metadata", []):
@@ -500,3 +500,37 @@ def set_dotted(model: BaseModel, dotted: str | dict[str, Any], value: Any = None
             raise ConfigError(f"unknown parameter {name!r} for {type(model).__name__}")
         node[parts[-1]] = val
     return validate(type(model), data, "")
+
+
+def _toml_key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+
+
+def toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)  # shortest round-trip repr; inf/nan never reach here (cleaned to str)
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a valid TOML basic string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def toml_table(lines: list[str], name: str, table: dict[str, Any]) -> None:
+    """Append TOML lines for table ``name`` (nested dicts as sub-tables) to ``lines``."""
+    lines.append(f"[{name}]")
+    subs = {}
+    for k, v in table.items():
+        if isinstance(v, dict):
+            subs[k] = v
+        else:
+            lines.append(f"{_toml_key(k)} = {toml_value(v)}")
+    lines.append("")
+    for k, v in subs.items():
+        toml_table(lines, f"{name}.{_toml_key(k)}", v)

@@ -20,8 +20,11 @@ import xarray as xr
 from ._version import VERSION_STAMP
 from .field import segment_value
 from .params import Field, Robot, SolverSettings
-from .physics import cilium as kern
-from .solver.accuracy import solve_controlled
+from .physics import geometry
+from .physics.drag import disk_tensor
+from .physics.forces import rates
+from .physics.packing import I_TIPW
+from .solver.accuracy import displacement_tolerance, solve_controlled
 from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit
 
 __all__ = ["simulate", "steady_state", "mean_speed", "SteadyState", "Result", "SimulationError", "FORWARD"]
@@ -116,11 +119,11 @@ def _net_displacement(sol: _Solved, tol_m: float) -> tuple[float, float]:
 
 def _summarize(sol: _Solved, rec: dict) -> SteadyState:
     system, orbit = sol.system, sol.orbit
-    tip = np.degrees(kern.end_angles(system.P, rec["theta"]))
+    tip = np.degrees(geometry.end_angles(system.P, rec["theta"]))
     phi = np.degrees(rec["phi"])
     f = system.field.frequency_Hz
     s = system.settings
-    disp, err = _net_displacement(sol, max(s.accuracy_atol_m_s / f, s.accuracy_rtol * abs(sol.displacement_m)))
+    disp, err = _net_displacement(sol, displacement_tolerance(s, f, sol.displacement_m))
     if tip.min() <= 0.0 or tip.max() >= 180.0:
         warnings.warn(
             f"robot {system.robot.name!r}: the cilium tip leaves (0, 180) deg "
@@ -178,10 +181,10 @@ def _series(system: PaddleSystem, rec: dict, t_offset: float, x_offset: float) -
     bx = segment_value(system.segs[seg_of_row], rec["t"])
     for i in range(n_rows):
         th = rec["theta"][i]
-        thd, _phd, u = kern.rates(P, th, rec["phi"][i], bx[i], K, b, ell)
+        thd, _phd, u = rates(P, th, rec["phi"][i], bx[i], K, b, ell)
         U[i] = u
-        v = kern.tip_velocity(P, th, thd, u)
-        Kd = kern.disk_tensor(P, kern.end_angle(th, P[kern.I_TIPW]), rec["phi"][i])
+        v = geometry.tip_velocity(P, th, thd, u)
+        Kd = disk_tensor(P, geometry.end_angle(th, P[I_TIPW]), rec["phi"][i])
         drag[i] = -(Kd @ v)
     return {
         "time": rec["t"] + t_offset,
@@ -241,7 +244,7 @@ def simulate(
         {
             "body_position": ("time", cat("position"), {"units": "m", "long_name": "body displacement along forward axis"}),
             "body_speed": ("time", cat("speed"), {"units": "m/s", "long_name": "body speed along forward axis"}),
-            "tip_angle": ("time", np.degrees(kern.end_angles(system.P, theta)), {"units": "deg", "long_name": "cilium end angle alpha(L) from +x"}),
+            "tip_angle": ("time", np.degrees(geometry.end_angles(system.P, theta)), {"units": "deg", "long_name": "cilium end angle alpha(L) from +x"}),
             "disk_angle": ("time", np.degrees(phi), {"units": "deg", "long_name": "disk angle (85 square, 5 edge-on)"}),
             "disk_drag_x": ("time", drag[:, 0], {"units": "N", "long_name": "disk drag force, x component (body frame)"}),
             "disk_drag_y": ("time", drag[:, 1], {"units": "N", "long_name": "disk drag force, y component (body frame)"}),
@@ -295,9 +298,9 @@ def _shapes(system: PaddleSystem, rec: dict, per_stroke: int, times: Sequence[fl
         j = int(np.clip(np.searchsorted(t, ti), 1, t.size - 1))
         w = (ti - t[j - 1]) / max(t[j] - t[j - 1], 1e-300)
         th = (1 - w) * rec["theta"][j - 1] + w * rec["theta"][j]
-        xy = kern.shape(system.P, th)
+        xy = geometry.shape(system.P, th)
         xs[i], ys[i] = xy[:, 0], xy[:, 1]
-    s = kern.joint_positions(system.P)
+    s = geometry.joint_positions(system.P)
     return xr.Dataset(
         {
             "shape_x": (("instant", "node"), xs, {"units": "m", "long_name": "cilium x (body frame, from base)"}),

@@ -83,3 +83,26 @@ def read_speed_map(da: Any, index: int = 0) -> SpeedMapData:
         raise ValueError(f"{name}: speed map is all NaN")
     err = np.asarray(da[ERROR].values, dtype=float)[order] if ERROR in da.coords else np.full(g.shape, np.nan)
     return SpeedMapData(name, g, v, err)
+
+
+def crossings(f: np.ndarray, a: np.ndarray, b: np.ndarray) -> list[float]:
+    """Frequencies (Hz, log-interpolated) where curves a and b cross."""
+    d = a - b
+    out = []
+    for i in range(len(f) - 1):
+        if np.isfinite(d[i]) and np.isfinite(d[i + 1]) and d[i] * d[i + 1] < 0:
+            w = d[i] / (d[i] - d[i + 1])
+            out.append(float(np.exp(np.log(f[i]) + w * (np.log(f[i + 1]) - np.log(f[i])))))
+    return out
+
+
+def as_speed_map(da: Any, name: str, config: Path, freqs: np.ndarray) -> xr.DataArray:
+    """``da`` (a speed map from ``speed_map_fn(config, ...)``) checked and relabelled as robot ``name``
+    with its ``config`` recorded."""
+    try:
+        m = read_speed_map(da)
+    except ValueError as err:
+        raise ValueError(f"speed_map_fn({config}): {err}") from None
+    attrs = {k: v for k, v in da.attrs.items() if k not in ("robot", "units", "long_name")}
+    errors = m.errors_m_s if np.isfinite(m.errors_m_s).any() else None
+    return make_speed_map(name, m.frequencies_Hz, m.speeds_m_s, errors, **{**attrs, "config": str(config)})

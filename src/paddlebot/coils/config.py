@@ -40,11 +40,11 @@ from pydantic import Field as PField
 
 from ..params import CoilDriver, ConfigError, load_toml, validate
 from . import geometry as geo
+from .geometry import AXES
 
 __all__ = ["CoilSystem", "CoilAxis", "DriverSettings", "Workspace", "Envelope", "load_coils", "coils_from_dict",
            "AXES"]
 
-AXES = ("x", "y", "z")
 
 
 def _rng(lo: float, hi: float, unit: str, **kw: Any) -> Any:

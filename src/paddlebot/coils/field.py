@@ -10,13 +10,17 @@ the axis's coil current, so the field of a current I is ``I`` times them.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import magpylib as magpy
 import numpy as np
 import xarray as xr
 from scipy.spatial.transform import Rotation
 
-from .config import AXES, CoilSystem
+from .geometry import AXES
+
+if TYPE_CHECKING:  # the coil system's model calls this module (centre_T_per_A)
+    from .config import CoilSystem
 
 __all__ = ["axis_collection", "field_per_amp", "amplitude_factor", "field_map", "uniformity"]
 

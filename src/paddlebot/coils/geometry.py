@@ -21,8 +21,11 @@ import math
 import numpy as np
 from scipy.special import ellipe, ellipk
 
-__all__ = ["MU0", "COPPER_RESISTIVITY", "axis_loops", "self_inductance", "mutual_inductance",
+__all__ = ["AXES", "MU0", "COPPER_RESISTIVITY", "axis_loops", "self_inductance", "mutual_inductance",
            "axis_inductance", "wire_resistance", "helmholtz_centre_T_per_A"]
+
+#: The three coil axes, in the order every per-axis array uses.
+AXES = ("x", "y", "z")
 
 MU0 = 4e-7 * math.pi * 1.00000000055  # CODATA 2018 vacuum permeability (H/m)
 COPPER_RESISTIVITY = 1.72e-8  # ohm m at 20 C

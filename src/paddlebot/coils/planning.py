@@ -27,10 +27,10 @@ import xarray as xr
 
 from ..params import ConfigError, Field
 from .config import AXES, CoilSystem, load_coils
-from .driver import max_amplitude_T, rise_time_s
+from ..drive import max_amplitude_T, rise_time_s
 from .speeds import realized_field
 
-__all__ = ["CoilLimitError", "CoilDrive", "playable", "check_phase", "check_plan", "plan_with_coils",
+__all__ = ["CoilLimitError", "CoilDrive", "playable", "check_phase", "check_plan",
            "load_request_coils"]
 
 
@@ -47,7 +47,7 @@ def load_request_coils(request_path: Path, config: str) -> CoilSystem:
     return load_coils(p)
 
 
-def _limit_text(system: CoilSystem, axis: str, f: float, B0: float) -> str | None:
+def limit_text(system: CoilSystem, axis: str, f: float, B0: float) -> str | None:
     """Why ``axis`` cannot play ``B0`` at ``f`` (None: it can)."""
     d = system.driver(axis)
     env = system.envelope
@@ -68,13 +68,13 @@ def _limit_text(system: CoilSystem, axis: str, f: float, B0: float) -> str | Non
 
 def playable(system: CoilSystem, axis: str, frequencies_Hz: np.ndarray, amplitude_T: float) -> np.ndarray:
     """Which frequencies ``axis`` can play at ``amplitude_T`` (bool array)."""
-    return np.array([_limit_text(system, axis, float(f), amplitude_T) is None for f in frequencies_Hz])
+    return np.array([limit_text(system, axis, float(f), amplitude_T) is None for f in frequencies_Hz])
 
 
 def check_phase(system: CoilSystem, phase: Any) -> None:
     """CoilLimitError (one line) when ``phase`` is beyond its axis's driver."""
-    axis = _axis_of(phase)
-    why = _limit_text(system, axis, phase.frequency_Hz, phase.amplitude_T)
+    axis = axis_of(phase)
+    why = limit_text(system, axis, phase.frequency_Hz, phase.amplitude_T)
     if why is not None:
         raise CoilLimitError(f"axis {phase.label}, {phase.frequency_Hz:.4g} Hz: {why} ({system.name})")
 
@@ -84,7 +84,7 @@ def check_plan(system: CoilSystem, plan: Any) -> None:
         check_phase(system, p)
 
 
-def _axis_of(phase: Any) -> str:
+def axis_of(phase: Any) -> str:
     label = phase.label
     if label.strip("+-") not in AXES:
         raise CoilLimitError(f"phase along {label}: a coil plan drives one axis at a time (x, y or z, either sign)")
@@ -101,79 +101,8 @@ class CoilDrive:
 
     def __call__(self, phase: Any, position_m: np.ndarray | None) -> Field:
         pos = position_m if self.local else None
-        return realized_field(self.system, _axis_of(phase), phase.frequency_Hz, phase.amplitude_T, pos)
+        return realized_field(self.system, axis_of(phase), phase.frequency_Hz, phase.amplitude_T, pos)
 
-
-SpeedMapFn = Callable[..., xr.DataArray]
-
-
-def plan_with_coils(system: CoilSystem, configs: Sequence[Path], names: Sequence[str], starts_m: np.ndarray,
-                    targets_m: np.ndarray, frequencies_Hz: np.ndarray, speed_map_fn: SpeedMapFn,
-                    options: dict[str, Any]) -> tuple[dict[str, list[xr.DataArray]], Any, list[str]]:
-    """Plan with per-axis realized speed maps on each axis's playable frequencies.
-
-    ``speed_map_fn(config, frequencies, field)`` returns a robot's map under ``field``;
-    ``options``: plan_motion's keyword arguments (directions 'axes' or 'signed-axes').
-    Returns (maps per axis, the merged PlanResult, notes).
-    """
-    from ..control.planner import plan_motion
-    from ..control.request import _as_speed_map
-
-    if options.get("directions") == "any":
-        raise CoilLimitError("planner.directions = 'any' with [coils]: a direction off the axes mixes three drivers' "
-                             "edges; use 'axes' or 'signed-axes'")
-    B0 = float(options["amplitude_T"])
-    starts, targets = np.asarray(starts_m, float), np.asarray(targets_m, float)
-    moving = [a for i, a in enumerate(AXES) if np.any(np.abs(targets[:, i] - starts[:, i]) > 1e-12)] or ["x"]
-    maps: dict[str, list[xr.DataArray]] = {}
-    notes: list[str] = []
-    results = {}
-    limit = float(options.get("time_limit_s", 5.0))
-    for a in moving:
-        ok = playable(system, a, frequencies_Hz, B0)
-        if not ok.any():
-            raise CoilLimitError(f"axis {a}, {frequencies_Hz[0]:.4g} Hz: "
-                                 f"{_limit_text(system, a, float(frequencies_Hz[0]), B0)} ({system.name}); no grid "
-                                 f"frequency is playable")
-        f_ok = frequencies_Hz[ok]
-        if not ok.all():
-            notes.append(f"axis {a}: {int((~ok).sum())} of {ok.size} grid frequencies dropped, beyond the driver "
-                         f"(above {f_ok.max():.4g} Hz: {_limit_text(system, a, float(frequencies_Hz[~ok][0]), B0)})")
-        field = realized_field(system, a, float(f_ok[0]), B0)
-        maps[a] = [_as_speed_map(speed_map_fn(cp, f_ok, field), nm, cp, f_ok) for cp, nm in zip(configs, names)]
-        i = AXES.index(a)
-        tg = starts.copy()
-        tg[:, i] = targets[:, i]
-        results[a] = plan_motion(maps[a], starts, tg, **{**options, "time_limit_s": limit / len(moving)})
-    return maps, _merge(results, starts, targets, system, notes), notes
-
-
-def _merge(results: dict[str, Any], starts: np.ndarray, targets: np.ndarray, system: CoilSystem,
-           notes: list[str]) -> Any:
-    """One PlanResult from per-axis ones (phases in x, y, z order)."""
-    from ..control.plan import Plan
-    from ..control.planner import PlanResult
-
-    rs = [results[a] for a in AXES if a in results]
-    first = rs[0]
-    phases = [p for r in rs for p in r.plan.phases]
-    per_axis = {a: results[a].per_axis[a] for a in results}
-    meta = {**first.plan.meta, "targets_m": targets.tolist(), "coils": system.name,
-            "planned_per_axis": "one plan per axis on that axis's realized speed maps (paddlebot.coils.planning)"}
-    plan = Plan(phases=phases, robots=first.robots, meta=meta)
-    disp = sum(r.predicted_final_m - starts for r in rs)
-    final = starts + disp
-    bounds = [r.position_error_bound_m for r in rs]
-    bound = None if any(b is None for b in bounds) else sum(bounds)
-    warnings = list(dict.fromkeys(w for r in rs for w in r.warnings)) + notes
-    result = PlanResult(
-        plan=plan, robots=first.robots, starts_m=starts, targets_m=targets, predicted_final_m=final,
-        errors_m=final - targets, total_time_s=plan.total_duration_s,
-        gross_travel_m=sum(r.gross_travel_m for r in rs), per_axis=per_axis,
-        heterogeneity_index=min(r.heterogeneity_index for r in rs), condition=max(r.condition for r in rs),
-        warnings=warnings, position_error_bound_m=bound)
-    check_plan(system, plan)
-    return result
 
 
 def nonuniformity_displacement(system: CoilSystem, plan: Any, robots: Sequence[Any], positions_m: np.ndarray) -> np.ndarray:
@@ -219,7 +148,7 @@ def explain_verification(system: CoilSystem, result: Any, verification: Any, rob
     # the amplitude each robot felt: the phase axis's factor at the midpoints of its path
     span = []
     for i in range(len(robots)):
-        fac = [float(amplitude_factor(system, _axis_of(p), 0.5 * (pos[i, k] + pos[i, k + 1]).reshape(1, 3))[0])
+        fac = [float(amplitude_factor(system, axis_of(p), 0.5 * (pos[i, k] + pos[i, k + 1]).reshape(1, 3))[0])
                for k, p in enumerate(result.plan.phases)]
         span.append((min(fac), max(fac)))
     err = verification.errors_m

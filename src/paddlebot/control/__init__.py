@@ -1,14 +1,15 @@
-"""Control: plan field programs that steer several paddle robots with one shared field.
+"""Control: steer several paddle robots with one shared field. Two systems, a folder each:
 
-- :mod:`.plan` - the plan model (:class:`Phase`, :class:`Plan`), TOML/JSON round trip.
-- :mod:`.planner` - :func:`plan_motion` (LP / MILP / continuous-direction LP), diagnostics.
-- :mod:`.export` - sampled field programs (B and coil currents) for hardware.
-- :mod:`.figures` - field-program step plot (paper Fig 9), 3-D trajectories (Figs 10-11).
-- :mod:`.request` - PLAN_REQUEST TOML files and :func:`run_plan_request`.
+- :mod:`.openloop` - a whole plan from the speed maps: the plan model, the planner (LP / MILP), the
+  plan request, execution and verification by simulation, exports for hardware, figures.
+- :mod:`.closedloop` - re-planning from tracked positions: plant, digital twin, estimator,
+  controller, coil loop, Monte Carlo.
+
+The planner's main names are re-exported here.
 """
 
-from .plan import AXIS_VECTORS, Phase, Plan, axis_label
-from .planner import (
+from .openloop.plan import AXIS_VECTORS, Phase, Plan, axis_label
+from .openloop.planner import (
     HETEROGENEITY_WARN_BELOW,
     InfeasiblePlanError,
     PlannerWarning,

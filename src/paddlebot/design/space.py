@@ -50,7 +50,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
-from ..params import ConfigError, Field, Robot, SolverSettings, _range_of, load_robot_tables, load_toml, validate
+from ..params import ConfigError, Field, Robot, SolverSettings, range_of, load_robot_tables, load_toml, validate
 
 __all__ = ["DesignSpace", "Limits", "Drive", "Targets", "Scatter", "Search", "PlannerOptions",
            "load_design_space", "FABRICATION_DEFAULTS", "DEFAULT_VARY"]
@@ -207,7 +207,7 @@ class DesignSpace(_M):
                 raise ValueError(f"vary.{name}: not a design parameter; allowed: {', '.join(VARIABLE)}")
             if not lo < hi:
                 raise ValueError(f"vary.{name} = [{lo:g}, {hi:g}] must be [min, max] with min < max")
-            plo, phi = _range_of(Robot, tuple(name.split(".")))
+            plo, phi = range_of(Robot, tuple(name.split(".")))
             if lo < plo or hi > phi:
                 raise ValueError(f"vary.{name} = [{lo:g}, {hi:g}] lies outside the parameter's allowed range "
                                  f"[{plo:g}, {phi:g}] (values are SI)")

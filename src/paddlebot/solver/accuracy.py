@@ -1,7 +1,7 @@
 """Mean speeds with a stated accuracy: Richardson extrapolation across nested meshes, checked steps.
 
 The speed error of the discretization is second order in the link length and small in the step
-(ROS34PW2, third order): on the zoned mesh (cilium.link_lengths) it is a smooth c / n^2, so three
+(ROS34PW2, third order): on the zoned mesh (packing.link_lengths) it is a smooth c / n^2, so three
 nested meshes of n/4, n/2 and n links (each zone's link count doubled per level) give two
 Richardson extrapolants R = d_n + (d_n - d_{n/2}) / 3 and their difference estimates the error of
 the finer one. The step error is estimated on the middle mesh from its speed at M and M/2 steps
@@ -27,7 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import Field, Robot, SolverSettings
-from ..physics import cilium as kern
+from ..physics import packing
+from ..physics.geometry import joint_positions
 from .periodic import DIVERGED, DivergenceError, PaddleSystem, PeriodicOrbit, SimulationError, periodic_orbit
 
 
@@ -56,14 +57,14 @@ class ControlledOrbit:
 
 
 def _midpoints(P: np.ndarray) -> np.ndarray:
-    s = kern.joint_positions(P)
+    s = joint_positions(P)
     return 0.5 * (s[1:] + s[:-1])
 
 
 def transfer_matrix(P_from: np.ndarray, P_to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The linear map of a state (link angles, disk angle) from one mesh to another: y_to = T y_from
     + c alpha0. Angles are interpolated linearly in arc length between the clamp (alpha0 at s = 0)
-    and the link midpoints, extrapolated linearly past the last midpoint (as cilium.end_angle)."""
+    and the link midpoints, extrapolated linearly past the last midpoint (as geometry.end_angle)."""
     s_from, s_to = _midpoints(P_from), _midpoints(P_to)
     nodes = np.concatenate([[0.0], s_from])  # node 0 is the clamp, not a state
     n_from, n_to = s_from.size, s_to.size
@@ -87,7 +88,7 @@ def warm_start(src: tuple[PaddleSystem, PeriodicOrbit],
     if src_sys.n == system.n and np.array_equal(src_sys.P, system.P):
         return src_orbit.y0.copy(), src_orbit.basis
     T, c = transfer_matrix(src_sys.P, system.P)
-    y0 = T @ src_orbit.y0 + c * system.P[kern.I_ALPHA0]
+    y0 = T @ src_orbit.y0 + c * system.P[packing.I_ALPHA0]
     if src_orbit.basis is None:
         return y0, None
     # (M - I) V = AV carries over through the interpolation T: with T V = Q Rq, (M - I) Q ~ T AV Rq^-1
@@ -148,7 +149,7 @@ class _Unresolved(Exception):
 class _Levels:
     """The nested meshes of one controlled solve, each solved once per step count (memoized).
 
-    Level k has 2^k times the links of level 0, whose zones are cilium.resolved_zones for
+    Level k has 2^k times the links of level 0, whose zones are packing.resolved_zones for
     segments / 4 links (rounded).
     """
 
@@ -156,7 +157,7 @@ class _Levels:
         self.robot, self.field, self.settings = robot, field, settings
         n0 = max(2, round(settings.accuracy_segments / 4))
         if settings.mesh == "zoned":
-            self.b0, self.m0 = kern.resolved_zones(robot, field.frequency_Hz, field.amplitude_T, n0)
+            self.b0, self.m0 = packing.resolved_zones(robot, field.frequency_Hz, field.amplitude_T, n0)
         else:
             self.b0, self.m0 = n0, 0
         self.solved: dict[tuple[int, int], tuple[PaddleSystem, PeriodicOrbit]] = {}
@@ -251,9 +252,15 @@ class _Levels:
                    for sys_, _ in self.solved.values())
 
 
+def displacement_tolerance(settings: SolverSettings, frequency_Hz: float, displacement_m: float) -> float:
+    """The accuracy a displacement per period ``displacement_m`` (m) must meet: the speed tolerance
+    max(accuracy_atol_m_s, accuracy_rtol |U|) over one period, max(atol / f, rtol |d|) in m."""
+    return max(settings.accuracy_atol_m_s / frequency_Hz, settings.accuracy_rtol * abs(displacement_m))
+
+
 def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
     """The steady state of ``robot`` under ``field`` with its displacement per period extrapolated to
-    within max(accuracy_atol_m_s / f, accuracy_rtol |d|) by its own estimate (see the module doc);
+    within :func:`displacement_tolerance` by its own estimate (see the module doc);
     raises SimulationError when ``max_segments`` / ``max_steps_per_stroke`` do not suffice."""
     s = settings
     lv = _Levels(robot, field, s)
@@ -296,7 +303,7 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
         r_fine = d[2] + (d[2] - d[1]) / 3.0
         r_coarse = d[1] + (d[1] - d[0]) / 3.0
         e_space, e_step = abs(r_fine - r_coarse), step_error(lv.by_steps(top - 1), steps)
-        tol = max(s.accuracy_atol_m_s / f, s.accuracy_rtol * abs(r_fine))
+        tol = displacement_tolerance(s, f, r_fine)
         if tol < e_space + e_step and e_space + e_step * _BEST_RATIO_GAIN <= tol and lv.quarter(top - 1, steps):
             # the assumed ratio 3 may be all that stands in the way: observe it (a solve at a quarter
             # of the steps on the middle mesh, ~1/10 of a step doubling) before refining

@@ -24,9 +24,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..field import period_segments, prebend_segment, segment_steps
+from ..drive import period_segments
+from ..field import prebend_segment, segment_steps
 from ..params import Field, Robot, SolverSettings
-from ..physics import cilium as kern
+from ..physics import geometry, packing
+from ..physics.forces import stiffness_matrix
 from . import shooting, stepper
 
 
@@ -51,8 +53,8 @@ DIVERGED = ("integration diverged: a non-finite state, or a link angle more than
 class PaddleSystem:
     """Compiled-kernel inputs for one robot under one field.
 
-    ``magnetized``: links on the magnetized part of a zoned mesh (cilium.link_lengths); None takes
-    ``settings.mesh`` (zoned: cilium.magnetized_links for ``settings.segments``; uniform: 0).
+    ``magnetized``: links on the magnetized part of a zoned mesh (packing.link_lengths); None takes
+    ``settings.mesh`` (zoned: packing.magnetized_links for ``settings.segments``; uniform: 0).
     ``speed_floor_m``: the per-period displacement (m) below which the speed test of the steady
     state is absolute (speed_rtol times this), e.g. a fraction of an accuracy tolerance.
     """
@@ -73,10 +75,10 @@ class PaddleSystem:
     def __post_init__(self) -> None:
         n = self.settings.segments
         if self.magnetized is None:
-            self.magnetized = kern.magnetized_links(self.robot, n) if self.settings.mesh == "zoned" else 0
-        self.P = kern.pack(self.robot, n, self.magnetized)
-        self.K, self.b = kern.stiffness_matrix(self.P)
-        self.ell = kern.magnetized_lengths(self.P)
+            self.magnetized = packing.magnetized_links(self.robot, n) if self.settings.mesh == "zoned" else 0
+        self.P = packing.pack(self.robot, n, self.magnetized)
+        self.K, self.b = stiffness_matrix(self.P)
+        self.ell = geometry.magnetized_lengths(self.P)
         self.segs = period_segments(self.field)
 
     @property
@@ -90,17 +92,17 @@ class PaddleSystem:
 
     @property
     def lo(self) -> float:
-        return float(self.P[kern.I_SMIN])
+        return float(self.P[packing.I_SMIN])
 
     @property
     def hi(self) -> float:
-        return float(self.P[kern.I_SMAX])
+        return float(self.P[packing.I_SMAX])
 
     def initial_state(self) -> np.ndarray:
         """Straight cilium at the clamp angle, disk edge-on (the lower stop), or the locked angle."""
         y = np.empty(self.n + 1)
-        y[: self.n] = self.P[kern.I_ALPHA0]
-        y[self.n] = self.P[kern.I_LOCKED] if self.P[kern.I_DMODE] == kern.DISK_LOCKED else self.lo
+        y[: self.n] = self.P[packing.I_ALPHA0]
+        y[self.n] = self.P[packing.I_LOCKED] if self.P[packing.I_DMODE] == packing.DISK_LOCKED else self.lo
         return y
 
     def run(self, y: np.ndarray, segs: np.ndarray) -> tuple[np.ndarray, float]:
@@ -219,7 +221,7 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None,
     # one recorded transient period gives the tip swing that scales the state tolerance
     rec = system.record(y)
     system.periods_integrated += 1
-    tip = kern.end_angles(system.P, rec["theta"])
+    tip = geometry.end_angles(system.P, rec["theta"])
     scale = max(float(tip.max() - tip.min()), 1e-3)
     y_rec = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
     tol = s.state_tol * scale

@@ -7,7 +7,7 @@ The stiffness of the rod lives in the constant bending matrix K (explicit stabil
 dt ~ C_N ds^4 / (8 EI) ~ 1e-7 s), so we use J ~ -R_eff^{-1} (K + K_mag) where K_mag is the
 diagonal magnetic stiffness. Each step factors W = R_eff + gamma h (K + K_mag) and R_eff(Y_i); both
 are a rank-3 symmetric semiseparable matrix plus a tridiagonal one, factored and solved in O(n)
-(cilium.sss_factor), so a step costs O(n) with no allocation in the loop. (The dense-LU reference
+(physics.semiseparable), so a step costs O(n) with no allocation in the loop. (The dense-LU reference
 step the tests compare against is tests/_reference.py.)
 
 Steps are a fixed mesh graded toward each field switch, t_i = t0 + (t1 - t0) (i / M)^p: after a
@@ -33,23 +33,11 @@ import numba as nb
 import numpy as np
 
 from ..field import MIN_SEGMENT_STEPS, S_C0, S_C1, S_C2, S_OMEGA, S_PSI, S_RATE, S_SGN, S_T0, S_T1, S_W
-from ..physics.cilium import (
-    DISK_TORQUE,
-    I_ALPHA0,
-    I_DMODE,
-    I_SMAX,
-    I_SMIN,
-    I_TIPW,
-    body_speed_dot_into,
-    disk_rate,
-    end_angle,
-    generalized_forces_banded,
-    resistance_generators_into,
-    sss_factor,
-    sss_matvec,
-    sss_solve,
-    stiffness_bands,
-)
+from ..physics.drag import body_speed_dot_into, disk_rate, resistance_generators_into
+from ..physics.forces import generalized_forces_banded, stiffness_bands
+from ..physics.geometry import end_angle
+from ..physics.packing import DISK_TORQUE, I_ALPHA0, I_DMODE, I_SMAX, I_SMIN, I_TIPW
+from ..physics.semiseparable import sss_factor, sss_matvec, sss_solve
 from .tableau import ROS2, ROS34PW2
 
 # Stepper choice passed down to the compiled integrators (SolverSettings.stepper).

@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ..field import value_at_phase
-from .config import AXES, CoilSystem
-from .driver import realized_segments, rise_time_s, segment_voltage
-from .planning import CoilLimitError, _axis_of, check_plan
-from .speeds import realized_field
+from ...field import value_at_phase
+from ...coils.config import AXES, CoilSystem
+from ...drive import realized_segments, rise_time_s, segment_voltage
+from ...coils.planning import CoilLimitError, axis_of, check_plan
+from ...coils.speeds import realized_field
 
 __all__ = ["coil_phase_table", "write_coil_phase_table", "sample_coil_program", "write_coil_program"]
 
@@ -33,7 +33,7 @@ def coil_phase_table(plan, system: CoilSystem) -> list[dict]:
     check_plan(system, plan)
     rows = []
     for i, (p, s) in enumerate(zip(plan.phases, plan.start_times_s)):
-        a = _axis_of(p)
+        a = axis_of(p)
         f = realized_field(system, a, p.frequency_Hz, p.amplitude_T)
         d = f.driver
         segs = realized_segments(f)
@@ -61,11 +61,11 @@ def write_coil_phase_table(plan, system: CoilSystem, path: str | Path) -> Path:
 
 def sample_coil_program(plan, system: CoilSystem, sample_rate_Hz: float, max_samples: int = 20_000_000) -> xr.Dataset:
     """Per-axis currents (A), voltages (V) and centre fields (T) at ``sample_rate_Hz``."""
-    from ..control.export import _boundaries
+    from .export import phase_boundaries
 
     check_plan(system, plan)
     fs = float(sample_rate_Hz)
-    bnd = _boundaries(plan, fs) if plan.phases else np.zeros(1, dtype=np.int64)
+    bnd = phase_boundaries(plan, fs) if plan.phases else np.zeros(1, dtype=np.int64)
     N = int(bnd[-1])
     if N > max_samples:
         raise ValueError(f"{N} samples at {fs:g} Hz exceed max_samples = {max_samples}; use coil_phase_table.csv")
@@ -75,7 +75,7 @@ def sample_coil_program(plan, system: CoilSystem, sample_rate_Hz: float, max_sam
     cyc0 = 0.0
     for k, (p, s) in enumerate(zip(plan.phases, plan.start_times_s)):
         sl = slice(bnd[k], bnd[k + 1])
-        a = _axis_of(p)
+        a = axis_of(p)
         c = AXES.index(a)
         sign = -1.0 if p.label.startswith("-") else 1.0
         f = realized_field(system, a, p.frequency_Hz, p.amplitude_T)

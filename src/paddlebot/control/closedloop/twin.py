@@ -23,12 +23,12 @@ from typing import Callable, Hashable, Sequence
 import numpy as np
 import xarray as xr
 
-from ..params import Field, Robot, SolverSettings
-from ..simulation import FORWARD
-from ..solver.periodic import REFINEMENTS, DivergenceError, PeriodicOrbit, SimulationError, solve_orbit
-from ..speedmap_format import read_speed_map
-from .execute import PhaseRun, advance, steady_correction
-from .plan import Phase
+from ...params import Field, Robot, SolverSettings
+from ...simulation import FORWARD
+from ...solver.periodic import REFINEMENTS, DivergenceError, PeriodicOrbit, SimulationError, solve_orbit
+from ...speedmap_format import read_speed_map
+from ..openloop.execute import PhaseRun, advance, steady_correction
+from ..openloop.plan import Phase
 
 __all__ = ["RobotSet", "NominalTwin", "transient_at"]
 

@@ -51,20 +51,10 @@ import xarray as xr
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
-from ..params import ConfigError, Field, Robot, load_robot, load_toml, validate
-from ..speedmap_format import make_speed_map, read_speed_map
-from .export import (
-    DEFAULT_MAX_SAMPLES,
-    n_samples,
-    write_field_program,
-    write_phase_table,
-)
-from .figures import (
-    piecewise_linear_trajectories,
-    plot_field_program,
-    plot_speed_maps,
-    plot_trajectories_3d,
-)
+from ...params import ConfigError, Field, Robot, load_robot, load_toml, validate
+from ...speedmap_format import make_speed_map, read_speed_map
+from .export import DEFAULT_MAX_SAMPLES, n_samples, write_field_program, write_phase_table
+from .figures import piecewise_linear_trajectories, plot_field_program, plot_speed_maps, plot_trajectories_3d
 from .plan import Plan
 from .planner import InfeasiblePlanError, PlanResult, plan_motion
 
@@ -200,7 +190,7 @@ def load_plan_request(path: str | Path) -> tuple[PlanRequest, list[Path]]:
         load_robot(cp)  # a broken robot file fails here, before any computing
         configs.append(cp)
     if req.coils is not None:  # a broken coil file too
-        from ..coils.planning import load_request_coils
+        from ...coils.planning import load_request_coils
 
         load_request_coils(path, req.coils.config)
     return req, configs
@@ -222,16 +212,6 @@ def request_field(req: PlanRequest) -> Field:
     swept). Speed maps for the plan must be computed in this field (its amplitude is part of the
     speed-map cache key); a ``[coils]`` request passes each axis's realized field instead."""
     return Field(waveform=req.planner.waveform, amplitude_T=req.planner.amplitude_T)
-
-
-def _as_speed_map(da: Any, name: str, config: Path, freqs: np.ndarray) -> xr.DataArray:
-    try:
-        m = read_speed_map(da)
-    except ValueError as err:
-        raise ValueError(f"speed_map_fn({config}): {err}") from None
-    attrs = {k: v for k, v in da.attrs.items() if k not in ("robot", "units", "long_name")}
-    errors = m.errors_m_s if np.isfinite(m.errors_m_s).any() else None
-    return make_speed_map(name, m.frequencies_Hz, m.speeds_m_s, errors, **{**attrs, "config": str(config)})
 
 
 def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn: SpeedMapFn) -> dict[str, Any]:
@@ -264,11 +244,12 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
     coils = None
     try:
         if req.coils is None:
-            maps = [_as_speed_map(speed_map_fn(cp, freqs), r.name, cp, freqs) for r, cp in zip(req.robots, configs)]
+            maps = [as_speed_map(speed_map_fn(cp, freqs), r.name, cp, freqs) for r, cp in zip(req.robots, configs)]
             files["speed_maps_csv"] = _write_speed_maps(maps, out / "speed_maps.csv")
             result: PlanResult = plan_motion(maps, req.starts_m(), req.targets_m(), **options)
         else:  # per-axis realized speed maps on the playable frequencies (paddlebot.coils.planning)
-            from ..coils.planning import load_request_coils, plan_with_coils
+            from ...coils.planning import load_request_coils
+            from .coil_plan import plan_with_coils
 
             coils = load_request_coils(request_path, req.coils.config)
             axis_maps, result, _ = plan_with_coils(coils, configs, [r.name for r in req.robots], req.starts_m(),
@@ -299,7 +280,7 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
             notes.append(f"sampled field program not written: {N} samples at {E.sample_rate_Hz:g} Hz exceed "
                          f"export.max_samples = {E.max_samples}; phase_table.csv describes the program")
     if coils is not None:
-        from ..coils.export import write_coil_phase_table, write_coil_program
+        from .coil_export import write_coil_phase_table, write_coil_program
 
         if E.write_samples and N <= E.max_samples:
             files.update(write_coil_program(plan, coils, out, E.sample_rate_Hz, max_samples=E.max_samples))

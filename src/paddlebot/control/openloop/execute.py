@@ -21,10 +21,10 @@ from typing import Callable, Literal, Sequence
 import numpy as np
 import xarray as xr
 
-from ..params import Field, Robot, SolverSettings
-from ..simulation import FORWARD
-from ..solver.accuracy import solve_controlled
-from ..solver.periodic import PaddleSystem, PeriodicOrbit, solve_orbit
+from ...params import Field, Robot, SolverSettings
+from ...simulation import FORWARD
+from ...solver.accuracy import solve_controlled
+from ...solver.periodic import PaddleSystem, PeriodicOrbit, solve_orbit
 from .plan import Plan
 
 __all__ = ["execute", "Execution", "PhaseRun", "advance", "start_state", "steady_correction"]

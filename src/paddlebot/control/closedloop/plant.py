@@ -33,11 +33,11 @@ from typing import Any, Mapping, Protocol, Sequence
 import numpy as np
 import xarray as xr
 
-from ..params import Field, Robot, SolverSettings, get_dotted, set_dotted
-from ..simulation import steady_state
-from ..speedmap_format import make_speed_map
-from .export import write_phase_table
-from .plan import Phase, Plan
+from ...params import Field, Robot, SolverSettings, get_dotted, set_dotted
+from ...simulation import steady_state
+from ...speedmap_format import make_speed_map
+from ..openloop.export import write_phase_table
+from ..openloop.plan import Phase, Plan
 from .twin import RobotSet
 
 __all__ = ["Observation", "Plant", "SimulatedPlant", "ReplayPlant", "ReplayMismatchError", "SystematicFactor",

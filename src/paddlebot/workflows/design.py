@@ -24,19 +24,30 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.stats import qmc  # noqa: E402
 
-from ..control.plan import _toml_table  # noqa: E402
+from ..params import toml_table  # noqa: E402
 from ..params import Field, Robot, load_robot  # noqa: E402
 from ..speedmap_format import make_speed_map  # noqa: E402
-from .coset import (PAPER_STARTS_MM, PAPER_TARGETS_MM, REPORT_MIXES, SEARCH_MIXES, box_check, choose_subset, refine_set,  # noqa: E402
-                    scatter_check, separability, set_objective, set_times, space_box, target_sets)
-from .evaluate import Evaluated, evaluate_designs  # noqa: E402
-from .single import fastest_design, final_space  # noqa: E402
-from .space import DesignSpace, load_design_space  # noqa: E402
+from ..design.coset import (
+    PAPER_STARTS_MM,
+    PAPER_TARGETS_MM,
+    REPORT_MIXES,
+    SEARCH_MIXES,
+    box_check,
+    choose_subset,
+    refine_set,
+    scatter_check,
+    separability,
+    set_objective,
+    set_times,
+    space_box,
+    target_sets,
+)
+from ..design.evaluate import Evaluated, evaluate_designs  # noqa: E402
+from ..design.single import fastest_design, final_space  # noqa: E402
+from ..design.space import DesignSpace, load_design_space  # noqa: E402
 
 __all__ = ["run_design", "write_robot_toml", "design_section", "PAPER_SIGNED_PLAN_H"]
 
-#: The paper robots' signed-axes Sec 2.5 plan on the model's maps (docs/control.md, reproduce).
-PAPER_SIGNED_PLAN_H = 63.3
 LIBRARY_CHUNK = 32  # library designs per sweep store
 
 
@@ -46,9 +57,9 @@ def write_robot_toml(robot: Robot, path: Path, comment: str = "", field: Field |
     d = robot.model_dump(mode="json")
     d["cilium"] = {k: v for k, v in d["cilium"].items() if v is not None}
     lines = [f"# {line}" for line in comment.splitlines()] + [""] if comment else []
-    _toml_table(lines, "robot", d)
+    toml_table(lines, "robot", d)
     if field is not None:
-        _toml_table(lines, "field", field.model_dump(mode="json"))
+        toml_table(lines, "field", field.model_dump(mode="json"))
     path.write_text("\n".join(lines) + "\n")
     load_robot(path)  # it must load as it is
     return path
@@ -364,9 +375,9 @@ def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
 
 def _plan_and_verify(req: Path, plan_dir: Path, final: Evaluated, robots: list[Robot], space: DesignSpace,
                      client: Any, verify: bool) -> dict[str, Any]:
-    from ..control.planner import InfeasiblePlanError
-    from ..control.request import load_plan_request, request_robots, run_plan_request
-    from ..control.verify import verify_plan
+    from ..control.openloop.planner import InfeasiblePlanError
+    from ..control.openloop.request import load_plan_request, request_robots, run_plan_request
+    from ..control.openloop.verify import verify_plan
 
     by_name = {r.name: i for i, r in enumerate(robots)}
     client = None if isinstance(client, str) else client  # "serial": simulate the plan in this process
@@ -397,9 +408,9 @@ def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robo
     """Pre-compensate the switch transients: re-plan aiming at target - (simulated - target) of the
     first plan, simulate the whole new plan and compare with the true targets (model-based: the
     transients of a fabricated robot differ by its scatter)."""
-    from ..control.execute import execute
-    from ..control.planner import InfeasiblePlanError, plan_motion
-    from ..control.verify import Verification
+    from ..control.openloop.execute import execute
+    from ..control.openloop.planner import InfeasiblePlanError, plan_motion
+    from ..control.openloop.verify import Verification
 
     offset = ver.simulated_m - res.targets_m
     maps = [make_speed_map(r.name, final.f, final.U[i], final.E[i]) for i, r in enumerate(robots)]
@@ -423,7 +434,7 @@ def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robo
 
 def _plot_maps(maps: list, path: Path, plan: Any) -> Path | None:
     """The chosen set's final maps (a map without any error-controlled speed is left out; none: no figure)."""
-    from ..control.figures import plot_speed_maps
+    from ..control.openloop.figures import plot_speed_maps
 
     shown = [m for m in maps if np.isfinite(m.values).any()]
     if not shown:
@@ -480,7 +491,7 @@ def _um(v: float) -> str:
 
 def design_markdown(r: dict[str, Any]) -> str:
     """design.md: the chosen set, the fastest design, the plan, the checks and the trade-offs."""
-    from .report_md import design_markdown as md
+    from .design_md import design_markdown as md
 
     return md(r)
 
@@ -492,7 +503,7 @@ def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dic
     ``paddlebot design`` on the example, so cached after either), no optimiser generations or
     refinement, 20 random target sets, no exact box constraint (reported, not enforced: see
     docs/design.md; < 90 s on 2 cores from a cold cache)."""
-    from .report_md import section_markdown
+    from .design_md import section_markdown
 
     spec = Path(__file__).resolve().parents[3] / "examples" / "design" / "paper_targets.toml"
     space = load_design_space(spec)

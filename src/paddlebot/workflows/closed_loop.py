@@ -24,8 +24,8 @@ import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
 from .._version import VERSION_STAMP  # noqa: E402
-from ..control.figures import plot_trajectories_3d  # noqa: E402
-from ..control.montecarlo import (  # noqa: E402
+from ..control.openloop.figures import plot_trajectories_3d  # noqa: E402
+from ..control.closedloop.montecarlo import (
     PAPER_CASES,
     Case,
     Problem,
@@ -35,7 +35,7 @@ from ..control.montecarlo import (  # noqa: E402
     summarize,
     trial_seed,
 )
-from ..control.request import SpeedMapFn  # noqa: E402
+from ..control.openloop.request import SpeedMapFn  # noqa: E402
 from ..speedmap_format import read_speed_map  # noqa: E402
 
 __all__ = ["run_control_request", "closed_loop_section", "plot_error_vs_time", "plot_final_errors",
@@ -262,8 +262,8 @@ def run_control_request(request_path: str | Path, out: str | Path, speed_map_fn:
     files["trajectories_png"], files["trajectories_html"] = png, html
     files.update({f"example_{k}": v for k, v in ex["plant"].write_log(out / "example_log").items()})
     if pb.coils is not None:  # beside the (ideal) phase table: each phase's coil current, voltage, rise
-        from ..coils.export import write_coil_phase_table
-        from ..control.plan import Plan
+        from ..control.openloop.coil_export import write_coil_phase_table
+        from ..control.openloop.plan import Plan
 
         files["example_coil_phase_table"] = write_coil_phase_table(
             Plan(phases=ex["plant"].phases, robots=pb.names), pb.coils.system, out / "example_log" / "coil_phase_table.csv")
@@ -279,15 +279,15 @@ def closed_loop_section(out: Path, client: Any, quick: bool, trials: int = 2) ->
     full evaluation (four cases, 20 trials) is `paddlebot control`. Writes into ``out/control``;
     returns (markdown, run_control_request's dict)."""
     from ..params import load_robot
-    from ..studies.paper import EXAMPLES
+    from ..resources import EXAMPLES
     from ..studies.speedmap import speed_map
-    from .reproduce import _quick_request
+    from .plan import quick_request
 
     ctl = out / "control"
     ctl.mkdir(parents=True, exist_ok=True)
     req = EXAMPLES / "plans" / "paper_sec25_signed.toml"
     if quick:
-        req = _quick_request(req, ctl)
+        req = quick_request(req, ctl)
     res = run_control_request(req, ctl, lambda cp, f: speed_map(load_robot(cp), f, client=client),
                               cases=(PAPER_CASES[2], PAPER_CASES[3]), trials=trials,
                               client=None if isinstance(client, str) else client,

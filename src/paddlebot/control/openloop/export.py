@@ -25,7 +25,8 @@ from typing import Sequence
 import numpy as np
 import xarray as xr
 
-from ..field import period_segments, value_at_phase
+from ...drive import period_segments
+from ...field import value_at_phase
 from .plan import Plan
 
 __all__ = ["sample_field", "write_field_program", "phase_table", "write_phase_table", "DEFAULT_MAX_SAMPLES"]
@@ -35,7 +36,7 @@ __all__ = ["sample_field", "write_field_program", "phase_table", "write_phase_ta
 DEFAULT_MAX_SAMPLES = 20_000_000
 
 
-def _boundaries(plan: Plan, fs: float) -> np.ndarray:
+def phase_boundaries(plan: Plan, fs: float) -> np.ndarray:
     """(n_phases + 1,) sample index of each phase boundary."""
     ends = np.concatenate([[0.0], np.cumsum(plan.durations_s)])
     return np.ceil(np.round(ends * fs, 6)).astype(np.int64)
@@ -43,7 +44,7 @@ def _boundaries(plan: Plan, fs: float) -> np.ndarray:
 
 def n_samples(plan: Plan, sample_rate_Hz: float) -> int:
     """Number of samples :func:`sample_field` produces."""
-    return int(_boundaries(plan, sample_rate_Hz)[-1]) if plan.phases else 0
+    return int(phase_boundaries(plan, sample_rate_Hz)[-1]) if plan.phases else 0
 
 
 def sample_field(plan: Plan, sample_rate_Hz: float, calibration_T_per_A: Sequence[float] | None = None,
@@ -78,7 +79,7 @@ def sample_field(plan: Plan, sample_rate_Hz: float, calibration_T_per_A: Sequenc
         cal = np.asarray(calibration_T_per_A, dtype=float)
         if cal.shape != (3,) or np.any(~np.isfinite(cal)) or np.any(cal <= 0):
             raise ValueError(f"calibration_T_per_A must be three positive numbers (T/A), got {calibration_T_per_A!r}")
-    bnd = _boundaries(plan, fs) if plan.phases else np.zeros(1, dtype=np.int64)
+    bnd = phase_boundaries(plan, fs) if plan.phases else np.zeros(1, dtype=np.int64)
     N = int(bnd[-1])
     if N > max_samples:
         raise ValueError(

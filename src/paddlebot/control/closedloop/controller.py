@@ -28,10 +28,10 @@ from typing import Any, Callable, Literal, Sequence
 import numpy as np
 import xarray as xr
 
-from ..params import Robot, SolverSettings
+from ...params import Robot, SolverSettings
 from .estimator import Estimator, EstimatorSettings
-from .plan import Phase, Plan
-from .planner import InfeasiblePlanError, PlannerWarning, PlanResult, plan_motion
+from ..openloop.plan import Phase, Plan
+from ..openloop.planner import InfeasiblePlanError, PlannerWarning, PlanResult, plan_motion
 from .plant import Plant
 from .twin import NominalTwin
 

@@ -24,8 +24,8 @@ from typing import Any, Literal, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from ..params import Field as DriveField
-from ..speedmap_format import read_speed_map
+from ...params import Field as DriveField
+from ...speedmap_format import read_speed_map
 
 __all__ = ["Phase", "Plan", "axis_label", "AXIS_VECTORS"]
 
@@ -257,13 +257,13 @@ class Plan(BaseModel):
         """The plan as TOML text (``robots``, ``[meta]``, ``[[phases]]``); written to ``path`` if given."""
         d = self.to_dict()
         lines = ["# paddlebot control plan (SI units: Hz, s, T; axis = field / body direction)"]
-        lines.append(f"robots = {_toml_value(d['robots'])}")
+        lines.append(f"robots = {toml_value(d['robots'])}")
         lines.append("")
-        _toml_table(lines, "meta", d.get("meta", {}))
+        toml_table(lines, "meta", d.get("meta", {}))
         for ph in d.get("phases", []):
             lines.append("[[phases]]")
             for k, v in ph.items():
-                lines.append(f"{k} = {_toml_value(v)}")
+                lines.append(f"{k} = {toml_value(v)}")
             lines.append("")
         text = "\n".join(lines).rstrip() + "\n"
         if path is not None:
@@ -300,34 +300,3 @@ def _match_maps(robots: Sequence[str], speed_maps: Sequence[Any]) -> list[Any]:
     raise ValueError(f"no speed map for robot(s) {missing} (maps given for {sorted(by_name)})")
 
 
-def _toml_key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v)  # shortest round-trip repr; inf/nan never reach here (cleaned to str)
-    if isinstance(v, str):
-        return json.dumps(v)  # a JSON string is a valid TOML basic string
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
-    raise TypeError(f"cannot write {v!r} to TOML")
-
-
-def _toml_table(lines: list[str], name: str, table: dict[str, Any]) -> None:
-    lines.append(f"[{name}]")
-    subs = {}
-    for k, v in table.items():
-        if isinstance(v, dict):
-            subs[k] = v
-        else:
-            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
-    lines.append("")
-    for k, v in subs.items():
-        _toml_table(lines, f"{name}.{_toml_key(k)}", v)

@@ -31,7 +31,7 @@ from typing import Sequence
 import numpy as np
 import xarray as xr
 
-from ..speedmap_format import make_speed_map, read_speed_map
+from ...speedmap_format import make_speed_map, read_speed_map
 
 __all__ = ["EstimatorSettings", "SpeedModel", "TransientModel", "Tracker", "Run", "fit_run"]
 

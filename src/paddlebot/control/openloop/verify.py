@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..params import Robot
+from ...params import Robot
 from .execute import Execution, execute
 from .planner import PlanResult
 from .request import UNVERIFIED_LINE

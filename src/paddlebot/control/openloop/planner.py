@@ -41,7 +41,7 @@ from typing import Any, Literal, Sequence
 import numpy as np
 import xarray as xr
 
-from ..speedmap_format import make_speed_map
+from ...speedmap_format import make_speed_map
 from .feasibility import ZERO_DISP_M, InfeasiblePlanError, diagnose_axis
 from .block import solve_block
 from .directions import any_columns, fibonacci_directions, plan_any

@@ -26,11 +26,13 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
-from ..field import N_COLUMNS, S_C0, S_C2, S_RATE, S_SGN, S_T0, S_T1, S_W
-from ..params import CoilDriver, Field
+from .field import (
+    N_COLUMNS, S_C0, S_C2, S_RATE, S_SGN, S_T0, S_T1, S_W, SWITCH_TOL_CYCLES, value_at_phase, waveform_segments,
+)
+from .params import CoilDriver, Field
 
 __all__ = ["current_pieces", "realized_segments", "segment_current", "segment_voltage", "rise_time_s",
-           "max_amplitude_T", "waveform_samples"]
+           "max_amplitude_T", "waveform_samples", "period_segments", "field_value"]
 
 #: A piece shorter than this fraction of the period is dropped (merged into its neighbour).
 _MIN_PIECE = 1e-12
@@ -154,7 +156,6 @@ def realized_segments(field: Field, grading: float = 3.0) -> np.ndarray:
 
 def segment_current(segs: np.ndarray, t_s: np.ndarray, tesla_per_amp: float) -> np.ndarray:
     """The coil current (A) of realized segments at times within one period."""
-    from ..field import value_at_phase
 
     T = segs[-1, S_T1]
     return value_at_phase(segs, np.asarray(t_s, float) / T) / tesla_per_amp
@@ -162,7 +163,6 @@ def segment_current(segs: np.ndarray, t_s: np.ndarray, tesla_per_amp: float) -> 
 
 def segment_voltage(segs: np.ndarray, t_s: np.ndarray, d: CoilDriver) -> np.ndarray:
     """The driver's voltage V = R i + L di/dt (V) at times within one period of realized segments."""
-    from ..field import SWITCH_TOL_CYCLES
 
     t = np.asarray(t_s, float)
     T = segs[-1, S_T1]
@@ -220,7 +220,7 @@ def max_amplitude_T(d: CoilDriver, frequency_Hz: float, level: float = 0.95, max
 def waveform_samples(field: Field, n: int = 400) -> dict[str, np.ndarray]:
     """One period of the realized wave sampled at ``n`` points: time (s), field (T), current (A),
     voltage (V), and the ideal field (T)."""
-    from ..field import value_at_phase, waveform_segments
+    from .field import value_at_phase, waveform_segments
 
     segs = realized_segments(field)
     t = np.linspace(0.0, field.period_s, n, endpoint=False)
@@ -229,3 +229,16 @@ def waveform_samples(field: Field, n: int = 400) -> dict[str, np.ndarray]:
     return {"time": t, "field": value_at_phase(segs, t * field.frequency_Hz),
             "current": segment_current(segs, t, field.driver.tesla_per_amp),
             "voltage": segment_voltage(segs, t, field.driver), "ideal": ideal}
+
+
+def period_segments(field: Field) -> np.ndarray:
+    """Segment table (k, N_COLUMNS) for one period of ``field``: the ideal wave, or with
+    ``field.driver`` the square wave that coil and driver realize (:func:`realized_segments`)."""
+    if field.driver is not None:
+        return realized_segments(field)
+    return waveform_segments(field.waveform, field.amplitude_T, field.frequency_Hz, field.duty)
+
+
+def field_value(field: Field, t_s: np.ndarray) -> np.ndarray:
+    """B_x(t) in T for times (s) measured from a period start (any t, periodic)."""
+    return value_at_phase(period_segments(field), np.asarray(t_s, dtype=float) * field.frequency_Hz)

@@ -66,17 +66,6 @@ def single_robot(out: Path) -> tuple[str, dict]:
     return "\n".join(md), facts
 
 
-def _quick_request(req_path: Path, plan_dir: Path) -> Path:
-    """A copy of a request with a coarser frequency grid and absolute robot configs (quick runs)."""
-    from ..studies.paper import EXAMPLES
-
-    text = req_path.read_text().replace("count = 200", "count = 40")
-    text = text.replace('config = "../robots/', f'config = "{(EXAMPLES / "robots").as_posix()}/')
-    quick_path = plan_dir / f"{req_path.stem}_quick.toml"
-    quick_path.write_text(text)
-    return quick_path
-
-
 def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
     """Plan the Sec 2.5 example from the cached speed maps and verify it by simulation.
 
@@ -85,11 +74,11 @@ def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
     is planned instead. Returns the report's markdown and a dict with the plan result, the
     verification, each robot's final error relative to its displacement and the infeasibility
     preface (empty if none)."""
-    from ..control.figures import plot_trajectories_3d
-    from ..control.planner import InfeasiblePlanError
-    from ..control.request import load_plan_request, request_robots, run_plan_request
-    from ..control.verify import verify_plan
-    from ..studies.paper import EXAMPLES
+    from ..control.openloop.figures import plot_trajectories_3d
+    from ..control.openloop.planner import InfeasiblePlanError
+    from ..control.openloop.request import load_plan_request, request_robots, run_plan_request
+    from ..control.openloop.verify import verify_plan
+    from ..resources import EXAMPLES
     from ..studies.speedmap import speed_map
 
     plan_dir = out / "plan"
@@ -97,7 +86,7 @@ def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
 
     def request(name: str) -> Path:
         path = EXAMPLES / "plans" / name
-        return _quick_request(path, plan_dir) if quick else path
+        return quick_request(path, plan_dir) if quick else path
 
     def maps(config_path: Path, freqs: np.ndarray):
         return speed_map(load_robot(config_path), freqs, client=client)
@@ -152,8 +141,8 @@ def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
 
 def _any_direction_line(req_path: Path, client: Any, result: Any) -> list[str]:
     """How much time steering along arbitrary directions (all 3 coordinates together) saves."""
-    from ..control.planner import InfeasiblePlanError, plan_motion
-    from ..control.request import load_plan_request, request_frequencies
+    from ..control.openloop.planner import InfeasiblePlanError, plan_motion
+    from ..control.openloop.request import load_plan_request, request_frequencies
     from ..studies.speedmap import speed_map
 
     req, configs = load_plan_request(req_path)
@@ -176,8 +165,8 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
     ``control_trials``: seeded closed-loop trials per case in the closed-loop section (0 skips it;
     default 1, which keeps the main job near 5 min on 2 cores: 2 per case took it to 5 min 40 s;
     the full evaluation of docs/closed_loop.md is ``paddlebot control ... --trials 20``)."""
-    from ..coils.report import coils_section
-    from ..design.report import design_section
+    from .coils import coils_section
+    from .design import design_section
     from .closed_loop import closed_loop_section
 
     from ..studies import paper

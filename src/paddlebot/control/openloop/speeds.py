@@ -14,9 +14,9 @@ from typing import Sequence
 import numpy as np
 import xarray as xr
 
-from ..speedmap_format import read_speed_map
+from ...speedmap_format import read_speed_map
 
-__all__ = ["SpeedTable", "stack_speed_maps", "speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW", "crossings"]
+__all__ = ["SpeedTable", "stack_speed_maps", "speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW"]
 
 #: ``heterogeneity_index`` below this triggers a warning: the robots' speed maps are so nearly
 #: proportional that separating them needs gross travel of order 1/index times the net
@@ -122,12 +122,3 @@ def condition(U: np.ndarray) -> float:
     return float(s[0] / s[-1])
 
 
-def crossings(f: np.ndarray, a: np.ndarray, b: np.ndarray) -> list[float]:
-    """Frequencies (Hz, log-interpolated) where curves a and b cross."""
-    d = a - b
-    out = []
-    for i in range(len(f) - 1):
-        if np.isfinite(d[i]) and np.isfinite(d[i + 1]) and d[i] * d[i + 1] < 0:
-            w = d[i] / (d[i] - d[i + 1])
-            out.append(float(np.exp(np.log(f[i]) + w * (np.log(f[i + 1]) - np.log(f[i])))))
-    return out

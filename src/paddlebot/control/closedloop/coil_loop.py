@@ -24,10 +24,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..coils.config import AXES, CoilSystem
-from ..coils.planning import _axis_of, _limit_text, check_phase
-from ..coils.speeds import realized_field
-from ..params import Field
+from ...coils.config import AXES, CoilSystem
+from ...coils.planning import axis_of, limit_text, check_phase
+from ...coils.speeds import realized_field
+from ...params import Field
 
 __all__ = ["LoopCoils", "AMPLITUDE_QUANTUM"]
 
@@ -67,7 +67,7 @@ class LoopCoils:
     # ------------------------------------------------------------------ fields
     def centre_field(self, phase: Any) -> Field:
         """The phase axis's realized wave at the centre (the twin's field; cached)."""
-        k = (_axis_of(phase), phase.frequency_Hz, phase.amplitude_T)
+        k = (axis_of(phase), phase.frequency_Hz, phase.amplitude_T)
         if k not in self._centre:
             self._centre[k] = realized_field(self.system, k[0], k[1], k[2])
         return self._centre[k]
@@ -76,9 +76,9 @@ class LoopCoils:
         """The amplitude factor at ``position_m`` on the phase's axis, rounded to the quantum (1: not local)."""
         if not self.local:
             return 1.0
-        from ..coils.field import amplitude_factor
+        from ...coils.field import amplitude_factor
 
-        a = _axis_of(phase)
+        a = axis_of(phase)
         q = float(amplitude_factor(self.system, a, np.asarray(position_m, float).reshape(1, 3))[0])
         return round(round(q / self.amplitude_quantum) * self.amplitude_quantum, 12)  # 12 digits: no float fuzz
 
@@ -100,13 +100,13 @@ class LoopCoils:
     def playable(self, frequencies_Hz: np.ndarray, amplitude_T: float, axes: Sequence[str] = AXES) -> np.ndarray:
         """Which frequencies every one of ``axes`` plays at ``amplitude_T`` (bool array: the intersection)."""
         f = np.asarray(frequencies_Hz, dtype=float)
-        return np.array([all(_limit_text(self.system, a, float(fk), amplitude_T) is None for a in axes) for fk in f],
+        return np.array([all(limit_text(self.system, a, float(fk), amplitude_T) is None for a in axes) for fk in f],
                         dtype=bool)
 
     def why_not(self, frequency_Hz: float, amplitude_T: float) -> str:
         """Why some axis cannot play ``frequency_Hz`` ('' when every axis can)."""
         for a in AXES:
-            why = _limit_text(self.system, a, float(frequency_Hz), amplitude_T)
+            why = limit_text(self.system, a, float(frequency_Hz), amplitude_T)
             if why is not None:
                 return f"axis {a}: {why}"
         return ""

@@ -21,19 +21,19 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..params import Field, load_robot  # noqa: E402
-from .config import load_coils  # noqa: E402
-from .figures import axis_summary, coil_report  # noqa: E402
-from .speeds import DEPARTURE_FLOOR, first_departure, realized_field  # noqa: E402
+from ..coils.config import load_coils  # noqa: E402
+from ..coils.figures import axis_summary, coil_report  # noqa: E402
+from ..coils.speeds import DEPARTURE_FLOOR, first_departure, realized_field  # noqa: E402
 
 __all__ = ["coils_section", "EXAMPLES"]
 
-from ..studies.paper import EXAMPLES  # noqa: E402
+from ..resources import EXAMPLES  # noqa: E402
 _SYSTEMS = ("helmholtz_10cm", "helmholtz_5cm")
 _COMPARED = (("helmholtz_10cm", "x"), ("helmholtz_10cm", "z"), ("helmholtz_5cm", "x"))
 
 
 def _systems_table(systems: dict, B0: float) -> tuple[list[str], dict]:
-    from . import geometry as geo
+    from ..coils import geometry as geo
 
     lines = ["| coils | axis | radius (cm) | turns | mT/A (magpylib) | vs 8 mu0 N/(5^1.5 R) | L (mH) | R (ohm) | L/R (ms) "
              "| driver | highest f at 7 mT (Hz) | max non-uniformity | max transverse |",
@@ -93,11 +93,11 @@ def _compare_maps(out: Path, systems: dict, client: Any, quick: bool, B0: float)
 
 
 def _plan(out: Path, client: Any, quick: bool) -> tuple[list[str], dict]:
-    from ..control.planner import InfeasiblePlanError
-    from ..control.request import load_plan_request, request_robots, run_plan_request
-    from ..control.verify import verify_plan
+    from ..control.openloop.planner import InfeasiblePlanError
+    from ..control.openloop.request import load_plan_request, request_robots, run_plan_request
+    from ..control.openloop.verify import verify_plan
     from ..studies.speedmap import speed_map
-    from .planning import CoilDrive, CoilLimitError, explain_verification, load_request_coils
+    from ..coils.planning import CoilDrive, CoilLimitError, explain_verification, load_request_coils
 
     plan_dir = out / "plan_coils10"
     plan_dir.mkdir(parents=True, exist_ok=True)
