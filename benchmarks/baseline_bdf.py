@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 from paddlebot.field import S_SGN, S_T0, S_T1, prebend_segment, segment_value
 from paddlebot.drive import period_segments
 from paddlebot.params import Field, Robot, SolverSettings
-from paddlebot.physics import cilium as kern
+from paddlebot.physics import drag, forces, geometry, packing
 from paddlebot.simulation import FORWARD
 
 
@@ -20,13 +20,13 @@ def steady_speed_bdf(robot: Robot, field: Field, settings: SolverSettings | None
 
     ``kernel="dense"`` evaluates the right-hand side with a dense LU of the resistance matrix (the
     plain implementation); ``"fast"`` with the package's O(n) structured solve."""
-    rates = kern.rates_dense if kernel == "dense" else kern.rates
+    rates = forces.rates_dense if kernel == "dense" else forces.rates
     s = settings or SolverSettings()
     n = s.segments
-    P = kern.pack(robot, n)
-    K, b = kern.stiffness_matrix(P)
-    ell = kern.magnetized_lengths(P)
-    lo, hi = P[kern.I_SMIN], P[kern.I_SMAX]
+    P = packing.pack(robot, n)
+    K, b = forces.stiffness_matrix(P)
+    ell = geometry.magnetized_lengths(P)
+    lo, hi = P[packing.I_SMIN], P[packing.I_SMAX]
 
     def rhs_for(seg):
         def rhs(t, y):
@@ -35,7 +35,7 @@ def steady_speed_bdf(robot: Robot, field: Field, settings: SolverSettings | None
             th = np.ascontiguousarray(y[:n])
             thd, _, U = rates(P, th, phi, bx, K, b, ell)
             # lag-mode disk target from the segment's sign, as in the package
-            phd, _ = kern.disk_rate(P, kern.end_angle(th), phi, bx if P[kern.I_DMODE] == kern.DISK_TORQUE else seg[S_SGN])
+            phd, _ = drag.disk_rate(P, geometry.end_angle(th), phi, bx if P[packing.I_DMODE] == packing.DISK_TORQUE else seg[S_SGN])
             out = np.empty(n + 2)
             out[:n] = thd
             out[n] = phd
@@ -53,7 +53,7 @@ def steady_speed_bdf(robot: Robot, field: Field, settings: SolverSettings | None
         return y
 
     y = np.zeros(n + 2)
-    y[:n] = P[kern.I_ALPHA0]
+    y[:n] = P[packing.I_ALPHA0]
     y[n] = lo
     y = run(y, prebend_segment(field, 0.5 * field.period_s))
     segs = period_segments(field)

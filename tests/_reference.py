@@ -11,13 +11,13 @@ import numpy as np
 import scipy.linalg
 
 from paddlebot.field import S_SGN
-from paddlebot.physics import cilium as kern
+from paddlebot.physics import drag, forces, geometry, packing
 from paddlebot.solver import stepper
 from paddlebot.solver.tableau import ROS2, ROS34PW2
 
 
 def _clip(P: np.ndarray, phi: float) -> float:
-    return min(max(phi, P[kern.I_SMIN]), P[kern.I_SMAX])
+    return min(max(phi, P[packing.I_SMIN]), P[packing.I_SMAX])
 
 
 def ros2_step_dense(P, th, phi, t, h, seg, K, b, ell):
@@ -26,26 +26,26 @@ def ros2_step_dense(P, th, phi, t, h, seg, K, b, ell):
     gh = ROS2.gamma * h
     sgn = seg[S_SGN]
     bx0 = stepper.field_at(seg, t)
-    R, _ = kern.resistance_matrix(P, th, phi)
-    Q, dmag = kern.generalized_forces(P, th, phi, bx0, K, b, ell)
+    R, _ = drag.resistance_matrix(P, th, phi)
+    Q, dmag = forces.generalized_forces(P, th, phi, bx0, K, b, ell)
     W = scipy.linalg.lu_factor(R + gh * (K + np.diag(dmag)))
     k1 = scipy.linalg.lu_solve(W, Q)
-    r1, d1 = stepper._disk(P, kern.end_angle(th, P[kern.I_TIPW]), phi, bx0, sgn)
+    r1, d1 = stepper._disk(P, geometry.end_angle(th, P[packing.I_TIPW]), phi, bx0, sgn)
     k1p = r1 / (1.0 - gh * d1)
 
     th2 = th + a[1, 0] * h * k1
     phi2 = _clip(P, phi + a[1, 0] * h * k1p)
     bx1 = stepper.field_at(seg, t + h)
-    R2, _ = kern.resistance_matrix(P, th2, phi2)
-    Q2, _ = kern.generalized_forces(P, th2, phi2, bx1, K, b, ell)
+    R2, _ = drag.resistance_matrix(P, th2, phi2)
+    Q2, _ = forces.generalized_forces(P, th2, phi2, bx1, K, b, ell)
     f2 = np.linalg.solve(R2, Q2)
     k2 = scipy.linalg.lu_solve(W, R @ (f2 + C[1, 0] * k1))
-    r2, _ = stepper._disk(P, kern.end_angle(th2, P[kern.I_TIPW]), phi2, bx1, sgn)
+    r2, _ = stepper._disk(P, geometry.end_angle(th2, P[packing.I_TIPW]), phi2, bx1, sgn)
     k2p = (r2 + C[1, 0] * k1p) / (1.0 - gh * d1)
 
     th_new = th + h * (m[0] * k1 + m[1] * k2)
     phi_new = _clip(P, phi + h * (m[0] * k1p + m[1] * k2p))
-    a_row = kern.body_speed_row(P, 0.5 * (th + th_new), 0.5 * (phi + phi_new))
+    a_row = drag.body_speed_row(P, 0.5 * (th + th_new), 0.5 * (phi + phi_new))
     return th_new, phi_new, float(a_row @ (th_new - th))
 
 
@@ -55,18 +55,18 @@ def ros34_step_dense(P, th, phi, t, h, seg, K, b, ell):
     integral of a . dtheta along the dense output by 2-point Gauss (stepper.ros34_step_into)."""
     tab = ROS34PW2
     n = th.size
-    Rn, _ = kern.resistance_matrix(P, th, phi)
-    _, dmag = kern.generalized_forces(P, th, phi, stepper.field_at(seg, t), K, b, ell)
-    _, d1 = stepper._disk(P, kern.end_angle(th, P[kern.I_TIPW]), phi, stepper.field_at(seg, t), seg[S_SGN])
+    Rn, _ = drag.resistance_matrix(P, th, phi)
+    _, dmag = forces.generalized_forces(P, th, phi, stepper.field_at(seg, t), K, b, ell)
+    _, d1 = stepper._disk(P, geometry.end_angle(th, P[packing.I_TIPW]), phi, stepper.field_at(seg, t), seg[S_SGN])
     J = np.zeros((n + 1, n + 1))
     J[:n, :n] = -np.linalg.solve(Rn, K + np.diag(dmag))
     J[n, n] = d1
 
     def F(tt, z):
-        R, _ = kern.resistance_matrix(P, z[:n], z[n])
+        R, _ = drag.resistance_matrix(P, z[:n], z[n])
         bx = stepper.field_at(seg, tt)
-        Q, _ = kern.generalized_forces(P, z[:n], z[n], bx, K, b, ell)
-        r, _ = stepper._disk(P, kern.end_angle(z[:n], P[kern.I_TIPW]), z[n], bx, seg[S_SGN])
+        Q, _ = forces.generalized_forces(P, z[:n], z[n], bx, K, b, ell)
+        r, _ = stepper._disk(P, geometry.end_angle(z[:n], P[packing.I_TIPW]), z[n], bx, seg[S_SGN])
         return np.r_[np.linalg.solve(R, Q), r]
 
     z = np.r_[th, phi]
@@ -81,7 +81,7 @@ def ros34_step_dense(P, th, phi, t, h, seg, K, b, ell):
     dX = 0.0
     for s in (stepper.GAUSS_S1, stepper.GAUSS_S2):
         p = z + (s * tab.dense_u + s * s * tab.dense_w) @ Kk
-        _, a = kern.resistance_matrix(P, p[:n], _clip(P, p[n]))
+        _, a = drag.resistance_matrix(P, p[:n], _clip(P, p[n]))
         dX += 0.5 * a @ ((tab.dense_u + 2 * s * tab.dense_w) @ Kk)[:n]
     zn = z + tab.b @ Kk
     return zn[:n], _clip(P, zn[n]), dX

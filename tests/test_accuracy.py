@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from paddlebot.params import ConfigError, Field, Robot, SolverSettings, load_robot
-from paddlebot.physics import cilium as kern
+from paddlebot.physics import geometry, packing
 from paddlebot.simulation import SimulationError, steady_state
 from paddlebot.solver.accuracy import STEP_ORDER, reference_displacement, solve_controlled, step_error, transfer_matrix
 from test_fuzz import _design
@@ -93,12 +93,12 @@ def test_a_level_starts_from_the_coarser_orbit_interpolated_along_the_arc():
     between the clamp and the midpoints, extrapolated past the last one, so a uniformly curved
     cilium (alpha linear in s) maps exactly; the disk angle is copied."""
     robot = load_robot(ROBOTS + "robot3.toml")
-    b, m = kern.resolved_zones(robot, 1.0, 7e-3, 12)
-    P_c, P_f = kern.pack(robot, b + m, m), kern.pack(robot, 2 * (b + m), 2 * m)
-    a0, kappa = P_c[kern.I_ALPHA0], -2.0 / robot.cilium.length_m
+    b, m = packing.resolved_zones(robot, 1.0, 7e-3, 12)
+    P_c, P_f = packing.pack(robot, b + m, m), packing.pack(robot, 2 * (b + m), 2 * m)
+    a0, kappa = P_c[packing.I_ALPHA0], -2.0 / robot.cilium.length_m
 
     def arc(P):
-        s = kern.joint_positions(P)
+        s = geometry.joint_positions(P)
         return np.concatenate([a0 + kappa * 0.5 * (s[1:] + s[:-1]), [0.7]])
 
     T, c = transfer_matrix(P_c, P_f)

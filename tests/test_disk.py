@@ -7,8 +7,14 @@ import pytest
 
 from paddlebot.drive import period_segments
 from paddlebot.params import Field, Robot, set_dotted
-from paddlebot.physics import cilium as kern
-from paddlebot.physics.resistance import PROJECTED_FLOOR, disk_normal, disk_rotational_drag, disk_translational_tensor
+from paddlebot.physics import drag, forces, geometry, packing
+from paddlebot.physics.resistance import (
+    DRAG_PROJECTED,
+    PROJECTED_FLOOR,
+    disk_normal,
+    disk_rotational_drag,
+    disk_translational_tensor,
+)
 from paddlebot.solver import stepper
 
 R_D = 15e-6
@@ -31,10 +37,10 @@ def test_disk_normal_contains_shaft_and_compiled_tensor_matches():
     a, phi = 1.1, 0.4
     n = disk_normal(a, phi)
     assert n @ np.array([math.cos(a), math.sin(a), 0.0]) == pytest.approx(0.0, abs=1e-15)
-    P = kern.pack(Robot(), 10)
-    np.testing.assert_allclose(kern.disk_tensor(P, a, phi), 1e-3 * disk_translational_tensor(R_D, a, phi), rtol=1e-13)
-    assert P[kern.I_ROT] == pytest.approx(1e-3 * 32 / 3 * R_D**3, rel=1e-14)
-    assert disk_rotational_drag(1e-3, R_D) == P[kern.I_ROT]
+    P = packing.pack(Robot(), 10)
+    np.testing.assert_allclose(drag.disk_tensor(P, a, phi), 1e-3 * disk_translational_tensor(R_D, a, phi), rtol=1e-13)
+    assert P[packing.I_ROT] == pytest.approx(1e-3 * 32 / 3 * R_D**3, rel=1e-14)
+    assert disk_rotational_drag(1e-3, R_D) == P[packing.I_ROT]
 
 
 def test_projected_law_is_normal_area_plus_floor():
@@ -55,9 +61,9 @@ def test_compiled_projected_law_is_normal_force_on_the_projected_area_plus_floor
     a, phi = math.radians(tip_deg), math.radians(phi_deg)
     p = np.array([-math.sin(a), math.cos(a)])  # e_perp
     t = np.array([math.cos(a), math.sin(a)])  # the shaft, in the blade
-    P = kern.pack(set_dotted(Robot(), "disk.drag_law", "projected"), 10)
-    assert P[kern.I_DLAW] == kern.DRAG_PROJECTED
-    K = kern.disk_tensor(P, a, phi)
+    P = packing.pack(set_dotted(Robot(), "disk.drag_law", "projected"), 10)
+    assert P[packing.I_DLAW] == DRAG_PROJECTED
+    K = drag.disk_tensor(P, a, phi)
     assert p @ K @ p == pytest.approx(16 * mu * R_D * (math.sin(phi) + PROJECTED_FLOOR), rel=1e-13)
     assert t @ K @ t == pytest.approx(16 * mu * R_D * PROJECTED_FLOOR, rel=1e-13)
     assert abs(p @ K @ t) < 1e-13 * 16 * mu * R_D
@@ -78,9 +84,9 @@ def test_torque_mode_disk_angle_follows_tan_half_angle_law():
     tau = zeta_r / (m_d * B0)
     field = Field(frequency_Hz=1.0 / (8 * tau))  # half period = 4 tau: reaches the stop
     n = 20
-    P = kern.pack(r, n)
-    K, b = kern.stiffness_matrix(P)
-    ell = kern.magnetized_lengths(P)
+    P = packing.pack(r, n)
+    K, b = forces.stiffness_matrix(P)
+    ell = geometry.magnetized_lengths(P)
     seg = period_segments(field)[0]
     steps = 400
     rows = steps + 1

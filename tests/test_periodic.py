@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from paddlebot.params import Field, Robot, SolverSettings, set_dotted
+from paddlebot.params import Field, Robot, SolverSettings
 from paddlebot.simulation import SimulationError, steady_state
 from paddlebot.solver import periodic
 from paddlebot.solver.periodic import DivergenceError, PaddleSystem

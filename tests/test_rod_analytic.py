@@ -7,7 +7,7 @@ import pytest
 import scipy.linalg
 from scipy.optimize import root
 
-from paddlebot.physics import cilium as kern
+from paddlebot.physics import drag, forces, geometry, packing
 from paddlebot.physics.resistance import rft_coefficients
 
 
@@ -15,17 +15,17 @@ N = 50
 
 
 def _kernels(robot, n=N, magnetized=0):
-    P = kern.pack(robot, n, magnetized)
-    K, b = kern.stiffness_matrix(P)
-    ell = kern.magnetized_lengths(P)
+    P = packing.pack(robot, n, magnetized)
+    K, b = forces.stiffness_matrix(P)
+    ell = geometry.magnetized_lengths(P)
     return P, K, b, ell
 
 
 def test_slowest_relaxation_time_matches_beam_theory(bare_rod):
     robot = bare_rod()
     P, K, b, ell = _kernels(robot)
-    th0 = np.full(N, P[kern.I_ALPHA0])
-    R, _ = kern.resistance_matrix(P, th0, 0.0)
+    th0 = np.full(N, P[packing.I_ALPHA0])
+    R, _ = drag.resistance_matrix(P, th0, 0.0)
     lam = scipy.linalg.eigvals(K, R).real
     tau_model = 1.0 / lam.min()
     c = robot.cilium
@@ -38,11 +38,11 @@ def test_slowest_relaxation_time_matches_beam_theory(bare_rod):
 
 def _static(P, K, b, ell, load, bx=0.0):
     """Equilibrium angles under an extra generalized-force function load(theta)."""
-    th0 = np.full(K.shape[0], P[kern.I_ALPHA0])
+    th0 = np.full(K.shape[0], P[packing.I_ALPHA0])
 
     def resid(th):
-        Q, _ = kern.generalized_forces(P, th, 0.0, bx, K, b, ell)
-        return (Q + load(th)) / (P[kern.I_EI] / P[kern.I_DS])  # the mean link sets the scale
+        Q, _ = forces.generalized_forces(P, th, 0.0, bx, K, b, ell)
+        return (Q + load(th)) / (P[packing.I_EI] / P[packing.I_DS])  # the mean link sets the scale
 
     sol = root(resid, th0, method="hybr", tol=1e-13)
     # hybr may stop "not making good progress" at rounding level: the residual (rad) is the criterion
@@ -56,7 +56,7 @@ def test_tip_force_deflection_is_FL3_over_3EI(bare_rod, magnetized):
     robot = bare_rod(magnetization_A_per_m=0.0)
     P, K, b, ell = _kernels(robot, magnetized=magnetized)
     c = robot.cilium
-    EI, L, ds = c.bending_stiffness_N_m2, c.length_m, P[kern.N_PARAMS:]
+    EI, L, ds = c.bending_stiffness_N_m2, c.length_m, P[packing.N_PARAMS:]
     F = 1e-6 * EI / L**2  # deflection ~ 3e-7 L: linear theory
     th = _static(P, K, b, ell, lambda th: ds * F * (-np.sin(th)))  # force F along +x at the tip
     tip_x = np.sum(ds * np.cos(th))
@@ -71,14 +71,14 @@ def test_tip_couple_deflection_is_ML2_over_2EI(bare_rod, magnetized):
     robot = bare_rod(magnetization_A_per_m=0.0)
     P, K, b, ell = _kernels(robot, magnetized=magnetized)
     c = robot.cilium
-    EI, L, ds = c.bending_stiffness_N_m2, c.length_m, P[kern.N_PARAMS:]
+    EI, L, ds = c.bending_stiffness_N_m2, c.length_m, P[packing.N_PARAMS:]
     M = -1e-6 * EI / L  # clockwise couple bends the tip toward +x
     load = lambda th: np.where(np.arange(th.size) == th.size - 1, M, 0.0)
     th = _static(P, K, b, ell, load)
     tip_x = np.sum(ds * np.cos(th))
     assert tip_x == pytest.approx(-M * L**2 / (2 * EI), rel=0.01)
-    mid = kern.joint_positions(P)[:-1] + ds / 2
-    np.testing.assert_allclose(th - P[kern.I_ALPHA0], M / EI * mid, rtol=1e-6)
+    mid = geometry.joint_positions(P)[:-1] + ds / 2
+    np.testing.assert_allclose(th - P[packing.I_ALPHA0], M / EI * mid, rtol=1e-6)
 
 
 def test_elastica_under_uniform_magnetic_torque(bare_rod):
@@ -88,7 +88,7 @@ def test_elastica_under_uniform_magnetic_torque(bare_rod):
     c = robot.cilium
     bx = c.bending_stiffness_N_m2 / (c.moment_per_length_A_m * c.length_m**2)
     th = _static(P, K, b, ell, lambda th: 0.0 * th, bx=bx)
-    assert math.degrees(kern.end_angle(th)) == pytest.approx(63.57, abs=0.5)
+    assert math.degrees(geometry.end_angle(th)) == pytest.approx(63.57, abs=0.5)
 
 
 # Inextensibility in the angle formulation: positions are integrals of the unit tangent, so no
@@ -104,7 +104,7 @@ def _arc_angles(n, alpha0, kappa, L):
 
 
 def test_shape_is_the_integral_of_the_unit_tangent(bare_rod):
-    """The tip of kern.shape for the arc alpha(s) = alpha0 + kappa s (kappa L = 2 rad) equals
+    """The tip of geometry.shape for the arc alpha(s) = alpha0 + kappa s (kappa L = 2 rad) equals
     int_0^L (cos alpha, sin alpha) ds, with the midpoint rule's second-order error L (kappa ds)^2 / 24."""
     robot = bare_rod()
     L = robot.cilium.length_m
@@ -112,7 +112,7 @@ def test_shape_is_the_integral_of_the_unit_tangent(bare_rod):
     exact = np.array([math.sin(a0 + kappa * L) - math.sin(a0), math.cos(a0) - math.cos(a0 + kappa * L)]) / kappa
     errs = []
     for n in (100, 200, 400):
-        xy = kern.shape(kern.pack(robot, n), _arc_angles(n, a0, kappa, L))
+        xy = geometry.shape(packing.pack(robot, n), _arc_angles(n, a0, kappa, L))
         assert xy[0].tolist() == [0.0, 0.0]
         errs.append(np.linalg.norm(xy[-1] - exact))
         assert errs[-1] < 1.2 * L * (kappa * L / n) ** 2 / 24
@@ -120,13 +120,13 @@ def test_shape_is_the_integral_of_the_unit_tangent(bare_rod):
 
 
 def _node_velocity_fields(P, th, eps=1e-6):
-    """d(node positions)/d(theta_j) by central differences of kern.shape: (n, n + 1, 2)."""
+    """d(node positions)/d(theta_j) by central differences of geometry.shape: (n, n + 1, 2)."""
     n = th.size
     out = np.empty((n, n + 1, 2))
     for j in range(n):
         e = np.zeros(n)
         e[j] = eps
-        out[j] = (kern.shape(P, th + e) - kern.shape(P, th - e)) / (2 * eps)
+        out[j] = (geometry.shape(P, th + e) - geometry.shape(P, th - e)) / (2 * eps)
     return out
 
 
@@ -142,10 +142,10 @@ def test_drag_matrix_is_the_rft_dissipation_of_the_shapes_motion(body, magnetize
 
     robot = set_dotted(Robot(), "body.drag_law", body)
     n = 20
-    P = kern.pack(robot, n, magnetized)
+    P = packing.pack(robot, n, magnetized)
     rng = np.random.default_rng(5)
     L, mu = robot.cilium.length_m, robot.fluid.viscosity_Pa_s
-    ds = P[kern.N_PARAMS:]
+    ds = P[packing.N_PARAMS:]
     c_t, c_n = rft_coefficients(mu, robot.cilium.q_m, robot.cilium.diameter_m)
     th = _arc_angles(n, 1.9, -1.5 / L, L) + 0.05 * rng.standard_normal(n)
     phi = 0.7
@@ -164,7 +164,7 @@ def test_drag_matrix_is_the_rft_dissipation_of_the_shapes_motion(body, magnetize
             r_ux += 0.5 * ds[k] * w @ C @ ex
             r_uu += 0.5 * ds[k] * ex @ C @ ex
     wt = ds[-1] / (ds[-2] + ds[-1])  # the end angle extrapolated linearly from the last two midpoints
-    assert P[kern.I_TIPW] == pytest.approx(wt, rel=1e-15) and (wt == 0.5) == (magnetized == 0)
+    assert P[packing.I_TIPW] == pytest.approx(wt, rel=1e-15) and (wt == 0.5) == (magnetized == 0)
     aL = (1 + wt) * th[-1] - wt * th[-2]
     Kd = mu * disk_translational_tensor(robot.disk.radius_m, aL, phi)
     w_tip = Wn[:, -1]
@@ -178,7 +178,7 @@ def test_drag_matrix_is_the_rft_dissipation_of_the_shapes_motion(body, magnetize
         N, zeta = robot.n_paddles, 8.5 * mu * robot.body.radius_m
         a = -N * r_ux / (zeta + N * r_uu)
         R += np.outer(r_ux, a)
-    R_kernel, a_kernel = kern.resistance_matrix(P, th, phi)
+    R_kernel, a_kernel = drag.resistance_matrix(P, th, phi)
     # central differences with eps = 1e-6 rad: error ~eps^2 of the entries
     np.testing.assert_allclose(R_kernel, R, rtol=0, atol=1e-8 * np.abs(R).max())
     if body != "fixed":

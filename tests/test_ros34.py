@@ -9,7 +9,7 @@ import pytest
 from _reference import ros34_step_dense
 from paddlebot.drive import period_segments
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
-from paddlebot.physics import cilium as kern
+from paddlebot.physics import forces, geometry, packing
 from paddlebot.simulation import steady_state
 from paddlebot.solver import stepper as S
 from paddlebot.solver.tableau import ROS2, ROS34PW2
@@ -146,15 +146,15 @@ def test_ros34_step_matches_the_dense_w_method(n, fixed, mode, wave):
     r = set_dotted(Robot(), {"disk.mode": mode, "disk.moment_A_m2": 1e-13 if mode == "torque" else 0.0})
     if fixed:
         r = set_dotted(r, "body.drag_law", "fixed")
-    P = kern.pack(r, n)
-    K, b = kern.stiffness_matrix(P)
-    ell = kern.magnetized_lengths(P)
+    P = packing.pack(r, n)
+    K, b = forces.stiffness_matrix(P)
+    ell = geometry.magnetized_lengths(P)
     seg = period_segments(Field(waveform=wave))[0]
-    kd, kl, ku = kern.stiffness_bands(K)
+    kd, kl, ku = forces.stiffness_bands(K)
     W3, W1 = S.make_workspace(n)
     for h in (1e-4, 1e-2):
         # a bent cilium (a random state would move by ~1e5 rad in a 1e-2 s step)
-        th = P[kern.I_ALPHA0] - 0.8 * np.linspace(0, 1, n) ** 2 + 0.02 * rng.standard_normal(n).cumsum() / math.sqrt(n)
+        th = P[packing.I_ALPHA0] - 0.8 * np.linspace(0, 1, n) ** 2 + 0.02 * rng.standard_normal(n).cumsum() / math.sqrt(n)
         phi = float(rng.uniform(0.2, 1.3))
         t1 = th.copy()
         p1, x1 = S.ros34_step_into(P, t1, phi, 0.05, h, seg, kd, kl, ku, b, ell, W3, W1)
@@ -167,12 +167,12 @@ def test_ros34_step_matches_the_dense_w_method(n, fixed, mode, wave):
 def test_constant_body_speed_row_gives_exactly_a_dot_dtheta():
     """A fixed body (a = 0) never moves, even in a stiff step after a switch (h = 1e-2 s, fast
     modes ~1e-5 s). (Exactness for any constant a: Gauss integrates the linear dtheta/ds exactly.)"""
-    P = kern.pack(set_dotted(Robot(), "body.drag_law", "fixed"), 20)
-    K, b = kern.stiffness_matrix(P)
-    ell = kern.magnetized_lengths(P)
-    kd, kl, ku = kern.stiffness_bands(K)
+    P = packing.pack(set_dotted(Robot(), "body.drag_law", "fixed"), 20)
+    K, b = forces.stiffness_matrix(P)
+    ell = geometry.magnetized_lengths(P)
+    kd, kl, ku = forces.stiffness_bands(K)
     W3, W1 = S.make_workspace(20)
-    th = np.full(20, P[kern.I_ALPHA0])
+    th = np.full(20, P[packing.I_ALPHA0])
     _, dX = S.ros34_step_into(P, th, 0.1, 0.0, 1e-2, period_segments(Field())[0], kd, kl, ku, b, ell, W3, W1)
     assert dX == 0.0
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
-from paddlebot.physics import cilium as kern
+from paddlebot.physics import drag, geometry, packing
 from paddlebot.simulation import SimulationError, simulate, steady_state
 
 
@@ -76,21 +76,21 @@ def test_body_speed_of_a_rigidly_rotating_rod_matches_hand_calculation():
     for n_pad in (1, 40):
         r = set_dotted(Robot(), "n_paddles", n_pad)
         n = 50
-        P = kern.pack(r, n)
+        P = packing.pack(r, n)
         th = np.full(n, math.pi / 2)
         phi = math.radians(85.0)
-        a = kern.body_speed_row(P, th, phi)
+        a = drag.body_speed_row(P, th, phi)
         omega = 0.7
         U_model = a @ np.full(n, omega)
         mu, L, rd = 1e-3, r.cilium.length_m, r.disk.radius_m
-        c_n = P[kern.I_CN]
+        c_n = P[packing.I_CN]
         kxx = 16 / 3 * rd * (2 + math.sin(phi) ** 2)  # p = -e_x at 90 deg
         zeta = 8.5 * mu * r.body.radius_m
         # rod points move at (U - s omega) e_x, normal to the rod
         U_hand = n_pad * (c_n * L**2 / 2 + mu * kxx * L) * omega / (zeta + n_pad * (c_n * L + mu * kxx))
         assert U_model == pytest.approx(U_hand, rel=1e-12)
         # and the full-matrix route gives the same row
-        _, a_full = kern.resistance_matrix(P, th, phi)
+        _, a_full = drag.resistance_matrix(P, th, phi)
         np.testing.assert_allclose(a_full, a, rtol=1e-13)
 
 
@@ -162,7 +162,7 @@ def test_shapes_at_chosen_instants_are_labelled_by_stroke():
     ds = res.dataset
     assert ds.stroke.values.tolist() == ["propulsive", "propulsive", "recovery"]
     # the shape at the period start is that of the orbit's start state
-    np.testing.assert_array_equal(ds.shape_x.values[0], kern.shape(res.system.P, res.orbit.y0[:-1])[:, 0])
+    np.testing.assert_array_equal(ds.shape_x.values[0], geometry.shape(res.system.P, res.orbit.y0[:-1])[:, 0])
     np.testing.assert_allclose(ds.arc_length.values[[0, -1]], [0.0, Robot().cilium.length_m], rtol=1e-14)
     with pytest.raises(ValueError, match="shape_times_s"):
         simulate(Robot(), Field(), shape_times_s=[2 * T])

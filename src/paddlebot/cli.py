@@ -11,7 +11,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from .params import ConfigError, load_config, set_dotted
+from .params import ConfigError
 
 app = typer.Typer(add_completion=False, help="Simulate magnetic paddle microrobots and plan their control.")
 console = Console()
@@ -63,11 +63,9 @@ def simulate(
     out: Path = typer.Option(Path("out/simulate"), "--out", help="output directory"),
 ) -> None:
     """Simulate one robot to its periodic steady state; print the mean speed, write Fig 3 and Fig 4."""
-    from .workflows.figures import plot_cycle, plot_shapes
+    from .params import Field
     from .simulation import SimulationError
-    from .simulation import simulate as run
-
-    from .params import Field, defaults_used, load_robot_tables
+    from .workflows.simulate import load_simulation, simulate_robot
 
     if field_mt is not None:
         _in_range_of(Field, "amplitude_T", field_mt, 1e-3, "--field-mT", "mT")
@@ -75,34 +73,16 @@ def simulate(
         _in_range_of(Field, "frequency_Hz", frequency, 1.0, "--frequency", "Hz")
     _out_dir(out)
     try:
-        robot, field, solver = load_config(robot_toml)
-        tables = load_robot_tables(robot_toml)
-        defaulted = defaults_used(tables["robot"])
-        changes = {}
-        if frequency is not None:
-            changes["frequency_Hz"] = frequency
-        if field_mt is not None:
-            changes["amplitude_T"] = field_mt * 1e-3
-        if waveform is not None:
-            changes["waveform"] = waveform
-        if changes:
-            field = set_dotted(field, changes)
-        if segments is not None:
-            solver = set_dotted(solver, {"segments": segments, "accuracy_segments": segments})
+        robot, field, solver, defaulted = load_simulation(robot_toml, frequency, None if field_mt is None else field_mt * 1e-3,
+                                                          waveform, segments)
     except ConfigError as e:
         _fail(str(e))
     with console.status(f"simulating {robot.name} at {field.frequency_Hz:g} Hz to its periodic steady state..."):
         try:
-            res = run(robot, field, solver, periods=2)
+            run = simulate_robot(robot, field, solver, out)
         except SimulationError as e:
             _fail(str(e))
-    st = res.steady
-    tag = f"{robot.name}_{field.frequency_Hz:g}Hz"
-    one = res.dataset.where(res.dataset.time <= field.period_s + 1e-12, drop=True)
-    f3 = plot_cycle(one, out / f"fig3_cycle_{tag}.png", f"{robot.name}, {field.frequency_Hz:g} Hz: mean speed "
-                    f"{st.mean_speed_m_s * 1e6:.4g} +- {st.mean_speed_error_m_s * 1e6:.2g} um/s")
-    f4 = plot_shapes(res.dataset, out / f"fig4_shapes_{tag}.png", f"{robot.name}, {field.frequency_Hz:g} Hz: cilium shapes")
-    res.to_netcdf(str(out / f"simulation_{tag}.nc"))
+    st = run.result.steady
     t = Table(title=f"{robot.name}: periodic steady state")
     t.add_column("quantity")
     t.add_column("value", justify="right")
@@ -114,11 +94,9 @@ def simulate(
     t.add_row("disk angle", f"{st.disk_angle_min_deg:.1f} <-> {st.disk_angle_max_deg:.1f} deg")
     t.add_row("steady state", f"{st.method}, {st.periods} periods, residual {st.residual:.2g}, speed change {st.speed_change:.2g}")
     console.print(t)
-    if defaulted or not tables["field"]:
-        used = defaulted + ([] if tables["field"] else
-                            ["[field]: the paper's base case (square, 7 mT, 50 % duty, 0.7 Hz) where no option is given"])
-        console.print(f"defaults used (not in {robot_toml.name}): " + "; ".join(used), soft_wrap=True, markup=False)
-    console.print(f"wrote {f3}, {f4}, {out / f'simulation_{tag}.nc'}", soft_wrap=True)
+    if defaulted:
+        console.print(f"defaults used (not in {robot_toml.name}): " + "; ".join(defaulted), soft_wrap=True, markup=False)
+    console.print("wrote " + ", ".join(str(f) for f in run.files), soft_wrap=True)
 
 
 @app.command()
@@ -213,55 +191,34 @@ def plan(
 ) -> None:
     """Plan independent control of several robots; write the plan, field program, figures, verification."""
     from .cluster import dask_client
-    from .control.openloop.figures import plot_trajectories_3d
     from .control.openloop.planner import InfeasiblePlanError
-    from .control.openloop.request import load_plan_request, request_field, request_robots, run_plan_request
-    from .control.openloop.verify import verify_plan
-    from .params import load_robot
-    from .studies.speedmap import SpeedMapError, speed_map
+    from .control.openloop.request import load_plan_request
+    from .studies.speedmap import SpeedMapError
+    from .workflows.plan import plan_and_verify
 
     try:
-        req, configs = load_plan_request(request_toml)
+        load_plan_request(request_toml)
     except ConfigError as e:
         _fail(str(e))
     _out_dir(out)
-    drive = request_field(req)  # the maps at the request's amplitude and waveform ([coils]: each axis's field)
     with dask_client(scheduler, workers) as client:
         try:
-            outcome = run_plan_request(request_toml, out, lambda cp, f, field=None: speed_map(
-                load_robot(cp), f, field=field or drive, client=client, progress=True))
+            run = plan_and_verify(request_toml, out, client=client, verify=verify, progress=True,
+                                  status=console.status, on_plan=lambda outcome: console.print(outcome["summary"]))
         except (InfeasiblePlanError, ConfigError, SpeedMapError) as e:
             _fail(str(e))
-        console.print(outcome["summary"])
-        if verify:
-            result = outcome["result"]
-            field_fn = None
-            if req.coils is not None:  # realized waves at each robot's local amplitude
-                from .coils.planning import CoilDrive, load_request_coils
-
-                field_fn = CoilDrive(load_request_coils(request_toml, req.coils.config), req.coils.local_amplitude)
-            with console.status("verifying: simulating the whole plan..."):
-                ver = verify_plan(result, request_robots(req, configs), req.planner.position_tol_m, out=out,
-                                  client=client, field_fn=field_fn)
-            t = Table(title=f"verification by simulation (request tolerance {ver.tolerance_m * 1e6:.3g} um)")
-            for c in ("robot", "final (mm)", "error (um)", "met", "error / displacement"):
-                t.add_column(c)
-            for r in ver.rows(result.starts_m):
-                t.add_row(r["robot"], ", ".join(f"{v:.3f}" for v in r["simulated_mm"]), f"{r['error_um']:.1f}",
-                          "yes" if r["met"] else "[red]no[/red]", f"{r['error_over_displacement']:.2%}")
-            console.print(t)
-            console.print(ver.verdict(), soft_wrap=True, markup=False)
-            if field_fn is not None:  # what a coil system adds to (or explains of) the verdict
-                from .coils.planning import explain_verification
-
-                with console.status("verifying: the non-uniformity's part..."):
-                    text, _ = explain_verification(field_fn.system, result, ver, request_robots(req, configs))
-                (out / "coils_verification.md").write_text("# Coil system and the verification\n\n" + text)
-                console.print(text, soft_wrap=True, markup=False)
-            plot_trajectories_3d(ver.execution.trajectories(), out / "trajectories_simulated.png",
-                                 out / "trajectories_simulated.html",
-                                 targets_m={r: result.targets_m[i] for i, r in enumerate(result.robots)},
-                                 title="simulated trajectories")
+    ver = run.verification
+    if ver is not None:
+        t = Table(title=f"verification by simulation (request tolerance {ver.tolerance_m * 1e6:.3g} um)")
+        for c in ("robot", "final (mm)", "error (um)", "met", "error / displacement"):
+            t.add_column(c)
+        for r in ver.rows(run.result.starts_m):
+            t.add_row(r["robot"], ", ".join(f"{v:.3f}" for v in r["simulated_mm"]), f"{r['error_um']:.1f}",
+                      "yes" if r["met"] else "[red]no[/red]", f"{r['error_over_displacement']:.2%}")
+        console.print(t)
+        console.print(ver.verdict(), soft_wrap=True, markup=False)
+        if run.coils is not None:
+            console.print(run.coils_text, soft_wrap=True, markup=False)
     console.print(f"wrote {out}")
 
 
@@ -310,10 +267,8 @@ def control(
     from .cluster import dask_client
     from .control.closedloop.montecarlo import Case, ControlRequestError
     from .control.openloop.planner import InfeasiblePlanError
-    from .control.openloop.request import load_plan_request, request_field
-    from .params import load_robot
+    from .studies.speedmap import SpeedMapError
     from .workflows.closed_loop import run_control_request
-    from .studies.speedmap import SpeedMapError, speed_map
 
     try:
         levels = [float(v) for v in scatter.split(",")]
@@ -339,10 +294,7 @@ def control(
     cluster = contextlib.nullcontext(None) if serial else dask_client(scheduler, workers)
     with cluster as client:
         try:
-            drive = request_field(load_plan_request(request_toml)[0])  # the maps at the request's amplitude
-            res = run_control_request(request_toml, out, lambda cp, f, field=None: speed_map(
-                                          load_robot(cp), f, field=field or drive, client=client or "serial",
-                                          progress=True),
+            res = run_control_request(request_toml, out, None,
                                       cases=cases, trials=trials, seed=seed, client=client, oracle_frequencies=oracle,
                                       workspace_margin_m=margin_mm * 1e-3, command="paddlebot " + " ".join(sys.argv[1:]),
                                       log=lambda m: console.log(m))
@@ -375,9 +327,9 @@ def design(
 ) -> None:
     """Design robots for independent control: fastest single design and a co-designed set (resumable)."""
     from .cluster import dask_client
-    from .workflows.design import run_design
     from .design.space import load_design_space
     from .studies.store import StoreError
+    from .workflows.design import run_design
 
     if workers is not None and workers < 1:
         _fail(f"--workers {workers}: must be >= 1")

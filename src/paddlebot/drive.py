@@ -27,7 +27,17 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .field import (
-    N_COLUMNS, S_C0, S_C2, S_RATE, S_SGN, S_T0, S_T1, S_W, SWITCH_TOL_CYCLES, value_at_phase, waveform_segments,
+    N_COLUMNS,
+    S_C0,
+    S_C2,
+    S_RATE,
+    S_SGN,
+    S_T0,
+    S_T1,
+    S_W,
+    SWITCH_TOL_CYCLES,
+    value_at_phase,
+    waveform_segments,
 )
 from .params import CoilDriver, Field
 
@@ -220,7 +230,6 @@ def max_amplitude_T(d: CoilDriver, frequency_Hz: float, level: float = 0.95, max
 def waveform_samples(field: Field, n: int = 400) -> dict[str, np.ndarray]:
     """One period of the realized wave sampled at ``n`` points: time (s), field (T), current (A),
     voltage (V), and the ideal field (T)."""
-    from .field import value_at_phase, waveform_segments
 
     segs = realized_segments(field)
     t = np.linspace(0.0, field.period_s, n, endpoint=False)

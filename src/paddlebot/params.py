@@ -10,12 +10,19 @@ e.g. a length in micrometres where metres are expected). Defaults are those of
 from __future__ import annotations
 
 import copy
+import json
 import math
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, ValidationError, model_serializer, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    ValidationError,
+    model_serializer,
+    model_validator,
+)
 from pydantic import Field as PField
 
 __all__ = [

@@ -10,17 +10,21 @@ NaN where unknown). Producers (the speed-map cache, synthetic maps, plan request
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import xarray as xr
 
-__all__ = ["make_speed_map", "read_speed_map", "speed_map_name", "SpeedMapData"]
+__all__ = ["make_speed_map", "read_speed_map", "speed_map_name", "SpeedMapData", "SpeedMapFn", "as_speed_map", "crossings"]
 
 NAME = "mean_speed"
 DIM = "frequency"
 ERROR = "mean_speed_error"
+
+#: ``fn(robot_config_path, frequencies_Hz[, field])`` -> that robot's speed map (plan requests, closed loop).
+SpeedMapFn = Callable[..., xr.DataArray]
 
 
 class SpeedMapData(NamedTuple):

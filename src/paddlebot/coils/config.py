@@ -40,6 +40,7 @@ from pydantic import Field as PField
 
 from ..params import CoilDriver, ConfigError, load_toml, validate
 from . import geometry as geo
+from .field import field_per_amp
 from .geometry import AXES
 
 __all__ = ["CoilSystem", "CoilAxis", "DriverSettings", "Workspace", "Envelope", "load_coils", "coils_from_dict",
@@ -150,7 +151,6 @@ class CoilSystem(_M):
     @cached_property
     def centre_T_per_A(self) -> dict[str, float]:
         """Field per ampere along each axis at the centre (T/A), from magpylib (coils.field)."""
-        from .field import field_per_amp
 
         return {a: float(field_per_amp(self, a, np.zeros((1, 3)))[0, AXES.index(a)]) for a in AXES}
 

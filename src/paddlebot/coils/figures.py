@@ -19,8 +19,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .config import AXES, CoilSystem  # noqa: E402
 from ..drive import max_amplitude_T, rise_time_s, waveform_samples  # noqa: E402
+from .config import AXES, CoilSystem  # noqa: E402
 from .field import field_map, uniformity  # noqa: E402
 from .speeds import realized_field  # noqa: E402
 

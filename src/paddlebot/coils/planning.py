@@ -20,14 +20,15 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
-import xarray as xr
 
-from ..params import ConfigError, Field
-from .config import AXES, CoilSystem, load_coils
 from ..drive import max_amplitude_T, rise_time_s
+from ..params import ConfigError, Field, SolverSettings
+from ..simulation import steady_state
+from .config import AXES, CoilSystem, load_coils
+from .field import amplitude_factor
 from .speeds import realized_field
 
 __all__ = ["CoilLimitError", "CoilDrive", "playable", "check_phase", "check_plan",
@@ -112,8 +113,6 @@ def nonuniformity_displacement(system: CoilSystem, plan: Any, robots: Sequence[A
     3) positions at the phase boundaries) and both speeds at one fixed resolution (48 links, 32 steps
     per stroke), so that their difference is the amplitude's effect and not the controlled
     accuracy's choice of meshes."""
-    from ..params import SolverSettings
-    from ..simulation import steady_state
 
     fixed = SolverSettings(accuracy="fixed")
     out = np.zeros((len(robots), 3))
@@ -140,7 +139,6 @@ def explain_verification(system: CoilSystem, result: Any, verification: Any, rob
     what is left is (a) the non-uniformity (:func:`nonuniformity_displacement`), (b) the speed maps'
     own error bound, (c) the switch transients (the rest, as for an ideal field: docs/control.md).
     """
-    from .field import amplitude_factor
 
     check_plan(system, result.plan)
     pos = verification.execution.dataset.position.values

@@ -15,7 +15,9 @@ import xarray as xr
 
 from ..params import Field, Robot, SolverSettings
 from ..speedmap_format import read_speed_map
+from ..studies.speedmap import speed_maps
 from .config import AXES, CoilSystem
+from .field import amplitude_factor
 
 __all__ = ["realized_field", "coil_speed_maps", "first_departure", "DEPARTURE_FLOOR"]
 
@@ -32,7 +34,6 @@ def realized_field(system: CoilSystem, axis: str, frequency_Hz: float, amplitude
     k0 = system.centre_T_per_A[a]
     factor = 1.0
     if position_m is not None:
-        from .field import amplitude_factor
 
         factor = float(amplitude_factor(system, a, np.asarray(position_m, float).reshape(1, 3))[0])
     return Field(waveform="square", amplitude_T=amplitude_T * factor, frequency_Hz=frequency_Hz,
@@ -43,7 +44,6 @@ def coil_speed_maps(robots: Sequence[Robot], system: CoilSystem, frequencies_Hz:
                     amplitude_T: float, axes: Sequence[str] = AXES, settings: SolverSettings | None = None,
                     **kw: Any) -> dict[str, list[xr.DataArray]]:
     """Per axis, the robots' speed maps under that axis's realized wave at the centre (cached)."""
-    from ..studies.speedmap import speed_maps
 
     out = {}
     for a in axes:

@@ -29,7 +29,8 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.optimize import differential_evolution, linprog
 
-from .evaluate import Evaluated, evaluate_designs
+from ..params import get_dotted
+from .evaluate import evaluate_designs
 from .single import BatchMap
 from .space import DesignSpace
 
@@ -513,7 +514,7 @@ class ScatterReport:
 def _corners(space: DesignSpace, values: dict[str, float]) -> list[dict[str, float]]:
     rel = space.scatter.relative
     params = list(space.scatter.parameters)
-    base = {p: values.get(p, _get(space.robot, p)) for p in params}
+    base = {p: values.get(p, float(get_dotted(space.robot, p))) for p in params}
     out = []
     for signs in itertools.product((-1.0, 1.0), repeat=len(params)):
         out.append({**values, **{p: base[p] * (1 + s * rel) for p, s in zip(params, signs)}})
@@ -551,13 +552,6 @@ def _combos_lost(rows: np.ndarray, combos: list[list[int]], sets: Sequence[Targe
         elif not np.all(np.isfinite(set_times(Uc, sets))):
             lost += 1
     return lost
-
-
-def _get(robot: Any, dotted: str) -> float:
-    obj = robot
-    for part in dotted.split("."):
-        obj = getattr(obj, part)
-    return float(obj)
 
 
 def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequence[TargetSet], *, client: Any = None,

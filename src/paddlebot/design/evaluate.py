@@ -25,9 +25,10 @@ from typing import Any
 import numpy as np
 
 from .._version import VERSION_STAMP
+from ..params import get_dotted
 from ..studies.engine import run_batch
-from ..studies.speedmap import default_cache_dir
 from ..studies.spec import SweepSpec, json_sha256
+from ..studies.speedmap import default_cache_dir
 from .space import DesignSpace
 
 __all__ = ["Evaluated", "evaluate_designs", "tip_excess_deg"]
@@ -90,7 +91,7 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
         for c, part in enumerate(parts):
             axes: dict[str, list[Any]] = {}
             for k in keys:
-                default = _get(space.robot, k)
+                default = float(get_dotted(space.robot, k))
                 col = []
                 for i in part:
                     v = designs[i].get(k, default)
@@ -128,13 +129,6 @@ def batch_key(spec: SweepSpec) -> str:
     """The cache key of a batch: SHA-256 of its configuration hash and the package's version stamp
     (a store made by another model revision holds other numbers)."""
     return json_sha256({"config": spec.config_hash(), "paddlebot_version": VERSION_STAMP})
-
-
-def _get(robot: Any, dotted: str) -> float:
-    obj = robot
-    for part in dotted.split("."):
-        obj = getattr(obj, part)
-    return float(obj)
 
 
 def tip_excess_deg(space: DesignSpace, ev: Evaluated, i: int) -> float:

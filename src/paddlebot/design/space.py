@@ -50,7 +50,17 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
-from ..params import ConfigError, Field, Robot, SolverSettings, range_of, load_robot_tables, load_toml, validate
+from ..params import (
+    ConfigError,
+    Field,
+    Robot,
+    SolverSettings,
+    load_robot_tables,
+    load_toml,
+    range_of,
+    set_dotted,
+    validate,
+)
 
 __all__ = ["DesignSpace", "Limits", "Drive", "Targets", "Scatter", "Search", "PlannerOptions",
            "load_design_space", "FABRICATION_DEFAULTS", "DEFAULT_VARY"]
@@ -256,7 +266,6 @@ class DesignSpace(_M):
 
     def input_violation(self, values: dict[str, float]) -> str | None:
         """Why a design breaks a limit that needs no simulation (None: it does not)."""
-        from ..params import set_dotted
 
         try:
             robot = set_dotted(self.robot, {k: (int(v) if k == "n_paddles" else v) for k, v in values.items()})
@@ -274,7 +283,6 @@ class DesignSpace(_M):
 
     def robot_of(self, values: dict[str, float], name: str) -> Robot:
         """The base robot with ``values`` set (validated), named ``name``."""
-        from ..params import set_dotted
 
         return set_dotted(self.robot, {**{k: (int(v) if k == "n_paddles" else v) for k, v in values.items()},
                                        "name": name})

@@ -20,7 +20,19 @@ import numpy as np
 
 from .drag import disk_rate, resistance_generators, resistance_matrix
 from .geometry import end_angle
-from .packing import DISK_TORQUE, I_ALPHA0, I_DMODE, I_EI, I_GAMMA, I_MD, I_MLINE, I_N, I_RD, I_TIPW, N_PARAMS
+from .packing import (
+    DISK_TORQUE,
+    I_ALPHA0,
+    I_DMODE,
+    I_EI,
+    I_GAMMA,
+    I_MD,
+    I_MLINE,
+    I_N,
+    I_RD,
+    I_TIPW,
+    N_PARAMS,
+)
 from .semiseparable import sss_factor_solve
 
 

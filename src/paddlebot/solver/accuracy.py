@@ -29,7 +29,14 @@ import numpy as np
 from ..params import Field, Robot, SolverSettings
 from ..physics import packing
 from ..physics.geometry import joint_positions
-from .periodic import DIVERGED, DivergenceError, PaddleSystem, PeriodicOrbit, SimulationError, periodic_orbit
+from .periodic import (
+    DIVERGED,
+    DivergenceError,
+    PaddleSystem,
+    PeriodicOrbit,
+    SimulationError,
+    periodic_orbit,
+)
 
 
 @dataclass

@@ -32,7 +32,19 @@ import math
 import numba as nb
 import numpy as np
 
-from ..field import MIN_SEGMENT_STEPS, S_C0, S_C1, S_C2, S_OMEGA, S_PSI, S_RATE, S_SGN, S_T0, S_T1, S_W
+from ..field import (
+    MIN_SEGMENT_STEPS,
+    S_C0,
+    S_C1,
+    S_C2,
+    S_OMEGA,
+    S_PSI,
+    S_RATE,
+    S_SGN,
+    S_T0,
+    S_T1,
+    S_W,
+)
 from ..physics.drag import body_speed_dot_into, disk_rate, resistance_generators_into
 from ..physics.forces import generalized_forces_banded, stiffness_bands
 from ..physics.geometry import end_angle

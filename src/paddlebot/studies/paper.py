@@ -17,8 +17,8 @@ import xarray as xr
 
 from ..params import load_robot, load_toml
 from ..resources import EXAMPLES
-from .speedmap import speed_maps
 from .spec import SweepSpec
+from .speedmap import speed_maps
 from .sweep import run_sweep
 
 STUDIES_DIR = EXAMPLES / "studies"

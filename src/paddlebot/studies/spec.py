@@ -18,10 +18,24 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 from pydantic import Field as PField
 
-from paddlebot.params import ConfigError, Field, Robot, SolverSettings, load_robot_tables, load_toml, validate
+from paddlebot.params import (
+    ConfigError,
+    Field,
+    Robot,
+    SolverSettings,
+    load_robot_tables,
+    load_toml,
+    validate,
+)
 
 __all__ = ["SweepSpec", "SweepSpecError", "Scalar", "MODELS", "canonical_json", "json_sha256"]
 

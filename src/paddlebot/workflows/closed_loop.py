@@ -24,7 +24,6 @@ import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
 from .._version import VERSION_STAMP  # noqa: E402
-from ..control.openloop.figures import plot_trajectories_3d  # noqa: E402
 from ..control.closedloop.montecarlo import (
     PAPER_CASES,
     Case,
@@ -35,8 +34,16 @@ from ..control.closedloop.montecarlo import (
     summarize,
     trial_seed,
 )
-from ..control.openloop.request import SpeedMapFn  # noqa: E402
-from ..speedmap_format import read_speed_map  # noqa: E402
+from ..control.openloop.coil_export import write_coil_phase_table
+from ..control.openloop.figures import plot_trajectories_3d  # noqa: E402
+from ..control.openloop.plan import Plan
+from ..control.openloop.request import load_plan_request
+from ..resources import EXAMPLES
+from ..speedmap_format import (
+    SpeedMapFn,  # noqa: E402
+    read_speed_map,  # noqa: E402
+)
+from .plan import quick_request, request_speed_map_fn
 
 __all__ = ["run_control_request", "closed_loop_section", "plot_error_vs_time", "plot_final_errors",
            "plot_learned_maps", "write_tables", "control_markdown"]
@@ -226,12 +233,17 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
 
 
 # ----------------------------------------------------------------------------- the command
-def run_control_request(request_path: str | Path, out: str | Path, speed_map_fn: SpeedMapFn,
+def run_control_request(request_path: str | Path, out: str | Path, speed_map_fn: SpeedMapFn | None = None,
                         cases: Sequence[Case] = PAPER_CASES, trials: int = 20, seed: int = 0, client: Any = None,
                         oracle_frequencies: int = 50, workspace_margin_m: float | None = 10e-3,
                         command: str = "", log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """The whole `paddlebot control` run (module docstring). Returns {"dataset", "rows", "files", "markdown"}."""
+    """The whole `paddlebot control` run (module docstring). Returns {"dataset", "rows", "files", "markdown"}.
+
+    ``speed_map_fn`` defaults to the request's cached speed maps (workflows.plan.request_speed_map_fn),
+    computed on ``client`` (a Dask client; None: in this process)."""
     out = Path(out)
+    if speed_map_fn is None:
+        speed_map_fn = request_speed_map_fn(load_plan_request(request_path)[0], client or "serial", progress=log is not None)
     out.mkdir(parents=True, exist_ok=True)
     say = log or (lambda m: None)
     say("speed maps and the nominal plan")
@@ -262,8 +274,6 @@ def run_control_request(request_path: str | Path, out: str | Path, speed_map_fn:
     files["trajectories_png"], files["trajectories_html"] = png, html
     files.update({f"example_{k}": v for k, v in ex["plant"].write_log(out / "example_log").items()})
     if pb.coils is not None:  # beside the (ideal) phase table: each phase's coil current, voltage, rise
-        from ..control.openloop.coil_export import write_coil_phase_table
-        from ..control.openloop.plan import Plan
 
         files["example_coil_phase_table"] = write_coil_phase_table(
             Plan(phases=ex["plant"].phases, robots=pb.names), pb.coils.system, out / "example_log" / "coil_phase_table.csv")
@@ -278,17 +288,13 @@ def closed_loop_section(out: Path, client: Any, quick: bool, trials: int = 2) ->
     and the systematic factor, ``trials`` trials each (quick: on the coarse frequency grid). The
     full evaluation (four cases, 20 trials) is `paddlebot control`. Writes into ``out/control``;
     returns (markdown, run_control_request's dict)."""
-    from ..params import load_robot
-    from ..resources import EXAMPLES
-    from ..studies.speedmap import speed_map
-    from .plan import quick_request
 
     ctl = out / "control"
     ctl.mkdir(parents=True, exist_ok=True)
     req = EXAMPLES / "plans" / "paper_sec25_signed.toml"
     if quick:
         req = quick_request(req, ctl)
-    res = run_control_request(req, ctl, lambda cp, f: speed_map(load_robot(cp), f, client=client),
+    res = run_control_request(req, ctl, request_speed_map_fn(load_plan_request(req)[0], client),
                               cases=(PAPER_CASES[2], PAPER_CASES[3]), trials=trials,
                               client=None if isinstance(client, str) else client,
                               command="paddlebot reproduce" + (" --quick" if quick else "")

@@ -20,20 +20,25 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..params import Field, load_robot  # noqa: E402
+from ..coils import geometry as geo
 from ..coils.config import load_coils  # noqa: E402
 from ..coils.figures import axis_summary, coil_report  # noqa: E402
 from ..coils.speeds import DEPARTURE_FLOOR, first_departure, realized_field  # noqa: E402
+from ..params import Field, load_robot  # noqa: E402
+from ..studies.speedmap import speed_maps
 
 __all__ = ["coils_section", "EXAMPLES"]
 
+from ..coils.planning import CoilLimitError  # noqa: E402
+from ..control.openloop.planner import InfeasiblePlanError  # noqa: E402
 from ..resources import EXAMPLES  # noqa: E402
+from .plan import plan_and_verify  # noqa: E402
+
 _SYSTEMS = ("helmholtz_10cm", "helmholtz_5cm")
 _COMPARED = (("helmholtz_10cm", "x"), ("helmholtz_10cm", "z"), ("helmholtz_5cm", "x"))
 
 
 def _systems_table(systems: dict, B0: float) -> tuple[list[str], dict]:
-    from ..coils import geometry as geo
 
     lines = ["| coils | axis | radius (cm) | turns | mT/A (magpylib) | vs 8 mu0 N/(5^1.5 R) | L (mH) | R (ohm) | L/R (ms) "
              "| driver | highest f at 7 mT (Hz) | max non-uniformity | max transverse |",
@@ -55,7 +60,6 @@ def _systems_table(systems: dict, B0: float) -> tuple[list[str], dict]:
 
 
 def _compare_maps(out: Path, systems: dict, client: Any, quick: bool, B0: float) -> tuple[list[str], dict]:
-    from ..studies.speedmap import speed_maps
 
     robots = [load_robot(EXAMPLES / "robots" / f"robot{i}.toml") for i in (1, 2, 3)]
     freqs = np.geomspace(0.3, 25.0, 6 if quick else 24)
@@ -93,12 +97,6 @@ def _compare_maps(out: Path, systems: dict, client: Any, quick: bool, B0: float)
 
 
 def _plan(out: Path, client: Any, quick: bool) -> tuple[list[str], dict]:
-    from ..control.openloop.planner import InfeasiblePlanError
-    from ..control.openloop.request import load_plan_request, request_robots, run_plan_request
-    from ..control.openloop.verify import verify_plan
-    from ..studies.speedmap import speed_map
-    from ..coils.planning import CoilDrive, CoilLimitError, explain_verification, load_request_coils
-
     plan_dir = out / "plan_coils10"
     plan_dir.mkdir(parents=True, exist_ok=True)
     src = EXAMPLES / "plans" / "paper_sec25_coils10.toml"
@@ -108,21 +106,11 @@ def _plan(out: Path, client: Any, quick: bool) -> tuple[list[str], dict]:
         text = text.replace("count = 200", "count = 10")
     req_path = plan_dir / src.name
     req_path.write_text(text)
-
-    def maps(cp: Path, f: np.ndarray, field: Field | None = None):
-        return speed_map(load_robot(cp), f, field=field, client=client)
-
     try:
-        outcome = run_plan_request(req_path, plan_dir, maps)
+        run = plan_and_verify(req_path, plan_dir, client=client)
     except (InfeasiblePlanError, CoilLimitError) as err:
         return [f"The Sec 2.5 request on the 10 cm triad cannot be planned: {err}", ""], {"error": str(err)}
-    result = outcome["result"]
-    req, configs = load_plan_request(req_path)
-    robots = request_robots(req, configs)
-    system = load_request_coils(req_path, req.coils.config)
-    ver = verify_plan(result, robots, req.planner.position_tol_m, out=plan_dir,
-                      client=None if isinstance(client, str) else client, field_fn=CoilDrive(system, True))
-    text_md, facts = explain_verification(system, result, ver, robots)
+    result, ver, text_md, facts = run.result, run.verification, run.coils_text, run.coils_facts
     dropped = [w for w in result.warnings if "dropped" in w]
     lines = [f"The Sec 2.5 request (signed axes, whole cycles, 10 um) played by the 10 cm triad "
              f"(`examples/plans/paper_sec25_coils10.toml`{', quick: 10 frequencies' if quick else ''}): each axis "

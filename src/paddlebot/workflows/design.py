@@ -19,14 +19,18 @@ from typing import Any
 
 import matplotlib
 
+from ..params import get_dotted
+from ..resources import EXAMPLES
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.stats import qmc  # noqa: E402
 
-from ..params import toml_table  # noqa: E402
-from ..params import Field, Robot, load_robot  # noqa: E402
-from ..speedmap_format import make_speed_map  # noqa: E402
+from ..control.openloop.execute import execute
+from ..control.openloop.figures import plot_speed_maps
+from ..control.openloop.planner import InfeasiblePlanError, plan_motion
+from ..control.openloop.verify import Verification
 from ..design.coset import (
     PAPER_STARTS_MM,
     PAPER_TARGETS_MM,
@@ -45,8 +49,17 @@ from ..design.coset import (
 from ..design.evaluate import Evaluated, evaluate_designs  # noqa: E402
 from ..design.single import fastest_design, final_space  # noqa: E402
 from ..design.space import DesignSpace, load_design_space  # noqa: E402
+from ..params import (  # noqa: E402
+    Field,
+    Robot,
+    load_robot,
+    toml_table,  # noqa: E402
+)
+from ..speedmap_format import make_speed_map  # noqa: E402
+from .design_md import design_markdown, section_markdown
+from .plan import plan_and_verify  # noqa: E402
 
-__all__ = ["run_design", "write_robot_toml", "design_section", "PAPER_SIGNED_PLAN_H"]
+__all__ = ["run_design", "write_robot_toml", "design_section"]
 
 LIBRARY_CHUNK = 32  # library designs per sweep store
 
@@ -68,15 +81,8 @@ def write_robot_toml(robot: Robot, path: Path, comment: str = "", field: Field |
 def _library(space: DesignSpace) -> list[dict[str, float]]:
     # scrambled Halton: a sequence, so a smaller library is a prefix of a larger one (and shares its stores)
     u = qmc.Halton(space.dim, seed=space.search.seed).random(max(2, space.search.library_size))
-    base = {k: float(_get(space.robot, k)) for k in space.names}
+    base = {k: float(get_dotted(space.robot, k)) for k in space.names}
     return [space.decode(space.encode(base))] + [space.decode(x) for x in u[: space.search.library_size - 1]]
-
-
-def _get(robot: Any, dotted: str) -> float:
-    obj = robot
-    for part in dotted.split("."):
-        obj = getattr(obj, part)
-    return float(obj)
 
 
 def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any = None,
@@ -375,31 +381,26 @@ def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
 
 def _plan_and_verify(req: Path, plan_dir: Path, final: Evaluated, robots: list[Robot], space: DesignSpace,
                      client: Any, verify: bool) -> dict[str, Any]:
-    from ..control.openloop.planner import InfeasiblePlanError
-    from ..control.openloop.request import load_plan_request, request_robots, run_plan_request
-    from ..control.openloop.verify import verify_plan
-
     by_name = {r.name: i for i, r in enumerate(robots)}
-    client = None if isinstance(client, str) else client  # "serial": simulate the plan in this process
 
-    def maps(cp: Path, f: np.ndarray):
+    def maps(cp: Path, f: np.ndarray):  # the final error-controlled maps, not a recomputation
         i = by_name[load_robot(cp).name]
         return make_speed_map(robots[i].name, final.f, final.U[i], final.E[i])
 
     try:
-        outcome = run_plan_request(req, plan_dir, maps)
+        run = plan_and_verify(req, plan_dir, speed_map_fn=maps, client=client, verify=verify)
     except InfeasiblePlanError as err:
         return {"feasible": False, "reason": str(err)}
-    res = outcome["result"]
-    info = {"feasible": True, "result": res, "plan": outcome["plan"], "time_s": float(res.total_time_s),
+    res = run.result
+    info = {"feasible": True, "result": res, "plan": run.outcome["plan"], "time_s": float(res.total_time_s),
             "phases": len(res.plan.phases), "predicted_error_m": res.error_norms_m}
-    if verify:
-        rq, configs = load_plan_request(req)
-        rob = request_robots(rq, configs)
-        ver = verify_plan(res, rob, rq.planner.position_tol_m, out=plan_dir, client=client)
+    if run.verification is not None:
+        ver = run.verification
         info.update(verification=ver, simulated_error_m=ver.errors_m, all_met=ver.all_met)
         if not ver.all_met:
-            info["corrected"] = _corrected_plan(res, ver, rob, final, robots, rq, plan_dir / "corrected", client)
+            sim_client = None if isinstance(client, str) else client  # "serial": simulate in this process
+            info["corrected"] = _corrected_plan(res, ver, run.robots, final, robots, run.request,
+                                                plan_dir / "corrected", sim_client)
     return info
 
 
@@ -408,9 +409,6 @@ def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robo
     """Pre-compensate the switch transients: re-plan aiming at target - (simulated - target) of the
     first plan, simulate the whole new plan and compare with the true targets (model-based: the
     transients of a fabricated robot differ by its scatter)."""
-    from ..control.openloop.execute import execute
-    from ..control.openloop.planner import InfeasiblePlanError, plan_motion
-    from ..control.openloop.verify import Verification
 
     offset = ver.simulated_m - res.targets_m
     maps = [make_speed_map(r.name, final.f, final.U[i], final.E[i]) for i, r in enumerate(robots)]
@@ -434,7 +432,6 @@ def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robo
 
 def _plot_maps(maps: list, path: Path, plan: Any) -> Path | None:
     """The chosen set's final maps (a map without any error-controlled speed is left out; none: no figure)."""
-    from ..control.openloop.figures import plot_speed_maps
 
     shown = [m for m in maps if np.isfinite(m.values).any()]
     if not shown:
@@ -489,13 +486,6 @@ def _um(v: float) -> str:
     return f"{v * 1e6:.4g}"
 
 
-def design_markdown(r: dict[str, Any]) -> str:
-    """design.md: the chosen set, the fastest design, the plan, the checks and the trade-offs."""
-    from .design_md import design_markdown as md
-
-    return md(r)
-
-
 def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dict]:
     """The reproduce report's section: co-design 3 robots for the paper's targets (+x/+y/+z only),
     plan and verify by simulation, beside the paper robots' 63.3 h signed-axes plan. Figures go to
@@ -503,9 +493,8 @@ def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dic
     ``paddlebot design`` on the example, so cached after either), no optimiser generations or
     refinement, 20 random target sets, no exact box constraint (reported, not enforced: see
     docs/design.md; < 90 s on 2 cores from a cold cache)."""
-    from .design_md import section_markdown
 
-    spec = Path(__file__).resolve().parents[3] / "examples" / "design" / "paper_targets.toml"
+    spec = EXAMPLES / "design" / "paper_targets.toml"
     space = load_design_space(spec)
     if quick:
         space = space.model_copy(update={"search": space.search.model_copy(update={

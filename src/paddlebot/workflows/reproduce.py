@@ -16,7 +16,17 @@ import numpy as np
 
 from .._version import VERSION_STAMP
 from ..cluster import dask_client
-from ..params import Field, Robot, load_robot, set_dotted
+from ..control.openloop.planner import InfeasiblePlanError, plan_motion
+from ..control.openloop.request import load_plan_request, request_frequencies
+from ..params import Field, Robot, set_dotted
+from ..resources import EXAMPLES
+from ..simulation import simulate, steady_state
+from ..studies import paper
+from .closed_loop import closed_loop_section
+from .coils import coils_section
+from .design import design_section
+from .figures import plot_cycle, plot_shapes
+from .plan import plan_and_verify, quick_request, request_speed_map_fn
 
 PAPER_PLAN = {  # Sec 2.5 as printed: axis -> [(frequency Hz, duration s)]
     "x": [(3.2, 2.80), (17.6, 2.60), (19.4, 1.51)],
@@ -27,8 +37,6 @@ PAPER_PLAN = {  # Sec 2.5 as printed: axis -> [(frequency Hz, duration s)]
 
 def single_robot(out: Path) -> tuple[str, dict]:
     """Figs 3-4 of the default robot and the N = 1 / N = 40 speeds."""
-    from ..simulation import simulate, steady_state
-    from .figures import plot_cycle, plot_shapes
 
     robot, field = Robot(), Field()
     res = simulate(robot, field)
@@ -74,13 +82,6 @@ def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
     is planned instead. Returns the report's markdown and a dict with the plan result, the
     verification, each robot's final error relative to its displacement and the infeasibility
     preface (empty if none)."""
-    from ..control.openloop.figures import plot_trajectories_3d
-    from ..control.openloop.planner import InfeasiblePlanError
-    from ..control.openloop.request import load_plan_request, request_robots, run_plan_request
-    from ..control.openloop.verify import verify_plan
-    from ..resources import EXAMPLES
-    from ..studies.speedmap import speed_map
-
     plan_dir = out / "plan"
     plan_dir.mkdir(parents=True, exist_ok=True)
 
@@ -88,13 +89,11 @@ def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
         path = EXAMPLES / "plans" / name
         return quick_request(path, plan_dir) if quick else path
 
-    def maps(config_path: Path, freqs: np.ndarray):
-        return speed_map(load_robot(config_path), freqs, client=client)
-
+    title = "simulated trajectories (whole plan through the simulator)"
     preface = []
     req_path = request("paper_sec25.toml")
     try:
-        outcome = run_plan_request(req_path, plan_dir, maps)
+        run = plan_and_verify(req_path, plan_dir, client=client, trajectories_title=title)
     except InfeasiblePlanError as err:
         # the paper steers along +x, +y, +z only; on the model's maps that cone is too narrow, so
         # re-plan with the robots turned round when needed (design.md 4: the body direction steers)
@@ -104,17 +103,10 @@ def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
                    "its own speed.", ""]
         req_path = request("paper_sec25_signed.toml")
         try:
-            outcome = run_plan_request(req_path, plan_dir, maps)
+            run = plan_and_verify(req_path, plan_dir, client=client, trajectories_title=title)
         except InfeasiblePlanError as err2:
             return "\n".join(["## Sec 2.5 control plan", "", *preface, f"Still infeasible: {err2}", ""]), {}
-    result, plan = outcome["result"], outcome["plan"]
-    req, configs = load_plan_request(req_path)
-    ver = verify_plan(result, request_robots(req, configs), req.planner.position_tol_m, out=plan_dir,
-                      client=None if isinstance(client, str) else client)
-    plot_trajectories_3d(ver.execution.trajectories(), plan_dir / "trajectories_simulated.png",
-                         plan_dir / "trajectories_simulated.html",
-                         targets_m={r: result.targets_m[i] for i, r in enumerate(result.robots)},
-                         title="simulated trajectories (whole plan through the simulator)")
+    result, plan, ver = run.result, run.outcome["plan"], run.verification
     disp = np.linalg.norm(result.targets_m - result.starts_m, axis=1)
     lines = ["## Sec 2.5: independent control of three robots (Figs 9-11)", "", *preface,
              f"Plan from the model's speed maps ({len(result.plan.phases)} phases, whole cycles, "
@@ -141,13 +133,10 @@ def plan_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
 
 def _any_direction_line(req_path: Path, client: Any, result: Any) -> list[str]:
     """How much time steering along arbitrary directions (all 3 coordinates together) saves."""
-    from ..control.openloop.planner import InfeasiblePlanError, plan_motion
-    from ..control.openloop.request import load_plan_request, request_frequencies
-    from ..studies.speedmap import speed_map
-
     req, configs = load_plan_request(req_path)
     freqs = request_frequencies(req)
-    maps = [speed_map(load_robot(c), freqs, client=client) for c in configs]
+    maps_of = request_speed_map_fn(req, client)
+    maps = [maps_of(c, freqs) for c in configs]
     try:
         axes = plan_motion(maps, result.starts_m, result.targets_m, directions="signed-axes")
         anyd = plan_motion(maps, result.starts_m, result.targets_m, directions="any")
@@ -165,11 +154,6 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
     ``control_trials``: seeded closed-loop trials per case in the closed-loop section (0 skips it;
     default 1, which keeps the main job near 5 min on 2 cores: 2 per case took it to 5 min 40 s;
     the full evaluation of docs/closed_loop.md is ``paddlebot control ... --trials 20``)."""
-    from .coils import coils_section
-    from .design import design_section
-    from .closed_loop import closed_loop_section
-
-    from ..studies import paper
 
     out.mkdir(parents=True, exist_ok=True)
     warnings.filterwarnings("ignore", category=RuntimeWarning, message=".*leaves.*")

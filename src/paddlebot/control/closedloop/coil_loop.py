@@ -25,7 +25,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from ...coils.config import AXES, CoilSystem
-from ...coils.planning import axis_of, limit_text, check_phase
+from ...coils.field import amplitude_factor
+from ...coils.planning import axis_of, check_phase, limit_text
 from ...coils.speeds import realized_field
 from ...params import Field
 
@@ -76,7 +77,6 @@ class LoopCoils:
         """The amplitude factor at ``position_m`` on the phase's axis, rounded to the quantum (1: not local)."""
         if not self.local:
             return 1.0
-        from ...coils.field import amplitude_factor
 
         a = axis_of(phase)
         q = float(amplitude_factor(self.system, a, np.asarray(position_m, float).reshape(1, 3))[0])

@@ -29,9 +29,14 @@ import numpy as np
 import xarray as xr
 
 from ...params import Robot, SolverSettings
-from .estimator import Estimator, EstimatorSettings
 from ..openloop.plan import Phase, Plan
-from ..openloop.planner import InfeasiblePlanError, PlannerWarning, PlanResult, plan_motion
+from ..openloop.planner import (
+    InfeasiblePlanError,
+    PlannerWarning,
+    PlanResult,
+    plan_motion,
+)
+from .estimator import Estimator, EstimatorSettings
 from .plant import Plant
 from .twin import NominalTwin
 

@@ -31,14 +31,16 @@ import numpy as np
 import xarray as xr
 
 from ..._version import VERSION_STAMP
+from ...coils.planning import load_request_coils
 from ...params import Robot, SolverSettings
-from ...speedmap_format import make_speed_map, read_speed_map
+from ...speedmap_format import SpeedMapFn, make_speed_map, read_speed_map
 from ...studies.spec import json_sha256
-from .controller import ControllerSettings, run_closed_loop
 from ..openloop.figures import piecewise_linear_trajectories
 from ..openloop.planner import InfeasiblePlanError, PlannerWarning, plan_motion
+from ..openloop.request import load_plan_request, request_frequencies, request_robots
+from .coil_loop import LoopCoils
+from .controller import ControllerSettings, run_closed_loop
 from .plant import SimulatedPlant
-from ..openloop.request import SpeedMapFn, load_plan_request, request_frequencies, request_robots
 
 __all__ = ["Case", "Problem", "PAPER_CASES", "ControlRequestError", "problem_from_request", "run_trial",
            "run_montecarlo", "TrialRecords", "problem_key", "summarize", "trial_seed", "trial_plant", "open_loop"]
@@ -126,8 +128,6 @@ def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, wor
     freqs = request_frequencies(req)
     coils, notes, drive = None, [], None
     if req.coils is not None:
-        from ...coils.planning import load_request_coils
-        from .coil_loop import LoopCoils
 
         if P.waveform != "square":
             raise ControlRequestError(f"{request_path}: planner.waveform = {P.waveform!r} with [coils]: a coil driver "

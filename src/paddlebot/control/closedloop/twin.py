@@ -25,7 +25,13 @@ import xarray as xr
 
 from ...params import Field, Robot, SolverSettings
 from ...simulation import FORWARD
-from ...solver.periodic import REFINEMENTS, DivergenceError, PeriodicOrbit, SimulationError, solve_orbit
+from ...solver.periodic import (
+    REFINEMENTS,
+    DivergenceError,
+    PeriodicOrbit,
+    SimulationError,
+    solve_orbit,
+)
 from ...speedmap_format import read_speed_map
 from ..openloop.execute import PhaseRun, advance, steady_correction
 from ..openloop.plan import Phase

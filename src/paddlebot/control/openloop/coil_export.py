@@ -18,11 +18,12 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ...field import value_at_phase
 from ...coils.config import AXES, CoilSystem
-from ...drive import realized_segments, rise_time_s, segment_voltage
 from ...coils.planning import CoilLimitError, axis_of, check_plan
 from ...coils.speeds import realized_field
+from ...drive import realized_segments, rise_time_s, segment_voltage
+from ...field import value_at_phase
+from .export import phase_boundaries
 
 __all__ = ["coil_phase_table", "write_coil_phase_table", "sample_coil_program", "write_coil_program"]
 
@@ -61,7 +62,6 @@ def write_coil_phase_table(plan, system: CoilSystem, path: str | Path) -> Path:
 
 def sample_coil_program(plan, system: CoilSystem, sample_rate_Hz: float, max_samples: int = 20_000_000) -> xr.Dataset:
     """Per-axis currents (A), voltages (V) and centre fields (T) at ``sample_rate_Hz``."""
-    from .export import phase_boundaries
 
     check_plan(system, plan)
     fs = float(sample_rate_Hz)

@@ -11,7 +11,7 @@ limits (coils.planning.check_plan).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import xarray as xr
@@ -19,13 +19,11 @@ import xarray as xr
 from ...coils.config import AXES, CoilSystem
 from ...coils.planning import CoilLimitError, check_plan, limit_text, playable
 from ...coils.speeds import realized_field
-from ...speedmap_format import as_speed_map
+from ...speedmap_format import SpeedMapFn, as_speed_map
 from .plan import Plan
 from .planner import PlanResult, plan_motion
 
-__all__ = ["plan_with_coils", "SpeedMapFn"]
-
-SpeedMapFn = Callable[..., xr.DataArray]
+__all__ = ["plan_with_coils"]
 
 
 def plan_with_coils(system: CoilSystem, configs: Sequence[Path], names: Sequence[str], starts_m: np.ndarray,

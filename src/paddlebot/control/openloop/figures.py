@@ -15,9 +15,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ...speedmap_format import read_speed_map  # noqa: E402
+from ...speedmap_format import (
+    crossings,  # noqa: E402
+    read_speed_map,  # noqa: E402
+)
 from .plan import Plan  # noqa: E402
-from ...speedmap_format import crossings  # noqa: E402
 
 __all__ = ["plot_field_program", "plot_trajectories_3d", "piecewise_linear_trajectories", "plot_speed_maps"]
 

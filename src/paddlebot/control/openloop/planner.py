@@ -42,12 +42,18 @@ import numpy as np
 import xarray as xr
 
 from ...speedmap_format import make_speed_map
-from .feasibility import ZERO_DISP_M, InfeasiblePlanError, diagnose_axis
 from .block import solve_block
 from .directions import any_columns, fibonacci_directions, plan_any
+from .feasibility import ZERO_DISP_M, InfeasiblePlanError, diagnose_axis
 from .lp import solve_lp
 from .plan import Phase, Plan
-from .speeds import HETEROGENEITY_WARN_BELOW, condition, heterogeneity_index, speed_matrix, stack_speed_maps
+from .speeds import (
+    HETEROGENEITY_WARN_BELOW,
+    condition,
+    heterogeneity_index,
+    speed_matrix,
+    stack_speed_maps,
+)
 
 __all__ = [
     "plan_motion",

@@ -44,28 +44,40 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Any, Literal
 
 import numpy as np
 import xarray as xr
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
+from ...coils.planning import load_request_coils
 from ...params import ConfigError, Field, Robot, load_robot, load_toml, validate
-from ...speedmap_format import make_speed_map, read_speed_map
-from .export import DEFAULT_MAX_SAMPLES, n_samples, write_field_program, write_phase_table
-from .figures import piecewise_linear_trajectories, plot_field_program, plot_speed_maps, plot_trajectories_3d
+from ...speedmap_format import SpeedMapFn, as_speed_map, read_speed_map
+from .coil_export import write_coil_phase_table, write_coil_program
+from .coil_plan import plan_with_coils
+from .export import (
+    DEFAULT_MAX_SAMPLES,
+    n_samples,
+    write_field_program,
+    write_phase_table,
+)
+from .figures import (
+    piecewise_linear_trajectories,
+    plot_field_program,
+    plot_speed_maps,
+    plot_trajectories_3d,
+)
 from .plan import Plan
 from .planner import InfeasiblePlanError, PlanResult, plan_motion
 
 __all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_frequencies", "request_field", "request_robots",
-           "SpeedMapFn", "UNVERIFIED_LINE"]
+           "UNVERIFIED_LINE"]
 
 #: The line summary.md carries until the plan is verified by simulation (control.verify replaces it).
 UNVERIFIED_LINE = "Predicted from the speed maps only (not verified by simulation)."
 
 #: ``speed_map_fn(robot_config_path, frequencies_Hz) -> mean_speed DataArray`` (see planner docs)
-SpeedMapFn = Callable[[Path, np.ndarray], xr.DataArray]
 
 
 def _rng(lo: float, hi: float, unit: str, **kw: Any) -> Any:
@@ -190,7 +202,6 @@ def load_plan_request(path: str | Path) -> tuple[PlanRequest, list[Path]]:
         load_robot(cp)  # a broken robot file fails here, before any computing
         configs.append(cp)
     if req.coils is not None:  # a broken coil file too
-        from ...coils.planning import load_request_coils
 
         load_request_coils(path, req.coils.config)
     return req, configs
@@ -248,8 +259,6 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
             files["speed_maps_csv"] = _write_speed_maps(maps, out / "speed_maps.csv")
             result: PlanResult = plan_motion(maps, req.starts_m(), req.targets_m(), **options)
         else:  # per-axis realized speed maps on the playable frequencies (paddlebot.coils.planning)
-            from ...coils.planning import load_request_coils
-            from .coil_plan import plan_with_coils
 
             coils = load_request_coils(request_path, req.coils.config)
             axis_maps, result, _ = plan_with_coils(coils, configs, [r.name for r in req.robots], req.starts_m(),
@@ -280,7 +289,6 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
             notes.append(f"sampled field program not written: {N} samples at {E.sample_rate_Hz:g} Hz exceed "
                          f"export.max_samples = {E.max_samples}; phase_table.csv describes the program")
     if coils is not None:
-        from .coil_export import write_coil_phase_table, write_coil_program
 
         if E.write_samples and N <= E.max_samples:
             files.update(write_coil_program(plan, coils, out, E.sample_rate_Hz, max_samples=E.max_samples))
