@@ -1,4 +1,9 @@
-"""Command line: ``paddlebot simulate | sweep | reproduce | plan | coils | control``."""
+"""Command line: ``paddlebot simulate | sweep | reproduce | plan | coils | control | design | examples``.
+
+Each command parses and checks its options, calls one job of :mod:`paddlebot.workflows` (or the
+library function that is that job) and prints the result. Imports of the heavy layers stay inside
+the commands so that ``paddlebot --help`` starts fast.
+"""
 
 from __future__ import annotations
 
@@ -360,6 +365,27 @@ def design(
                       markup=False)
     console.print(f"wrote {res['files']['design_md']} (robot files, maps, plan request and figures beside it)",
                   soft_wrap=True)
+
+
+@app.command()
+def examples(
+    dest: Path = typer.Argument(..., help="directory to copy the example configs into (created)"),
+) -> None:
+    """Copy the example robot, study, plan, coil and design configs out of the package, for editing."""
+    from .resources import copy_examples
+
+    for p in [dest, *dest.parents]:
+        if p.exists():
+            if not p.is_dir():
+                _fail(f"{dest}: {'is' if p == dest else f'lies under {p}, which is'} a file; give a directory")
+            break
+    try:
+        written = copy_examples(dest)
+    except OSError as err:
+        _fail(f"{dest}: cannot copy the examples there ({err.strerror})")
+    kept = "" if written else " (every file was already there: nothing overwritten)"
+    console.print(f"copied {len(written)} example files to {dest}{kept}; try: paddlebot simulate "
+                  f"{dest / 'robots' / 'default.toml'}", soft_wrap=True, markup=False)
 
 
 def main() -> None:  # pragma: no cover
