@@ -17,6 +17,7 @@ import numpy as np
 import xarray as xr
 from scipy.spatial.transform import Rotation
 
+from .. import units
 from .geometry import AXES
 
 if TYPE_CHECKING:  # the coil system's model calls this module (centre_T_per_A)
@@ -95,4 +96,4 @@ def uniformity(system: CoilSystem, axis: str, half_m: np.ndarray | None = None, 
     dev = np.abs(B[:, i] / k0 - 1.0)
     perp = np.linalg.norm(np.delete(B, i, axis=1), axis=1) / k0
     return {"max_deviation": float(dev.max()), "max_transverse": float(perp.max()),
-            "box_half_mm": [float(h * 1e3) for h in half]}
+            "box_half_mm": [float(units.mm(h)) for h in half]}

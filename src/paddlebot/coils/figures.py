@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .. import units
 from ..drive import max_amplitude_T, rise_time_s, waveform_samples  # noqa: E402
 from .config import AXES, CoilSystem  # noqa: E402
 from .field import field_map, uniformity  # noqa: E402
@@ -62,9 +63,9 @@ def axis_summary(system: CoilSystem, axis: str, amplitude_T: float) -> dict[str,
     I0 = amplitude_T / d.tesla_per_amp
     return {"axis": axis, "kind": ax.kind, "radius_m": ax.radius_m, "turns": ax.turns,
             "T_per_A": d.tesla_per_amp, "inductance_H": d.inductance_H, "inductance": ax.inductance_source,
-            "resistance_ohm": d.resistance_ohm, "tau_ms": d.time_constant_s * 1e3, "mode": d.mode,
+            "resistance_ohm": d.resistance_ohm, "tau_ms": units.ms(d.time_constant_s), "mode": d.mode,
             "voltage_limit_V": d.voltage_limit_V, "current_limit_A": d.current_limit_A,
-            "current_A": I0, "rise_ms_1Hz": rise_time_s(d, I0, 1.0, system.envelope.rise_level) * 1e3,
+            "current_A": I0, "rise_ms_1Hz": units.ms(rise_time_s(d, I0, 1.0, system.envelope.rise_level)),
             "max_frequency_Hz": max_frequency_Hz(system, axis, amplitude_T),
             "max_deviation": u["max_deviation"], "max_transverse": u["max_transverse"]}
 
@@ -73,10 +74,10 @@ def _field_map_png(system: CoilSystem, path: Path) -> Path:
     fig, axs = plt.subplots(2, 3, figsize=(12, 7), constrained_layout=True)
     for c, a in enumerate(AXES):
         ds = field_map(system, a, n=41)
-        U, V = np.meshgrid(ds.u.values * 1e3, ds.v.values * 1e3, indexing="ij")
-        im = axs[0, c].pcolormesh(U, V, ds.B_per_A.values * 1e3, shading="auto", cmap="viridis")
+        U, V = np.meshgrid(units.mm(ds.u.values), units.mm(ds.v.values), indexing="ij")
+        im = axs[0, c].pcolormesh(U, V, units.mT(ds.B_per_A.values), shading="auto", cmap="viridis")
         fig.colorbar(im, ax=axs[0, c], label="|B| per ampere (mT/A)")
-        axs[0, c].set_title(f"axis {a}: |B|, centre {ds.attrs['centre_T_per_A'] * 1e3:.4g} mT/A", fontsize=9)
+        axs[0, c].set_title(f"axis {a}: |B|, centre {units.mT(ds.attrs['centre_T_per_A']):.4g} mT/A", fontsize=9)
         nu = ds.nonuniformity.values * 100
         lim = max(float(np.abs(nu).max()), 1e-6)
         im2 = axs[1, c].pcolormesh(U, V, nu, shading="auto", cmap="RdBu_r", vmin=-lim, vmax=lim)
@@ -96,8 +97,8 @@ def _envelope_png(system: CoilSystem, rows: list[dict], amplitude_T: float, path
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
     for a in AXES:
         r = [x for x in rows if x["axis"] == a]
-        ax.loglog([x["frequency_Hz"] for x in r], [max(x["max_amplitude_T"], 1e-7) * 1e3 for x in r], label=f"axis {a}")
-    ax.axhline(amplitude_T * 1e3, color="k", ls="--", lw=0.8, label=f"{amplitude_T * 1e3:g} mT")
+        ax.loglog([x["frequency_Hz"] for x in r], [units.mT(max(x["max_amplitude_T"], 1e-7)) for x in r], label=f"axis {a}")
+    ax.axhline(units.mT(amplitude_T), color="k", ls="--", lw=0.8, label=f"{units.mT(amplitude_T):g} mT")
     env = system.envelope
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("largest square-wave amplitude (mT)")
@@ -117,17 +118,17 @@ def _waveforms_png(system: CoilSystem, amplitude_T: float, path: Path) -> Path:
         for f in WAVEFORM_FREQUENCIES:
             w = waveform_samples(realized_field(system, a, f, amplitude_T), 800)
             x = w["time"] * f
-            axs[0, c].plot(x, w["field"] * 1e3, label=f"{f:g} Hz")
+            axs[0, c].plot(x, units.mT(w["field"]), label=f"{f:g} Hz")
             axs[1, c].plot(x, w["current"], label=f"{f:g} Hz")
             axs[2, c].plot(x, w["voltage"], label=f"{f:g} Hz")
-        axs[0, c].plot(x, w["ideal"] * 1e3, "k--", lw=0.8, label="ideal")
+        axs[0, c].plot(x, units.mT(w["ideal"]), "k--", lw=0.8, label="ideal")
         axs[0, c].set_title(f"axis {a}")
         axs[0, c].set_ylabel("B at the centre (mT)")
         axs[1, c].set_ylabel("current (A)")
         axs[2, c].set_ylabel("driver voltage (V)")
         axs[2, c].set_xlabel("t / T")
         axs[0, c].legend(fontsize=7)
-    fig.suptitle(f"{system.name}: realized waveforms at {amplitude_T * 1e3:g} mT")
+    fig.suptitle(f"{system.name}: realized waveforms at {units.mT(amplitude_T):g} mT")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -136,14 +137,14 @@ def _waveforms_png(system: CoilSystem, amplitude_T: float, path: Path) -> Path:
 def summary_markdown(system: CoilSystem, rows: list[dict[str, Any]], amplitude_T: float) -> str:
     half = system.workspace.half_size_mm
     lines = [f"# Coil system {system.name}", "",
-             f"Workspace +-({half[0]:g}, {half[1]:g}, {half[2]:g}) mm; amplitude {amplitude_T * 1e3:g} mT; envelope: "
+             f"Workspace +-({half[0]:g}, {half[1]:g}, {half[2]:g}) mm; amplitude {units.mT(amplitude_T):g} mT; envelope: "
              f"B reaches {system.envelope.rise_level:.0%} of B0 within {system.envelope.max_rise_fraction:.0%} of "
              f"each half period.", "",
              "| axis | kind | R (cm) | turns | mT/A | L (mH) | R (ohm) | L/R (ms) | driver | I at B0 (A) | rise (ms) "
              "| highest f at B0 (Hz) | max non-uniformity | max transverse |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['axis']} | {r['kind']} | {r['radius_m'] * 100:.3g} | {r['turns']} | {r['T_per_A'] * 1e3:.4g} "
+        lines.append(f"| {r['axis']} | {r['kind']} | {r['radius_m'] * 100:.3g} | {r['turns']} | {units.mT(r['T_per_A']):.4g} "
                      f"| {r['inductance_H'] * 1e3:.4g} ({r['inductance'].split(' ')[0]}) | {r['resistance_ohm']:.3g} "
                      f"| {r['tau_ms']:.3g} | {r['mode']}, {r['voltage_limit_V']:g} V, {r['current_limit_A']:g} A "
                      f"| {r['current_A']:.3g} | {r['rise_ms_1Hz']:.3g} | {r['max_frequency_Hz']:.3g} "

@@ -24,6 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .. import units
 from ..drive import max_amplitude_T, rise_time_s
 from ..params import ConfigError, Field, SolverSettings
 from ..simulation import steady_state
@@ -57,14 +58,14 @@ def limit_text(system: CoilSystem, axis: str, f: float, B0: float) -> str | None
         return None
     I0 = B0 / d.tesla_per_amp
     if why == "current":
-        return f"{B0 * 1e3:.4g} mT needs {I0:.4g} A, above the current limit of {d.current_limit_A:g} A"
+        return f"{units.mT(B0):.4g} mT needs {I0:.4g} A, above the current limit of {d.current_limit_A:g} A"
     if why == "voltage":
-        return (f"{B0 * 1e3:.4g} mT needs R I = {I0 * d.resistance_ohm:.4g} V, above the voltage limit of "
+        return (f"{units.mT(B0):.4g} mT needs R I = {I0 * d.resistance_ohm:.4g} V, above the voltage limit of "
                 f"{d.voltage_limit_V:g} V")
     tr = rise_time_s(d, min(I0, d.current_limit_A, d.voltage_limit_V / d.resistance_ohm), f, env.rise_level)
-    return (f"{B0 * 1e3:.4g} mT takes {tr * 1e3:.3g} ms to reach {env.rise_level:.0%} of itself with the "
+    return (f"{units.mT(B0):.4g} mT takes {units.ms(tr):.3g} ms to reach {env.rise_level:.0%} of itself with the "
             f"{d.voltage_limit_V:g} V limit ({d.mode} mode), more than {env.max_rise_fraction:.0%} of the "
-            f"{0.5e3 / f:.3g} ms half period (envelope.max_rise_fraction); at most {bmax * 1e3:.3g} mT there")
+            f"{0.5e3 / f:.3g} ms half period (envelope.max_rise_fraction); at most {units.mT(bmax):.3g} mT there")
 
 
 def playable(system: CoilSystem, axis: str, frequencies_Hz: np.ndarray, amplitude_T: float) -> np.ndarray:
@@ -169,15 +170,15 @@ def explain_verification(system: CoilSystem, result: Any, verification: Any, rob
             why = "the switch transients (not a coil limit; closing the loop removes them)"
         why_all.append(why)
         lo, hi = span[i]
-        lines.append(f"| {r} | {err[i] * 1e6:.1f} | {100 * lo:.3f} - {100 * hi:.3f} | {d_nonuni[i] * 1e6:.3g} "
-                     f"| {bound[i] * 1e6:.3g} | {why} |")
+        lines.append(f"| {r} | {units.um(err[i]):.1f} | {100 * lo:.3f} - {100 * hi:.3f} | {units.um(d_nonuni[i]):.3g} "
+                     f"| {units.um(bound[i]):.3g} | {why} |")
     lines.append("")
     half = system.workspace_half_m()
     for i, r in enumerate(verification.robots):
         reach = np.max(np.abs(pos[i]), axis=0)  # the path is straight between phase boundaries
-        out = [f"|{a}| = {reach[c] * 1e3:.3g} mm" for c, a in enumerate(AXES) if reach[c] > half[c]]
+        out = [f"|{a}| = {units.mm(reach[c]):.3g} mm" for c, a in enumerate(AXES) if reach[c] > half[c]]
         if out:
-            lines.append(f"- {r}'s path leaves the workspace (+-{', '.join(f'{h * 1e3:g}' for h in half)} mm): it "
+            lines.append(f"- {r}'s path leaves the workspace (+-{', '.join(f'{units.mm(h):g}' for h in half)} mm): it "
                          f"reaches {', '.join(out)} (the signed phases swim out and back)")
     dropped = [w for w in result.warnings if "grid frequencies dropped" in w]
     if dropped:

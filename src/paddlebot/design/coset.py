@@ -29,6 +29,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.optimize import differential_evolution, linprog
 
+from .. import units
 from ..params import get_dotted
 from .evaluate import evaluate_designs
 from .single import BatchMap
@@ -73,11 +74,11 @@ def target_sets(space: DesignSpace, n_random: int | None = None) -> list[TargetS
     rng = np.random.default_rng(T.seed)
     n = T.random_sets if n_random is None else n_random
     for j in range(T.random_sets):
-        s = rng.uniform(0, T.box_mm, (K, 3)) * 1e-3
+        s = units.from_mm(rng.uniform(0, T.box_mm, (K, 3)))
         if T.mode == "forward":  # the target in the box ahead of the start (every displacement >= 0)
-            t = s + rng.uniform(0, T.box_mm, (K, 3)) * 1e-3
+            t = s + units.from_mm(rng.uniform(0, T.box_mm, (K, 3)))
         else:  # start and target anywhere in the box
-            t = rng.uniform(0, T.box_mm, (K, 3)) * 1e-3
+            t = units.from_mm(rng.uniform(0, T.box_mm, (K, 3)))
         if j < n:
             out.append(TargetSet(f"random {j}", s, t))
     return out
@@ -135,7 +136,7 @@ class Box:
 def space_box(space: DesignSpace) -> Box | None:
     """The design space's target distribution as a :class:`Box` (None when ``targets.exact`` is off)."""
     T = space.targets
-    return Box(T.box_mm * 1e-3, T.mode) if T.exact else None
+    return Box(units.from_mm(T.box_mm), T.mode) if T.exact else None
 
 
 def box_vertices(k: int, box: Box) -> np.ndarray:

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
 
+from .. import units
 from ..params import Robot, SolverSettings
 from .evaluate import Evaluated, evaluate_designs, tip_excess_deg
 from .space import DesignSpace
@@ -110,11 +111,11 @@ def fastest_design(space: DesignSpace, *, client: Any = None, cache_dir: str | P
         for i, u in enumerate(us):
             if ev.reasons[i] is None:
                 v, fk = speed_of(ev, i, frequency_Hz)
-                J = -v * 1e6
+                J = units.um(-v)
             else:
                 J = _INVALID + tip_excess_deg(space, ev, i) + (1e3 if np.isnan(ev.U[i]).all() else 0.0)
                 v, fk = float("nan"), float("nan")
-            history.append({"stage": "single", "generation": gen[0], "speed_um_s": v * 1e6, "valid": ev.reasons[i] is None})
+            history.append({"stage": "single", "generation": gen[0], "speed_um_s": units.um(v), "valid": ev.reasons[i] is None})
             if J < best["J"]:
                 best.update(J=J, u=u.copy())
             out.append(float(J))

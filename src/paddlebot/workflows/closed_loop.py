@@ -23,6 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
+from .. import units
 from .._version import VERSION_STAMP  # noqa: E402
 from ..control.closedloop.montecarlo import (
     PAPER_CASES,
@@ -62,9 +63,9 @@ def plot_error_vs_time(example: dict, targets_m: np.ndarray, nominal_time_s: flo
     to = np.asarray(example["open_time"]) / 3600
     eo = np.linalg.norm(np.asarray(example["open_track"]) - targets_m[None], axis=2)
     for i, r in enumerate(ds.robot.values):
-        ax.semilogy(t, np.maximum(ds.true_error.sel(robot=r).values, 1e-8) * 1e6, color=f"C{i}", label=f"{r} closed loop")
-        ax.semilogy(to, np.maximum(eo[:, i], 1e-8) * 1e6, color=f"C{i}", ls="--", lw=1, label=f"{r} open loop")
-    ax.axhline(tolerance_m * 1e6, color="k", ls=":", lw=1, label="tolerance")
+        ax.semilogy(t, units.um(np.maximum(ds.true_error.sel(robot=r).values, 1e-8)), color=f"C{i}", label=f"{r} closed loop")
+        ax.semilogy(to, units.um(np.maximum(eo[:, i], 1e-8)), color=f"C{i}", ls="--", lw=1, label=f"{r} open loop")
+    ax.axhline(units.um(tolerance_m), color="k", ls=":", lw=1, label="tolerance")
     ax.axvline(nominal_time_s / 3600, color="gray", ls=":", lw=1, label="nominal plan's end")
     ax.set_xlabel("robot time (h)")
     ax.set_ylabel("distance from target (um)")
@@ -82,10 +83,10 @@ def plot_final_errors(ds: xr.Dataset, path: Path) -> Path:
     rng = np.random.default_rng(0)  # jitter only
     for c, case in enumerate(ds.case.values):
         for k, (loop, color) in enumerate((("closed", "C0"), ("open", "C3"))):
-            e = ds[f"{loop}_error"].sel(case=case).values.ravel() * 1e6
+            e = units.um(ds[f"{loop}_error"].sel(case=case).values.ravel())
             x = c + (k - 0.5) * 0.35 + rng.uniform(-0.08, 0.08, e.size)
             ax.scatter(x, np.maximum(e, 1e-3), s=9, color=color, alpha=0.7, label=f"{loop} loop" if c == 0 else None)
-    ax.axhline(tol * 1e6, color="k", ls=":", lw=1, label="tolerance")
+    ax.axhline(units.um(tol), color="k", ls=":", lw=1, label="tolerance")
     ax.set_yscale("log")
     ax.set_xticks(range(ds.sizes["case"]), [str(c) for c in ds.case.values], fontsize=8)
     ax.set_ylabel("final distance from target (um)")
@@ -102,11 +103,11 @@ def plot_learned_maps(nominal: Sequence[xr.DataArray], learned: Sequence[xr.Data
     fig, axes = plt.subplots(1, len(nominal), figsize=(4.2 * len(nominal), 3.6), constrained_layout=True, squeeze=False)
     for ax, nm, lm, tm in zip(axes[0], nominal, learned, true):
         n, lrn, tr = read_speed_map(nm), read_speed_map(lm), read_speed_map(tm)
-        ax.plot(n.frequencies_Hz, n.speeds_m_s * 1e6, color="gray", ls="--", label="nominal (model)")
-        ax.plot(tr.frequencies_Hz, tr.speeds_m_s * 1e6, color="k", label="true")
-        ax.plot(lrn.frequencies_Hz, lrn.speeds_m_s * 1e6, color="C0", label="learned")
-        ax.fill_between(lrn.frequencies_Hz, (lrn.speeds_m_s - 2 * lrn.errors_m_s) * 1e6,
-                        (lrn.speeds_m_s + 2 * lrn.errors_m_s) * 1e6, color="C0", alpha=0.2, lw=0, label="learned +- 2 sd")
+        ax.plot(n.frequencies_Hz, units.um(n.speeds_m_s), color="gray", ls="--", label="nominal (model)")
+        ax.plot(tr.frequencies_Hz, units.um(tr.speeds_m_s), color="k", label="true")
+        ax.plot(lrn.frequencies_Hz, units.um(lrn.speeds_m_s), color="C0", label="learned")
+        ax.fill_between(lrn.frequencies_Hz, units.um(lrn.speeds_m_s - 2 * lrn.errors_m_s),
+                        units.um(lrn.speeds_m_s + 2 * lrn.errors_m_s), color="C0", alpha=0.2, lw=0, label="learned +- 2 sd")
         for f in visited_Hz:
             ax.axvline(f, color="C1", lw=0.5, alpha=0.5)
         ax.axhline(0, color="k", lw=0.5)
@@ -145,9 +146,9 @@ def write_tables(ds: xr.Dataset, out: Path) -> tuple[Path, Path]:
             for k in ds.trial.values:
                 d = ds.sel(case=c, trial=k)
                 for r in ds.robot.values:
-                    w.writerow([c, int(k), int(d.seed), r, f"{float(d.closed_error.sel(robot=r)) * 1e6:.6g}",
-                                f"{float(d.estimated_error.sel(robot=r)) * 1e6:.6g}",
-                                f"{float(d.open_error.sel(robot=r)) * 1e6:.6g}", str(d.status.values),
+                    w.writerow([c, int(k), int(d.seed), r, f"{units.um(float(d.closed_error.sel(robot=r))):.6g}",
+                                f"{units.um(float(d.estimated_error.sel(robot=r))):.6g}",
+                                f"{units.um(float(d.open_error.sel(robot=r))):.6g}", str(d.status.values),
                                 f"{float(d.closed_time) / T0:.6g}", f"{float(d.oracle_time) / T0:.6g}",
                                 int(d.steps), f"{float(d.wall):.3g}"])
     return summary, trials
@@ -169,8 +170,8 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
     lines = [f"# Closed-loop control of {request} (paddlebot {VERSION_STAMP})", "",
              f"Command: `{command}`", "",
              f"{len(problem.robots)} robots, nominal (open-loop) plan {T0 / 3600:.1f} h with "
-             f"{len(problem.nominal_plan.plan.phases)} phases; tolerance {tol * 1e6:.3g} um "
-             f"({tol / bl:.3g} body lengths of {bl * 1e6:.0f} um); {n_trials} seeded trial{'s' * (n_trials != 1)} per case "
+             f"{len(problem.nominal_plan.plan.phases)} phases; tolerance {units.um(tol):.3g} um "
+             f"({tol / bl:.3g} body lengths of {units.um(bl):.0f} um); {n_trials} seeded trial{'s' * (n_trials != 1)} per case "
              f"(base seed {ds.attrs['base_seed']}). Each trial draws true robots, plays the closed loop on them and "
              f"the nominal plan on the same robots (open loop). The *oracle* is the plan made on the true robots' own "
              f"speed maps ({ds.attrs['oracle_frequencies']} frequencies): what a controller that knew them exactly "
@@ -178,11 +179,11 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
              "| case | scatter (cv) | noise (um) | systematic factor | frames/s | time target |", "|---|---|---|---|---|---|"]
     for cs in cases:
         fr = "-" if cs.factor_range is None else f"{cs.factor_range[0]:g}-{cs.factor_range[1]:g}"
-        lines.append(f"| {cs.name} | {cs.scatter} | {cs.noise_m * 1e6:g} | {fr} | {cs.frame_rate_Hz:g} | "
+        lines.append(f"| {cs.name} | {cs.scatter} | {units.um(cs.noise_m):g} | {fr} | {cs.frame_rate_Hz:g} | "
                      f"{cs.time_target:g} x nominal |")
     box = c.workspace_m
     lines += ["", "Workspace box (mm): " + ("none" if box is None else
-              " x ".join(f"[{lo * 1e3:.1f}, {hi * 1e3:.1f}]" for lo, hi in zip(*box))) + ".", "",
+              " x ".join(f"[{units.mm(lo):.1f}, {units.mm(hi):.1f}]" for lo, hi in zip(*box))) + ".", "",
               *[ln for n in problem.notes for ln in (n, "")],
               "## Final error and time, every robot", "",
               "| case | loop | all robots within tol | ... and in the time target | ... in the target x max(nominal, "

@@ -29,6 +29,7 @@ from ..studies.speedmap import speed_maps
 
 __all__ = ["coils_section", "EXAMPLES"]
 
+from .. import units
 from ..coils.planning import CoilLimitError  # noqa: E402
 from ..control.openloop.planner import InfeasiblePlanError  # noqa: E402
 from ..resources import EXAMPLES  # noqa: E402
@@ -52,7 +53,7 @@ def _systems_table(systems: dict, B0: float) -> tuple[list[str], dict]:
             exact = geo.helmholtz_centre_T_per_A(r["turns"], r["radius_m"])
             rel = r["T_per_A"] / exact - 1
             worst = max(worst, abs(rel))
-            lines.append(f"| {s.name} | {a} | {r['radius_m'] * 100:.3g} | {r['turns']} | {r['T_per_A'] * 1e3:.5g} | "
+            lines.append(f"| {s.name} | {a} | {r['radius_m'] * 100:.3g} | {r['turns']} | {units.mT(r['T_per_A']):.5g} | "
                          f"{rel:+.1e} | {r['inductance_H'] * 1e3:.4g} | {r['resistance_ohm']:.3g} | {r['tau_ms']:.3g} "
                          f"| {r['mode']}, {r['voltage_limit_V']:g} V, {r['current_limit_A']:g} A | "
                          f"{r['max_frequency_Hz']:.3g} | {r['max_deviation']:.1e} | {r['max_transverse']:.1e} |")
@@ -81,7 +82,7 @@ def _compare_maps(out: Path, systems: dict, client: Any, quick: bool, B0: float)
         axs[j].grid(True, which="both", alpha=0.3)
     axs[0].set_ylabel("realized / ideal speed - 1 (%)")
     axs[0].legend(fontsize=8)
-    fig.suptitle(f"speed maps under the realized waves at {B0 * 1e3:g} mT (gaps: ideal speed < "
+    fig.suptitle(f"speed maps under the realized waves at {units.mT(B0):g} mT (gaps: ideal speed < "
                  f"{DEPARTURE_FLOOR:.0%} of its largest)", fontsize=9)
     fig.savefig(out / "coils_speed_maps.png", dpi=110)
     plt.close(fig)

@@ -27,6 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.stats import qmc  # noqa: E402
 
+from .. import units
 from ..control.openloop.execute import execute
 from ..control.openloop.figures import plot_speed_maps
 from ..control.openloop.planner import InfeasiblePlanError, plan_motion
@@ -115,7 +116,7 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     single = fastest_design(space, library=lib, final_point_fn=final_point_fn, log=log, **kw)
     lap("fastest design", t)
     history += single.history
-    log(f"fastest design: {single.speed_m_s * 1e6:.4g} um/s at {single.frequency_Hz:.3g} Hz")
+    log(f"fastest design: {units.um(single.speed_m_s):.4g} um/s at {single.frequency_Hz:.3g} Hz")
     best_single = evaluate_designs(space, [single.values], **kw)
     extra = [single.evaluated] if single.evaluated is not None and space.search.pool_optimiser else []
     pool = _dedup(Evaluated.concat([lib, best_single] + extra))
@@ -360,7 +361,7 @@ def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
         starts, targets, what = PAPER_STARTS_MM, PAPER_TARGETS_MM, "the paper's Sec 2.5 targets"
     else:
         ts = target_sets(space.model_copy(update={"targets": space.targets.model_copy(update={"paper": False})}), 1)[0]
-        starts, targets, what = ts.starts_m * 1e3, ts.targets_m * 1e3, "the first random target set"
+        starts, targets, what = units.mm(ts.starts_m), units.mm(ts.targets_m), "the first random target set"
     D, P = space.drive, space.planner
     lines = [f"# PLAN_REQUEST: the co-designed robots ({space.name}) steered to {what} along +x/+y/+z only.", ""]
     for i, r in enumerate(robots):
@@ -471,9 +472,9 @@ def _plot_library(pool: Evaluated, chosen: list[int], path: Path) -> Path:
     V = np.flatnonzero(pool.valid)
     if V.size >= 2:
         sep = np.array([np.median([separability(pool.U[[i, j]]) for j in V if j != i]) for i in V])
-        ax.scatter(pool.best_speed_m_s[V] * 1e6, sep, s=12, c="0.5", label="library (within the limits)")
+        ax.scatter(units.um(pool.best_speed_m_s[V]), sep, s=12, c="0.5", label="library (within the limits)")
         sel = [k for k, i in enumerate(V) if i in chosen]
-        ax.scatter(pool.best_speed_m_s[V][sel] * 1e6, sep[sel], s=60, c="C3", marker="*", label="chosen set")
+        ax.scatter(units.um(pool.best_speed_m_s[V][sel]), sep[sel], s=60, c="C3", marker="*", label="chosen set")
         ax.legend()
     ax.set(xlabel="best forward speed on the band (um/s)", ylabel="separability (median pairwise heterogeneity)",
            title="design library: speed against separability")
@@ -483,7 +484,7 @@ def _plot_library(pool: Evaluated, chosen: list[int], path: Path) -> Path:
 
 
 def _um(v: float) -> str:
-    return f"{v * 1e6:.4g}"
+    return f"{units.um(v):.4g}"
 
 
 def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dict]:

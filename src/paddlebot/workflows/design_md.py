@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from .. import units
+
 __all__ = ["design_markdown", "section_markdown"]
 
 PAPER_SIGNED_PLAN_H = 63.3
@@ -25,15 +27,15 @@ def _plan_lines(r: dict[str, Any]) -> list[str]:
              + (f"{ratio:.1f}x shorter than" if ratio >= 1 else f"{1 / ratio:.1f}x longer than")
              + f" the paper robots' {PAPER_SIGNED_PLAN_H} h signed-axes plan."]
     if "verification" in p:
-        errs = ", ".join(f"{e * 1e6:.1f}" for e in p["simulated_error_m"])
+        errs = ", ".join(f"{units.um(e):.1f}" for e in p["simulated_error_m"])
         lines.append(f"Verified by simulating the whole plan: final errors {errs} um against the request's "
-                     f"{tol * 1e6:.3g} um tolerance: " + ("**met** by every robot." if p["all_met"] else
+                     f"{units.um(tol):.3g} um tolerance: " + ("**met** by every robot." if p["all_met"] else
                                                           "**not met** (switch transients; see plan/verification.md)."))
     else:
         lines.append("Not verified by simulation (verify=False).")
     c = p.get("corrected")
     if c and c.get("feasible"):
-        errs = ", ".join(f"{e * 1e6:.1f}" for e in c["simulated_error_m"])
+        errs = ", ".join(f"{units.um(e):.1f}" for e in c["simulated_error_m"])
         lines.append(f"Transient-compensated plan (plan/corrected/: the same request re-planned aiming at target minus "
                      f"the first plan's simulated offset, then simulated whole): {_h(c['time_s'])}, final errors {errs} um: "
                      + ("**within the tolerance** for every robot." if c["all_met"] else "still outside the tolerance.")
@@ -46,7 +48,7 @@ def design_markdown(r: dict[str, Any]) -> str:
     sp, s = r["space"], r["single"]
     K = len(r["robots"])
     L = ["# Design study " + sp.name, "",
-         f"Design space: {sp.dim} parameters ({', '.join(sp.names)}); drive {sp.drive.amplitude_T * 1e3:g} mT "
+         f"Design space: {sp.dim} parameters ({', '.join(sp.names)}); drive {units.mT(sp.drive.amplitude_T):g} mT "
          f"{sp.drive.waveform}, band {sp.drive.frequency_min_Hz:g}-{sp.drive.frequency_max_Hz:g} Hz "
          f"({sp.drive.frequency_count} frequencies); tip within ({sp.limits.tip_margin_deg:g}, "
          f"{180 - sp.limits.tip_margin_deg:g}) deg at every band frequency; E in "
@@ -57,19 +59,19 @@ def design_markdown(r: dict[str, Any]) -> str:
          f"`paddlebot design SPEC --seed N`, docs/design.md). "
          f"Wall time {r['wall_s']:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in r["timings"].items()) + ").", "",
          "## Fastest single design", "",
-         f"**{s.speed_m_s * 1e6:.4g} um/s** (+- {s.speed_error_m_s * 1e6:.2g}) at {s.frequency_Hz:.3g} Hz and "
-         f"{sp.drive.amplitude_T * 1e3:g} mT = {s.body_lengths_per_s:.3g} body lengths/s (body diameter "
-         f"{2 * s.robot.body.radius_m * 1e6:.0f} um); file fastest.toml.",
+         f"**{units.um(s.speed_m_s):.4g} um/s** (+- {units.um(s.speed_error_m_s):.2g}) at {s.frequency_Hz:.3g} Hz and "
+         f"{units.mT(sp.drive.amplitude_T):g} mT = {s.body_lengths_per_s:.3g} body lengths/s (body diameter "
+         f"{units.um(2 * s.robot.body.radius_m):.0f} um); file fastest.toml.",
          f"- active bounds: {', '.join(s.active_bounds) or 'none'}; tip {s.tip_min_deg:.1f} <-> {s.tip_max_deg:.1f} deg "
          f"over the band" + (" (the tip margin binds)" if s.tip_limit_active else ""),
-         f"- the same cilium without its disk: {s.no_disk_speed_m_s * 1e6:.4g} um/s (best over the band, at "
+         f"- the same cilium without its disk: {units.um(s.no_disk_speed_m_s):.4g} um/s (best over the band, at "
          f"{s.no_disk_frequency_Hz:.3g} Hz)" + (f"; that design breaks a limit: {s.no_disk_reason}" if s.no_disk_reason else "")
          + f"; the disk multiplies the speed by {s.disk_gain:.3g}",
          f"- final (error-controlled) check: {s.valid_final or 'within every limit'}",
          f"- search: {s.evaluations} designs in {sp.search.single_maxiter} generations of differential evolution "
          f"(population {sp.search.single_popsize} x {sp.dim}, seed {sp.search.seed}): the best found, not a bound; "
          f"more generations (`search.single_maxiter`) or other seeds can find faster designs (docs/design.md)", "",
-         f"| parameter | value |", "|---|---|"] + [f"| {k} | {v:.4g} |" for k, v in s.values.items()]
+         "| parameter | value |", "|---|---|"] + [f"| {k} | {v:.4g} |" for k, v in s.values.items()]
     L += ["", f"## Co-designed set (K = {K}, objective: {sp.objective} planned time)", "",
           f"Target sets: {r['sets']} (" + ("the paper's Sec 2.5 targets + " if sp.targets.paper and K == 3 else "")
           + f"{sp.targets.random_sets} seeded random sets, {sp.targets.mode} in a {sp.targets.box_mm:g} mm box). "
@@ -82,7 +84,7 @@ def design_markdown(r: dict[str, Any]) -> str:
     fin = r["final"]
     for i, v in enumerate(r["values"]):
         L.append(f"| design{i + 1} | " + " | ".join(f"{v[n]:.4g}" for n in names)
-                 + f" | {np.nanmax(fin.U[i]) * 1e6:.3g} | {np.nanmin(fin.tip_min_deg[i]):.0f}-{np.nanmax(fin.tip_max_deg[i]):.0f} "
+                 + f" | {units.um(np.nanmax(fin.U[i])):.3g} | {np.nanmin(fin.tip_min_deg[i]):.0f}-{np.nanmax(fin.tip_max_deg[i]):.0f} "
                  f"| {fin.reasons[i] or 'yes'} |")
     L += [""] + _plan_lines(r) + [""]
     sc = r["scatter"]
@@ -145,13 +147,13 @@ def box_line(r: dict[str, Any]) -> str:
         return "Exact check over the target distribution: not done (the final maps are incomplete)."
     lo, hi = bc.box.bounds()
     K = bc.vertices.shape[1]
-    rng = f"[{lo * 1e3:g}, {hi * 1e3:g}] mm"
+    rng = f"[{units.mm(lo):g}, {units.mm(hi):g}] mm"
     head = (f"Exact over the whole distribution (every robot's displacement in {rng} along each of x, y, z: the "
             f"{len(bc.vertices)} vertices of the box planned; T(D) is convex, so they decide feasibility and the worst case): ")
     cone = ("" if bc.cone is None else f" Band-free criterion (each robot alone movable {'both ways' if lo < 0 else 'forward'}"
             f", +-e_i in the cone of the speed columns): {'yes' if bc.cone.all() else 'no'} for {int(bc.cone.all(axis=-1).sum() if bc.cone.ndim > 1 else bc.cone.sum())} of {K} robots.")
     if bc.feasible:
-        v = ", ".join(f"{x * 1e3:g}" for x in bc.worst_vertex_m)
+        v = ", ".join(f"{units.mm(x):g}" for x in bc.worst_vertex_m)
         return (head + f"**every target set of the distribution is feasible**; worst-case plan time **{_h(bc.worst_s)}** "
                 f"(each axis at the vertex ({v}) mm, {_h(bc.worst_axis_s)} per axis); sampled: {r['sets'] - r['sets_infeasible']} "
                 f"of {r['sets']} sets feasible." + cone)
@@ -171,8 +173,8 @@ def section_markdown(r: dict[str, Any], rel: str) -> str:
     quick = r["space"].search.single_maxiter == 0
     L += ["", ("Fastest library design (quick: no optimiser generations; `paddlebot design` on the example runs them)"
                if quick else "Fastest single design within the default limits")
-          + f": {s.speed_m_s * 1e6:.4g} um/s at {s.frequency_Hz:.3g} Hz, "
-          f"{r['space'].drive.amplitude_T * 1e3:g} mT ({s.body_lengths_per_s:.3g} body lengths/s)."
+          + f": {units.um(s.speed_m_s):.4g} um/s at {s.frequency_Hz:.3g} Hz, "
+          f"{units.mT(r['space'].drive.amplitude_T):g} mT ({s.body_lengths_per_s:.3g} body lengths/s)."
           + ("" if r["space"].targets.exact else " Quick: the search plans the paper's targets without the exact box "
              "constraint (`paddlebot design` on the example enforces it: every target set of the box feasible).")
           + f" Random forward target sets feasible: {r['sets'] - r['sets_infeasible'] - 1} of {r['sets'] - 1}"

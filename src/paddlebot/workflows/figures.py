@@ -11,6 +11,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
+from .. import units
+
 
 def _shade_strokes(ax, ds: xr.Dataset) -> None:
     t = ds.time.values
@@ -34,13 +36,13 @@ def plot_cycle(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
     axes[2].axhline(85, ls=":", c="gray")
     axes[2].axhline(5, ls=":", c="gray")
     axes[2].set_ylabel("disk angle (deg)")
-    axes[3].plot(t, ds.body_position.values * 1e6, color="tab:blue")
+    axes[3].plot(t, units.um(ds.body_position.values), color="tab:blue")
     axes[3].set_ylabel("displacement (um)")
     axes[3].set_xlabel("time in steady cycle (s)")
     for ax in axes:
         _shade_strokes(ax, ds)
         ax.grid(alpha=0.3)
-    v = ds.attrs.get("mean_speed_m_s", float("nan")) * 1e6
+    v = units.um(ds.attrs.get("mean_speed_m_s", float("nan")))
     fig.suptitle(title or f"one steady cycle (shaded: +B propulsive stroke); mean speed {v:.3g} um/s")
     fig.tight_layout()
     path = Path(path)
@@ -54,7 +56,7 @@ def plot_shapes(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
     fig, ax = plt.subplots(figsize=(6.0, 5.0))
     for i in range(ds.sizes["instant"]):
         prop = str(ds.stroke.values[i]) == "propulsive"
-        ax.plot(ds.shape_x.values[i] * 1e6, ds.shape_y.values[i] * 1e6,
+        ax.plot(units.um(ds.shape_x.values[i]), units.um(ds.shape_y.values[i]),
                 color="tab:blue" if prop else "tab:red", ls="-" if prop else "--",
                 marker="*" if prop else "o", markevery=[-1], lw=1.2,
                 label=("propulsive (+B)" if prop else "recovery (-B)") if i in (0, ds.sizes["instant"] - 1) else None)

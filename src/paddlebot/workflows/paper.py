@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from .. import units
 from ..control.openloop.figures import plot_speed_maps
 from ..speedmap_format import crossings
 from ..studies.paper import STUDIES, TABLE2_PAPER, UNALIGNED_PAPER, trend
@@ -44,7 +45,7 @@ def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
         for ax, st in zip(axes, studies):
             ds = results[st.key]
             x = ds[st.param].values / st.scale
-            y = ds.mean_speed.values * 1e6
+            y = units.um(ds.mean_speed.values)
             ax.plot(x, y, "o-", color="tab:blue")
             bad = ds.status.values != "ok"
             if bad.any():
@@ -68,8 +69,8 @@ def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
     beta = -ds["robot.cilium.magnetization_angle_deg"].values
     fig, ax = plt.subplots(figsize=(5.5, 4))
     xs = np.arange(beta.size)
-    ax.bar(xs - 0.2, ds.mean_speed.values * 1e6, 0.4, label="model (lag mode, tau_d = 0.2 s)")
-    paper = [TABLE2_PAPER.get(float(b), UNALIGNED_PAPER if b == 55 else np.nan) * 1e6 for b in beta]
+    ax.bar(xs - 0.2, units.um(ds.mean_speed.values), 0.4, label="model (lag mode, tau_d = 0.2 s)")
+    paper = [units.um(TABLE2_PAPER.get(float(b), UNALIGNED_PAPER if b == 55 else np.nan)) for b in beta]
     ax2 = ax.twinx()
     ax2.bar(xs + 0.2, paper, 0.4, color="tab:orange", label="paper (right axis)")
     ax.set_xticks(xs, [f"beta={b:g}" + (" (default)" if b == 55 else "") for b in beta])
@@ -78,7 +79,7 @@ def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
     ax2.legend(h1 + h2, l1 + l2, loc="upper center", fontsize=8)
-    ax.set_ylim(0, 1.3 * np.nanmax(ds.mean_speed.values * 1e6))
+    ax.set_ylim(0, 1.3 * np.nanmax(units.um(ds.mean_speed.values)))
     ax2.set_ylim(0, 1.3 * np.nanmax(paper))
     ax.set_title("Table 2: mean speed vs magnetization angle")
     fig.tight_layout()
@@ -103,7 +104,7 @@ def report_sections(results: dict[str, xr.Dataset], maps: list[xr.DataArray]) ->
     for b, vi in zip(beta, v):
         p = TABLE2_PAPER.get(float(b), UNALIGNED_PAPER if b == 55 else np.nan)
         name = f"{b:g}" + (" (default, 'unaligned' in the paper)" if b == 55 else "")
-        lines.append(f"| {name} | {p * 1e6:.2f} | {vi * 1e6:.4f} |")
+        lines.append(f"| {name} | {units.um(p):.2f} | {units.um(vi):.4f} |")
     ratios = [TABLE2_PAPER.get(float(b), UNALIGNED_PAPER if b == 55 else np.nan) / vi for b, vi in zip(beta, v)]
     order = np.argsort(beta)
     tr = trend(beta[order], v[order])
@@ -124,7 +125,7 @@ def report_sections(results: dict[str, xr.Dataset], maps: list[xr.DataArray]) ->
         i = int(np.nanargmax(y)) if np.isfinite(y).any() else 0
         lines += [f"## {st.key}: {st.label}", "",
                   f"- paper: {st.paper}",
-                  f"- model: {tr}; {np.nanmin(y) * 1e6:.3g} to {np.nanmax(y) * 1e6:.3g} um/s over "
+                  f"- model: {tr}; {units.um(np.nanmin(y)):.3g} to {units.um(np.nanmax(y)):.3g} um/s over "
                   f"{x.min():.3g}-{x.max():.3g}, maximum at {x[i]:.3g}"
                   + (f"; {int((ds.status.values != 'ok').sum())} failed point(s)" if (ds.status.values != 'ok').any() else ""),
                   f"- **{verdict}**, because {st.why(tr)}", ""]
@@ -137,7 +138,7 @@ def report_sections(results: dict[str, xr.Dataset], maps: list[xr.DataArray]) ->
         i = int(np.nanargmax(y))
         neg = f[y < 0]
         first_neg[da.attrs["robot"]] = float(neg[0]) if neg.size else None
-        lines.append(f"| {da.attrs['robot']} | {y[i] * 1e6:.3g} at {f[i]:.3g} | "
+        lines.append(f"| {da.attrs['robot']} | {units.um(y[i]):.3g} at {f[i]:.3g} | "
                      + (f"{neg[0]:.3g}" if neg.size else "never (<= 25 Hz)") + " |")
     cross = []
     for i in range(len(maps)):

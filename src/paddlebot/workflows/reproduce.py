@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import units
 from .._version import VERSION_STAMP
 from ..cluster import dask_client
 from ..control.openloop.planner import InfeasiblePlanError, plan_motion
@@ -40,7 +41,7 @@ def single_robot(out: Path) -> tuple[str, dict]:
 
     robot, field = Robot(), Field()
     res = simulate(robot, field)
-    plot_cycle(res.dataset, out / "fig3_cycle.png", f"default robot, 0.7 Hz: mean speed {res.mean_speed_m_s * 1e6:.3g} um/s")
+    plot_cycle(res.dataset, out / "fig3_cycle.png", f"default robot, 0.7 Hz: mean speed {units.um(res.mean_speed_m_s):.3g} um/s")
     plot_shapes(res.dataset, out / "fig4_shapes.png", "default robot, 0.7 Hz: cilium shapes")
     st = res.steady
     one = steady_state(set_dotted(robot, "n_paddles", 1), field)
@@ -52,11 +53,11 @@ def single_robot(out: Path) -> tuple[str, dict]:
         "| quantity | paper | model |", "|---|---|---|",
         f"| cilium end angle swing | 130 <-> 100 deg | {st.tip_angle_max_deg:.1f} <-> {st.tip_angle_min_deg:.1f} deg |",
         f"| disk angle range | 5 <-> 85 deg (stops) | {st.disk_angle_min_deg:.1f} <-> {st.disk_angle_max_deg:.1f} deg |",
-        f"| mean speed, N = 1 | 13 (13.13) um/s | {one.mean_speed_m_s * 1e6:.3f} um/s |",
-        f"| mean speed, N = 40 | 520 um/s | {st.mean_speed_m_s * 1e6:.3f} um/s |",
+        f"| mean speed, N = 1 | 13 (13.13) um/s | {units.um(one.mean_speed_m_s):.3f} um/s |",
+        f"| mean speed, N = 40 | 520 um/s | {units.um(st.mean_speed_m_s):.3f} um/s |",
         f"| steady state | 'initial periods ignored' | {st.method}, {st.periods} periods, residual {st.residual:.1g} |",
-        f"| heuristic `projected` disk law, N = 1 / 40 | 13.13 / 520 um/s | {proj1.mean_speed_m_s * 1e6:.3f} / "
-        f"{proj.mean_speed_m_s * 1e6:.3f} um/s |",
+        f"| heuristic `projected` disk law, N = 1 / 40 | 13.13 / 520 um/s | {units.um(proj1.mean_speed_m_s):.3f} / "
+        f"{units.um(proj.mean_speed_m_s):.3f} um/s |",
         "",
         "- The swing **differs**: a straight cilium clamped at 90 deg straddles 90 deg (the +B equilibrium "
         "turns the magnetization toward +x, the -B one toward -x), so 130 <-> 100 deg would need a tilted clamp "
@@ -64,7 +65,7 @@ def single_robot(out: Path) -> tuple[str, dict]:
         f"- The speeds **differ** by {13.13e-6 / one.mean_speed_m_s:.0f}x (N = 1) and {520e-6 / st.mean_speed_m_s:.0f}x "
         "(N = 40): the exact Stokes drag of a thin disk is only 1.5x larger broadside "
         "(16 mu r_d) than edgewise (32/3 mu r_d) and the shaft does not feather, which bounds the net displacement "
-        f"per cycle to ~10 % of the tip travel (here {st.displacement_per_cycle_m * 1e6:.2f} um per cycle). "
+        f"per cycle to ~10 % of the tip travel (here {units.um(st.displacement_per_cycle_m):.2f} um per cycle). "
         "The paper's 520 = 40 x 13 counts N twice (Eqs 26 + 29): the force balance has N on both the thrust and "
         f"the paddles' own drag, so 40 paddles are only {st.mean_speed_m_s / one.mean_speed_m_s:.1f}x faster "
         "than one, not 40x. The heuristic `projected` disk law (design.md 3: only the blade-normal force, scaled by "

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from .. import units
 from ..params import (
     Field,
     Robot,
@@ -62,7 +63,7 @@ def simulate_robot(robot: Robot, field: Field, solver: SolverSettings, out: Path
     tag = f"{robot.name}_{field.frequency_Hz:g}Hz"
     one = res.dataset.where(res.dataset.time <= field.period_s + 1e-12, drop=True)
     f3 = plot_cycle(one, out / f"fig3_cycle_{tag}.png", f"{robot.name}, {field.frequency_Hz:g} Hz: mean speed "
-                    f"{st.mean_speed_m_s * 1e6:.4g} +- {st.mean_speed_error_m_s * 1e6:.2g} um/s")
+                    f"{units.um(st.mean_speed_m_s):.4g} +- {units.um(st.mean_speed_error_m_s):.2g} um/s")
     f4 = plot_shapes(res.dataset, out / f"fig4_shapes_{tag}.png", f"{robot.name}, {field.frequency_Hz:g} Hz: cilium shapes")
     nc = out / f"simulation_{tag}.nc"
     res.to_netcdf(str(nc))

@@ -24,6 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ... import units
 from ...coils.config import AXES, CoilSystem
 from ...coils.field import amplitude_factor
 from ...coils.planning import axis_of, check_phase, limit_text
@@ -123,7 +124,7 @@ class LoopCoils:
                + ("at their own local amplitude" if self.local else "at the centre's amplitude")
                + f"); the controller plans on the {self.axis} axis's realized-wave speed maps at the centre "
                f"(its twin plays each phase axis's realized wave at the centre) and learns the rest as model error. "
-               f"Envelope at {amplitude_T * 1e3:.3g} mT (the field reaches {env.rise_level:.0%} of B0 within "
+               f"Envelope at {units.mT(amplitude_T):.3g} mT (the field reaches {env.rise_level:.0%} of B0 within "
                f"{env.max_rise_fraction:.0%} of each half period, within the current and voltage limits), "
                f"on every axis: {kept_Hz.size} of {np.size(frequencies_Hz)} grid frequencies, "
                f"{kept_Hz.min():.4g}-{kept_Hz.max():.4g} Hz")

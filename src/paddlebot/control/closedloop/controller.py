@@ -28,6 +28,7 @@ from typing import Any, Callable, Literal, Sequence
 import numpy as np
 import xarray as xr
 
+from ... import units
 from ...params import Robot, SolverSettings
 from ..openloop.plan import Phase, Plan
 from ..openloop.planner import (
@@ -382,7 +383,7 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
             points.append(_point(L, plant))
             if log:
                 log(f"t = {L.t / 3600:7.3f} h  {kind:5s} {ph.label} {ph.frequency_Hz:7.3f} Hz x {ph.n_cycles:8d}  "
-                    f"est. errors (um) {np.round(np.linalg.norm(L.targets - L.est.positions_m, axis=1) * 1e6, 1)}")
+                    f"est. errors (um) {np.round(units.um(np.linalg.norm(L.targets - L.est.positions_m, axis=1)), 1)}")
     executed = Plan(phases=L.played, robots=L.names,
                     meta={"controller": "paddlebot.control.closed_loop.run_closed_loop", "status": status})
     ds = _dataset(L, steps, points, status, first)

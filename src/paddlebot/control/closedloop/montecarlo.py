@@ -30,6 +30,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import xarray as xr
 
+from ... import units
 from ..._version import VERSION_STAMP
 from ...coils.planning import load_request_coils
 from ...params import Robot, SolverSettings
@@ -292,8 +293,8 @@ def run_montecarlo(problem: Problem, cases: Sequence[Case] = PAPER_CASES, trials
         if log:
             done = sum(x is not None for x in results)
             log(f"[{done}/{len(jobs)}] {cases[c].name}, trial {k}: {r['status']}, closed loop "
-                f"{np.round(r['closed_error'] * 1e6, 1)} um in {r['closed_time'] / problem.nominal_plan.total_time_s:.2f} "
-                f"x the plan, open loop {np.round(r['open_error'] * 1e6, 1)} um ({r['wall']:.1f} s)")
+                f"{np.round(units.um(r['closed_error']), 1)} um in {r['closed_time'] / problem.nominal_plan.total_time_s:.2f} "
+                f"x the plan, open loop {np.round(units.um(r['open_error']), 1)} um ({r['wall']:.1f} s)")
 
     if client is not None and todo:
         from distributed import as_completed
@@ -355,8 +356,8 @@ def summarize(ds: xr.Dataset) -> list[dict[str, Any]]:
                 e = err.values.ravel() if r == "all" else err.sel(robot=r).values
                 bl = float(ds.body_length.max() if r == "all" else ds.body_length.sel(robot=r))
                 row = {"case": str(c), "loop": loop, "robot": str(r), "trials": int(d.sizes["trial"]),
-                       "median_um": float(np.median(e)) * 1e6, "p95_um": float(np.percentile(e, 95)) * 1e6,
-                       "max_um": float(np.max(e)) * 1e6, "median_bl": float(np.median(e)) / bl,
+                       "median_um": units.um(float(np.median(e))), "p95_um": units.um(float(np.percentile(e, 95))),
+                       "max_um": units.um(float(np.max(e))), "median_bl": float(np.median(e)) / bl,
                        "p95_bl": float(np.percentile(e, 95)) / bl, "max_bl": float(np.max(e)) / bl,
                        "within_tol": float(np.mean(e <= tol))}
                 if loop == "closed" and r == "all":

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from ... import units
 from .feasibility import InfeasiblePlanError
 from .lp import MIP_GAP, lp_band, row_scale, solve_lp, solve_milp
 
@@ -109,7 +110,7 @@ def solve_block(label: str, names: list[str], f: np.ndarray, A: np.ndarray, b: n
             if deadline - time.perf_counter() <= 0:
                 break
         if x is None:
-            what = (f"within position_tol_m (per-coordinate band {tol_row * 1e6:.3g} um)" if integer
+            what = (f"within position_tol_m (per-coordinate band {units.um(tol_row):.3g} um)" if integer
                     else f"with at most {max_phases} phases")
             fix = ("loosen position_tol_m, allow continuous durations (whole_cycles=False), widen the frequency grid"
                    if integer else "raise max_phases (a basic LP solution needs up to n_robots phases per axis)")

@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ... import units
 from ...speedmap_format import (
     crossings,  # noqa: E402
     read_speed_map,  # noqa: E402
@@ -95,13 +96,13 @@ def plot_trajectories_3d(trajectories: Mapping[str, np.ndarray], path_png: str |
     fig = plt.figure(figsize=(7, 6), constrained_layout=True)
     ax = fig.add_subplot(projection="3d")
     for k, (name, xyz) in enumerate(trajectories.items()):
-        p = np.asarray(xyz, dtype=float) * 1e3
+        p = units.mm(np.asarray(xyz, dtype=float))
         c = f"C{k % 10}"
         ax.plot(p[:, 0], p[:, 1], p[:, 2], color=c, label=name)
         ax.scatter(*p[0], color=c, marker="o")
         ax.scatter(*p[-1], color=c, marker="s")
         if targets_m is not None and name in targets_m:
-            ax.scatter(*(np.asarray(targets_m[name]) * 1e3), color=c, marker="x", s=60)
+            ax.scatter(*(units.mm(np.asarray(targets_m[name]))), color=c, marker="x", s=60)
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
@@ -115,11 +116,11 @@ def plot_trajectories_3d(trajectories: Mapping[str, np.ndarray], path_png: str |
 
         traces = []
         for name, xyz in trajectories.items():
-            p = np.asarray(xyz, dtype=float) * 1e3
+            p = units.mm(np.asarray(xyz, dtype=float))
             traces.append(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="lines+markers", name=name,
                                        marker={"size": 3}))
             if targets_m is not None and name in targets_m:
-                tg = np.asarray(targets_m[name]) * 1e3
+                tg = units.mm(np.asarray(targets_m[name]))
                 traces.append(go.Scatter3d(x=[tg[0]], y=[tg[1]], z=[tg[2]], mode="markers", name=f"{name} target",
                                            marker={"symbol": "x", "size": 5}))
         gfig = go.Figure(traces)
@@ -138,11 +139,11 @@ def plot_speed_maps(speed_maps: Sequence, path: str | Path, plan: Plan | None = 
     shown_err = False
     for k, m in enumerate(data):
         color = f"C{k % 10}"
-        ax.plot(m.frequencies_Hz, m.speeds_m_s * 1e6, "o-", ms=3, color=color, label=m.robot)
+        ax.plot(m.frequencies_Hz, units.um(m.speeds_m_s), "o-", ms=3, color=color, label=m.robot)
         if np.isfinite(m.errors_m_s).any():
-            lo, hi = (m.speeds_m_s - m.errors_m_s) * 1e6, (m.speeds_m_s + m.errors_m_s) * 1e6
+            lo, hi = units.um(m.speeds_m_s - m.errors_m_s), units.um(m.speeds_m_s + m.errors_m_s)
             ax.fill_between(m.frequencies_Hz, lo, hi, color=color, alpha=0.25, lw=0)
-            ax.errorbar(m.frequencies_Hz, m.speeds_m_s * 1e6, yerr=m.errors_m_s * 1e6, fmt="none", ecolor=color,
+            ax.errorbar(m.frequencies_Hz, units.um(m.speeds_m_s), yerr=units.um(m.errors_m_s), fmt="none", ecolor=color,
                         elinewidth=0.8, capsize=1.5)
             shown_err = True
     if plan is not None:

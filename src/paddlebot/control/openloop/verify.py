@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ... import units
 from ...params import Robot
 from .execute import Execution, execute
 from .planner import PlanResult
@@ -59,10 +60,10 @@ class Verification:
         disp = np.linalg.norm(self.targets_m - starts_m, axis=1)
         return [
             {"robot": r,
-             "target_mm": self.targets_m[i] * 1e3, "predicted_mm": self.predicted_m[i] * 1e3,
-             "simulated_mm": self.simulated_m[i] * 1e3, "error_um": self.errors_m[i] * 1e6,
-             "tolerance_um": self.tolerance_m * 1e6, "met": bool(self.met[i]),
-             "map_error_bound_um": (self.error_bound_m[i] * 1e6 if self.error_bound_m is not None else float("nan")),
+             "target_mm": units.mm(self.targets_m[i]), "predicted_mm": units.mm(self.predicted_m[i]),
+             "simulated_mm": units.mm(self.simulated_m[i]), "error_um": units.um(self.errors_m[i]),
+             "tolerance_um": units.um(self.tolerance_m), "met": bool(self.met[i]),
+             "map_error_bound_um": (units.um(self.error_bound_m[i]) if self.error_bound_m is not None else float("nan")),
              "error_over_displacement": self.errors_m[i] / disp[i] if disp[i] > 0 else 0.0}
             for i, r in enumerate(self.robots)
         ]
@@ -79,12 +80,12 @@ class Verification:
         return "\n".join(lines)
 
     def verdict(self) -> str:
-        tol = self.tolerance_m * 1e6
+        tol = units.um(self.tolerance_m)
         if self.all_met:
             return f"Every robot ends within the request's tolerance of {tol:.3g} um."
         missed = [r for r, m in zip(self.robots, self.met) if not m]
         return (f"{len(missed)} of {len(self.robots)} robots ({', '.join(missed)}) end outside the request's tolerance "
-                f"of {tol:.3g} um (worst {self.errors_m.max() * 1e6:.1f} um): {WHY_MISSED}.")
+                f"of {tol:.3g} um (worst {units.um(self.errors_m.max()):.1f} um): {WHY_MISSED}.")
 
     def write(self, out: Path, starts_m: np.ndarray) -> dict[str, Path]:
         """verification.csv (one row per robot) and verification.md in ``out``."""
