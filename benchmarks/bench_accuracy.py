@@ -1,4 +1,4 @@
-"""Accuracy and cost of the controlled mean speed (tracker issue 8). Prints a table.
+"""Accuracy and cost of the controlled mean speed. Prints a table.
 
     .venv/bin/python benchmarks/bench_accuracy.py            # 4 robots x 12 frequencies + 50 designs
     .venv/bin/python benchmarks/bench_accuracy.py --quick    # 4 robots x 4 frequencies + 10 designs

@@ -1,4 +1,4 @@
-"""Benchmark of a closed-loop trial (issue 10). Run: `.venv/bin/python benchmarks/bench_closed_loop.py`.
+"""Benchmark of a closed-loop trial. Run: `.venv/bin/python benchmarks/bench_closed_loop.py`.
 
 Prints a table, one row per trial of the paper's Sec 2.5 signed-axes request (20 % scatter, 2 um
 noise, 0.1 frames/s, default solver settings, one process): the closed loop's wall time, the robot

@@ -1,4 +1,4 @@
-"""Speed maps under realized coil waveforms (issue 11): cost per point and departure from the ideal.
+"""Speed maps under realized coil waveforms: cost per point and departure from the ideal.
 
 Run: `.venv/bin/python benchmarks/bench_coils.py [--quick] [--coils FILE ...] [--axis x]`
 

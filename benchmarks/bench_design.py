@@ -1,4 +1,4 @@
-"""Benchmark of the design study (issue 9). Run: `.venv/bin/python benchmarks/bench_design.py [--workers 2]`.
+"""Benchmark of the design study. Run: `.venv/bin/python benchmarks/bench_design.py [--workers 2]`.
 
 Runs ``examples/design/paper_targets.toml`` twice on a local cluster of ``--workers`` processes:
 cold (a fresh cache directory: every simulation computed) and warm (the same cache: every batch read

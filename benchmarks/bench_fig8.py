@@ -1,11 +1,11 @@
-"""Benchmark (issue 3): the Fig 8 speed maps, 3 robots x 50 frequencies (0.3-25 Hz, log), every point
+"""Benchmark: the Fig 8 speed maps, 3 robots x 50 frequencies (0.3-25 Hz, log), every point
 converged to its periodic steady state, on 1 and 2 local worker processes.
 
 Run: `.venv/bin/python benchmarks/bench_fig8.py`. Prints wall time (after compilation: the
 workers load the numba cache before timing), points/s and the parallel efficiency
 T1 / (2 T2), and whether the 2-worker maps are identical to the 1-worker ones. Targets: < 30 s with
-2 workers, efficiency >= 85 % (issue 3); with the controlled accuracy (every point within its
-error tolerance), <= 5 s on 2 workers, identical to serial (issue 8). Each run uses a fresh cache dir.
+2 workers, efficiency >= 85 %; with the controlled accuracy (every point within its
+error tolerance), <= 5 s on 2 workers, identical to serial. Each run uses a fresh cache dir.
 """
 
 from __future__ import annotations

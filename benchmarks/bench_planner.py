@@ -1,4 +1,4 @@
-"""Benchmark of the control planner (issue 4). Run: `.venv/bin/python benchmarks/bench_planner.py`.
+"""Benchmark of the control planner. Run: `.venv/bin/python benchmarks/bench_planner.py`.
 
 Prints a table of planner wall time (median of --repeats runs, one process) on synthetic
 crossing speed maps (``synthetic_speed_maps``, ~1-5 um/s like the simulator's robots) over 200

@@ -1,4 +1,4 @@
-"""Benchmarks of the simulator (issue 2). Run: `make bench` or `.venv/bin/python benchmarks/run.py`.
+"""Benchmarks of the simulator. Run: `make bench` or `.venv/bin/python benchmarks/run.py`.
 
 Prints a table: wall time of one steady-state mean-speed evaluation of the default robot (after
 compilation, one core) at 0.7 Hz and 10 Hz, against the solve_ivp(BDF) plain-marching baseline of

@@ -1,18 +1,12 @@
-"""Plans a coil system can play: envelope-filtered frequencies, per-axis realized speed maps, limits.
+"""What a coil system can play: the drivers' limits per phase and the field each robot feels.
 
-A plan request with a ``[coils]`` section (control.request) is planned here:
-
-1. per axis, only the grid frequencies at which that axis's driver makes the commanded amplitude
-   (coils.driver.max_amplitude_T: current limit, R I <= V, and the rise within the envelope);
-2. per axis, the robots' speed maps under that axis's realized wave (coils.speeds);
-3. one plan per moving axis (control.planner.plan_motion on that axis's maps, the other
-   coordinates held), merged in x, y, z order; "any" directions are refused (a direction off the
-   axes mixes three drivers' edges);
-4. :func:`check_plan` checks every phase against the limits (a one-line CoilLimitError naming the
-   axis, the frequency and the limit).
-
-:class:`CoilDrive` gives execute/verify the field each robot feels in each phase: the realized wave
-scaled to the robot's local amplitude at the midpoint of its path through the phase.
+:func:`playable` keeps the grid frequencies at which an axis's driver makes the commanded amplitude
+(drive.max_amplitude_T: current limit, R I <= V, and the rise within the envelope);
+:func:`check_phase` / :func:`check_plan` check phases against those limits (a one-line
+CoilLimitError naming the axis, the frequency and the limit). :class:`CoilDrive` gives
+execute/verify the field each robot feels in each phase: the realized wave scaled to the robot's
+local amplitude at the midpoint of its path through the phase. Planning through a coil system is
+control.openloop.coil_plan (this package sits below control and never imports it).
 """
 
 from __future__ import annotations

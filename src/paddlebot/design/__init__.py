@@ -1,4 +1,4 @@
-"""Design robots for independent control (issue 9): the design space and its limits
+"""Design robots for independent control: the design space and its limits
 (:mod:`.space`), batch evaluation on the sweep engine (:mod:`.evaluate`), the fastest single design
 (:mod:`.single`), robot-set co-design (:mod:`.coset`) and a run's outputs (:mod:`.report`)."""
 

@@ -1,7 +1,7 @@
 """`paddlebot control`: the closed-loop Monte Carlo of a PLAN_REQUEST, its figures, table and control.md.
 
-:func:`run_control_request` loads the request (:func:`paddlebot.control.montecarlo.problem_from_request`),
-runs the cases' trials (:func:`~paddlebot.control.montecarlo.run_montecarlo`), replays trial 0 of the
+:func:`run_control_request` loads the request (:func:`paddlebot.control.closedloop.montecarlo.problem_from_request`),
+runs the cases' trials (:func:`~paddlebot.control.closedloop.montecarlo.run_montecarlo`), replays trial 0 of the
 last case in this process for the figures and the lab-protocol logs, and writes into ``out``:
 ``montecarlo.csv`` (one row per case, loop and robot), ``trials.csv`` (one row per trial and robot),
 ``montecarlo.nc``, ``trials/`` (one record per finished trial: a re-run resumes), ``error_vs_time.png``, ``final_errors.png``, ``trajectories.png/.html``,
@@ -217,9 +217,9 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
               "![learned against true speed maps](speed_maps_learned.png)", "",
               "![trajectories](trajectories.png) (interactive: trajectories.html)", "",
               "The example's lab-protocol logs (commanded phase table, tracked positions) are in `example_log/`; "
-              "`paddlebot.control.plant.ReplayPlant` replays them (docs/closed_loop.md)."
+              "`paddlebot.control.closedloop.plant.ReplayPlant` replays them (docs/closed_loop.md)."
               + (" Beside them `coil_phase_table.csv`: each commanded phase as coil current, peak voltage and rise "
-                 "time (coils.export)." if problem.coils is not None else ""), "",
+                 "time (control.openloop.coil_export)." if problem.coils is not None else ""), "",
               "## Reading the numbers", "",
               "- The time target is set against the nominal plan, but the true robots' best plan (oracle) varies "
               "with their scatter: slower or nearly proportional true speed maps make any plan longer than the "
@@ -304,4 +304,4 @@ def closed_loop_section(out: Path, client: Any, quick: bool, trials: int = 2) ->
     body = body.replace("interactive: trajectories.html", "interactive: control/trajectories.html")
     body = body.replace("`example_log/`", "`control/example_log/`")
     body = body.replace("\n## ", "\n### ")  # subsections of the report's section
-    return "## Closed-loop control (issue 10)\n" + body, res
+    return "## Closed-loop control\n" + body, res

@@ -1,4 +1,4 @@
-"""The coil-system section of the reproduce report (issue 11): :func:`coils_section`.
+"""The coil-system section of the reproduce report: :func:`coils_section`.
 
 (1) the example triads (T/A from magpylib against the Helmholtz closed form, inductance,
 resistance, L/R, the highest frequency each axis plays 7 mT at, non-uniformity over the
@@ -133,7 +133,7 @@ def coils_section(out: Path, client: Any, quick: bool) -> tuple[str, dict]:
     table, tfacts = _systems_table(systems, B0)
     cmp_lines, cfacts = _compare_maps(out, systems, client, quick, B0)
     plan_lines, pfacts = _plan(out, client, quick)
-    md = ["## Real coils (issue 11): the field a coil system and its drivers make", "",
+    md = ["## Real coils: the field a coil system and its drivers make", "",
           "Each axis is a Helmholtz pair of magpylib current loops; the drivers are 48 V / 10 A (10 cm) and "
           "24 V / 5 A (5 cm) current loops with voltage saturation, so a square wave's edges slew at ~V/L; a square "
           "wave counts as playable where B reaches 95 % of B0 within a quarter of each half period "

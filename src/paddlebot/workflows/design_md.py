@@ -165,7 +165,7 @@ def section_markdown(r: dict[str, Any], rel: str) -> str:
     """The reproduce report's section (figures under ``rel``)."""
     s, p = r["single"], r["plan"]
     sc = r["scatter"]
-    L = ["## Co-designed robots (issue 9)", "",
+    L = ["## Co-designed robots", "",
          f"Three robots co-designed for the paper's Sec 2.5 targets along +x/+y/+z only (examples/design/paper_targets.toml, "
          f"quick settings: {len(r['library'].values)}-design library), beside the paper's robots, whose +x/+y/+z request is "
          f"infeasible and whose signed-axes plan takes {PAPER_SIGNED_PLAN_H} h.", ""]

@@ -153,9 +153,9 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
     """Run everything and write ``out/report.md``; returns its path.
 
     ``control_trials``: seeded closed-loop trials per case in the closed-loop section (0 skips it;
-    default 1, which keeps the main job near 5 min on 2 cores: 2 per case took it to 5 min 40 s;
-    the full evaluation of docs/closed_loop.md is ``paddlebot control ... --trials 20``)."""
-
+    default 1: ``make demo`` then takes 2-3.5 min on 2 cores after the install, README; more
+    trials per case add about a minute each; the full evaluation of docs/closed_loop.md is
+    ``paddlebot control ... --trials 20``)."""
     out.mkdir(parents=True, exist_ok=True)
     warnings.filterwarnings("ignore", category=RuntimeWarning, message=".*leaves.*")
     log("1/7 default robot: steady cycle (Figs 3-4)")
