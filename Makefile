@@ -24,8 +24,11 @@ demo: install
 demo-quick: install
 	$(BIN)/paddlebot reproduce --quick --out $(OUT)
 
+# the import contracts ([tool.importlinter] in pyproject.toml), then every test (slow ones too) on 2 processes;
+# `$(BIN)/python -m pytest -m "not slow"` is the quick local subset
 test: install
-	$(BIN)/python -m pytest -q
+	$(BIN)/lint-imports
+	$(BIN)/python -m pytest -q -n 2
 
 bench: install
 	$(BIN)/python benchmarks/run.py

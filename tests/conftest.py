@@ -15,6 +15,18 @@ def make_bare_rod(**cilium) -> Robot:
     return r
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _own_cache_per_process(tmp_path_factory):
+    """Every test process (each pytest-xdist worker under `make test`'s -n 2) gets its own speed-map /
+    design cache under its own base temp dir, so no test reads or writes the user's
+    ~/.cache/paddlebot (or an exported PADDLEBOT_CACHE_DIR) and two workers never write one store
+    at once. Tests that set PADDLEBOT_CACHE_DIR themselves (monkeypatch) still override it."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("PADDLEBOT_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "paddlebot-cache"))
+    yield
+    mp.undo()
+
+
 @pytest.fixture(autouse=True)
 def _no_warning_leaks():
     with warnings.catch_warnings():

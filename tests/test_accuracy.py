@@ -1,5 +1,5 @@
 """The controlled mean speed (solver.accuracy): its error estimate against finer references, the
-tolerance it meets, and what it says when it cannot (tracker issue 8)."""
+tolerance it meets, and what it says when it cannot."""
 
 import json
 import math

@@ -92,3 +92,239 @@ def test_sweep_base_follows_the_robot_file_rules(tmp_path):
     line = res.output.strip()
     assert line.startswith("error: ") and "\n" not in line
     assert "partial.toml: missing required key(s) robot.n_paddles" in line
+
+
+# ------------------------------------------------------------------------------------------
+# each case below used to end in a traceback, a hang, raw pydantic text or silent acceptance;
+# every check fires before any speed map, sweep point or cluster is computed or started
+# ------------------------------------------------------------------------------------------
+STUDY = (EX / "studies" / "fig5_disk_radius.toml").read_text().replace(
+    'base = "../robots/', f'base = "{(EX / "robots").as_posix()}/')
+COILS = (EX / "coils" / "helmholtz_10cm.toml").read_text()
+ALLOWED_SCHEDULER = r"give tcp://HOST:PORT"
+
+
+def _study(t: Path, text: str = STUDY) -> str:
+    return _write(t, "study.toml", text)
+
+
+def _request(t: Path, text: str) -> str:
+    return _write(t, "req.toml", text)
+
+
+def _same_targets_request() -> str:
+    out = []
+    start = None
+    for line in REQUEST.splitlines():
+        if line.startswith("start_mm ="):
+            start = line.split("=", 1)[1].strip()
+        if line.startswith("target_mm =") and start is not None:
+            line = f"target_mm = {start}"
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def _robot_dir_request(t: Path, robot1_text: str) -> str:
+    """REQUEST with robot1 taken from a copy in ``t`` (edited to ``robot1_text``)."""
+    (t / "robot1.toml").write_text(robot1_text)
+    text = REQUEST.replace(f'config = "{(EX / "robots").as_posix()}/robot1.toml"', 'config = "robot1.toml"')
+    return _request(t, text)
+
+
+CASES2 = [
+    # tracebacks
+    ("sweep --out is a file", lambda t: ["sweep", _study(t), "--out", _write(t, "afile", "")],
+     r"^error: --out .*afile: is a file; give a directory$"),
+    ("sweep --out cannot be created", lambda t: ["sweep", _study(t), "--out", "/proc/x"],
+     r"^error: --out /proc/x: cannot create the directory \("),
+    ("sweep --scheduler not an address", lambda t: ["sweep", _study(t), "--scheduler", "notaurl", "--out", str(t / "o")],
+     rf"^error: --scheduler 'notaurl': missing :PORT; {ALLOWED_SCHEDULER}"),
+    ("plan --scheduler not an address", lambda t: ["plan", _request(t, REQUEST), "--scheduler", "notaurl", "--out", str(t / "o")],
+     rf"^error: --scheduler 'notaurl': missing :PORT; {ALLOWED_SCHEDULER}"),
+    ("plan --scheduler bad port", lambda t: ["plan", _request(t, REQUEST), "--scheduler", "tcp://h:0", "--out", str(t / "o")],
+     rf"^error: --scheduler 'tcp://h:0': the port must be 1-65535; {ALLOWED_SCHEDULER}"),
+    ("control --seed negative", lambda t: ["control", _request(t, REQUEST), "--seed", "-1", "--out", str(t / "o")],
+     r"^error: --seed -1: must be >= 0$"),
+    # hangs / inconsistent
+    ("sweep --workers -1", lambda t: ["sweep", _study(t), "--workers", "-1", "--out", str(t / "o")],
+     r"^error: --workers -1: must be a whole number >= 1 \(leave it out for one per core\)$"),
+    ("plan --workers -1", lambda t: ["plan", _request(t, REQUEST), "--workers", "-1", "--out", str(t / "o")],
+     r"^error: --workers -1: must be a whole number >= 1"),
+    ("sweep --workers 0", lambda t: ["sweep", _study(t), "--workers", "0", "--out", str(t / "o")],
+     r"^error: --workers 0: must be a whole number >= 1"),
+    ("control --workers 0", lambda t: ["control", _request(t, REQUEST), "--workers", "0", "--out", str(t / "o")],
+     r"^error: --workers 0: must be a whole number >= 1"),
+    ("reproduce --workers 0", lambda t: ["reproduce", "--workers", "0", "--out", str(t / "o")],
+     r"^error: --workers 0: must be a whole number >= 1"),
+    ("design --workers 0", lambda t: ["design", str(EX / "design" / "paper_targets.toml"), "--workers", "0",
+                                      "--out", str(t / "o")],
+     r"^error: --workers 0: must be a whole number >= 1"),
+    # wrong or raw text
+    ("coils --field-mT beyond the drivers", lambda t: ["coils", str(EX / "coils" / "helmholtz_10cm.toml"),
+                                                       "--field-mT", "100", "--out", str(t / "o")],
+     r"^error: --field-mT = 100 \(.*helmholtz_10cm\.toml\): axis x needs 50\.1 A .*above its driver's "
+     r"voltage_limit_V = 48 V .*; allowed \(0, [\d.]+\] mT for this coil system$"),
+    ("coil turns = 0", lambda t: ["coils", _write(t, "c.toml", COILS.replace("turns = 222 ", "turns = 0 ")),
+                                  "--out", str(t / "o")],
+     r"^error: .*c\.toml: axes\.x\.turns = 0 is outside the allowed range \[1, 1e\+06\] turns$"),
+    ("coil negative resistance", lambda t: ["coils", _write(t, "c.toml", COILS.replace("resistance_ohm = 7.4", "resistance_ohm = -1.0")),
+                                            "--out", str(t / "o")],
+     r"^error: .*c\.toml: axes\.y\.resistance_ohm = -1\.0 is outside the allowed range \[0\.0001, 100000\] ohm$"),
+    ("coil radius 0", lambda t: ["coils", _write(t, "c.toml", COILS.replace("radius_m = 0.100", "radius_m = 0.0")),
+                                 "--out", str(t / "o")],
+     r"^error: .*c\.toml: axes\.x\.radius_m = 0\.0 is outside the allowed range \[0\.001, 10\] m"),
+    ("coil voltage limit 0", lambda t: ["coils", _write(t, "c.toml", COILS.replace("voltage_limit_V = 48.0", "voltage_limit_V = 0.0")),
+                                        "--out", str(t / "o")],
+     r"^error: .*c\.toml: driver\.voltage_limit_V = 0\.0 is outside the allowed range \[0\.001, 100000\] V$"),
+    ("model check quotes no table", lambda t: ["simulate", _write(t, "ml.toml", DEFAULT.replace("magnetized_length_m = 2.5e-6",
+                                                                                                  "magnetized_length_m = 80e-6"))],
+     r"^error: .*ml\.toml: robot\.cilium: magnetized_length_m = 8e-05 must be <= length_m = 6e-05 m$"),
+    ("coil model check quotes no table", lambda t: ["coils", _write(t, "c.toml", COILS.replace('kind = "helmholtz"\nradius_m = 0.100',
+                                                                                                'kind = "custom"\nradius_m = 0.100')),
+                                                    "--out", str(t / "o")],
+     r"^error: .*c\.toml: axes\.x: spacing_m is required for kind = 'custom'"),
+    ("sweep model check quotes no table", lambda t: ["sweep", _study(t, STUDY + "\n[robot.cilium]\nmagnetized_length_m = 80e-6\n"),
+                                                     "--out", str(t / "o")],
+     r"^error: .*study\.toml: sweep 'fig5_disk_radius': robot\.cilium: magnetized_length_m = 8e-05 must be <= "
+     r"length_m = 6e-05 m$"),
+    ("sweep override out of range names unit", lambda t: ["sweep", _study(t, STUDY + "\n[robot.cilium]\nlength_m = 60\n"),
+                                                          "--out", str(t / "o")],
+     r"^error: .*study\.toml: sweep 'fig5_disk_radius': robot\.cilium\.length_m = 60 is outside the allowed range "
+     r"\[1e-06, 0\.01\] m"),
+    ("request's robot file named", lambda t: ["plan", _robot_dir_request(t, (EX / "robots" / "robot1.toml").read_text()
+                                                                          .replace("length_m = 60e-6", "length_m = 60")),
+                                              "--out", str(t / "o")],
+     r"^error: .*req\.toml: robots\[0\] \(robot1\), config .*robot1\.toml: robot\.cilium\.length_m = 60 is outside "
+     r"the allowed range \[1e-06, 0\.01\] m"),
+    ("misspelt key suggested", lambda t: ["simulate", _write(t, "typo.toml", DEFAULT.replace("\nlength_m = 60e-6", "\nlenght_m = 60e-6"))],
+     r"^error: .*typo\.toml: robot\.cilium\.lenght_m: unknown key; did you mean length_m\?$"),
+    ("unknown key lists the allowed", lambda t: ["simulate", _write(t, "unk.toml", DEFAULT.replace("[robot.disk]", "[robot.disk]\nfoo = 1"))],
+     r"^error: .*unk\.toml: robot\.disk\.foo: unknown key \(allowed: radius_m, time_constant_s, .*\)$"),
+    # accepted silently
+    ("sweep bound as a string", lambda t: ["sweep", _study(t, STUDY.replace("start = 0.0", 'start = "0.0"')), "--out", str(t / "o")],
+     r"^error: .*study\.toml: sweep 'fig5_disk_radius': axis 'robot\.disk\.radius_m': start = '0\.0' must be a finite "
+     r"number \(not a string"),
+    ("plan target beyond the workspace", lambda t: ["plan", _request(t, REQUEST.replace("target_mm = [7.0, 11.0, 15.0]",
+                                                                                        "target_mm = [7000.0, 11.0, 15.0]")),
+                                                    "--out", str(t / "o")],
+     r"^error: .*req\.toml: robots\.0: target_mm = \[7000, 11, 15\] \(robot1\) is outside the workspace: each "
+     r"coordinate must lie in \[-100, 100\] mm"),
+    ("plan start beyond the workspace", lambda t: ["plan", _request(t, REQUEST.replace("start_mm = [1.0, 0.0, 3.0]",
+                                                                                       "start_mm = [1.0, 0.0, -300.0]")),
+                                                   "--out", str(t / "o")],
+     r"^error: .*req\.toml: robots\.1: start_mm = \[1, 0, -300\] \(robot2\) is outside the workspace"),
+    ("plan with nothing to do", lambda t: ["plan", _request(t, _same_targets_request()), "--out", str(t / "o")],
+     r"^error: .*req\.toml: robots: every target equals its start: nothing to plan$"),
+    ("control with nothing to do", lambda t: ["control", _request(t, _same_targets_request()), "--out", str(t / "o")],
+     r"^error: .*req\.toml: robots: every target equals its start: nothing to plan$"),
+]
+
+
+@pytest.mark.parametrize("argv, pattern", [c[1:] for c in CASES2], ids=[c[0] for c in CASES2])
+def test_more_bad_input_ends_in_one_clear_line_before_any_work(tmp_path, argv, pattern, monkeypatch):
+    import paddlebot.studies.speedmap
+
+    def no_work(*a, **k):
+        raise AssertionError("the check must fire before any cluster is started or speed map computed")
+
+    monkeypatch.setattr("dask.distributed.LocalCluster", no_work)  # dask_client imports it when called
+    monkeypatch.setattr("dask.distributed.Client", no_work)
+    monkeypatch.setattr(paddlebot.studies.speedmap, "speed_map", no_work)
+    monkeypatch.setattr(paddlebot.studies.speedmap, "speed_maps", no_work)
+    res = runner.invoke(app, argv(tmp_path))
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output and (res.exception is None or isinstance(res.exception, SystemExit))
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.output
+    assert re.search(pattern, lines[0]), lines[0]
+    assert "{" not in lines[0] and len(lines[0]) < 400, lines[0]  # never a whole table as the value
+
+
+def test_unreachable_scheduler_is_one_line_after_a_short_timeout(tmp_path, monkeypatch):
+    import socket
+    import time
+
+    import paddlebot.cluster
+
+    monkeypatch.setattr(paddlebot.cluster, "CONNECT_TIMEOUT_S", 1)  # the CLI's is 10 s
+    with socket.socket() as s:  # a free port with nothing listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    t0 = time.perf_counter()
+    res = runner.invoke(app, ["sweep", _study(tmp_path), "--scheduler", address, "--out", str(tmp_path / "o")])
+    assert time.perf_counter() - t0 < 20
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert lines == [f"error: --scheduler '{address}': no Dask scheduler answered within 1 s (connect timeout); "
+                     "check the address and that `dask scheduler` runs there and is reachable"], res.output
+
+
+def test_no_periodic_steady_state_names_robot_and_frequency(tmp_path):
+    robot = _write(tmp_path, "march.toml", DEFAULT + '\n[solver]\nmethod = "march"\nmax_periods = 3\naccuracy = "fixed"\n')
+    res = runner.invoke(app, ["simulate", robot, "--frequency", "10", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and re.match(r"error: robot 'default' at 10 Hz, 0\.007 T: no periodic steady state after 3 "
+                                        r"periods .*raise solver\.max_periods", lines[0]), res.output
+
+
+def test_store_repair_is_one_warning_line(tmp_path):
+    from paddlebot.studies import SweepSpec, run_sweep
+    from paddlebot.testing import SyntheticPoint
+
+    study = _study(tmp_path, STUDY.replace("num = 11", "num = 3"))
+    spec = SweepSpec.from_toml(study)
+    store = tmp_path / "o" / f"{spec.name}.zarr"
+    run_sweep(spec, store=store, client="serial", point_fn=SyntheticPoint(), progress=False)
+    chunks = [p for p in (store / "mean_speed" / "c").rglob("*") if p.is_file()]
+    chunks[0].write_bytes(b"\x00garbage\xff" * 5)  # a damaged export: re-exported from the (intact) records
+    res = runner.invoke(app, ["sweep", study, "--out", str(tmp_path / "o")])  # every point done: nothing computed
+    assert res.exit_code == 0, res.output
+    warned = [ln for ln in res.output.splitlines() if ln.startswith("warning: ")]
+    assert len(warned) == 1 and "Zarr export does not read back" in warned[0] and str(store) in warned[0], res.output
+    assert "StoreRepairWarning" not in res.output and "warnings.warn" not in res.output, res.output
+
+
+def _fake_verified_run(monkeypatch, errors_um):
+    """plan_and_verify replaced by a run whose verification has these simulated errors (no maps, no cluster)."""
+    import contextlib
+    import types
+
+    import numpy as np
+
+    import paddlebot.cluster
+    import paddlebot.workflows.plan
+    from paddlebot.control.openloop.verify import Verification
+
+    n = len(errors_um)
+    targets = np.zeros((n, 3)) + 1e-3
+    simulated = targets + np.array([[e * 1e-6, 0.0, 0.0] for e in errors_um])
+    ver = Verification(robots=[f"robot{i + 1}" for i in range(n)], targets_m=targets, predicted_m=targets,
+                       simulated_m=simulated, tolerance_m=10e-6, execution=None)
+    run = types.SimpleNamespace(verification=ver, coils=None, coils_text="",
+                                result=types.SimpleNamespace(starts_m=np.zeros((n, 3))))
+    monkeypatch.setattr(paddlebot.workflows.plan, "plan_and_verify", lambda *a, **k: run)
+    monkeypatch.setattr(paddlebot.cluster, "dask_client", lambda *a, **k: contextlib.nullcontext(None))
+
+
+@pytest.mark.parametrize("strict", [False, True])
+def test_failed_verification_says_why_in_one_line_and_exits_1_under_strict(tmp_path, monkeypatch, strict):
+    """A plan that misses in simulation is a result (exit 0, the line says so) unless --strict (exit 1)."""
+    _fake_verified_run(monkeypatch, [55.0, 3.0, 230.0])
+    res = runner.invoke(app, ["plan", _request(tmp_path, REQUEST), "--out", str(tmp_path / "o")]
+                        + (["--strict"] if strict else []))
+    assert res.exit_code == (1 if strict else 0), res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert lines[-1].startswith("verification: tolerance missed: 2 of 3 robots (robot1, robot3) end outside the "
+                                "request's tolerance of 10 um (worst 230.0 um)"), res.output
+    assert lines[-1].endswith("Exit 1 (--strict)." if strict else "--strict exits 1."), res.output
+    assert "tolerance missed" not in "\n".join(lines[:-1])  # one reason line, after the table
+    assert any("verification by simulation" in ln for ln in lines[:-1])
+
+
+def test_met_verification_exits_0(tmp_path, monkeypatch):
+    _fake_verified_run(monkeypatch, [5.0, 3.0, 9.0])
+    res = runner.invoke(app, ["plan", _request(tmp_path, REQUEST), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    assert res.output.strip().splitlines()[-1] == "Every robot ends within the request's tolerance of 10 um."

@@ -1,4 +1,4 @@
-"""Closed-loop control (issue 10) on the paper's Sec 2.5 request with a coarse model.
+"""Closed-loop control on the paper's Sec 2.5 request with a coarse model.
 
 The simulator runs at 16 links x 16 steps per stroke, one mesh (``accuracy = "fixed"``): ~6x cheaper
 periods than the defaults, the same physics; maps, twin and plants all use it, so the tests check the

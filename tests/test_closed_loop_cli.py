@@ -75,7 +75,7 @@ def test_control_computes_speed_maps_at_the_requests_amplitude(tmp_path, monkeyp
     import numpy as np
 
     import paddlebot.workflows.closed_loop as rcl
-    import paddlebot.studies.speedmap as sm
+    import paddlebot.workflows.plan as wplan
     from paddlebot.control.closedloop.montecarlo import ControlRequestError
     from paddlebot.speedmap_format import make_speed_map
 
@@ -85,12 +85,12 @@ def test_control_computes_speed_maps_at_the_requests_amplitude(tmp_path, monkeyp
         seen.append(field)
         return make_speed_map(robot.name, freqs, 1e-6 * np.ones(len(freqs)))
 
-    def fake_run(request_path, out, speed_map_fn, **kw):
+    def fake_problem(request_path, speed_map_fn, *args, **kw):
         speed_map_fn(Path(EX / "robots" / "robot1.toml"), np.array([1.0, 2.0]))
         raise ControlRequestError("stopped after the maps")
 
-    monkeypatch.setattr(sm, "speed_map", fake_map)
-    monkeypatch.setattr(rcl, "run_control_request", fake_run)
+    monkeypatch.setattr(wplan, "speed_map", fake_map)  # what request_speed_map_fn computes with
+    monkeypatch.setattr(rcl, "problem_from_request", fake_problem)
     cfg = (EX / "robots" / "robot1.toml").as_posix()
     req = tmp_path / "amp.toml"
     req.write_text(

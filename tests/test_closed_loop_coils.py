@@ -1,4 +1,4 @@
-"""The closed loop under a coil system (issue 11): realized waves at local amplitudes in the plant,
+"""The closed loop under a coil system: realized waves at local amplitudes in the plant,
 the envelope in the controller, the [coils] section of a request. Coarse model (tests/test_closed_loop.py)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Coil systems (issue 11): config validation, magpylib fields against closed forms, inductance,
+"""Coil systems: config validation, magpylib fields against closed forms, inductance,
 the R-L driver against its closed form, and realized waveforms in the simulator."""
 
 from __future__ import annotations

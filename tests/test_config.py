@@ -1,10 +1,15 @@
 """Configuration errors name the field, the value and the allowed range."""
 
+import re
+import typing
 from pathlib import Path
 
 import pytest
+from pydantic import BaseModel
 
-from paddlebot.params import ConfigError, Robot, load_config, load_robot, robot_from_dict, set_dotted
+from paddlebot.params import (
+    ConfigError, Field, Robot, SolverSettings, load_config, load_robot, range_of, robot_from_dict, set_dotted, validate,
+)
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "robots"
 
@@ -89,5 +94,58 @@ def test_numbers_are_strict(tmp_path, value, pattern):
         load_robot(p)
 
 
-def test_integers_are_accepted_for_floats():
-    assert Robot.model_validate({"cilium": {"youngs_modulus_Pa": 300000}}).cilium.youngs_modulus_Pa == 3e5
+def _ranged_fields(model, loc=()):
+    """(dotted location, type, lo, hi, unit) of every range-constrained field, nested models included,
+    read from the fields' own constraints (not from params.range_of, whose output is under test)."""
+    for name, info in model.model_fields.items():
+        args = [a for a in typing.get_args(info.annotation) if a is not type(None)] or [info.annotation]
+        if isinstance(args[0], type) and issubclass(args[0], BaseModel):
+            yield from _ranged_fields(args[0], loc + (name,))
+            continue
+        lo = next((m.ge for m in info.metadata if getattr(m, "ge", None) is not None), None)
+        hi = next((m.le for m in info.metadata if getattr(m, "le", None) is not None), None)
+        if lo is not None or hi is not None:
+            unit = (info.json_schema_extra or {}).get("unit", "")
+            yield loc + (name,), args[0], lo, hi, unit
+
+
+def _out_of_range_cases():
+    for model, prefix in ((Robot, "robot."), (Field, "field."), (SolverSettings, "solver.")):
+        for loc, typ, lo, hi, unit in _ranged_fields(model):
+            for side, bound in (("below", lo), ("above", hi)):
+                if bound is None:
+                    continue
+                step = 1 if typ is int else max(abs(bound), 1.0)
+                value = typ(bound - step if side == "below" else bound + step)
+                yield pytest.param(model, prefix, loc, value, lo, hi, unit, id=f"{prefix}{'.'.join(loc)}-{side}")
+
+
+@pytest.mark.parametrize("model, prefix, loc, value, lo, hi, unit", list(_out_of_range_cases()))
+def test_every_range_error_names_the_field_the_value_and_the_allowed_range(model, prefix, loc, value, lo, hi, unit):
+    """Our validation (params.validate), for each ranged field of Robot, Field and SolverSettings:
+    one error naming the dotted field, the value given and the field's own [lo, hi] with its unit,
+    and the unit-scale hint exactly for the SI units a wrong scale is likely in."""
+    data: dict = {}
+    d = data
+    for part in loc[:-1]:
+        d = d.setdefault(part, {})
+    d[loc[-1]] = value
+    with pytest.raises(ConfigError) as err:
+        validate(model, data, prefix)
+    msg = str(err.value)
+    where = re.escape(f"{prefix}{'.'.join(loc)}")
+    m = re.fullmatch(where + r" = (\S+) is outside the allowed range \[(\S+), (\S+)\] ?(.*)", msg)
+    assert m and "; " not in msg, msg
+    # the numbers as written (any formatting), read back: the value given and the field's own bounds
+    assert float(m[1]) == pytest.approx(value, rel=1e-6)
+    assert (float(m[2]), float(m[3])) == (pytest.approx(lo, rel=1e-6), pytest.approx(hi, rel=1e-6)), msg
+    hint = " (wrong unit scale? values are SI)"
+    assert m[4].removesuffix(hint) == unit, msg
+    assert m[4].endswith(hint) == (unit in ("m", "T", "s", "Pa")), msg
+    assert range_of(model, loc) == (lo, hi)
+    # the bound itself is within the range (another field's constraint may still refuse it)
+    d[loc[-1]] = type(value)(lo if value < lo else hi)
+    try:
+        validate(model, data, prefix)
+    except ConfigError as e:
+        assert "outside the allowed range" not in str(e), str(e)

@@ -1,4 +1,4 @@
-"""Design for independent control (issue 9): the optimiser, the constraints, co-design, the CLI, resume."""
+"""Design for independent control: the optimiser, the constraints, co-design, the CLI, resume."""
 
 from __future__ import annotations
 
@@ -104,6 +104,7 @@ class _Interrupting:
         return SyntheticPoint(marker_dir=self.marker_dir)(robot, field, settings)
 
 
+@pytest.mark.slow  # synthetic points, three design runs (~35 s)
 def test_design_run_writes_usable_files_and_resumes_after_an_interruption(tmp_path):
     space = _space(n_robots=2, search=Search(library_size=8, single_popsize=2, single_maxiter=2, refine_maxiter=1,
                                              refine_popsize=2, search_sets=3, candidates=5))
@@ -227,11 +228,29 @@ def test_design_section_reports_beside_the_paper_plan(tmp_path, monkeypatch):
 
     monkeypatch.setattr(rep, "run_design", fake)
     md, res = design_section(tmp_path, client=None, quick=True)
-    assert md.startswith("## Co-designed robots") and "63.3 h" in md
+    assert md.startswith("## Co-designed robots")
     assert (tmp_path / "design" / "speed_maps.png").is_file()
     assert len(res["robots"]) == 3
+    # the plan line quotes the plan written to design/plan/plan.toml, and its ratio to the paper
+    # robots' signed-axes plan is recomputed from those hours (not the constant formatted back)
+    from paddlebot.control import Plan
+    from paddlebot.workflows.design_md import PAPER_SIGNED_PLAN_H
+
+    plan = Plan.from_toml(tmp_path / "design" / "plan" / "plan.toml")
+    hours = plan.total_duration_s / 3600
+    pat = (r"\*\*([0-9.]+) h\*\* in (\d+) phases, ([0-9.]+)x (shorter|longer) than the paper robots' "
+           r"([0-9.]+) h signed-axes plan\.")
+    m = re.search(pat, md)
+    assert m, md
+    assert float(m[1]) == pytest.approx(hours, rel=5e-3) and int(m[2]) == plan.n_phases == res["plan"]["phases"]
+    assert float(m[5]) == PAPER_SIGNED_PLAN_H
+    ratio = PAPER_SIGNED_PLAN_H / hours
+    assert m[4] == ("shorter" if ratio >= 1 else "longer")
+    assert float(m[3]) == pytest.approx(ratio if ratio >= 1 else 1 / ratio, abs=0.05 + 1e-12)
+    assert m[0] in (tmp_path / "design" / "design.md").read_text()  # design.md says the same
 
 
+@pytest.mark.slow  # real physics: a 64-design library, plan simulated whole (~25 s)
 def test_a_co_designed_set_is_feasible_and_its_simulated_plan_meets_the_tolerance(tmp_path, monkeypatch):
     """Real physics, coarse: a 2-robot set from a small library, planned along +x/+y/+z and simulated whole."""
     monkeypatch.setenv("PADDLEBOT_CACHE_DIR", str(tmp_path / "cache"))
@@ -346,6 +365,7 @@ def test_axis_time_skips_a_frequency_with_an_unknown_speed():
     assert axis_time(np.full((3, 4), np.nan), e)[0] == math.inf
 
 
+@pytest.mark.slow  # two refinements on a synthetic library (~25 s)
 def test_scatter_aware_refinement_scores_the_margin_and_never_loses_it(tmp_path):
     """search.refine_scatter: each candidate is re-planned at the scatter corners (here +-30 % in tau_d,
     which the synthetic speed depends on); its objective is the nominal one plus 1e7 s per lost
@@ -393,6 +413,7 @@ def test_a_final_map_without_a_speed_at_one_frequency_still_plans(tmp_path):
     assert any("no error-controlled speed at" in m and f"{f_bad:.3g}" in m for m in lines)
 
 
+@pytest.mark.slow  # three design runs (~25 s)
 def test_a_refined_state_invalid_on_the_final_maps_is_not_kept(tmp_path):
     """The refinement's last state is kept only when its designs are valid on the final
     (error-controlled) maps too; when the final solve fails for one of them, the run goes back to

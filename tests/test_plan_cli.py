@@ -20,6 +20,7 @@ def _cache(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("PADDLEBOT_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "plan-cli-cache"))
 
 
+@pytest.mark.slow
 def test_readme_plan_command_succeeds_and_reports_against_the_request_tolerance(tmp_path):
     res = runner.invoke(app, ["plan", str(EX / "plans" / "paper_sec25_signed.toml"), "--out", str(tmp_path),
                               "--workers", "2"])
@@ -35,6 +36,7 @@ def test_readme_plan_command_succeeds_and_reports_against_the_request_tolerance(
     assert "request tolerance 10 um" in res.output
 
 
+@pytest.mark.slow
 def test_paper_axes_only_request_is_the_documented_infeasible_case(tmp_path):
     res = runner.invoke(app, ["plan", str(EX / "plans" / "paper_sec25.toml"), "--out", str(tmp_path), "--workers", "2"])
     assert res.exit_code == 2
@@ -70,6 +72,7 @@ def test_plan_computes_speed_maps_at_the_requests_amplitude(tmp_path, monkeypatc
     import numpy as np
 
     import paddlebot.studies.speedmap as sm
+    import paddlebot.workflows.plan as wplan
     from paddlebot.params import Field, load_robot
     from paddlebot.speedmap_format import make_speed_map
 
@@ -79,7 +82,7 @@ def test_plan_computes_speed_maps_at_the_requests_amplitude(tmp_path, monkeypatc
         seen.append(field)
         return make_speed_map(robot.name, freqs, 1e-6 * np.ones(len(freqs)))
 
-    monkeypatch.setattr(sm, "speed_map", fake)
+    monkeypatch.setattr(wplan, "speed_map", fake)  # what request_speed_map_fn computes with
     cfg = (EX / "robots" / "robot1.toml").as_posix()
     req = tmp_path / "amp.toml"
     req.write_text(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -148,24 +149,95 @@ def _bump_maps(freqs, scale=20e-6):
             for i, p in enumerate(peaks)]
 
 
-def test_figures_and_trajectories(tmp_path):
+@pytest.fixture
+def drawn(monkeypatch):
+    """The figures the plotting functions save (matplotlib Figures, then plotly Figures), kept for
+    their data: the functions return only paths and close their figures."""
+    import matplotlib.figure
+    import plotly.graph_objects as go
+
+    seen = {"mpl": [], "plotly": []}
+    real_save, real_html = matplotlib.figure.Figure.savefig, go.Figure.write_html
+
+    def save(fig, *a, **kw):
+        seen["mpl"].append(fig)
+        return real_save(fig, *a, **kw)
+
+    def html(fig, *a, **kw):
+        seen["plotly"].append(fig)
+        return real_html(fig, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", save)
+    monkeypatch.setattr(go.Figure, "write_html", html)
+    return seen
+
+
+def _step_values(line) -> tuple[np.ndarray, np.ndarray]:
+    """A step line's corner points (x, y): the data it was given, checked to be drawn as post steps."""
+    assert line.get_drawstyle() == "steps-post"
+    x, y = line.get_data()
+    return np.asarray(x, float), np.asarray(y, float)
+
+
+def test_figures_and_trajectories(tmp_path, drawn):
     f = np.geomspace(0.3, 25, 60)
     maps = _bump_maps(f)
     starts = np.array([[0, 1, 0], [1, 0, 3], [1, 3, 0]]) * 1e-3
     targets = np.array([[7, 11, 15], [3, 10, 13], [1, 5, 10]]) * 1e-3
     res = plan_motion(maps, starts, targets)
-    traj = piecewise_linear_trajectories(res.plan, maps, starts)
+    plan = res.plan
+    traj = piecewise_linear_trajectories(plan, maps, starts)
     for i, r in enumerate(res.robots):
-        assert traj[r].shape == (res.plan.n_phases + 1, 3)
+        assert traj[r].shape == (plan.n_phases + 1, 3)
         np.testing.assert_allclose(traj[r][0], starts[i])
         np.testing.assert_allclose(traj[r][-1], res.predicted_final_m[i], rtol=0, atol=1e-15)
-    png = plot_field_program(res.plan, tmp_path / "fp.png")
+    # each corner is the previous one plus U_i(f_p) t_p axis_p, from the speed maps
+    speeds = {m.attrs.get("robot", m.name): m for m in maps}
+    for p, ph in enumerate(plan.phases):
+        for r in res.robots:
+            U = float(np.interp(ph.frequency_Hz, f, np.asarray(speeds[r].values)))
+            np.testing.assert_allclose(traj[r][p + 1] - traj[r][p], U * ph.duration_s * np.asarray(ph.axis),
+                                       rtol=1e-9, atol=1e-18)
+
+    # the field program (Fig 9): frequency and axis steps at the phases' start times
+    png = plot_field_program(plan, tmp_path / "fp.png")
+    assert png.is_file() and len(drawn["mpl"]) == 1
+    a1, a2 = drawn["mpl"][0].axes
+    t, fr = _step_values(a1.lines[0])
+    scale = 3600.0 if plan.total_duration_s > 3 * 3600 else 60.0 if plan.total_duration_s > 300 else 1.0
+    np.testing.assert_allclose(t * scale, list(plan.start_times_s) + [plan.total_duration_s], rtol=1e-12)
+    assert fr[:-1].tolist() == [ph.frequency_Hz for ph in plan.phases] and fr[-1] == fr[-2]
+    _, cat = _step_values(a2.lines[0])
+    ticks = [tk.get_text() for tk in a2.get_yticklabels()]
+    assert [ticks[int(c)] for c in cat[:-1]] == [ph.label for ph in plan.phases]
+    assert f"{plan.n_phases} phases" in a1.get_title()
+
+    # the trajectories (Figs 10-11): the lines drawn (mm) are the corner points, ending at the finals
     p3, html = plot_trajectories_3d(traj, tmp_path / "t.png", tmp_path / "t.html")
-    assert png.stat().st_size > 5000 and p3.stat().st_size > 5000
+    assert p3.is_file() and len(drawn["mpl"]) == 2
+    ax3 = drawn["mpl"][1].axes[0]
+    assert [ln.get_label() for ln in ax3.lines] == list(res.robots)
+    (gfig,) = drawn["plotly"]
+    assert [tr.name for tr in gfig.data] == list(res.robots)
+    for i, (r, ln, tr) in enumerate(zip(res.robots, ax3.lines, gfig.data)):
+        xyz = np.column_stack(ln.get_data_3d())
+        np.testing.assert_allclose(xyz, traj[r] * 1e3, rtol=1e-12)
+        np.testing.assert_allclose(xyz[-1], res.predicted_final_m[i] * 1e3, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.column_stack([tr.x, tr.y, tr.z]), traj[r] * 1e3, rtol=1e-12)
     text = html.read_text()
-    assert html.stat().st_size > 1_000_000 and "plotly" in text  # plotly.js embedded: works offline
+    # plotly.js embedded, not fetched: the HTML opens offline
+    scripts = re.findall(r"<script([^>]*)>(.*?)</script>", text, flags=re.S)
+    assert not any(re.search(r"\bsrc\s*=", attrs) for attrs, _ in scripts)
+    assert any(re.search(r"plotly\.js v\d", body) for _, body in scripts)
+
+    # a plan along arbitrary directions: the lower panel steps the three direction components
     anyres = plan_motion(maps, starts, targets, directions="any")
-    assert plot_field_program(anyres.plan, tmp_path / "fp_any.png").exists()
+    plot_field_program(anyres.plan, tmp_path / "fp_any.png")
+    lower = drawn["mpl"][-1].axes[1]
+    assert [ln.get_label() for ln in lower.lines[:3]] == ["d_x", "d_y", "d_z"]
+    for c in range(3):
+        _, comp = _step_values(lower.lines[c])
+        np.testing.assert_array_equal(comp[:-1], [ph.axis[c] for ph in anyres.plan.phases])
 
 
 def _speed_map_fn(config_path, freqs):

@@ -8,6 +8,7 @@ import pytest
 from paddlebot.params import Field, Robot, SolverSettings, load_robot, set_dotted
 from paddlebot.simulation import steady_state
 from paddlebot.studies import paper
+from paddlebot.speedmap_format import crossings
 
 ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
 
@@ -48,7 +49,7 @@ def test_three_robots_speed_maps_differ_and_cross():
     for i in range(3):
         for j in range(i + 1, 3):
             assert np.max(np.abs(maps[i] - maps[j])) > 0.05 * np.max(np.abs(maps))
-    n_cross = sum(len(paper.crossings(f, maps[i], maps[j])) for i in range(3) for j in range(i + 1, 3))
+    n_cross = sum(len(crossings(f, maps[i], maps[j])) for i in range(3) for j in range(i + 1, 3))
     assert n_cross >= 1
     assert maps[2, -1] < 0 < maps[2, 0]  # robot 3 swims backward at high frequency
 
@@ -70,7 +71,7 @@ def test_trend_classifier():
     assert paper.trend(x, -x) == "decreasing"
     assert paper.trend(x, -(x - 2) ** 2 + 10) == "peak"
     assert paper.trend(x, 1 + 1e-3 * x) == "flat"
-    assert paper.crossings(np.array([1.0, 2.0]), np.array([0.0, 1.0]), np.array([1.0, 0.0])) == [pytest.approx(2**0.5)]
+    assert crossings(np.array([1.0, 2.0]), np.array([0.0, 1.0]), np.array([1.0, 0.0])) == [pytest.approx(2**0.5)]
 
 
 def test_quick_study_specs_subsample_the_full_grids():

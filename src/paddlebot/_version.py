@@ -1,4 +1,5 @@
-"""The package's version stamp: one home, imported wherever results are labelled or cached."""
+"""The package's version stamp: one home (pyproject.toml reads `__version__` from here), imported wherever
+results are labelled or cached."""
 
 __version__ = "0.1.0"
 

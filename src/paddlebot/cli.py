@@ -7,7 +7,10 @@ the commands so that ``paddlebot --help`` starts fast.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Optional
 
@@ -47,6 +50,49 @@ def _out_dir(out: Path, option: str = "--out") -> Path:
     except OSError as err:
         _fail(f"{option} {out}: cannot create the directory ({err.strerror})")
     return out
+
+
+def _cluster_options(scheduler: Optional[str], workers: Optional[int]) -> None:
+    """Check --scheduler's form and --workers (>= 1; None: one per core) before any work: one line."""
+    from .cluster import ClusterError, check_scheduler, check_workers
+
+    try:
+        check_scheduler(scheduler)
+        check_workers(workers)
+    except ClusterError as err:
+        _fail(f"--{err}")
+
+
+@contextlib.contextmanager
+def _cluster_errors() -> Iterator[None]:
+    """A scheduler that does not answer (paddlebot.cluster.ClusterError) ends the command in one line."""
+    from .cluster import ClusterError
+
+    try:
+        yield
+    except ClusterError as err:
+        _fail(f"--{err}")
+
+
+@contextlib.contextmanager
+def _one_line_warnings() -> Iterator[None]:
+    """Print store repairs (studies.store.StoreRepairWarning) as one line each, ``warning: <message>``,
+    not as Python's ``file:line: Category: message`` plus a source line; other warnings as before."""
+    from .studies.store import StoreRepairWarning
+
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
+        if issubclass(category, StoreRepairWarning):
+            text = " ".join(str(message).split())
+            console.print(Text.assemble(("warning: ", "yellow"), text), soft_wrap=True, highlight=False)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("always", category=StoreRepairWarning)
+        warnings.showwarning = show
+        yield
 
 
 def _in_range_of(model: type, field_name: str, value: float, scale: float, option: str, unit: str) -> None:
@@ -123,15 +169,20 @@ def sweep(
     def fmt(v: object) -> str:
         return f"{v:.4g}" if isinstance(v, float) else str(v)
 
+    _cluster_options(scheduler, workers)
     try:
         spec = SweepSpec.from_toml(study_toml)
-        store = (out or Path("out")) / f"{spec.name}.zarr"
-        t0 = time.perf_counter()
-        ds = run_sweep(spec, store=store, scheduler=scheduler, workers=workers, overwrite=overwrite,
-                       retry_failed=retry_failed)
-        wall = time.perf_counter() - t0
-    except (ConfigError, StoreError) as e:
+    except ConfigError as e:
         _fail(str(e))
+    store = _out_dir(out or Path("out")) / f"{spec.name}.zarr"
+    with _cluster_errors(), _one_line_warnings():
+        try:
+            t0 = time.perf_counter()
+            ds = run_sweep(spec, store=store, scheduler=scheduler, workers=workers, overwrite=overwrite,
+                           retry_failed=retry_failed)
+            wall = time.perf_counter() - t0
+        except (ConfigError, StoreError) as e:
+            _fail(str(e))
 
     summary = Table(title=f"sweep {spec.name}", show_header=False)
     for k, v in [
@@ -180,9 +231,11 @@ def reproduce(
 
     if not (0 <= control_trials <= 1000):
         _fail(f"--control-trials {control_trials}: must lie in [0, 1000]")
+    _cluster_options(scheduler, workers)
     _out_dir(out)
-    path = run(out, quick=quick, scheduler=scheduler, workers=workers, log=lambda m: console.log(m),
-               control_trials=control_trials)
+    with _cluster_errors(), _one_line_warnings():
+        path = run(out, quick=quick, scheduler=scheduler, workers=workers, log=lambda m: console.log(m),
+                   control_trials=control_trials)
     console.print(f"[green]done:[/green] {path} (figures beside it)")
 
 
@@ -191,6 +244,7 @@ def plan(
     request_toml: Path = typer.Argument(..., help="plan request (TOML)"),
     out: Path = typer.Option(Path("out/plan"), "--out", help="output directory"),
     verify: bool = typer.Option(True, "--verify/--no-verify", help="simulate the whole plan"),
+    strict: bool = typer.Option(False, "--strict", help="exit 1 when the simulated plan misses the request's tolerance"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
     workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
 ) -> None:
@@ -201,12 +255,13 @@ def plan(
     from .studies.speedmap import SpeedMapError
     from .workflows.plan import plan_and_verify
 
+    _cluster_options(scheduler, workers)
     try:
         load_plan_request(request_toml)
     except ConfigError as e:
         _fail(str(e))
     _out_dir(out)
-    with dask_client(scheduler, workers) as client:
+    with _cluster_errors(), _one_line_warnings(), dask_client(scheduler, workers) as client:
         try:
             run = plan_and_verify(request_toml, out, client=client, verify=verify, progress=True,
                                   status=console.status, on_plan=lambda outcome: console.print(outcome["summary"]))
@@ -221,10 +276,20 @@ def plan(
             t.add_row(r["robot"], ", ".join(f"{v:.3f}" for v in r["simulated_mm"]), f"{r['error_um']:.1f}",
                       "yes" if r["met"] else "[red]no[/red]", f"{r['error_over_displacement']:.2%}")
         console.print(t)
-        console.print(ver.verdict(), soft_wrap=True, markup=False)
         if run.coils is not None:
             console.print(run.coils_text, soft_wrap=True, markup=False)
     console.print(f"wrote {out}")
+    if ver is not None:
+        if not ver.all_met:
+            # a plan that misses in simulation is the model's result (the steady-speed plan does not see
+            # the switch transients), not a failed command; --strict makes it one, for scripts
+            why = "Exit 1 (--strict)." if strict else "Exit 0: the plan was made and verified; --strict exits 1."
+            console.print(Text.assemble(("verification: tolerance missed: ", "red"), ver.verdict(), f" {why}"),
+                          soft_wrap=True, highlight=False)
+            if strict:
+                raise typer.Exit(1)
+            return
+        console.print(ver.verdict(), soft_wrap=True, markup=False)
 
 
 @app.command()
@@ -234,17 +299,20 @@ def coils(
     amplitude_mt: float = typer.Option(7.0, "--field-mT", help="amplitude for the realized waveforms (mT)"),
 ) -> None:
     """A coil system: |B| and non-uniformity over the workspace, each axis's frequency-amplitude envelope, realized waveforms."""
-    from .coils.config import load_coils
+    from .coils.config import amplitude_limit, load_coils
     from .coils.figures import coil_report
 
     if not (0 < amplitude_mt <= 1000):
         _fail(f"--field-mT = {amplitude_mt:g} is outside the allowed range (0, 1000] mT")
     try:
         system = load_coils(coils_toml)
+        why = amplitude_limit(system, amplitude_mt * 1e-3)
+        if why:
+            _fail(f"--field-mT = {amplitude_mt:g} ({coils_toml}): {why}")
         _out_dir(out)
         res = coil_report(system, out, amplitude_T=amplitude_mt * 1e-3)
     except (ConfigError, ValueError) as e:
-        _fail(str(e))
+        _fail(" ".join(str(e).split()))
     console.print(res["summary"], markup=False, soft_wrap=True)
     console.print(f"wrote {out}")
 
@@ -266,12 +334,12 @@ def control(
     serial: bool = typer.Option(False, "--serial", help="run the trials in this process (no Dask)"),
 ) -> None:
     """Closed-loop control in simulation: Monte Carlo of closed against open loop; writes figures, a table, control.md."""
-    import contextlib
     import sys
 
     from .cluster import dask_client
     from .control.closedloop.montecarlo import Case, ControlRequestError
     from .control.openloop.planner import InfeasiblePlanError
+    from .control.openloop.request import load_plan_request
     from .studies.speedmap import SpeedMapError
     from .workflows.closed_loop import run_control_request
 
@@ -291,13 +359,20 @@ def control(
         _fail(f"--workspace-margin-mm {margin_mm:g}: must lie in [0, 1000] mm")
     if not (oracle == 0 or 2 <= oracle <= 1000):
         _fail(f"--oracle-frequencies {oracle}: 0 (no oracle) or 2-1000")
+    if seed < 0:
+        _fail(f"--seed {seed}: must be >= 0")
+    _cluster_options(scheduler, workers)
+    try:  # the request and every robot (and coil) file it names, before a cluster is started
+        load_plan_request(request_toml)
+    except ConfigError as e:
+        _fail(str(e))
     cases = [Case(f"scatter {v:.0%}", v, noise_um * 1e-6, frame_rate_Hz=frame_rate) for v in levels]
     if systematic:
         cases.append(Case("systematic factor 0.6-2", 0.0, noise_um * 1e-6, factor_range=(0.6, 2.0),
                           frame_rate_Hz=frame_rate, time_target=2.0))
     _out_dir(out)
     cluster = contextlib.nullcontext(None) if serial else dask_client(scheduler, workers)
-    with cluster as client:
+    with _cluster_errors(), _one_line_warnings(), cluster as client:
         try:
             res = run_control_request(request_toml, out, None,
                                       cases=cases, trials=trials, seed=seed, client=client, oracle_frequencies=oracle,
@@ -336,8 +411,7 @@ def design(
     from .studies.store import StoreError
     from .workflows.design import run_design
 
-    if workers is not None and workers < 1:
-        _fail(f"--workers {workers}: must be >= 1")
+    _cluster_options(scheduler, workers)
     if seed is not None and seed < 0:
         _fail(f"--seed {seed}: must be >= 0")
     try:
@@ -347,7 +421,7 @@ def design(
     if seed is not None:
         space = space.model_copy(update={"search": space.search.model_copy(update={"seed": seed})})
     _out_dir(out)
-    with dask_client(scheduler, workers) as client:
+    with _cluster_errors(), _one_line_warnings(), dask_client(scheduler, workers) as client:
         try:
             res = run_design(space, out, client=client, verify=verify, progress=True, log=lambda m: console.log(m))
         except (ConfigError, StoreError, ValueError, RuntimeError) as e:

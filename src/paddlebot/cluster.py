@@ -4,21 +4,82 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import warnings
 from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["dask_client"]
+__all__ = ["dask_client", "ClusterError", "check_scheduler", "check_workers", "CONNECT_TIMEOUT_S"]
+
+#: Seconds to wait for a scheduler to answer before giving up (dask's own default is 30 s).
+CONNECT_TIMEOUT_S = 10
+
+#: ``[PROTOCOL://]HOST:PORT`` (HOST a name, IPv4 or [IPv6]) or ``inproc://ADDRESS``.
+_NET_ADDRESS = re.compile(r"^(?:(?:tcp|tls|ws|wss|ucx)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)"
+                          r":(?P<port>\d{1,5})$")
+_INPROC_ADDRESS = re.compile(r"^inproc://\S+$")
+ALLOWED_SCHEDULERS = "tcp://HOST:PORT (or tls://, ws://, wss://, ucx://; HOST:PORT means tcp), or inproc://ADDRESS"
+
+
+class ClusterError(ValueError):
+    """A scheduler address or worker count that cannot work, or a scheduler that does not answer.
+    ``subject`` names what is wrong (``scheduler ADDRESS`` or ``workers N``), ``reason`` why, in one line."""
+
+    def __init__(self, subject: str, reason: str):
+        super().__init__(f"{subject}: {reason}")
+        self.subject, self.reason = subject, reason
+
+
+def check_scheduler(address: str | None) -> str | None:
+    """``address`` if it has the form of a Dask scheduler address (see ``ALLOWED_SCHEDULERS``;
+    None: a local cluster), else :class:`ClusterError`. Nothing is contacted."""
+    if address is None:
+        return None
+    a = address.strip()
+    m = _NET_ADDRESS.match(a)
+    if m is not None and 1 <= int(m["port"]) <= 65535:
+        return a
+    if _INPROC_ADDRESS.match(a):
+        return a
+    if m is not None:
+        why = "the port must be 1-65535"
+    elif _NET_ADDRESS.match(a + ":1"):
+        why = "missing :PORT"
+    else:
+        why = "not a Dask scheduler address"
+    raise ClusterError(f"scheduler {address!r}", f"{why}; give {ALLOWED_SCHEDULERS}")
+
+
+def check_workers(workers: int | None) -> int | None:
+    """``workers`` if it is None (one per core) or >= 1, else :class:`ClusterError`."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ClusterError(f"workers {workers!r}", "must be a whole number >= 1 (leave it out for one per core)")
+    return workers
 
 
 @contextlib.contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
     """A ``dask.distributed.Client`` on ``scheduler`` (e.g. ``tcp://host:8786``), or on a new local
-    process cluster of ``workers`` single-threaded workers (default: one per core), closed on exit."""
+    process cluster of ``workers`` single-threaded workers (default: one per core), closed on exit.
+    A malformed address, a worker count < 1, or a scheduler that does not answer within
+    ``CONNECT_TIMEOUT_S`` raise :class:`ClusterError` (one line, naming the address)."""
     from dask.distributed import Client, LocalCluster
 
+    scheduler = check_scheduler(scheduler or None)
+    check_workers(workers)
     if scheduler:
-        with Client(scheduler) as c:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except OSError:  # refused, unreachable, timed out (TimeoutError is an OSError)
+            raise ClusterError(f"scheduler {scheduler!r}",
+                               f"no Dask scheduler answered within {CONNECT_TIMEOUT_S} s (connect timeout); check the "
+                               f"address and that `dask scheduler` runs there and is reachable") from None
+        except Exception as err:  # noqa: BLE001 - something answered, but not as a Dask scheduler
+            first = (str(err).splitlines() or [""])[0][:120]
+            raise ClusterError(f"scheduler {scheduler!r}",
+                               f"what answered there is not a Dask scheduler ({type(err).__name__}: {first}); "
+                               f"check the address and port") from None
+        with client as c:
             yield c
         return
     n = workers or os.cpu_count() or 1

@@ -6,7 +6,7 @@ the period start and t0 the segment's start, and a sign ``sgn`` (the disk's lag 
 wave (bipolar, duty D): +B0 on [0, D T), -B0 on [D T, T). Sine: B0 sin(2 pi f t), positive on the
 first half period. The exponential term is the realized square wave of a coil behind a real driver
 (``Field.driver``: an R-L circuit, voltage saturation, a current loop's bandwidth; built by
-:mod:`paddlebot.coils.driver`, docs/coils.md); ideal waves have c2 = rate = 0, so their values are
+:mod:`paddlebot.drive`, docs/coils.md); ideal waves have c2 = rate = 0, so their values are
 bit for bit those of the two-term form.
 
 ``S_W`` weighs a segment's time steps: the integrator gives it ``round(w * steps_per_stroke)``
@@ -42,7 +42,7 @@ N_COLUMNS = 10
 MIN_SEGMENT_STEPS = 4
 
 #: A cycle phase within this many cycles before a segment start counts as in that segment: phases
-#: accumulated in floating point land a few ulps short of a switch (control.export samples).
+#: accumulated in floating point land a few ulps short of a switch (control.openloop.export samples).
 SWITCH_TOL_CYCLES = 1e-9
 
 

@@ -33,6 +33,7 @@ __all__ = [
     "Robot",
     "Field",
     "CoilDriver",
+    "DriverLimits",
     "SolverSettings",
     "ConfigError",
     "load_robot",
@@ -43,6 +44,7 @@ __all__ = [
     "check_robot_table",
     "defaults_used",
     "validate",
+    "describe_error",
     "robot_from_dict",
     "set_dotted",
     "get_dotted",
@@ -168,22 +170,29 @@ class Robot(_Model):
     body: Body = Body()
 
 
-class CoilDriver(_Model):
-    """One coil axis behind its driver, as the realized waveform needs it (docs/coils.md).
+class DriverLimits(_Model):
+    """A coil driver's own settings: its mode and limits (a coil-system file's ``[driver]`` table).
 
-    The coil is an R-L load; ``voltage`` mode: the driver applies the square wave +-R I0 (I0 the
-    current of the commanded amplitude), so the current rises with tau = L/R; ``current`` mode: a
-    current loop of first order with ``bandwidth_Hz``, its voltage clipped at +-``voltage_limit_V``.
-    ``tesla_per_amp``: the field per ampere along the axis where the robot is.
+    ``voltage`` mode: the driver applies the square wave +-R I0 (I0 the current of the commanded
+    amplitude), so the current rises with tau = L/R; ``current`` mode: a current loop of first
+    order with ``bandwidth_Hz``, its voltage clipped at +-``voltage_limit_V``.
     """
 
     mode: Literal["voltage", "current"] = "current"
-    resistance_ohm: float = _rng(1e-4, 1e5, "ohm", default=6.0, description="winding resistance R")
-    inductance_H: float = _rng(1e-8, 100.0, "H", default=0.038, description="winding inductance L")
     voltage_limit_V: float = _rng(1e-3, 1e5, "V", default=48.0, description="driver voltage limit")
     current_limit_A: float = _rng(1e-4, 1e5, "A", default=10.0, description="driver current limit")
-    tesla_per_amp: float = _rng(1e-9, 10.0, "T/A", default=2e-3, description="field per ampere at the robot")
     bandwidth_Hz: float = _rng(1e-3, 1e8, "Hz", default=1e3, description="current loop bandwidth (current mode)")
+
+
+class CoilDriver(DriverLimits):
+    """One coil axis behind its driver, as the realized waveform needs it (docs/coils.md): the
+    driver's limits, the coil as an R-L load, and ``tesla_per_amp``, the field per ampere along the
+    axis where the robot is.
+    """
+
+    resistance_ohm: float = _rng(1e-4, 1e5, "ohm", default=6.0, description="winding resistance R")
+    inductance_H: float = _rng(1e-8, 100.0, "H", default=0.038, description="winding inductance L")
+    tesla_per_amp: float = _rng(1e-9, 10.0, "T/A", default=2e-3, description="field per ampere at the robot")
 
     @property
     def time_constant_s(self) -> float:
@@ -284,29 +293,78 @@ _MODELS = {"robot": Robot, "field": Field, "solver": SolverSettings}
 
 
 def _format_error(err: ValidationError, model: type[BaseModel], prefix: str = "") -> str:
-    lines = []
-    for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"])
-        where = f"{prefix}{loc}" if loc else prefix.rstrip(".") or model.__name__
-        value = e.get("input")
-        ctx = e.get("ctx") or {}
-        if e["type"] == "extra_forbidden":
-            lines.append(f"{where}: unknown key (value {value!r})")
-        elif "ge" in ctx or "le" in ctx or e["type"] in ("greater_than_equal", "less_than_equal"):
-            unit = _unit_of(model, e["loc"])
-            lo, hi = range_of(model, e["loc"])
-            lines.append(
-                f"{where} = {value!r} is outside the allowed range [{lo:g}, {hi:g}] {unit}".rstrip()
-                + (" (wrong unit scale? values are SI)" if unit in ("m", "T", "s", "Pa") else "")
-            )
-        elif e["type"] in _TYPE_ERRORS:
-            unit = _unit_of(model, e["loc"])
-            lo, hi = range_of(model, e["loc"])
-            rng = f" in [{lo:g}, {hi:g}] {unit}".rstrip() if math.isfinite(lo) or math.isfinite(hi) else ""
-            lines.append(f"{where} = {value!r} must be {_TYPE_ERRORS[e['type']]}{rng}")
-        else:
-            lines.append(f"{where}: {e['msg']} (value {value!r})")
-    return "; ".join(lines)
+    return "; ".join(describe_error(e, model, prefix) for e in err.errors())
+
+
+def describe_error(e: Any, model: type[BaseModel], prefix: str = "") -> str:
+    """One pydantic error (an item of ``ValidationError.errors()`` raised by ``model``) as the text
+    :func:`validate` reports: the dotted key, the value (truncated; never a whole table) and what is
+    allowed (range and unit, type, or the model's own check)."""
+    loc = ".".join(str(p) for p in e["loc"])
+    where = f"{prefix}{loc}" if loc else prefix.rstrip(".")
+    value = e.get("input")
+    ctx = e.get("ctx") or {}
+    if e["type"] == "extra_forbidden":
+        return f"{where}: unknown key" + _suggest(model, e["loc"])
+    if e["type"] == "missing" and e["loc"] and isinstance(e["loc"][-1], int):  # a short array
+        return f"{where.rpartition('.')[0]}: too few values (item {e['loc'][-1]} missing)"
+    if e["type"] == "missing":
+        return f"{where}: missing required key"
+    if "ge" in ctx or "le" in ctx or e["type"] in ("greater_than_equal", "less_than_equal"):
+        unit = _unit_of(model, e["loc"])
+        lo, hi = range_of(model, e["loc"])
+        lo, hi = (ctx.get("ge", lo) if math.isinf(lo) else lo), (ctx.get("le", hi) if math.isinf(hi) else hi)
+        return (f"{where} = {_short(value)} is outside the allowed range [{lo:g}, {hi:g}] {unit}".rstrip()
+                + (" (wrong unit scale? values are SI)" if unit in ("m", "T", "s", "Pa") else ""))
+    if e["type"] in _TYPE_ERRORS:
+        unit = _unit_of(model, e["loc"])
+        lo, hi = range_of(model, e["loc"])
+        rng = f" in [{lo:g}, {hi:g}] {unit}".rstrip() if math.isfinite(lo) or math.isfinite(hi) else ""
+        return f"{where} = {_short(value)} must be {_TYPE_ERRORS[e['type']]}{rng}"
+    if e["type"] in ("value_error", "assertion_error"):
+        # a model's own check: its message names the fields and values (never the whole table)
+        msg = str(e["msg"]).removeprefix("Value error, ").removeprefix("Assertion failed, ")
+        return f"{where}: {msg}" if where else msg
+    return f"{where or model.__name__}: {e['msg']} (value {_short(value)})"
+
+
+#: The most characters of a value an error message quotes.
+_VALUE_CHARS = 60
+
+
+def _short(value: Any) -> str:
+    """``repr(value)`` for an error message, truncated; a table is named by its keys, never dumped."""
+    if isinstance(value, dict):
+        keys = ", ".join(str(k) for k in value)
+        text = f"a table with keys {keys}" if keys else "an empty table"
+    else:
+        text = repr(value)
+    return text if len(text) <= _VALUE_CHARS else text[:_VALUE_CHARS - 3] + "..."
+
+
+def _model_at(model: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
+    """The model that holds the key at ``loc`` (its parent), through optional, list and dict fields."""
+    m: type[BaseModel] | None = model
+    for part in loc[:-1]:
+        if isinstance(part, int) or m is None:
+            continue
+        if part in m.model_fields:
+            found = _models_in(m.model_fields[part].annotation)
+            m = found[0] if found else None
+        # else: a dict key (e.g. an axis name) or a list index: the same value type
+    return m
+
+
+def _suggest(model: type[BaseModel], loc: tuple) -> str:
+    """"; did you mean X?" for a misspelt key, with the keys allowed there."""
+    import difflib
+
+    parent = _model_at(model, loc)
+    if parent is None or not loc:
+        return ""
+    allowed = list(parent.model_fields)
+    close = difflib.get_close_matches(str(loc[-1]), allowed, n=1, cutoff=0.6)
+    return f"; did you mean {close[0]}?" if close else f" (allowed: {', '.join(allowed)})"
 
 
 _TYPE_ERRORS = {
@@ -319,13 +377,27 @@ _TYPE_ERRORS = {
 }
 
 
+def _models_in(ann: Any) -> list[type[BaseModel]]:
+    """The pydantic models inside an annotation (``M``, ``M | None``, ``list[M]``, ``dict[K, M]``)."""
+    import typing
+
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return [ann]
+    return [m for a in typing.get_args(ann) for m in _models_in(a)]
+
+
 def _field_info(model: type[BaseModel], loc: tuple) -> Any:
     m: Any = model
     info = None
     for part in loc:
-        if not (isinstance(m, type) and issubclass(m, BaseModel)) or part not in m.model_fields:
-            return info
-        info = m.model_fields[part]
+        if isinstance(part, int):
+            continue  # a list or tuple index: the same field
+        owners = [x for x in _models_in(m) if part in x.model_fields]
+        if not owners:
+            if isinstance(m, type) and issubclass(m, BaseModel):
+                return None  # not a field of the model (an unknown key)
+            continue  # a dict key (e.g. an axis name): the field's value type
+        info = owners[0].model_fields[part]
         m = info.annotation
     return info
 
@@ -420,13 +492,31 @@ def required_robot_keys(table: dict) -> list[str]:
 
 
 def check_robot_table(table: dict, where: str) -> None:
-    """Raise :class:`ConfigError` when a ``[robot]`` table from ``where`` lacks a physical key."""
+    """Raise :class:`ConfigError` when a ``[robot]`` table from ``where`` has an unknown (e.g. misspelt)
+    key, named with the close match, or lacks a physical key."""
+    unknown = _unknown_keys(table, Robot, "robot.")
+    if unknown:
+        raise ConfigError(f"{where}: " + "; ".join(unknown))
     missing = [k for k in required_robot_keys(table) if not _has(table, k)]
     if missing:
         raise ConfigError(
             f"{where}: missing required key(s) " + ", ".join(f"robot.{k}" for k in missing)
             + " (a robot file gives every physical parameter, in SI units; see examples/robots/default.toml)"
         )
+
+
+def _unknown_keys(table: dict, model: type[BaseModel], prefix: str) -> list[str]:
+    """``"<prefix>key: unknown key; did you mean ...?"`` for each key of ``table`` (and its sub-tables)
+    that ``model`` does not have."""
+    out = []
+    for k, v in table.items():
+        if k not in model.model_fields:
+            out.append(f"{prefix}{k}: unknown key" + _suggest(model, (k,)))
+            continue
+        sub = _models_in(model.model_fields[k].annotation)
+        if isinstance(v, dict) and sub:
+            out += _unknown_keys(v, sub[0], f"{prefix}{k}.")
+    return out
 
 
 def defaults_used(table: dict) -> list[str]:
@@ -468,18 +558,25 @@ def load_robot_tables(path: str | Path) -> dict[str, dict]:
 def load_robot(path: str | Path) -> Robot:
     """Load a robot TOML file (``[robot]`` with sub-tables fluid/cilium/disk/body; every physical
     key required, see :data:`REQUIRED_ROBOT_KEYS`; the name defaults to the file's stem)."""
-    return robot_from_dict(load_robot_tables(path)["robot"])
+    tables = load_robot_tables(path)
+    try:
+        return robot_from_dict(tables["robot"])
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
 
 
 def load_config(path: str | Path) -> tuple[Robot, Field, SolverSettings]:
     """Load robot, field and solver settings from one TOML file (a missing [field] is the paper's
     base case, a missing [solver] the default settings)."""
     t = load_robot_tables(path)
-    return (
-        validate(Robot, t["robot"], "robot."),
-        validate(Field, t["field"], "field."),
-        validate(SolverSettings, t["solver"], "solver."),
-    )
+    try:
+        return (
+            validate(Robot, t["robot"], "robot."),
+            validate(Field, t["field"], "field."),
+            validate(SolverSettings, t["solver"], "solver."),
+        )
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
 
 
 def get_dotted(model: BaseModel, dotted: str) -> Any:

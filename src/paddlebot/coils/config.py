@@ -38,12 +38,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
-from ..params import CoilDriver, ConfigError, load_toml, validate
+from ..params import CoilDriver, ConfigError, DriverLimits, load_toml, validate
 from . import geometry as geo
 from .field import field_per_amp
 from .geometry import AXES
 
-__all__ = ["CoilSystem", "CoilAxis", "DriverSettings", "Workspace", "Envelope", "load_coils", "coils_from_dict",
+__all__ = ["CoilSystem", "CoilAxis", "Workspace", "Envelope", "load_coils", "coils_from_dict",
            "AXES"]
 
 
@@ -56,23 +56,16 @@ class _M(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
-class DriverSettings(_M):
-    mode: Literal["voltage", "current"] = "current"
-    voltage_limit_V: float = _rng(1e-3, 1e5, "V", default=48.0)
-    current_limit_A: float = _rng(1e-4, 1e5, "A", default=10.0)
-    bandwidth_Hz: float = _rng(1e-3, 1e8, "Hz", default=1e3)
-
-
 class CoilAxis(_M):
     kind: Literal["helmholtz", "maxwell", "custom"] = "helmholtz"
     radius_m: float = _rng(1e-3, 10.0, "m")
     spacing_m: float | None = _rng(1e-4, 20.0, "m", default=None)
-    turns: int = PField(ge=1, le=10**6)
+    turns: int = PField(ge=1, le=10**6, json_schema_extra={"unit": "turns"})
     resistance_ohm: float | None = _rng(1e-4, 1e5, "ohm", default=None)
     wire_diameter_m: float | None = _rng(1e-5, 0.05, "m", default=None)
     inductance_H: float | None = _rng(1e-8, 100.0, "H", default=None)
     winding_radius_m: float | None = _rng(1e-5, 1.0, "m", default=None)
-    driver: DriverSettings = DriverSettings()
+    driver: DriverLimits = DriverLimits()
 
     @model_validator(mode="after")
     def _check(self) -> "CoilAxis":
@@ -167,12 +160,42 @@ class CoilSystem(_M):
         return np.array(self.workspace.half_size_mm) * 1e-3
 
 
+def amplitude_limit(system: CoilSystem, amplitude_T: float) -> str:
+    """"" when every axis's driver holds ``amplitude_T`` at the centre (its current limit, and its
+    voltage limit across the winding's R); else one line: the first axis that cannot, the current it
+    needs, the limit it passes, and the largest amplitude (mT) all three axes make."""
+    import math
+
+    caps = {}
+    for a in AXES:
+        d = system.driver(a)
+        i_cap, which = d.current_limit_A, f"current_limit_A = {d.current_limit_A:g} A"
+        if d.voltage_limit_V / d.resistance_ohm < i_cap:
+            i_cap = d.voltage_limit_V / d.resistance_ohm
+            which = f"voltage_limit_V = {d.voltage_limit_V:g} V (R = {d.resistance_ohm:.4g} ohm)"
+        caps[a] = (i_cap * d.tesla_per_amp, which, d)
+    bad = [a for a in AXES if amplitude_T > caps[a][0] * (1 + 1e-12)]
+    if not bad:
+        return ""
+    top_mT = min(c[0] for c in caps.values()) * 1e3
+    k = 3 - math.floor(math.log10(top_mT)) if top_mT > 0 else 0
+    top = math.floor(top_mT * 10**k) / 10**k  # 4 digits, rounded down: the value printed is allowed
+    _, which, d = caps[bad[0]]
+    need = amplitude_T / d.tesla_per_amp
+    return (f"axis {bad[0]} needs {need:.4g} A (R I = {need * d.resistance_ohm:.4g} V), above its driver's {which}; "
+            f"allowed (0, {top:g}] mT for this coil system")
+
+
 def coils_from_dict(data: dict, where: str = "coils") -> CoilSystem:
     """Validate a coil-system table; ``[driver]`` defaults are merged into each axis's driver."""
     data = dict(data)
     defaults = data.pop("driver", {})
     if not isinstance(defaults, dict):
         raise ConfigError(f"{where}: driver must be a table ([driver]), got {defaults!r}")
+    try:  # the defaults once, under their own name (not once per axis they are merged into)
+        validate(DriverLimits, defaults, "driver.")
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
     axes = data.get("axes")
     if isinstance(axes, dict):
         merged = {}

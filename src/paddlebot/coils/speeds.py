@@ -1,7 +1,7 @@
 """Speed maps under the field a coil system really makes, and how far they move from the ideal's.
 
 :func:`realized_field` is the :class:`paddlebot.params.Field` a robot at a position feels on one
-axis: the square wave that axis's driver realizes (coils.driver), scaled by the along-axis field
+axis: the square wave that axis's driver realizes (drive), scaled by the along-axis field
 per ampere at the robot (coils.field). Speed maps of it are ordinary cached speed maps
 (studies.speedmap): the driver is part of the field, so of the cache key.
 """

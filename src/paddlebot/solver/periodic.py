@@ -249,6 +249,7 @@ def periodic_orbit(system: PaddleSystem, y_start: np.ndarray | None = None,
         prev_disp = disp
         y = y1
     raise SimulationError(
+        f"robot {system.robot.name!r} at {system.field.frequency_Hz:g} Hz, {system.field.amplitude_T:g} T: "
         f"no periodic steady state after {system.periods_integrated} periods "
         f"(state residual {res:.3g} x swing > solver.state_tol = {s.state_tol:g}); "
         + _march_advice(history, s.state_tol, system.periods_integrated)

@@ -32,6 +32,7 @@ from paddlebot.params import (
     Field,
     Robot,
     SolverSettings,
+    describe_error,
     load_robot_tables,
     load_toml,
     validate,
@@ -91,10 +92,11 @@ def _expand_range(name: str, spec: Mapping) -> list[float]:
     spacing = spec.get("spacing", "linear")
     if not isinstance(num, int) or isinstance(num, bool) or num < 1:
         raise ValueError(f"axis {name!r}: num = {num!r} must be a positive integer")
-    try:
-        start, stop = float(start), float(stop)
-    except (TypeError, ValueError):
-        raise ValueError(f"axis {name!r}: start/stop must be numbers (got {spec['start']!r}, {spec['stop']!r})") from None
+    for key, v in (("start", start), ("stop", stop)):  # strict, as the configs: no numbers as strings
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"axis {name!r}: {key} = {v!r} must be a finite number (not a string or other "
+                             f"type; SI units)")
+    start, stop = float(start), float(stop)
     if spacing in ("linear", "lin"):
         vals = np.linspace(start, stop, num)
     elif spacing in ("log", "geometric"):
@@ -138,13 +140,11 @@ def _set_in(data: dict, dotted: str, value: Any) -> None:
 def _clean_validation_error(err: ValidationError) -> str:
     msgs = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"])
         msg = str(e["msg"]).removeprefix("Value error, ")
-        if e["type"] == "extra_forbidden":
-            msg = f"{loc}: unknown key"
-        elif loc and not msg.startswith(("axis", "point", "sweep", "base")):
-            msg = f"{loc}: {msg} (value {e.get('input')!r})"
-        msgs.append(msg)
+        if e["type"] == "value_error" and (not e["loc"] or msg.startswith(("axis", "point", "sweep", "base"))):
+            msgs.append(msg)  # the spec's own checks name the axis, value and point
+        else:  # as params.validate says it: key, value (never a whole table), range and unit
+            msgs.append(describe_error(e, SweepSpec))
     return "; ".join(msgs)
 
 

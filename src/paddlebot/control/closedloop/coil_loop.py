@@ -3,7 +3,7 @@
 :class:`LoopCoils` is what the closed loop needs of a :class:`~paddlebot.coils.config.CoilSystem`:
 
 - the field the *true* robots feel (:meth:`LoopCoils.true_field`): the realized wave of the phase's
-  axis (coils.driver) at the robot's own amplitude (coils.field, when ``local``), its factor
+  axis (drive) at the robot's own amplitude (coils.field, when ``local``), its factor
   rounded to ``amplitude_quantum`` (1e-5, execute's MIDPOINT_RTOL) so that robots that barely move
   share their orbits and runs in the RobotSet caches; a calibration error scales the T/A (the
   current stays the one commanded);

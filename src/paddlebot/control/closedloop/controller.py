@@ -1,8 +1,8 @@
 """Closed-loop independent control: re-plan from tracked positions after every chunk (receding horizon).
 
-:func:`run_closed_loop` drives a :class:`~paddlebot.control.plant.Plant` (docs/closed_loop.md). Each
-step plans the remaining displacement with :func:`~paddlebot.control.planner.plan_motion` on the
-learned speed maps (:class:`~paddlebot.control.estimator.Estimator`) from the estimated positions,
+:func:`run_closed_loop` drives a :class:`~paddlebot.control.closedloop.plant.Plant` (docs/closed_loop.md). Each
+step plans the remaining displacement with :func:`~paddlebot.control.openloop.planner.plan_motion` on the
+learned speed maps (:class:`~paddlebot.control.closedloop.estimator.Estimator`) from the estimated positions,
 plays one chunk of it, and updates the estimates from the frames taken meanwhile:
 
 - far from the targets: a loose planner band; probes (<= ``probe_s``) of frequencies whose speed is
@@ -339,7 +339,7 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
     ``robots`` and ``nominal_maps`` are the model (nominal designs and their speed maps, in the
     plant's robot order). The truth of a simulated plant (``true_positions_m``) is recorded in the
     result for evaluation; no decision reads it. ``twin_field(phase)``: the field the nominal twin
-    plays (a coil system's realized wave at the centre: control.coil_loop.LoopCoils.centre_field;
+    plays (a coil system's realized wave at the centre: control.closedloop.coil_loop.LoopCoils.centre_field;
     default the phase's ideal drive); the maps must then be of the realized waves, on frequencies
     the drivers play (the planner commands nothing else).
     """
@@ -385,7 +385,7 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
                 log(f"t = {L.t / 3600:7.3f} h  {kind:5s} {ph.label} {ph.frequency_Hz:7.3f} Hz x {ph.n_cycles:8d}  "
                     f"est. errors (um) {np.round(units.um(np.linalg.norm(L.targets - L.est.positions_m, axis=1)), 1)}")
     executed = Plan(phases=L.played, robots=L.names,
-                    meta={"controller": "paddlebot.control.closed_loop.run_closed_loop", "status": status})
+                    meta={"controller": "paddlebot.control.closedloop.controller.run_closed_loop", "status": status})
     ds = _dataset(L, steps, points, status, first)
     return ClosedLoopResult(status, first, executed, ds, L.est, L.targets)
 

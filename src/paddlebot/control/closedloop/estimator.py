@@ -12,7 +12,7 @@ Three linear-Gaussian models per robot, refitted from the tracked frames after e
   shift term moves zero crossings, which a multiplicative correction cannot.
 - :class:`TransientModel`: the displacement of a switch transient (the cilia settling into a new
   stroke, up to ~25 um) as ``(k0 + k1 (c(f) - 1))`` times the nominal model's own transient for that
-  switch (from :class:`~paddlebot.control.twin.NominalTwin`), ``c = U/U_nom`` the learned speed ratio
+  switch (from :class:`~paddlebot.control.closedloop.twin.NominalTwin`), ``c = U/U_nom`` the learned speed ratio
   at the new frequency; Bayesian linear regression for (k0, k1).
 - :class:`Tracker`: the position along each coordinate. Chunks at the same axis and frequency played
   back to back form a *run*; a run's frames are fitted with ``xi_k = xi_0 + U tau_k + q e_k`` (xi along

@@ -4,7 +4,7 @@ A *case* is a kind of plant (fabrication scatter, tracker noise, systematic mode
 amplitude error); a *trial* draws its true robots and noise from a seed (numpy SeedSequence of the
 base seed, the case's index and the trial's). Each trial runs
 
-- closed loop: :func:`~paddlebot.control.closed_loop.run_closed_loop` on a :class:`SimulatedPlant`;
+- closed loop: :func:`~paddlebot.control.closedloop.controller.run_closed_loop` on a :class:`SimulatedPlant`;
 - open loop: the nominal plan (the closed loop's first plan) played on a fresh plant with the same
   seed, so the same true robots and noise;
 - optionally the *oracle*: the whole-cycle plan on the true robots' own speed maps (a coarse grid),
@@ -60,7 +60,7 @@ class Case:
     time_target: float = 1.3  # the closed loop should finish within this x the nominal plan's time
 
 
-#: The evaluation of issue 10: scatter 0 / 10 / 20 % with 2 um noise, and a systematic factor in [0.6, 2].
+#: The closed-loop evaluation: scatter 0 / 10 / 20 % with 2 um noise, and a systematic factor in [0.6, 2].
 PAPER_CASES = (
     Case("scatter 0 %", 0.0),
     Case("scatter 10 %", 0.1),
@@ -82,7 +82,7 @@ class Problem:
     oracle_frequencies_Hz: np.ndarray | None = None  # None: no oracle plans
     solver: SolverSettings | None = None  # the simulator's settings (plant and twin)
     nominal_plan: Any = None  # PlanResult; filled by run_montecarlo
-    coils: Any = None  # control.coil_loop.LoopCoils: realized waves, local amplitudes, the envelope; None: ideal
+    coils: Any = None  # control.closedloop.coil_loop.LoopCoils: realized waves, local amplitudes, the envelope; None: ideal
     notes: list[str] = field(default_factory=list)  # for control.md (e.g. the coil system and its envelope)
 
     @property
@@ -114,7 +114,7 @@ def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, wor
     With a ``[coils]`` section (as ``paddlebot plan``): the grid is cut to the frequencies every
     axis's driver plays at the amplitude (the envelope's intersection), the maps are the reference
     axis's realized-wave maps (``speed_map_fn(config, frequencies, field)``), and the plants play the
-    realized waves at each robot's local amplitude (``coils.local_amplitude``; control.coil_loop).
+    realized waves at each robot's local amplitude (``coils.local_amplitude``; control.closedloop.coil_loop).
 
     Raises ConfigError for a bad request and :class:`ControlRequestError` for one the closed loop
     cannot play (directions = "any", or continuous phases, or no frequency every axis plays).

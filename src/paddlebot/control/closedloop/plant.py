@@ -9,14 +9,14 @@ first phase, with the robots at rest.
   (lognormal, median = nominal, one coefficient of variation per dotted parameter, seeded), run
   through the simulator (the cilium state carries across phases: :class:`~.twin.RobotSet`); optional
   field-amplitude error and systematic model error (each robot's displacement scaled by a smooth
-  factor of log f); optional coil system (control.coil_loop: each robot feels the realized wave of
+  factor of log f); optional coil system (control.closedloop.coil_loop: each robot feels the realized wave of
   the phase's axis at its own amplitude); tracker noise (Gaussian, per coordinate) at a frame rate. Frames are
   phase-locked to the drive: one every ``round(f / frame_rate)`` cycles at a cycle start, and one
   at the end of every phase, so the stroke within a cycle does not blur the track.
 - :class:`ReplayPlant`: replays a logged run (the commanded phase table and the positions CSV, the
   lab protocol's two files) and checks that the controller commands the logged phases.
 
-Files: ``phase_table.csv`` as :func:`paddlebot.control.export.write_phase_table` writes it (read
+Files: ``phase_table.csv`` as :func:`paddlebot.control.openloop.export.write_phase_table` writes it (read
 back by :func:`read_phase_table`) and ``positions.csv`` with columns ``time_s, robot, x_m, y_m, z_m``
 (:func:`write_positions`, :func:`read_positions`); frames at ``time_s <= 0`` precede the first phase.
 """
@@ -148,7 +148,7 @@ class SimulatedPlant:
     factor_range : (lo, hi): each robot's displacement is scaled by its own
         :class:`SystematicFactor` in [lo, hi] (a model error the scatter does not produce); None: none.
     frequency_range_Hz : the f range the systematic factor's shape spans.
-    coils : a :class:`~paddlebot.control.coil_loop.LoopCoils`: each robot feels the realized wave of the
+    coils : a :class:`~paddlebot.control.closedloop.coil_loop.LoopCoils`: each robot feels the realized wave of the
         phase's axis at its own amplitude (at the chunk's start position; rerun at the midpoint of the
         path it swam when that amplitude differs), and a phase beyond the drivers is refused
         (CoilLimitError); None: the ideal wave everywhere.
@@ -333,7 +333,7 @@ def read_positions(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray]
 
 
 def read_phase_table(path: str | Path) -> list[Phase]:
-    """The phases of a ``phase_table.csv`` (:func:`paddlebot.control.export.write_phase_table`)."""
+    """The phases of a ``phase_table.csv`` (:func:`paddlebot.control.openloop.export.write_phase_table`)."""
     path = Path(path)
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))

@@ -1,12 +1,12 @@
 """Robots played chunk by chunk through the simulator, and the nominal twin built on them.
 
 :class:`RobotSet` advances each robot through one phase at a time from the state the previous one
-left (:func:`paddlebot.control.execute.advance`), caching the periodic orbits and the runs, exactly:
+left (:func:`paddlebot.control.openloop.execute.advance`), caching the periodic orbits and the runs, exactly:
 a run that starts on an orbit per (orbit, field) (a switch between two settled strokes is the same
 whenever it happens, and serves every length once past its transient), any other per the history of
 its start state since the last orbit (so a sequence that the controller predicts and then plays, or
 predicts again, is simulated once). The simulated plant's true robots are a :class:`RobotSet`; so is
-the controller's :class:`NominalTwin` (on a coarser mesh: control.closed_loop, ``twin_segments``).
+the controller's :class:`NominalTwin` (on a coarser mesh: control.closedloop.controller, ``twin_segments``).
 
 Steady-state speed maps miss what happens at a phase switch: the cilia settle into the new
 frequency's stroke over a few to a few hundred cycles and move the robot by up to ~25 um whatever the
@@ -185,7 +185,7 @@ class NominalTwin(RobotSet):
     With ``speed_maps`` (the nominal maps, same drive as the phases) the steady motion at a grid
     frequency is the map's (the error-controlled speed the maps already hold, not solved again).
     ``field_of``: the field the twin plays for a phase (under coils: the phase axis's realized wave
-    at the centre, control.coil_loop; default: the phase's ideal drive).
+    at the centre, control.closedloop.coil_loop; default: the phase's ideal drive).
     """
 
     def __init__(self, robots: Sequence[Robot], settings: SolverSettings | None = None,

@@ -1,8 +1,8 @@
 """A plan as per-axis coil currents and driver voltages (CSV/NPZ), within the drivers' limits.
 
 In phase p along +-axis a the axis-a coil carries the periodic current its driver realizes for the
-commanded square wave (coils.driver; sign - for a -a phase), the other two coils none; the cycle
-phase is continuous across phases, as in control.export. The driver voltage is
+commanded square wave (drive; sign - for a -a phase), the other two coils none; the cycle
+phase is continuous across phases, as in control.openloop.export. The driver voltage is
 V = R i + L di/dt (saturated pieces: exactly +-V_max). The periodic waveform is written from each
 phase's first sample: the coil's own transient from zero current at a phase start (a few L/R, tens
 of ms, beside phases of 1e2-1e5 s) is not. Every sample is checked against the axis's current and

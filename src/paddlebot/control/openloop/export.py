@@ -1,4 +1,4 @@
-"""Turn a :class:`~paddlebot.control.plan.Plan` into a sampled field program for coil drivers.
+"""Turn a :class:`~paddlebot.control.openloop.plan.Plan` into a sampled field program for coil drivers.
 
 The field is ``B(t) = b(theta(t)) * axis_p`` in phase ``p``, where ``theta`` is the cycle phase
 (in cycles), accumulated across phases so that frequency changes are phase continuous

@@ -223,7 +223,8 @@ def _validate(speed_maps: Sequence[xr.DataArray], starts_m: Any, targets_m: Any,
     e = targets - starts
     big = np.abs(e).max() if e.size else 0.0
     if big > _METRES_SUSPECT_M:
-        notes.append(f"largest displacement is {big:g} m; positions are in metres (did you pass mm?)")
+        notes.append(f"largest displacement is {big:g} m: plan_motion takes positions in metres (were millimetres "
+                     f"passed? a plan request's start_mm/target_mm are converted from mm)")
     hidx = heterogeneity_index(U)
     cond = condition(U)
     if n > 1 and hidx < HETEROGENEITY_WARN_BELOW:

@@ -140,6 +140,12 @@ class ExportSection(_M):
         return self
 
 
+#: Every start and target coordinate lies within +- this (mm) of the origin: the robots swim
+#: microns to millimetres, inside a coil system a few to tens of cm across (examples/coils: a 16 mm
+#: workspace in 10-12 cm coils); a larger value is a unit mistake (um or m taken for mm).
+WORKSPACE_BOUND_MM = 100.0
+
+
 class RobotEntry(_M):
     name: str = PField(min_length=1)
     config: str = PField(min_length=1)
@@ -150,6 +156,16 @@ class RobotEntry(_M):
     @classmethod
     def _tuple(cls, v: Any) -> Any:
         return tuple(v) if isinstance(v, list) else v  # TOML arrays are lists
+
+    @model_validator(mode="after")
+    def _in_workspace(self) -> "RobotEntry":
+        b = WORKSPACE_BOUND_MM
+        for key in ("start_mm", "target_mm"):
+            v = getattr(self, key)
+            if any(abs(c) > b for c in v):
+                raise ValueError(f"{key} = [{', '.join(f'{c:g}' for c in v)}] ({self.name}) is outside the workspace: "
+                                 f"each coordinate must lie in [{-b:g}, {b:g}] mm (positions are in mm)")
+        return self
 
 
 class CoilsSection(_M):
@@ -168,6 +184,8 @@ class PlanRequest(_M):
         names = [r.name for r in self.robots]
         if len(set(names)) != len(names):
             raise ValueError(f"robots: names must be unique, got {names}")
+        if all(r.start_mm == r.target_mm for r in self.robots):
+            raise ValueError("robots: every target equals its start: nothing to plan")
         fmax = self.planner.frequencies_Hz.max
         if self.export.sample_rate_Hz <= 2 * fmax:
             raise ValueError(f"export.sample_rate_Hz = {self.export.sample_rate_Hz:g} must exceed 2 x "
@@ -199,7 +217,12 @@ def load_plan_request(path: str | Path) -> tuple[PlanRequest, list[Path]]:
         if not cp.is_file():
             raise ConfigError(f"{path}: robots[{i}].config = {r.config!r} ({r.name}): no such file {cp} "
                               f"(paths are relative to the request file)")
-        load_robot(cp)  # a broken robot file fails here, before any computing
+        try:
+            load_robot(cp)  # a broken robot file fails here, before any computing
+        except ConfigError as err:  # names the robot file; say which request and entry refer to it
+            msg = str(err)
+            msg = msg if msg.startswith(str(cp)) else f"{cp}: {msg}"
+            raise ConfigError(f"{path}: robots[{i}] ({r.name}), config {msg}") from None
         configs.append(cp)
     if req.coils is not None:  # a broken coil file too
 
