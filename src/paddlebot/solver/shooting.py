@@ -9,7 +9,9 @@ entry point, which builds its inputs and its result.
 
 Compiled because the linear algebra is small (n <= a few hundred, k <= 20) and each Newton
 iteration is a handful of numpy calls: in Python those were ~20 % of a controlled speed's time on
-meshes of 6-24 links, where a period takes 0.2-0.6 ms.
+meshes of 6-24 links, where a period takes 0.2-0.6 ms. The paddle's kernels it reaches through the
+stepper live in physics/ (packing, geometry, forces, drag, semiseparable): a numba cache compiled
+before they were split from one module is invalidated by this file's change.
 
 The basis travels as rows: Vt (k, n) and AVt (k, n) are V^T and AV^T (C-contiguous). Every failure
 (a diverged period, a non-finite state, a singular Newton-Picard system, no convergence within
