@@ -17,4 +17,7 @@ def test_paper_example_reaches_every_target_within_one_percent(tmp_path, monkeyp
     # simulating the whole plan (transients at each switch) lands within 1 % of each displacement
     assert np.all(info["relative_errors"] < 0.01)
     assert (tmp_path / "plan" / "field_program.png").exists()
-    assert (tmp_path / "plan" / "trajectories_simulated.html").stat().st_size > 100_000
+    # the interactive figure is self-contained (plotly.js embedded, no script fetched) and draws every robot
+    html = (tmp_path / "plan" / "trajectories_simulated.html").read_text()
+    assert "<script src=" not in html and "plotly.js" in html.lower()
+    assert all(f'"name":"{r}"' in html.replace(" ", "") for r in result.robots)

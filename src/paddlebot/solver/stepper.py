@@ -111,7 +111,7 @@ def _in_range(P, th):
 
 @nb.njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def field_at(seg, t):
-    """B_x (T) of one segment row of :func:`paddlebot.field.period_segments` at time t (s)."""
+    """B_x (T) of one segment row of :func:`paddlebot.drive.period_segments` at time t (s)."""
     return (seg[S_C0] + seg[S_C1] * math.sin(seg[S_OMEGA] * t + seg[S_PSI])
             + seg[S_C2] * math.exp(-seg[S_RATE] * (t - seg[S_T0])))
 

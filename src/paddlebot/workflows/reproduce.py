@@ -27,6 +27,7 @@ from .closed_loop import closed_loop_section
 from .coils import coils_section
 from .design import design_section
 from .figures import plot_cycle, plot_shapes
+from .paper import plot_fig8, plot_studies, report_sections
 from .plan import plan_and_verify, quick_request, request_speed_map_fn
 
 PAPER_PLAN = {  # Sec 2.5 as printed: axis -> [(frequency Hz, duration s)]
@@ -153,8 +154,8 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
     """Run everything and write ``out/report.md``; returns its path.
 
     ``control_trials``: seeded closed-loop trials per case in the closed-loop section (0 skips it;
-    default 1: ``make demo`` then takes 2-3.5 min on 2 cores after the install, README; more
-    trials per case cost more (2 per case added about 40 s at m7); the full evaluation of docs/closed_loop.md is
+    default 1: ``make demo`` then takes 2-3.5 min on 2 cores after the install, README; 2 per
+    case added about 40 s at m7; the full evaluation of docs/closed_loop.md is
     ``paddlebot control ... --trials 20``)."""
     out.mkdir(parents=True, exist_ok=True)
     warnings.filterwarnings("ignore", category=RuntimeWarning, message=".*leaves.*")
@@ -163,10 +164,10 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
     with dask_client(scheduler, workers) as client:
         log("2/7 Table 2 and Figs 5-7 sweeps" + (" (quick grids)" if quick else ""))
         results = paper.run_studies(out, quick=quick, client=client, progress=progress)
-        paper.plot_studies(results, out)
+        plot_studies(results, out)
         log("3/7 Fig 8 speed maps")
         maps = paper.fig8_maps(quick=quick, client=client, progress=progress)
-        paper.plot_fig8(maps, out)
+        plot_fig8(maps, out)
         log("4/7 Sec 2.5 control plan, verified by simulation")
         plan_md, _ = plan_section(out, client, quick)
         # the co-design is always the quick one (96 library designs, no optimiser generations):
@@ -186,7 +187,7 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
         f"# paddlebot {VERSION_STAMP}: the paper's results, reproduced", "",
         "Each section puts the paper's value or trend beside the model's and says whether they match and why. "
         "Model decisions: ../shared/design.md and docs/model.md. " + ("**Quick run (coarse grids).**" if quick else ""), "",
-        single_md, paper.report_sections(results, maps), "",
+        single_md, report_sections(results, maps), "",
         "![Table 2](table2.png) ![Fig 5](fig5.png) ![Fig 6](fig6.png) ![Fig 7](fig7.png) ![Fig 8](fig8.png)", "",
         plan_md, "", design_md, "", control_md, "", coils_md,
     ])

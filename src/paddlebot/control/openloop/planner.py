@@ -465,7 +465,7 @@ def plan_motion(
         "heterogeneity_index": prob.hidx,
         "condition": prob.cond,
         "max_speed_rel_error": max_speed_rel_error,
-        "planner": "paddlebot.control.planner.plan_motion",
+        "planner": "paddlebot.control.openloop.planner.plan_motion",
     }
     result = _build_result(prob, phases, per_axis, meta, whole_cycles)
     if directions == "any" and compare_with_axes:
