@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from paddlebot.field import S_SGN, S_T0, S_T1, prebend_segment, segment_value
 from paddlebot.drive import period_segments
+from paddlebot.field import S_SGN, S_T0, S_T1, prebend_segment, segment_value
 from paddlebot.params import Field, Robot, SolverSettings
 from paddlebot.physics import drag, forces, geometry, packing
 from paddlebot.simulation import FORWARD

@@ -39,11 +39,12 @@ sys.path.insert(0, str(ROOT / "tests"))
 import numpy as np  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
+from test_fuzz import _design  # noqa: E402  (the fuzz test's design generator: one home)
 
-from paddlebot.params import ConfigError, Field, SolverSettings, load_robot, validate  # noqa: E402
+from paddlebot.configfiles import load_robot  # noqa: E402
+from paddlebot.params import ConfigError, Field, SolverSettings, validate
 from paddlebot.simulation import SimulationError, steady_state  # noqa: E402
 from paddlebot.solver.accuracy import reference_displacement, solve_controlled  # noqa: E402
-from test_fuzz import _design  # noqa: E402  (the fuzz test's design generator: one home)
 
 #: The fixed defaults before the controlled accuracy (MODEL_REVISION m4).
 OLD_DEFAULTS = SolverSettings(accuracy="fixed", segments=50, steps_per_stroke=48, stepper="ros2", grading=2.0,

@@ -25,18 +25,23 @@ from pathlib import Path
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one core (before numpy loads)
 
+import numpy as np  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
-import numpy as np  # noqa: E402
-
 import paddlebot.control.closedloop.controller as closed_loop  # noqa: E402
 import paddlebot.control.closedloop.plant as plant_mod  # noqa: E402
+from paddlebot.configfiles import load_robot  # noqa: E402
 from paddlebot.control.closedloop.controller import run_closed_loop  # noqa: E402
-from paddlebot.control.openloop.execute import advance  # noqa: E402
-from paddlebot.control.closedloop.montecarlo import Case, problem_from_request, trial_plant, trial_seed  # noqa: E402
+from paddlebot.control.closedloop.montecarlo import (  # noqa: E402
+    Case,
+    problem_from_request,
+    trial_plant,
+    trial_seed,
+)
 from paddlebot.control.closedloop.twin import NominalTwin, transient_at  # noqa: E402
-from paddlebot.params import Field, SolverSettings, load_robot  # noqa: E402
+from paddlebot.control.openloop.execute import advance  # noqa: E402
+from paddlebot.params import Field, SolverSettings
 from paddlebot.studies.speedmap import speed_map  # noqa: E402
 
 REQUEST = Path(__file__).resolve().parents[1] / "examples" / "plans" / "paper_sec25_signed.toml"

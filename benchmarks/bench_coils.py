@@ -28,7 +28,8 @@ from rich.table import Table  # noqa: E402
 
 from paddlebot.coils.config import load_coils  # noqa: E402
 from paddlebot.coils.speeds import DEPARTURE_FLOOR, realized_field  # noqa: E402
-from paddlebot.params import Field, SolverSettings, load_robot  # noqa: E402
+from paddlebot.configfiles import load_robot  # noqa: E402
+from paddlebot.params import Field, SolverSettings
 from paddlebot.simulation import steady_state  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

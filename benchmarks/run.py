@@ -18,10 +18,10 @@ from pathlib import Path
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).parent))
 
+from baseline_bdf import steady_speed_bdf  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
-from baseline_bdf import steady_speed_bdf  # noqa: E402
 from paddlebot.params import Field, Robot, SolverSettings  # noqa: E402
 from paddlebot.simulation import steady_state  # noqa: E402
 

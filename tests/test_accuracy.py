@@ -7,12 +7,19 @@ import warnings
 
 import numpy as np
 import pytest
+from test_fuzz import _design
 
-from paddlebot.params import ConfigError, Field, Robot, SolverSettings, load_robot
+from paddlebot.configfiles import load_robot
+from paddlebot.params import ConfigError, Field, Robot, SolverSettings
 from paddlebot.physics import geometry, packing
 from paddlebot.simulation import SimulationError, steady_state
-from paddlebot.solver.accuracy import STEP_ORDER, reference_displacement, solve_controlled, step_error, transfer_matrix
-from test_fuzz import _design
+from paddlebot.solver.accuracy import (
+    STEP_ORDER,
+    reference_displacement,
+    solve_controlled,
+    step_error,
+    transfer_matrix,
+)
 
 ROBOTS = "examples/robots/"
 

@@ -71,7 +71,7 @@ def test_paddlebot_imports_sit_at_module_top_except_in_the_cli() -> None:
             if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 for node in ast.walk(fn):
                     if isinstance(node, ast.ImportFrom) and _absolute(module, path, node).startswith("paddlebot"):
-                        if "# lazy:" not in lines[node.lineno - 1]:
+                        if not any("# lazy:" in ln for ln in lines[node.lineno - 1:node.end_lineno]):
                             inner.append(f"{module}.{fn.name}: {ast.unparse(node)}")
     assert inner == [], inner
 

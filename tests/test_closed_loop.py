@@ -13,8 +13,14 @@ import pytest
 from paddlebot.cluster import dask_client
 from paddlebot.control.closedloop.controller import ControllerSettings, run_closed_loop
 from paddlebot.control.closedloop.estimator import Estimator
-from paddlebot.control.closedloop.montecarlo import Case, Problem, run_montecarlo, summarize, trial_plant, trial_seed
-from paddlebot.control.openloop.plan import Phase
+from paddlebot.control.closedloop.montecarlo import (
+    Case,
+    Problem,
+    run_montecarlo,
+    summarize,
+    trial_plant,
+    trial_seed,
+)
 from paddlebot.control.closedloop.plant import (
     ReplayMismatchError,
     ReplayPlant,
@@ -22,8 +28,9 @@ from paddlebot.control.closedloop.plant import (
     SystematicFactor,
     draw_true_robots,
 )
-from paddlebot.control.openloop.request import load_plan_request, request_robots
 from paddlebot.control.closedloop.twin import NominalTwin, transient_at
+from paddlebot.control.openloop.plan import Phase
+from paddlebot.control.openloop.request import load_plan_request, request_robots
 from paddlebot.params import SolverSettings
 from paddlebot.studies.speedmap import speed_map
 

@@ -10,12 +10,18 @@ import pytest
 
 from paddlebot.coils.config import AXES, load_coils
 from paddlebot.coils.planning import CoilLimitError, playable
+from paddlebot.configfiles import load_robot
 from paddlebot.control.closedloop.coil_loop import LoopCoils
-from paddlebot.control.closedloop.montecarlo import Case, problem_from_request, run_trial, trial_seed
-from paddlebot.control.openloop.plan import Phase
+from paddlebot.control.closedloop.montecarlo import (
+    Case,
+    problem_from_request,
+    run_trial,
+    trial_seed,
+)
 from paddlebot.control.closedloop.plant import SimulatedPlant
 from paddlebot.control.closedloop.twin import RobotSet
-from paddlebot.params import Field, SolverSettings, load_robot
+from paddlebot.control.openloop.plan import Phase
+from paddlebot.params import Field, SolverSettings
 from paddlebot.simulation import steady_state
 from paddlebot.studies.speedmap import speed_map
 

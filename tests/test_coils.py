@@ -11,10 +11,16 @@ import pytest
 
 from paddlebot.coils import geometry as geo
 from paddlebot.coils.config import coils_from_dict, load_coils
-from paddlebot.drive import current_pieces, max_amplitude_T, realized_segments, rise_time_s, segment_voltage
 from paddlebot.coils.field import field_per_amp, uniformity
+from paddlebot.drive import (
+    current_pieces,
+    max_amplitude_T,
+    period_segments,
+    realized_segments,
+    rise_time_s,
+    segment_voltage,
+)
 from paddlebot.field import S_C2, S_SGN, S_T0, S_T1, S_W, segment_steps, value_at_phase
-from paddlebot.drive import period_segments
 from paddlebot.params import CoilDriver, ConfigError, Field, Robot
 from paddlebot.solver import stepper
 
@@ -172,8 +178,11 @@ def test_examples_load():
 
 
 def test_coil_program_is_the_realized_current_and_voltage_within_limits(tmp_path):
-    from paddlebot.control.openloop.coil_export import coil_phase_table, write_coil_program
     from paddlebot.coils.speeds import realized_field
+    from paddlebot.control.openloop.coil_export import (
+        coil_phase_table,
+        write_coil_program,
+    )
     from paddlebot.control.openloop.plan import Phase, Plan
 
     s = load_coils(EX / "helmholtz_10cm.toml")

@@ -12,11 +12,17 @@ from typer.testing import CliRunner
 
 from paddlebot.cli import app
 from paddlebot.coils.config import load_coils
-from paddlebot.coils.planning import CoilDrive, CoilLimitError, check_phase, limit_text, playable
-from paddlebot.drive import rise_time_s
+from paddlebot.coils.planning import (
+    CoilDrive,
+    CoilLimitError,
+    check_phase,
+    limit_text,
+    playable,
+)
 from paddlebot.control.openloop.coil_export import write_coil_program
 from paddlebot.control.openloop.execute import execute
 from paddlebot.control.openloop.plan import Phase, Plan
+from paddlebot.drive import rise_time_s
 from paddlebot.params import Robot
 
 EX = Path(__file__).resolve().parents[1] / "examples"

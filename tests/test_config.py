@@ -7,8 +7,16 @@ from pathlib import Path
 import pytest
 from pydantic import BaseModel
 
+from paddlebot.configfiles import load_config, load_robot
 from paddlebot.params import (
-    ConfigError, Field, Robot, SolverSettings, load_config, load_robot, range_of, robot_from_dict, set_dotted, validate,
+    ConfigError,
+    Field,
+    Robot,
+    SolverSettings,
+    range_of,
+    robot_from_dict,
+    set_dotted,
+    validate,
 )
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "robots"
@@ -69,7 +77,7 @@ def test_robot_file_must_give_every_physical_key(tmp_path):
 
 
 def test_model_choices_may_be_left_out_and_are_reported(tmp_path):
-    from paddlebot.params import defaults_used, load_robot_tables
+    from paddlebot.configfiles import defaults_used, load_robot_tables
 
     text = (EXAMPLES / "default.toml").read_text().replace('drag_law = "paper"\n', "").replace('name = "default"\n', "")
     p = tmp_path / "mine.toml"

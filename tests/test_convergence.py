@@ -1,6 +1,7 @@
 """Mesh and time-step convergence of the mean speed (design.md 5), at a fixed resolution."""
 
-from paddlebot.params import Field, Robot, SolverSettings, load_robot
+from paddlebot.configfiles import load_robot
+from paddlebot.params import Field, Robot, SolverSettings
 from paddlebot.simulation import steady_state
 
 

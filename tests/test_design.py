@@ -13,14 +13,30 @@ import pytest
 from typer.testing import CliRunner
 
 from paddlebot.cli import app
-from paddlebot.design.coset import Box, TargetSet, axis_time, box_check, choose_subset, set_objective, set_times, target_sets
+from paddlebot.configfiles import load_robot
+from paddlebot.design.coset import (
+    Box,
+    TargetSet,
+    axis_time,
+    box_check,
+    choose_subset,
+    set_objective,
+    set_times,
+    target_sets,
+)
 from paddlebot.design.evaluate import evaluate_designs
-from paddlebot.workflows.design import design_section, run_design
 from paddlebot.design.single import fastest_design
-from paddlebot.design.space import DesignSpace, Drive, Limits, Search, Targets, load_design_space
-from paddlebot.params import load_robot
+from paddlebot.design.space import (
+    DesignSpace,
+    Drive,
+    Limits,
+    Search,
+    Targets,
+    load_design_space,
+)
 from paddlebot.speedmap_format import read_speed_map
 from paddlebot.testing import SyntheticPoint, synthetic_speed_maps
+from paddlebot.workflows.design import design_section, run_design
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "design" / "paper_targets.toml"
@@ -370,8 +386,15 @@ def test_scatter_aware_refinement_scores_the_margin_and_never_loses_it(tmp_path)
     """search.refine_scatter: each candidate is re-planned at the scatter corners (here +-30 % in tau_d,
     which the synthetic speed depends on); its objective is the nominal one plus 1e7 s per lost
     combination, and the refined set loses no more combinations than the set it started from."""
-    from paddlebot.design.coset import (SEARCH_MIXES, _combos, _combos_lost, _corner_rows, refine_set, scatter_check,
-                                        space_box)
+    from paddlebot.design.coset import (
+        SEARCH_MIXES,
+        _combos,
+        _combos_lost,
+        _corner_rows,
+        refine_set,
+        scatter_check,
+        space_box,
+    )
     from paddlebot.design.space import Scatter
 
     space = _space(scatter=Scatter(relative=0.3, parameters=("disk.time_constant_s",)),

@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from paddlebot.configfiles import load_robot
 from paddlebot.control.openloop.execute import execute
 from paddlebot.control.openloop.plan import Phase, Plan
-from paddlebot.params import load_robot
 
 ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
 

@@ -4,10 +4,10 @@ import math
 
 import numpy as np
 import pytest
-
 from _reference import ros2_step_dense
-from paddlebot.field import S_T0, S_T1
+
 from paddlebot.drive import period_segments
+from paddlebot.field import S_T0, S_T1
 from paddlebot.params import Field, Robot, set_dotted
 from paddlebot.physics import drag, forces, geometry, packing, semiseparable
 from paddlebot.solver import stepper

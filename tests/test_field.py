@@ -5,8 +5,16 @@ other drive and disk modes."""
 import numpy as np
 import pytest
 
-from paddlebot.field import S_C0, S_SGN, S_T0, S_T1, SWITCH_TOL_CYCLES, segment_value, value_at_phase
 from paddlebot.drive import field_value, period_segments
+from paddlebot.field import (
+    S_C0,
+    S_SGN,
+    S_T0,
+    S_T1,
+    SWITCH_TOL_CYCLES,
+    segment_value,
+    value_at_phase,
+)
 from paddlebot.params import Field, Robot, set_dotted
 from paddlebot.simulation import simulate, steady_state
 from paddlebot.solver import stepper

@@ -30,7 +30,7 @@ KEYS = tuple(GOLDEN["keys"])
 
 def compute(robot_name: str, frequency_Hz: float | None) -> dict[str, float]:
     """The reference's numbers with the installed package (the same calls the reference made)."""
-    from paddlebot.params import load_config
+    from paddlebot.configfiles import load_config
     from paddlebot.simulation import steady_state
 
     robot, field, settings = load_config(ROOT / "examples" / "robots" / f"{robot_name}.toml")

@@ -73,7 +73,8 @@ def test_plan_computes_speed_maps_at_the_requests_amplitude(tmp_path, monkeypatc
 
     import paddlebot.studies.speedmap as sm
     import paddlebot.workflows.plan as wplan
-    from paddlebot.params import Field, load_robot
+    from paddlebot.configfiles import load_robot
+    from paddlebot.params import Field
     from paddlebot.speedmap_format import make_speed_map
 
     seen = []

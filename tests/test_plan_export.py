@@ -13,8 +13,16 @@ import pytest
 from pydantic import ValidationError
 
 from paddlebot.control import Phase, Plan, make_speed_map, plan_motion
-from paddlebot.control.openloop.export import phase_table, sample_field, write_field_program
-from paddlebot.control.openloop.figures import piecewise_linear_trajectories, plot_field_program, plot_trajectories_3d
+from paddlebot.control.openloop.export import (
+    phase_table,
+    sample_field,
+    write_field_program,
+)
+from paddlebot.control.openloop.figures import (
+    piecewise_linear_trajectories,
+    plot_field_program,
+    plot_trajectories_3d,
+)
 from paddlebot.control.openloop.request import load_plan_request, run_plan_request
 from paddlebot.params import ConfigError
 

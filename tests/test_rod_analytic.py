@@ -10,7 +10,6 @@ from scipy.optimize import root
 from paddlebot.physics import drag, forces, geometry, packing
 from paddlebot.physics.resistance import rft_coefficients
 
-
 N = 50
 
 
@@ -138,7 +137,10 @@ def test_drag_matrix_is_the_rft_dissipation_of_the_shapes_motion(body, magnetize
     rotational couple -zeta_r alpha_L' on the tip link, and (free body) U eliminated from zero
     total force with N paddles. Also on a zoned mesh (19 links of 3.03 um, one of 2.5 um)."""
     from paddlebot.params import Robot, set_dotted
-    from paddlebot.physics.resistance import disk_rotational_drag, disk_translational_tensor
+    from paddlebot.physics.resistance import (
+        disk_rotational_drag,
+        disk_translational_tensor,
+    )
 
     robot = set_dotted(Robot(), "body.drag_law", body)
     n = 20

@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 import pytest
-
 from _reference import ros34_step_dense
+
 from paddlebot.drive import period_segments
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
 from paddlebot.physics import forces, geometry, packing

@@ -9,8 +9,15 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from paddlebot.params import Field, Robot, SolverSettings, load_robot, set_dotted
-from paddlebot.studies.speedmap import SpeedMapError, default_cache_dir, speed_map, speed_map_key, speed_maps
+from paddlebot.configfiles import load_robot
+from paddlebot.params import Field, Robot, SolverSettings, set_dotted
+from paddlebot.studies.speedmap import (
+    SpeedMapError,
+    default_cache_dir,
+    speed_map,
+    speed_map_key,
+    speed_maps,
+)
 from paddlebot.testing import SyntheticPoint
 
 ROOT = Path(__file__).resolve().parents[1]

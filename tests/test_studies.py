@@ -5,10 +5,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from paddlebot.params import Field, Robot, SolverSettings, load_robot, set_dotted
+from paddlebot.configfiles import load_robot
+from paddlebot.params import Field, Robot, SolverSettings, set_dotted
 from paddlebot.simulation import steady_state
-from paddlebot.studies import paper
 from paddlebot.speedmap_format import crossings
+from paddlebot.studies import paper
 
 ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
 

@@ -16,7 +16,13 @@ import pytest
 import xarray as xr
 
 from paddlebot._version import VERSION_STAMP
-from paddlebot.studies import StoreMismatchError, SweepSpec, SweepSpecError, load_sweep, run_sweep
+from paddlebot.studies import (
+    StoreMismatchError,
+    SweepSpec,
+    SweepSpecError,
+    load_sweep,
+    run_sweep,
+)
 from paddlebot.testing import SyntheticPoint
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,18 +1,8 @@
 """paddlebot: simulate magnetic paddle microrobots and plan independent control of several."""
 
 from ._version import MODEL_REVISION, VERSION_STAMP, __version__
-from .params import (
-    Body,
-    Cilium,
-    ConfigError,
-    Disk,
-    Field,
-    Fluid,
-    Robot,
-    SolverSettings,
-    load_config,
-    load_robot,
-)
+from .configfiles import load_config, load_robot
+from .params import Body, Cilium, ConfigError, Disk, Field, Fluid, Robot, SolverSettings
 
 __all__ = [
     "__version__", "MODEL_REVISION", "VERSION_STAMP", "Robot", "Fluid", "Cilium", "Disk", "Body", "Field",

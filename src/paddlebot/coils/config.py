@@ -38,7 +38,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
-from ..params import CoilDriver, ConfigError, DriverLimits, load_toml, validate
+from ..configfiles import load_toml
+from ..params import CoilDriver, ConfigError, DriverLimits, validate
 from . import geometry as geo
 from .field import field_per_amp
 from .geometry import AXES

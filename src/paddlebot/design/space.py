@@ -50,13 +50,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
+from ..configfiles import load_robot_tables, load_toml
 from ..params import (
     ConfigError,
     Field,
     Robot,
     SolverSettings,
-    load_robot_tables,
-    load_toml,
     range_of,
     set_dotted,
     validate,

@@ -34,7 +34,9 @@ __all__ = ["run_batch", "default_point_fn"]
 
 def default_point_fn(robot: Robot, field: Field, settings: SolverSettings) -> Any:
     """The real point function: :func:`paddlebot.simulation.steady_state` (imported lazily)."""
-    from paddlebot.simulation import steady_state  # lazy: numba compiles on first use; test doubles skip it
+    from paddlebot.simulation import (
+        steady_state,  # lazy: numba compiles on first use; test doubles skip it
+    )
 
     return steady_state(robot, field, settings)
 

@@ -15,7 +15,7 @@ from typing import Any, Callable
 import numpy as np
 import xarray as xr
 
-from ..params import load_robot, load_toml
+from ..configfiles import load_robot, load_toml
 from ..resources import EXAMPLES
 from .spec import SweepSpec
 from .speedmap import speed_maps

@@ -27,16 +27,8 @@ from pydantic import (
 )
 from pydantic import Field as PField
 
-from paddlebot.params import (
-    ConfigError,
-    Field,
-    Robot,
-    SolverSettings,
-    describe_error,
-    load_robot_tables,
-    load_toml,
-    validate,
-)
+from ..configfiles import load_robot_tables, load_toml
+from ..params import ConfigError, Field, Robot, SolverSettings, describe_error, validate
 
 __all__ = ["SweepSpec", "SweepSpecError", "Scalar", "MODELS", "canonical_json", "json_sha256"]
 

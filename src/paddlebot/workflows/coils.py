@@ -24,7 +24,8 @@ from ..coils import geometry as geo
 from ..coils.config import load_coils  # noqa: E402
 from ..coils.figures import axis_summary, coil_report  # noqa: E402
 from ..coils.speeds import DEPARTURE_FLOOR, first_departure, realized_field  # noqa: E402
-from ..params import Field, load_robot  # noqa: E402
+from ..configfiles import load_robot  # noqa: E402
+from ..params import Field
 from ..studies.speedmap import speed_maps
 
 __all__ = ["coils_section", "EXAMPLES"]

@@ -28,6 +28,7 @@ import numpy as np  # noqa: E402
 from scipy.stats import qmc  # noqa: E402
 
 from .. import units
+from ..configfiles import load_robot, toml_table
 from ..control.openloop.execute import execute
 from ..control.openloop.figures import plot_speed_maps
 from ..control.openloop.planner import InfeasiblePlanError, plan_motion
@@ -50,12 +51,7 @@ from ..design.coset import (
 from ..design.evaluate import Evaluated, evaluate_designs  # noqa: E402
 from ..design.single import fastest_design, final_space  # noqa: E402
 from ..design.space import DesignSpace, load_design_space  # noqa: E402
-from ..params import (  # noqa: E402
-    Field,
-    Robot,
-    load_robot,
-    toml_table,  # noqa: E402
-)
+from ..params import Field, Robot
 from ..speedmap_format import make_speed_map  # noqa: E402
 from .design_md import design_markdown, section_markdown
 from .plan import plan_and_verify  # noqa: E402

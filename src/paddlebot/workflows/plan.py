@@ -16,6 +16,7 @@ import numpy as np
 
 from ..coils.config import CoilSystem
 from ..coils.planning import CoilDrive, explain_verification, load_request_coils
+from ..configfiles import load_robot
 from ..control.openloop.figures import plot_trajectories_3d
 from ..control.openloop.planner import PlanResult
 from ..control.openloop.request import (
@@ -26,7 +27,7 @@ from ..control.openloop.request import (
     run_plan_request,
 )
 from ..control.openloop.verify import Verification, verify_plan
-from ..params import Field, Robot, load_robot
+from ..params import Field, Robot
 from ..resources import EXAMPLES
 from ..speedmap_format import SpeedMapFn
 from ..studies.speedmap import speed_map

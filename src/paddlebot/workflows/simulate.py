@@ -6,15 +6,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .. import units
-from ..params import (
-    Field,
-    Robot,
-    SolverSettings,
-    defaults_used,
-    load_config,
-    load_robot_tables,
-    set_dotted,
-)
+from ..configfiles import defaults_used, load_config, load_robot_tables
+from ..params import Field, Robot, SolverSettings, set_dotted
 from ..simulation import Result, simulate
 from .figures import plot_cycle, plot_shapes
 

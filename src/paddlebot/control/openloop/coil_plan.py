@@ -72,7 +72,7 @@ def _merge(results: dict[str, Any], starts: np.ndarray, targets: np.ndarray, sys
     phases = [p for r in rs for p in r.plan.phases]
     per_axis = {a: results[a].per_axis[a] for a in results}
     meta = {**first.plan.meta, "targets_m": targets.tolist(), "coils": system.name,
-            "planned_per_axis": "one plan per axis on that axis's realized speed maps (paddlebot.coils.planning)"}
+            "planned_per_axis": "one plan per axis on that axis's realized speed maps (paddlebot.control.openloop.coil_plan)"}
     plan = Plan(phases=phases, robots=first.robots, meta=meta)
     disp = sum(r.predicted_final_m - starts for r in rs)
     final = starts + disp

@@ -24,8 +24,8 @@ from typing import Any, Literal, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ...configfiles import toml_table, toml_value
 from ...params import Field as DriveField
-from ...params import toml_table, toml_value
 from ...speedmap_format import read_speed_map
 
 __all__ = ["Phase", "Plan", "axis_label", "AXIS_VECTORS"]

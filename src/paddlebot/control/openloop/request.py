@@ -52,7 +52,8 @@ from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
 from ...coils.planning import load_request_coils
-from ...params import ConfigError, Field, Robot, load_robot, load_toml, validate
+from ...configfiles import load_robot, load_toml
+from ...params import ConfigError, Field, Robot, validate
 from ...speedmap_format import SpeedMapFn, as_speed_map, read_speed_map
 from .coil_export import write_coil_phase_table, write_coil_program
 from .coil_plan import plan_with_coils
@@ -254,7 +255,7 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
     ``speed_map_fn(robot_config_path, frequencies_Hz)`` returns that robot's ``mean_speed`` map on
     the requested grid (the sweep engine's cached speed maps in production; synthetic maps in tests);
     with a ``[coils]`` section it is called as ``speed_map_fn(config, frequencies_Hz, field)`` with
-    each axis's realized field (paddlebot.coils.planning), and the coil exports are written too.
+    each axis's realized field (paddlebot.control.openloop.coil_plan), and the coil exports are written too.
 
     Writes: plan.toml, plan.json, field_program.csv/.npz (unless too many samples, see
     ``[export]``), phase_table.csv, field_program.png, trajectories.png/.html (predicted from the
@@ -281,7 +282,7 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
             maps = [as_speed_map(speed_map_fn(cp, freqs), r.name, cp, freqs) for r, cp in zip(req.robots, configs)]
             files["speed_maps_csv"] = _write_speed_maps(maps, out / "speed_maps.csv")
             result: PlanResult = plan_motion(maps, req.starts_m(), req.targets_m(), **options)
-        else:  # per-axis realized speed maps on the playable frequencies (paddlebot.coils.planning)
+        else:  # per-axis realized speed maps on the playable frequencies (paddlebot.control.openloop.coil_plan)
 
             coils = load_request_coils(request_path, req.coils.config)
             axis_maps, result, _ = plan_with_coils(coils, configs, [r.name for r in req.robots], req.starts_m(),
