@@ -19,6 +19,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from . import units
 from .params import ConfigError
 
 app = typer.Typer(add_completion=False, help="Simulate magnetic paddle microrobots and plan their control.")
@@ -124,7 +125,7 @@ def simulate(
         _in_range_of(Field, "frequency_Hz", frequency, 1.0, "--frequency", "Hz")
     _out_dir(out)
     try:
-        robot, field, solver, defaulted = load_simulation(robot_toml, frequency, None if field_mt is None else field_mt * 1e-3,
+        robot, field, solver, defaulted = load_simulation(robot_toml, frequency, None if field_mt is None else units.from_mT(field_mt),
                                                           waveform, segments)
     except ConfigError as e:
         _fail(str(e))
@@ -138,8 +139,8 @@ def simulate(
     t.add_column("quantity")
     t.add_column("value", justify="right")
     err = ("not estimated (solver.accuracy = fixed)" if math.isnan(st.mean_speed_error_m_s)
-           else f"+- {st.mean_speed_error_m_s * 1e6:.2g} um/s (estimated error)")
-    t.add_row("mean speed", f"{st.mean_speed_m_s * 1e6:.5g} um/s ({st.direction}) {err}")
+           else f"+- {units.um(st.mean_speed_error_m_s):.2g} um/s (estimated error)")
+    t.add_row("mean speed", f"{units.um(st.mean_speed_m_s):.5g} um/s ({st.direction}) {err}")
     t.add_row("resolution", f"{st.segments} segments, {st.steps_per_stroke} steps per stroke")
     t.add_row("tip angle", f"{st.tip_angle_min_deg:.1f} <-> {st.tip_angle_max_deg:.1f} deg (swing {st.tip_swing_deg:.1f})")
     t.add_row("disk angle", f"{st.disk_angle_min_deg:.1f} <-> {st.disk_angle_max_deg:.1f} deg")
@@ -205,7 +206,7 @@ def sweep(
             t.add_column(c)
         for j in range(n):
             p = flat.isel({dim: j})
-            t.add_row(*[fmt(p[name].item()) for name in spec.axes], fmt(float(p.mean_speed) * 1e6),
+            t.add_row(*[fmt(p[name].item()) for name in spec.axes], fmt(units.um(float(p.mean_speed))),
                       fmt(float(p.tip_swing_deg)), str(int(p.periods)), str(p.status.item()))
         console.print(t)
     failed = [flat.isel({dim: j}) for j in range(n) if flat.status.isel({dim: j}).item() == "failed"]
@@ -269,7 +270,7 @@ def plan(
             _fail(str(e))
     ver = run.verification
     if ver is not None:
-        t = Table(title=f"verification by simulation (request tolerance {ver.tolerance_m * 1e6:.3g} um)")
+        t = Table(title=f"verification by simulation (request tolerance {units.um(ver.tolerance_m):.3g} um)")
         for c in ("robot", "final (mm)", "error (um)", "met", "error / displacement"):
             t.add_column(c)
         for r in ver.rows(run.result.starts_m):
@@ -306,11 +307,11 @@ def coils(
         _fail(f"--field-mT = {amplitude_mt:g} is outside the allowed range (0, 1000] mT")
     try:
         system = load_coils(coils_toml)
-        why = amplitude_limit(system, amplitude_mt * 1e-3)
+        why = amplitude_limit(system, units.from_mT(amplitude_mt))
         if why:
             _fail(f"--field-mT = {amplitude_mt:g} ({coils_toml}): {why}")
         _out_dir(out)
-        res = coil_report(system, out, amplitude_T=amplitude_mt * 1e-3)
+        res = coil_report(system, out, amplitude_T=units.from_mT(amplitude_mt))
     except (ConfigError, ValueError) as e:
         _fail(" ".join(str(e).split()))
     console.print(res["summary"], markup=False, soft_wrap=True)
@@ -366,9 +367,9 @@ def control(
         load_plan_request(request_toml)
     except ConfigError as e:
         _fail(str(e))
-    cases = [Case(f"scatter {v:.0%}", v, noise_um * 1e-6, frame_rate_Hz=frame_rate) for v in levels]
+    cases = [Case(f"scatter {v:.0%}", v, units.from_um(noise_um), frame_rate_Hz=frame_rate) for v in levels]
     if systematic:
-        cases.append(Case("systematic factor 0.6-2", 0.0, noise_um * 1e-6, factor_range=(0.6, 2.0),
+        cases.append(Case("systematic factor 0.6-2", 0.0, units.from_um(noise_um), factor_range=(0.6, 2.0),
                           frame_rate_Hz=frame_rate, time_target=2.0))
     _out_dir(out)
     cluster = contextlib.nullcontext(None) if serial else dask_client(scheduler, workers)
@@ -376,7 +377,7 @@ def control(
         try:
             res = run_control_request(request_toml, out, None,
                                       cases=cases, trials=trials, seed=seed, client=client, oracle_frequencies=oracle,
-                                      workspace_margin_m=margin_mm * 1e-3, command="paddlebot " + " ".join(sys.argv[1:]),
+                                      workspace_margin_m=units.from_mm(margin_mm), command="paddlebot " + " ".join(sys.argv[1:]),
                                       log=lambda m: console.log(m))
         except (ConfigError, ControlRequestError, InfeasiblePlanError, SpeedMapError) as e:
             _fail(str(e))
@@ -427,7 +428,7 @@ def design(
         except (ConfigError, StoreError, ValueError, RuntimeError) as e:
             _fail(str(e))
     s, p = res["single"], res["plan"]
-    console.print(f"fastest single design: {s.speed_m_s * 1e6:.4g} um/s at {s.frequency_Hz:.3g} Hz "
+    console.print(f"fastest single design: {units.um(s.speed_m_s):.4g} um/s at {s.frequency_Hz:.3g} Hz "
                   f"({s.body_lengths_per_s:.3g} body lengths/s)", soft_wrap=True)
     if p.get("feasible"):
         line = f"co-designed set: plan {p['time_s'] / 3600:.3g} h along +x/+y/+z ({p['phases']} phases)"

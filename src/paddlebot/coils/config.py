@@ -38,6 +38,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
+from .. import units
 from ..configfiles import load_toml
 from ..params import CoilDriver, ConfigError, DriverLimits, validate
 from . import geometry as geo
@@ -158,7 +159,7 @@ class CoilSystem(_M):
                           tesla_per_amp=k, bandwidth_Hz=d.bandwidth_Hz)
 
     def workspace_half_m(self) -> np.ndarray:
-        return np.array(self.workspace.half_size_mm) * 1e-3
+        return units.from_mm(np.array(self.workspace.half_size_mm))
 
 
 def amplitude_limit(system: CoilSystem, amplitude_T: float) -> str:
@@ -178,7 +179,7 @@ def amplitude_limit(system: CoilSystem, amplitude_T: float) -> str:
     bad = [a for a in AXES if amplitude_T > caps[a][0] * (1 + 1e-12)]
     if not bad:
         return ""
-    top_mT = min(c[0] for c in caps.values()) * 1e3
+    top_mT = units.mT(min(c[0] for c in caps.values()))
     k = 3 - math.floor(math.log10(top_mT)) if top_mT > 0 else 0
     top = math.floor(top_mT * 10**k) / 10**k  # 4 digits, rounded down: the value printed is allowed
     _, which, d = caps[bad[0]]

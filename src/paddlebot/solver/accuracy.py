@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import units
 from ..params import Field, Robot, SolverSettings
 from ..physics import packing
 from ..physics.geometry import joint_positions
@@ -328,9 +329,9 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
             top += 1
         else:
             raise SimulationError(
-                f"{where}: speed error estimate {(e_space + e_step) * f * 1e6:.3g} um/s "
-                f"(mesh {e_space * f * 1e6:.3g}, steps {e_step * f * 1e6:.3g}) > tolerance {tol * f * 1e6:.3g} um/s "
-                f"at {lv.segments(top)} links and {steps} steps per stroke (speed {r_fine * f * 1e6:.4g} um/s); "
+                f"{where}: speed error estimate {units.um((e_space + e_step) * f):.3g} um/s "
+                f"(mesh {units.um(e_space * f):.3g}, steps {units.um(e_step * f):.3g}) > tolerance {units.um(tol * f):.3g} um/s "
+                f"at {lv.segments(top)} links and {steps} steps per stroke (speed {units.um(r_fine * f):.4g} um/s); "
                 f"raise solver.max_segments (now {s.max_segments}) or solver.max_steps_per_stroke "
                 f"(now {s.max_steps_per_stroke}), or loosen solver.accuracy_rtol / solver.accuracy_atol_m_s"
             )

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from ... import units
 from ...coils.config import AXES, CoilSystem
 from ...coils.planning import CoilLimitError, axis_of, check_plan
 from ...coils.speeds import realized_field
@@ -44,7 +45,7 @@ def coil_phase_table(plan, system: CoilSystem) -> list[dict]:
         rows.append({"index": i, "axis": a, "sign": -1 if p.label.startswith("-") else 1,
                      "frequency_Hz": p.frequency_Hz, "cycles": p.cycles, "start_s": float(s), "duration_s": p.duration_s,
                      "amplitude_T": p.amplitude_T, "current_A": I0, "peak_voltage_V": float(np.max(np.abs(v))),
-                     "rise_ms": rise_time_s(d, I0, p.frequency_Hz, system.envelope.rise_level) * 1e3,
+                     "rise_ms": units.ms(rise_time_s(d, I0, p.frequency_Hz, system.envelope.rise_level)),
                      "current_limit_A": d.current_limit_A, "voltage_limit_V": d.voltage_limit_V, "mode": d.mode})
     return rows
 
@@ -112,8 +113,8 @@ def write_coil_program(plan, system: CoilSystem, out_dir: str | Path, sample_rat
     files = {"coil_phase_table": write_coil_phase_table(plan, system, out / "coil_phase_table.csv")}
     ds = sample_coil_program(plan, system, sample_rate_Hz, max_samples)
     names = ["time"] + [f"{q}{a}" for a in AXES for q in ("I", "V", "B")] + ["phase"]
-    units = {"I": "A", "V": "V", "B": "T"}
-    header = ",".join("time_s" if n == "time" else n if n == "phase" else f"{n}_{units[n[0]]}" for n in names)
+    unit_of = {"I": "A", "V": "V", "B": "T"}
+    header = ",".join("time_s" if n == "time" else n if n == "phase" else f"{n}_{unit_of[n[0]]}" for n in names)
     arrays = {n: np.asarray(ds[n].values) for n in names}
     csv_path = out / f"{stem}.csv"
     with open(csv_path, "w") as fh:

@@ -7,6 +7,7 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import linprog
 
+from ... import units
 from .lp import row_scale
 
 __all__ = ["InfeasiblePlanError", "diagnose_axis", "ZERO_DISP_M"]
@@ -30,7 +31,7 @@ class InfeasiblePlanError(ValueError):
 
 
 def _fmt_mm(v_m: float) -> str:
-    return f"{v_m * 1e3:+.4g} mm"
+    return f"{units.mm(v_m):+.4g} mm"
 
 
 def diagnose_axis(names: list[str], f: np.ndarray, A: np.ndarray, b: np.ndarray, axis: str,
@@ -85,5 +86,5 @@ def diagnose_axis(names: list[str], f: np.ndarray, A: np.ndarray, b: np.ndarray,
     return InfeasiblePlanError(
         f"along {axis}, no combination of phases reaches the targets of {', '.join(names[i] for i in inv)}: "
         f"the weighted position {combo} {never} at every frequency on the grid {grid}, but the targets need it "
-        f"to change by {need * 1e3:+.4g} mm: {advice}",
+        f"to change by {units.mm(need):+.4g} mm: {advice}",
         robots=[names[i] for i in inv], axis=axis, certificate={names[i]: float(w[i]) for i in inv})

@@ -41,6 +41,7 @@ from typing import Any, Literal, Sequence
 import numpy as np
 import xarray as xr
 
+from ... import units
 from ...speedmap_format import make_speed_map
 from .block import solve_block
 from .directions import any_columns, fibonacci_directions, plan_any
@@ -139,18 +140,18 @@ class PlanResult:
             "| gross travel (mm) |",
             "|---|---|---|---|---|---|---|",
         ]
-        fmt = lambda v: "(" + ", ".join(f"{x * 1e3:.4f}" for x in v) + ")"  # noqa: E731
+        fmt = lambda v: "(" + ", ".join(f"{units.mm(x):.4f}" for x in v) + ")"  # noqa: E731
         bound = self.position_error_bound_m if self.position_error_bound_m is not None else np.full(len(self.robots), np.nan)
         for i, r in enumerate(self.robots):
-            b = "not estimated" if not np.isfinite(bound[i]) else f"{bound[i] * 1e6:.3g}"
+            b = "not estimated" if not np.isfinite(bound[i]) else f"{units.um(bound[i]):.3g}"
             rows.append(
                 f"| {r} | {fmt(self.starts_m[i])} | {fmt(self.targets_m[i])} | {fmt(self.predicted_final_m[i])} "
-                f"| {self.error_norms_m[i] * 1e6:.3g} | {b} | {self.gross_travel_m[i] * 1e3:.4g} |"
+                f"| {units.um(self.error_norms_m[i]):.3g} | {b} | {units.mm(self.gross_travel_m[i]):.4g} |"
             )
         if tol is not None and np.all(np.isfinite(bound)) and bound.size:
             worst = float(bound.max())
-            rows += ["", f"Speed-map error bound sum_k t_k err_k(f_k): at most {worst * 1e6:.3g} um against the "
-                         f"tolerance of {tol * 1e6:.3g} um ({'within' if worst <= tol else '**exceeds**'})."]
+            rows += ["", f"Speed-map error bound sum_k t_k err_k(f_k): at most {units.um(worst):.3g} um against the "
+                         f"tolerance of {units.um(tol):.3g} um ({'within' if worst <= tol else '**exceeds**'})."]
         rows += [
             "",
             f"- mode: {m.get('directions')}, whole cycles: {m.get('whole_cycles')}, phases: {self.plan.n_phases}",

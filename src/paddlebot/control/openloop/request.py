@@ -51,6 +51,7 @@ import xarray as xr
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
+from ... import units
 from ...coils.planning import load_request_coils
 from ...configfiles import load_robot, load_toml
 from ...params import ConfigError, Field, Robot, validate
@@ -194,10 +195,10 @@ class PlanRequest(_M):
         return self
 
     def starts_m(self) -> np.ndarray:
-        return np.array([r.start_mm for r in self.robots], dtype=float) * 1e-3
+        return units.from_mm(np.array([r.start_mm for r in self.robots], dtype=float))
 
     def targets_m(self) -> np.ndarray:
-        return np.array([r.target_mm for r in self.robots], dtype=float) * 1e-3
+        return units.from_mm(np.array([r.target_mm for r in self.robots], dtype=float))
 
 
 def load_plan_request(path: str | Path) -> tuple[PlanRequest, list[Path]]:
