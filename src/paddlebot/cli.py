@@ -20,7 +20,7 @@ from rich.table import Table
 from rich.text import Text
 
 from . import units
-from .params import ConfigError
+from .errors import ConfigError
 
 app = typer.Typer(add_completion=False, help="Simulate magnetic paddle microrobots and plan their control.")
 console = Console()

@@ -24,6 +24,8 @@ from pydantic import (
 )
 from pydantic import Field as PField
 
+from .errors import ConfigError
+
 __all__ = [
     "Fluid",
     "Cilium",
@@ -43,10 +45,6 @@ __all__ = [
     "set_dotted",
     "get_dotted",
 ]
-
-
-class ConfigError(ValueError):
-    """Invalid configuration; the message names the field, the value and the allowed range."""
 
 
 def _rng(lo: float, hi: float, unit: str, **kw: Any) -> Any:
