@@ -1,8 +1,9 @@
-"""Accuracy and cost of the controlled mean speed. Prints a table.
+"""Accuracy and cost of the controlled (or screening) mean speed. Prints a table.
 
     .venv/bin/python benchmarks/bench_accuracy.py            # 4 robots x 12 frequencies + 50 designs
     .venv/bin/python benchmarks/bench_accuracy.py --quick    # 4 robots x 4 frequencies + 10 designs
     .venv/bin/python benchmarks/bench_accuracy.py --solver state_tol=1e-5   # a settings variant
+    .venv/bin/python benchmarks/bench_accuracy.py --accuracy screening --json out.json
 
 Points: the robots of examples/robots/*.toml at log-spaced frequencies in 0.3-25 Hz, and seeded
 random designs drawn as in tests/test_fuzz.py (eight parameters 0.3-3x the default, 0.1-30 Hz;
@@ -18,11 +19,18 @@ max(atol, rtol |U_ref|) (target >= 99 %), the fraction whose estimate is >= the 
 >= 95 %), the time per point (targets: median <= 20 ms, 95th percentile <= 80 ms) and the same for
 the previous fixed defaults (50 uniform links, 48 ROS2 steps per stroke, no estimate). Points that
 raise SimulationError are counted and listed.
+
+``--accuracy screening`` benchmarks solver.accuracy = "screening" instead (tolerance
+max(atol, max(rtol, 1e-2) |U_ref|), solver.accuracy.relative_tolerance) against the same references:
+those of the default controlled solve, which is then solved too (untimed by the table's columns; its
+median time is printed for a same-sitting comparison). ``--json FILE`` writes the run's median_ms,
+p95_ms, within_tol, coverage_robots and coverage_random (fractions; all points for the first three).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import statistics
@@ -44,7 +52,7 @@ from test_fuzz import _design  # noqa: E402  (the fuzz test's design generator: 
 from paddlebot.configfiles import load_robot  # noqa: E402
 from paddlebot.params import ConfigError, Field, SolverSettings, validate
 from paddlebot.simulation import SimulationError, steady_state  # noqa: E402
-from paddlebot.solver.accuracy import reference_displacement, solve_controlled  # noqa: E402
+from paddlebot.solver.accuracy import reference_displacement, relative_tolerance, solve_controlled  # noqa: E402
 
 #: The fixed defaults before the controlled accuracy (MODEL_REVISION m4).
 OLD_DEFAULTS = SolverSettings(accuracy="fixed", segments=50, steps_per_stroke=48, stepper="ros2", grading=2.0,
@@ -103,14 +111,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--verbose", action="store_true", help="one line per point")
     ap.add_argument("--solver", action="append", default=[], metavar="KEY=VALUE",
                     help="solve with this solver setting changed (repeatable); the references keep the defaults")
+    ap.add_argument("--accuracy", choices=("controlled", "screening"), default="controlled",
+                    help="the solver.accuracy benchmarked (the references are the controlled ones either way)")
+    ap.add_argument("--json", metavar="FILE", help="write median_ms, p95_ms, within_tol, coverage_robots, coverage_random")
     args = ap.parse_args(argv)
     if args.quick:
         args.frequencies, args.designs = 4, 10
     try:
-        settings = _variant(args.solver)
+        settings = _variant(args.solver + [f"accuracy={args.accuracy}"])
     except ConfigError as err:
         print(f"error: --solver: {err}")
         return 2
+    screening = settings.accuracy == "screening"
+    rtol = relative_tolerance(settings)
     reference_settings = SolverSettings()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -134,9 +147,16 @@ def main(argv: list[str] | None = None) -> int:
                 rec["U_old"] = old.mean_speed_m_s
             except SimulationError:
                 rec["t_old"], rec["U_old"] = math.nan, math.nan
+            if not args.no_reference or screening:
+                try:  # screening: the references of the default controlled solve (the same as without it)
+                    c_ref, rec["t_ctl"] = _timed(lambda: solve_controlled(robot, field, reference_settings), 1) \
+                        if screening else (c, rec["t"])
+                except SimulationError as err:
+                    c_ref, rec["t_ctl"] = None, math.nan
+                    failed.append(f"{group} {name}: controlled (for the reference): {err}")
             if not args.no_reference:
-                ref = -reference_displacement(robot, field, reference_settings, c) * f  # forward
-                rec.update(ref=ref, tol=max(settings.accuracy_atol_m_s, settings.accuracy_rtol * abs(ref)))
+                ref = math.nan if c_ref is None else -reference_displacement(robot, field, reference_settings, c_ref) * f
+                rec.update(ref=ref, tol=max(settings.accuracy_atol_m_s, rtol * abs(ref)))
             rows[group].append(rec)
             if args.verbose:
                 extra = "" if args.no_reference else (f" ref {rec['ref'] * 1e6:+.5f} err/tol {abs(rec['U'] - rec['ref']) / rec['tol']:.3f}"
@@ -144,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{group:6s} {name:28s} U {rec['U'] * 1e6:+.5f} um/s{extra} {rec['n']} links {rec['M']} steps "
                       f"{rec['work'] / 1e3:.0f}k link-steps {rec['t'] * 1e3:.1f} ms (old {rec['t_old'] * 1e3:.1f} ms)", flush=True)
 
-    table = Table(title=f"controlled mean speed (atol {settings.accuracy_atol_m_s:g} m/s, rtol {settings.accuracy_rtol:g}"
+    table = Table(title=f"{settings.accuracy} mean speed (atol {settings.accuracy_atol_m_s:g} m/s, rtol {rtol:g}"
                         + "".join(f", {p}" for p in args.solver) + "), one core")
     cols = ("points", "SimulationError", "true err <= tol", "estimate >= true err", "median ms", "p95 ms",
             "old: median ms", "old: p95 ms", "old: err <= tol", "links (median/max)", "steps (median/max)",
@@ -184,6 +204,27 @@ def main(argv: list[str] | None = None) -> int:
                   f"{abs(r['U'] - r['ref']) / r['tol']:.2f} tol, estimate {r['est'] / r['tol']:.2f} tol")
     for msg in failed:
         print("SimulationError:", msg)
+    ok = [r for recs in rows.values() for r in recs if not r["failed"]]
+    if screening and ok:
+        t_ctl = np.array([r["t_ctl"] for r in ok if math.isfinite(r.get("t_ctl", math.nan))]) * 1e3
+        t = np.array([r["t"] for r in ok]) * 1e3
+        print(f"same sitting: screening median {np.median(t):.2f} ms, p95 {np.percentile(t, 95):.1f} ms; controlled "
+              f"median {np.median(t_ctl):.2f} ms, p95 {np.percentile(t_ctl, 95):.1f} ms; link-steps median "
+              f"{np.median([r['work'] for r in ok]) / 1e3:.1f}k")
+    if args.json:
+        def fraction(recs, fn):
+            recs = [r for r in recs if not r["failed"] and math.isfinite(r.get("ref", math.nan))]
+            return float(np.mean([fn(r) for r in recs])) if recs and not args.no_reference else None
+
+        t = np.array([r["t"] for r in ok]) * 1e3
+        out = {"median_ms": float(np.median(t)) if ok else None,
+               "p95_ms": float(np.percentile(t, 95)) if ok else None,
+               "within_tol": fraction(ok, lambda r: abs(r["U"] - r["ref"]) <= r["tol"]),
+               "coverage_robots": fraction(rows["robots"], lambda r: r["est"] >= abs(r["U"] - r["ref"])),
+               "coverage_random": fraction(rows["random"], lambda r: r["est"] >= abs(r["U"] - r["ref"])),
+               "accuracy": settings.accuracy, "points": sum(len(v) for v in rows.values()),
+               "simulation_errors": len(failed)}
+        Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
     return 0
 
 

@@ -14,6 +14,7 @@ from paddlebot.params import ConfigError, Field, Robot, SolverSettings
 from paddlebot.physics import geometry, packing
 from paddlebot.simulation import SimulationError, steady_state
 from paddlebot.solver.accuracy import (
+    SCREENING_RTOL,
     STEP_ORDER,
     reference_displacement,
     solve_controlled,
@@ -184,3 +185,67 @@ def test_a_half_step_solve_without_a_steady_state_doubles_the_steps(monkeypatch)
     _synthetic_levels(monkeypatch, lambda n, m: D, fail=lambda n, m: m == 16)
     with pytest.raises(SimulationError, match=r"half-step solve.*max_steps_per_stroke = 32"):
         solve_controlled(Robot(), Field(), SolverSettings(max_steps_per_stroke=32))
+
+
+# --- solver.accuracy = "screening" (docs/model.md, *Screening*) ---
+
+SCREENING = SolverSettings(accuracy="screening")
+
+
+@pytest.mark.parametrize("name", ["default", "robot1", "robot2", "robot3"])
+def test_screening_speeds_agree_with_controlled_within_their_estimate_and_cost_less(name):
+    """The example robots at 0.5-20 Hz: the screening speed is within max(atol, 1e-2 |U|) of the
+    controlled one (seen: 0.01-0.14 of it), its estimate covers the difference (seen: 2-50x it; the
+    controlled speed's own error is <= 1e-3 |U|) and stays within the tolerance, at fewer link-steps
+    (seen: 0.35-0.9x)."""
+    robot = load_robot(ROBOTS + f"{name}.toml")
+    for f in (0.5, 2.0, 8.0, 20.0):
+        field = Field(frequency_Hz=f)
+        scr, ctl = solve_controlled(robot, field, SCREENING), solve_controlled(robot, field, SolverSettings())
+        u_scr, u_ctl, est = scr.displacement_m * f, ctl.displacement_m * f, scr.error_m * f
+        tol = max(SCREENING.accuracy_atol_m_s, SCREENING_RTOL * abs(u_ctl))
+        assert abs(u_scr - u_ctl) <= tol, (name, f, u_scr, u_ctl, tol)
+        assert abs(u_scr - u_ctl) <= est <= max(SCREENING.accuracy_atol_m_s, SCREENING_RTOL * abs(u_scr)), (name, f, est)
+        assert scr.link_steps < ctl.link_steps, (name, f, scr.link_steps, ctl.link_steps)
+
+
+def test_screening_starts_on_the_two_coarsest_meshes_at_half_the_steps():
+    """The default robot at 0.7 Hz: 6 and 12 links at 16 steps per stroke (and the 12-link mesh at 8
+    for the step part) before anything is refined; the tolerance is 1e-2 even though accuracy_rtol
+    is the controlled 1e-3, and a looser accuracy_rtol is kept."""
+    c = solve_controlled(Robot(), Field(), SCREENING)
+    assert [(n, m) for n, m, _ in c.levels][:3] == [(6, 16), (12, 16), (12, 8)]
+    assert 1e-3 * abs(c.displacement_m) < c.error_m <= SCREENING_RTOL * abs(c.displacement_m)  # not the 1e-3
+    loose = solve_controlled(Robot(), Field(), SCREENING.model_copy(update={"accuracy_rtol": 0.05}))
+    assert loose.error_m <= 0.05 * abs(loose.displacement_m) and loose.link_steps <= c.link_steps
+
+
+def test_screening_through_steady_state_and_a_speed_map(tmp_path):
+    """End to end on robot 1: steady_state reports the screening speed and estimate (as controlled
+    does), and speed_map stores them under its own cache key."""
+    from paddlebot.studies.speedmap import speed_map, speed_map_key
+
+    robot = load_robot(ROBOTS + "robot1.toml")
+    st = steady_state(robot, Field(frequency_Hz=2.0), SCREENING)
+    ctl = steady_state(robot, Field(frequency_Hz=2.0))
+    assert 0.0 < st.mean_speed_error_m_s <= SCREENING_RTOL * abs(st.mean_speed_m_s)
+    assert abs(st.mean_speed_m_s - ctl.mean_speed_m_s) <= st.mean_speed_error_m_s
+    sm = speed_map(robot, [0.5, 2.0], settings=SCREENING, client="serial", cache_dir=tmp_path)
+    assert sm.values[1] == st.mean_speed_m_s
+    assert speed_map_key(robot, [0.5, 2.0], settings=SCREENING) != speed_map_key(robot, [0.5, 2.0])
+    # the defaults' dump (part of every cache key) is unchanged: no new key
+    assert list(SolverSettings().model_dump()) == list(SCREENING.model_dump())
+
+
+def test_an_unknown_accuracy_is_refused_naming_the_allowed_values():
+    from pydantic import ValidationError
+
+    from paddlebot.params import validate
+
+    with pytest.raises(ValidationError, match=r"'controlled', 'screening' or 'fixed'"):
+        SolverSettings(accuracy="nope")
+    with pytest.raises(ConfigError) as err:
+        validate(SolverSettings, {"accuracy": "nope"}, "solver.")
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith("solver.accuracy") and all(
+        v in msg for v in ("'controlled'", "'screening'", "'fixed'")), msg

@@ -240,13 +240,19 @@ class SolverSettings(_Model):
     refined where the cilium's length scales need it) at ``steps_per_stroke``,
     with an error estimate; the resolution is doubled (links up to ``max_segments``, steps up to
     ``max_steps_per_stroke``) until the estimate is within max(``accuracy_atol_m_s``,
-    ``accuracy_rtol`` |U|), else a SimulationError says what was reached. ``"fixed"``: one solve at
-    ``segments`` and ``steps_per_stroke``, no estimate (for references and tests); ``segments`` is
-    also the mesh on which control.execute marches a plan's switch transients.
+    ``accuracy_rtol`` |U|), else a SimulationError says what was reached. ``"screening"``: the same
+    with its own estimate at the relative tolerance max(``accuracy_rtol``, 1e-2)
+    (solver.accuracy.SCREENING_RTOL), from the two coarsest meshes at half ``steps_per_stroke``, for
+    searches that only rank designs (finalists must be re-solved controlled; docs/model.md,
+    *Screening*). ``"fixed"``: one solve at ``segments`` and ``steps_per_stroke``, no estimate (for
+    references and tests); ``segments`` is also the mesh on which control.execute marches a plan's
+    switch transients.
     """
 
-    accuracy: Literal["controlled", "fixed"] = PField(
-        default="controlled", description="controlled: extrapolated speed within the tolerance; fixed: one resolution"
+    accuracy: Literal["controlled", "screening", "fixed"] = PField(
+        default="controlled",
+        description="controlled: extrapolated speed within the tolerance; screening: the same at ~1e-2, "
+                    "for ranking; fixed: one resolution",
     )
     accuracy_atol_m_s: float = _rng(1e-15, 1e-3, "m/s", default=1e-9, description="absolute speed tolerance")
     accuracy_rtol: float = _rng(1e-8, 0.5, "", default=1e-3, description="relative speed tolerance")
@@ -273,7 +279,7 @@ class SolverSettings(_Model):
 
     @model_validator(mode="after")
     def _check(self) -> "SolverSettings":
-        if self.accuracy == "controlled" and (self.max_segments < self.accuracy_segments
+        if self.accuracy != "fixed" and (self.max_segments < self.accuracy_segments
                                               or self.max_steps_per_stroke < self.steps_per_stroke):
             raise ValueError(f"max_segments = {self.max_segments} and max_steps_per_stroke = "
                              f"{self.max_steps_per_stroke} must be >= accuracy_segments = {self.accuracy_segments} and "

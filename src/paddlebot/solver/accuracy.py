@@ -17,6 +17,11 @@ max(atol, rtol |U|) (docs/model.md, *Accuracy*).
 Every level after the first starts from the orbit of a coarser (or same-mesh) level, its link
 angles interpolated along the arc length, and reuses that level's Krylov basis for its first
 Newton steps: a warm level needs ~3-10 periods where a cold one needs 7-22.
+
+``solver.accuracy = "screening"`` (:func:`solve_screening`, for searches that only rank designs):
+the same machinery at the relative tolerance :data:`SCREENING_RTOL`, starting from half the steps
+per stroke on the two coarsest meshes only (a two-mesh estimate, conservative); where that does not
+meet the tolerance it refines as above, with three meshes (docs/model.md, *Screening*).
 """
 
 from __future__ import annotations
@@ -260,16 +265,41 @@ class _Levels:
                    for sys_, _ in self.solved.values())
 
 
+#: The relative speed tolerance of ``solver.accuracy = "screening"``: the speed a ranking search needs.
+#: A looser ``accuracy_rtol`` is kept; a tighter one (the default 1e-3 is the controlled tolerance)
+#: is not: screening is never tighter than this.
+SCREENING_RTOL = 1e-2
+#: Screening's shooting tolerances are ``state_tol`` and ``speed_rtol`` times this (1e-5 and 1e-3 by
+#: default): the shooting's own error stays 10x below the tolerance, as controlled's 1e-4 below 1e-3.
+SCREENING_SHOOTING_FACTOR = 10.0
+#: The factor on the fine mesh's step error in screening's two-mesh estimate: the extrapolant
+#: (4 d_n - d_{n/2}) / 3 carries (4 e_n - e_{n/2}) / 3 of the meshes' step errors, 4/3 e_n at most
+#: where the coarser mesh's is of the same sign and smaller (the step error grows with the links).
+_EXTRAPOLANT_STEP_FACTOR = 4.0 / 3.0
+
+
+def relative_tolerance(settings: SolverSettings) -> float:
+    """The relative speed tolerance ``settings.accuracy`` aims at: ``accuracy_rtol`` (controlled,
+    fixed), max(accuracy_rtol, SCREENING_RTOL) (screening)."""
+    if settings.accuracy == "screening":
+        return max(settings.accuracy_rtol, SCREENING_RTOL)
+    return settings.accuracy_rtol
+
+
 def displacement_tolerance(settings: SolverSettings, frequency_Hz: float, displacement_m: float) -> float:
     """The accuracy a displacement per period ``displacement_m`` (m) must meet: the speed tolerance
-    max(accuracy_atol_m_s, accuracy_rtol |U|) over one period, max(atol / f, rtol |d|) in m."""
-    return max(settings.accuracy_atol_m_s / frequency_Hz, settings.accuracy_rtol * abs(displacement_m))
+    max(accuracy_atol_m_s, rtol |U|) over one period, max(atol / f, rtol |d|) in m, rtol that of
+    :func:`relative_tolerance` (accuracy_rtol unless screening)."""
+    return max(settings.accuracy_atol_m_s / frequency_Hz, relative_tolerance(settings) * abs(displacement_m))
 
 
 def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
     """The steady state of ``robot`` under ``field`` with its displacement per period extrapolated to
     within :func:`displacement_tolerance` by its own estimate (see the module doc);
-    raises SimulationError when ``max_segments`` / ``max_steps_per_stroke`` do not suffice."""
+    raises SimulationError when ``max_segments`` / ``max_steps_per_stroke`` do not suffice.
+    ``settings.accuracy = "screening"``: :func:`solve_screening`."""
+    if settings.accuracy == "screening":
+        return solve_screening(robot, field, settings)
     s = settings
     lv = _Levels(robot, field, s)
     f = field.frequency_Hz
@@ -334,6 +364,103 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
                 f"at {lv.segments(top)} links and {steps} steps per stroke (speed {units.um(r_fine * f):.4g} um/s); "
                 f"raise solver.max_segments (now {s.max_segments}) or solver.max_steps_per_stroke "
                 f"(now {s.max_steps_per_stroke}), or loosen solver.accuracy_rtol / solver.accuracy_atol_m_s"
+            )
+
+
+def _screening_step_error(d_by_steps: dict[int, float], steps: int) -> float:
+    """:func:`step_error` at ``steps`` from the solves at steps/2 and, when >= STEP_RATIO_MIN_STEPS,
+    steps/4 (screening solves 8 steps per stroke, whose halving ratio is pre-asymptotic: it never
+    enters an observed ratio)."""
+    used = {m: d for m, d in d_by_steps.items()
+            if m in (steps, steps // 2) or (m == steps // 4 and m >= STEP_RATIO_MIN_STEPS)}
+    return step_error(used, steps)
+
+
+def solve_screening(robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
+    """The steady state at the screening accuracy (``solver.accuracy = "screening"``): the
+    displacement per period within max(atol / f, rtol |d|), rtol = max(accuracy_rtol, SCREENING_RTOL),
+    by its own estimate, for searches that only rank designs (docs/model.md, *Screening*).
+
+    It starts at half ``steps_per_stroke`` (16) on the two coarsest meshes of the controlled solve
+    (accuracy_segments/4 and /2: 6 and 12 links, zoned as :class:`_Levels`) with the shooting's
+    tolerances SCREENING_SHOOTING_FACTOR looser. Two meshes: the value is their Richardson extrapolant
+    R = d_n + (d_n - d_{n/2}) / 3 and the estimate |d_n - d_{n/2}| / 3 (R's distance from the finer
+    mesh: conservative for R) plus 4/3 of the finer mesh's step error (:func:`step_error` from its
+    solve at half the steps). Where that exceeds the tolerance the resolution is refined as
+    :func:`solve_controlled` does (steps doubled, or a finer mesh added), and from the third mesh on
+    the estimate is the controlled one (two extrapolants, the middle mesh's step error).
+    Raises SimulationError as :func:`solve_controlled`.
+    """
+    grow = SCREENING_SHOOTING_FACTOR
+    s = settings.model_copy(update={
+        "accuracy_rtol": relative_tolerance(settings),  # the levels' settings carry it (simulation's zero test)
+        "state_tol": min(settings.state_tol * grow, 0.1),
+        "speed_rtol": min(settings.speed_rtol * grow, 0.1),
+    })
+    lv = _Levels(robot, field, s)
+    f = field.frequency_Hz
+    where = f"robot {robot.name!r} at {f:g} Hz, {field.amplitude_T:g} T (screening)"
+    steps, top, n_meshes = max(s.steps_per_stroke // 2, 2), 1, 2
+    while True:
+        if lv.segments(top) > s.max_segments:
+            raise SimulationError(
+                f"{where}: the speed needs meshes of {lv.segments(top - n_meshes + 1)}-{lv.segments(top)} links "
+                f"(the coarser ones do not resolve the stroke), more than solver.max_segments = {s.max_segments}; "
+                f"raise solver.max_segments or use solver.accuracy = 'fixed'"
+            )
+        ks = list(range(top - n_meshes + 1, top + 1))
+        k_step = top if n_meshes == 2 else top - 1  # the mesh whose step error is measured
+        try:
+            d = [lv.get(k, steps, coarse=k < top)[1].displacement_m for k in ks]
+            half_resolved = lv.resolves(k_step, steps // 2)
+        except _Unresolved as err:
+            top, n_meshes = err.k + 3, 3  # the meshes move above the unresolved one
+            continue
+        except DivergenceError:
+            half_resolved, diverged = False, True
+        else:
+            diverged = False
+        if not half_resolved:  # the step is too coarse for the stroke: double it
+            if 2 * steps > s.max_steps_per_stroke:
+                raise SimulationError(
+                    f"{where}: {DIVERGED if diverged else 'no steady state'} at {steps} steps per stroke "
+                    f"(or half that) on {lv.segments(k_step)} links, and {2 * steps} steps exceed "
+                    f"solver.max_steps_per_stroke = {s.max_steps_per_stroke}; raise it, or reduce "
+                    f"field.amplitude_T or cilium.magnetization_A_per_m"
+                ) from None
+            steps *= 2
+            continue
+        if n_meshes == 2:
+            r_fine = d[1] + (d[1] - d[0]) / 3.0
+            e_space = abs(d[1] - d[0]) / 3.0
+            e_step = _EXTRAPOLANT_STEP_FACTOR * _screening_step_error(lv.by_steps(top), steps)
+        else:
+            r_fine = d[2] + (d[2] - d[1]) / 3.0
+            e_space = abs(r_fine - (d[1] + (d[1] - d[0]) / 3.0))
+            e_step = _screening_step_error(lv.by_steps(top - 1), steps)
+        tol = displacement_tolerance(s, f, r_fine)
+        if (n_meshes == 3 and tol < e_space + e_step and e_space + e_step * _BEST_RATIO_GAIN <= tol
+                and lv.quarter(top - 1, steps)):
+            e_step = _screening_step_error(lv.by_steps(top - 1), steps)  # the observed ratio (as controlled)
+        if e_space + e_step <= tol:
+            system, orbit = lv.get(top, steps)
+            levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
+            return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels,
+                                   lv.link_steps)
+        can_space = lv.segments(top + 1) <= s.max_segments
+        can_step = 2 * steps <= s.max_steps_per_stroke
+        if can_step and (e_step >= e_space or not can_space):
+            steps *= 2
+        elif can_space:
+            top, n_meshes = top + 1, 3
+        else:
+            raise SimulationError(
+                f"{where}: speed error estimate {units.um((e_space + e_step) * f):.3g} um/s "
+                f"(mesh {units.um(e_space * f):.3g}, steps {units.um(e_step * f):.3g}) > tolerance {units.um(tol * f):.3g} um/s "
+                f"at {lv.segments(top)} links and {steps} steps per stroke (speed {units.um(r_fine * f):.4g} um/s); "
+                f"raise solver.max_segments (now {s.max_segments}) or solver.max_steps_per_stroke "
+                f"(now {s.max_steps_per_stroke}), or loosen solver.accuracy_rtol (above {SCREENING_RTOL:g}) / "
+                f"solver.accuracy_atol_m_s"
             )
 
 
