@@ -293,6 +293,26 @@ def displacement_tolerance(settings: SolverSettings, frequency_Hz: float, displa
     return max(settings.accuracy_atol_m_s / frequency_Hz, relative_tolerance(settings) * abs(displacement_m))
 
 
+def _accepted(lv: _Levels, top: int, steps: int, r_fine: float, e_space: float, e_step: float) -> ControlledOrbit:
+    """The result once the estimate meets the tolerance: the finest mesh's orbit, the extrapolant."""
+    system, orbit = lv.get(top, steps)
+    levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
+    return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels,
+                           lv.link_steps)
+
+
+def _unmet(where: str, lv: _Levels, s: SolverSettings, top: int, steps: int, f: float, r_fine: float,
+           e_space: float, e_step: float, tol: float, rtol_name: str) -> SimulationError:
+    """The error when the resolution limits are reached before the estimate meets the tolerance."""
+    return SimulationError(
+        f"{where}: speed error estimate {units.um((e_space + e_step) * f):.3g} um/s "
+        f"(mesh {units.um(e_space * f):.3g}, steps {units.um(e_step * f):.3g}) > tolerance {units.um(tol * f):.3g} um/s "
+        f"at {lv.segments(top)} links and {steps} steps per stroke (speed {units.um(r_fine * f):.4g} um/s); "
+        f"raise solver.max_segments (now {s.max_segments}) or solver.max_steps_per_stroke "
+        f"(now {s.max_steps_per_stroke}), or loosen {rtol_name} / solver.accuracy_atol_m_s"
+    )
+
+
 def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
     """The steady state of ``robot`` under ``field`` with its displacement per period extrapolated to
     within :func:`displacement_tolerance` by its own estimate (see the module doc);
@@ -347,10 +367,7 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
             # of the steps on the middle mesh, ~1/10 of a step doubling) before refining
             e_step = step_error(lv.by_steps(top - 1), steps)
         if e_space + e_step <= tol:
-            system, orbit = lv.get(top, steps)
-            levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
-            return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels,
-                                   lv.link_steps)
+            return _accepted(lv, top, steps, r_fine, e_space, e_step)
         can_space = lv.segments(top + 1) <= s.max_segments
         can_step = 2 * steps <= s.max_steps_per_stroke
         if can_step and (e_step >= e_space or not can_space):
@@ -358,13 +375,7 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
         elif can_space:
             top += 1
         else:
-            raise SimulationError(
-                f"{where}: speed error estimate {units.um((e_space + e_step) * f):.3g} um/s "
-                f"(mesh {units.um(e_space * f):.3g}, steps {units.um(e_step * f):.3g}) > tolerance {units.um(tol * f):.3g} um/s "
-                f"at {lv.segments(top)} links and {steps} steps per stroke (speed {units.um(r_fine * f):.4g} um/s); "
-                f"raise solver.max_segments (now {s.max_segments}) or solver.max_steps_per_stroke "
-                f"(now {s.max_steps_per_stroke}), or loosen solver.accuracy_rtol / solver.accuracy_atol_m_s"
-            )
+            raise _unmet(where, lv, s, top, steps, f, r_fine, e_space, e_step, tol, "solver.accuracy_rtol")
 
 
 def _screening_step_error(d_by_steps: dict[int, float], steps: int) -> float:
@@ -443,10 +454,7 @@ def solve_screening(robot: Robot, field: Field, settings: SolverSettings) -> Con
                 and lv.quarter(top - 1, steps)):
             e_step = _screening_step_error(lv.by_steps(top - 1), steps)  # the observed ratio (as controlled)
         if e_space + e_step <= tol:
-            system, orbit = lv.get(top, steps)
-            levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
-            return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels,
-                                   lv.link_steps)
+            return _accepted(lv, top, steps, r_fine, e_space, e_step)
         can_space = lv.segments(top + 1) <= s.max_segments
         can_step = 2 * steps <= s.max_steps_per_stroke
         if can_step and (e_step >= e_space or not can_space):
@@ -454,14 +462,8 @@ def solve_screening(robot: Robot, field: Field, settings: SolverSettings) -> Con
         elif can_space:
             top, n_meshes = top + 1, 3
         else:
-            raise SimulationError(
-                f"{where}: speed error estimate {units.um((e_space + e_step) * f):.3g} um/s "
-                f"(mesh {units.um(e_space * f):.3g}, steps {units.um(e_step * f):.3g}) > tolerance {units.um(tol * f):.3g} um/s "
-                f"at {lv.segments(top)} links and {steps} steps per stroke (speed {units.um(r_fine * f):.4g} um/s); "
-                f"raise solver.max_segments (now {s.max_segments}) or solver.max_steps_per_stroke "
-                f"(now {s.max_steps_per_stroke}), or loosen solver.accuracy_rtol (above {SCREENING_RTOL:g}) / "
-                f"solver.accuracy_atol_m_s"
-            )
+            raise _unmet(where, lv, s, top, steps, f, r_fine, e_space, e_step, tol,
+                         f"solver.accuracy_rtol (above {SCREENING_RTOL:g})")
 
 
 def reference_displacement(robot: Robot, field: Field, settings: SolverSettings,
