@@ -40,7 +40,10 @@ class SteadyState:
     ``mean_speed_error_m_s``: the estimated error of the mean speed (>= 0, m/s) with
     ``solver.accuracy = "controlled"``, NaN with ``"fixed"`` (not estimated); ``segments`` and
     ``steps_per_stroke``: the finest resolution solved (the stroke summary is that level's);
-    ``periods``: periods integrated over all resolutions.
+    ``periods``: periods integrated over all resolutions. ``orbit_consistent``: False when the
+    resolutions of a controlled (or screening) solve settled on different periodic orbits
+    (``orbit_note`` says which, and a RuntimeWarning was raised; docs/model.md, *More than one
+    orbit*); always True with ``"fixed"``. These two are not in :meth:`as_dict` (the stores' records).
     """
 
     mean_speed_m_s: float
@@ -57,6 +60,8 @@ class SteadyState:
     periods: int
     method: str
     displacement_per_cycle_m: float
+    orbit_consistent: bool = True
+    orbit_note: str = ""
 
     @property
     def direction(self) -> str:
@@ -66,7 +71,14 @@ class SteadyState:
         return "forward" if self.mean_speed_m_s > 0 else "backward"
 
     def as_dict(self) -> dict[str, float | int | str]:
-        return asdict(self)
+        d = asdict(self)
+        for key in _NOT_STORED:
+            del d[key]
+        return d
+
+
+#: SteadyState fields kept out of ``as_dict`` (the sweep and speed-map records keep their keys).
+_NOT_STORED = ("orbit_consistent", "orbit_note")
 
 
 @dataclass
@@ -97,6 +109,8 @@ class _Solved:
     displacement_m: float
     error_m: float
     periods: int
+    orbit_consistent: bool = True
+    orbit_note: str = ""
 
 
 def _solve(robot: Robot, field: Field, settings: SolverSettings) -> _Solved:
@@ -104,7 +118,7 @@ def _solve(robot: Robot, field: Field, settings: SolverSettings) -> _Solved:
         system, orbit = solve_orbit(robot, field, settings)
         return _Solved(system, orbit, orbit.displacement_m, math.nan, orbit.periods)
     c = solve_controlled(robot, field, settings)
-    return _Solved(c.system, c.orbit, c.displacement_m, c.error_m, c.periods)
+    return _Solved(c.system, c.orbit, c.displacement_m, c.error_m, c.periods, c.orbit_consistent, c.orbit_note)
 
 
 def _net_displacement(sol: _Solved, tol_m: float) -> tuple[float, float]:
@@ -146,6 +160,8 @@ def _summarize(sol: _Solved, rec: dict) -> SteadyState:
         periods=int(sol.periods),
         method=orbit.method,
         displacement_per_cycle_m=disp,
+        orbit_consistent=sol.orbit_consistent,
+        orbit_note=sol.orbit_note,
     )
 
 

@@ -27,6 +27,7 @@ meet the tolerance it refines as above, with three meshes (docs/model.md, *Scree
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +35,7 @@ import numpy as np
 from .. import units
 from ..params import Field, Robot, SolverSettings
 from ..physics import packing
+from ..physics.geometry import end_angles as geometry_end_angles
 from ..physics.geometry import joint_positions
 from .periodic import (
     DIVERGED,
@@ -59,6 +61,8 @@ class ControlledOrbit:
     periods: int
     levels: list[tuple[int, int, float]] = field(default_factory=list)  # (segments, steps, displacement m)
     link_steps: int = 0  # links x time steps integrated over every level: a machine-independent cost
+    orbit_consistent: bool = True  # the levels of the estimate share one orbit (:func:`orbit_check`)
+    orbit_note: str = ""  # where they do not: the two tip ranges that differ, and which orbit is returned
 
     @property
     def segments(self) -> int:
@@ -293,12 +297,60 @@ def displacement_tolerance(settings: SolverSettings, frequency_Hz: float, displa
     return max(settings.accuracy_atol_m_s / frequency_Hz, relative_tolerance(settings) * abs(displacement_m))
 
 
-def _accepted(lv: _Levels, top: int, steps: int, r_fine: float, e_space: float, e_step: float) -> ControlledOrbit:
-    """The result once the estimate meets the tolerance: the finest mesh's orbit, the extrapolant."""
+#: Levels whose tip-angle ranges (min or max over the period) differ by more than this (deg) are
+#: on different periodic orbits. On one orbit the levels agree within 3.7 deg (example robots,
+#: 0.3-25 Hz, every level solved) and 8.8 deg (40 random short-cilium designs, coarse steps
+#: included); different orbits were 40-146 deg apart (docs/model.md, *More than one orbit*).
+ORBIT_TOL_DEG = 20.0
+
+
+def tip_range_deg(system: PaddleSystem, orbit: PeriodicOrbit) -> tuple[float, float]:
+    """The tip angle's (min, max) over the orbit's period (deg). A shooting orbit's check period is
+    cached (PaddleSystem.record), so this integrates nothing; a marched one costs one period, not
+    counted in ``periods_integrated``."""
+    tip = np.degrees(geometry_end_angles(system.P, system.record(orbit.y0)["theta"]))
+    return float(tip.min()), float(tip.max())
+
+
+def estimate_keys(lv: _Levels, ks: list[int], k_step: int, steps: int, quarter_min: int = 1) -> list[tuple[int, int]]:
+    """The (mesh, steps) levels whose displacements enter the value and the estimate: meshes ``ks``
+    at ``steps``, mesh ``k_step`` at steps/2 and, when solved (>= quarter_min), steps/4."""
+    keys = [(k, steps) for k in ks] + [(k_step, steps // 2)]
+    if steps % 4 == 0 and steps // 4 >= quarter_min and (k_step, steps // 4) in lv.solved:
+        keys.append((k_step, steps // 4))
+    return keys
+
+
+def orbit_check(lv: _Levels, keys: list[tuple[int, int]], finest: tuple[int, int]) -> tuple[bool, str]:
+    """Whether the levels ``keys`` are on one periodic orbit (tip ranges within ORBIT_TOL_DEG of
+    the finest level's), and else a note naming the finest level's range and the farthest one."""
+    if not all(isinstance(lv.solved[key][0], PaddleSystem) for key in keys):
+        return True, ""  # (stand-in levels without a period to record: test doubles of _Levels._solve)
+    ranges = {key: tip_range_deg(*lv.solved[key]) for key in keys}
+    ref = ranges[finest]
+    far = max(ranges, key=lambda key: max(abs(ranges[key][0] - ref[0]), abs(ranges[key][1] - ref[1])))
+    lo, hi = ranges[far]
+    if max(abs(lo - ref[0]), abs(hi - ref[1])) <= ORBIT_TOL_DEG:
+        return True, ""
+    return False, (f"the meshes settle on different periodic orbits: tip {ref[0]:.1f} <-> {ref[1]:.1f} deg on "
+                   f"{lv.segments(finest[0])} links at {finest[1]} steps per stroke, {lo:.1f} <-> {hi:.1f} deg on "
+                   f"{lv.segments(far[0])} links at {far[1]}; the speed is that of the {lv.segments(finest[0])}-link "
+                   f"orbit, and its error estimate mixes orbits; check with solver.accuracy = 'fixed' at finer "
+                   f"resolutions")
+
+
+def _accepted(lv: _Levels, top: int, steps: int, r_fine: float, e_space: float, e_step: float,
+              keys: list[tuple[int, int]]) -> ControlledOrbit:
+    """The result once the estimate meets the tolerance: the finest mesh's orbit, the extrapolant;
+    where the levels ``keys`` of the estimate are not on one orbit, a RuntimeWarning says so."""
     system, orbit = lv.get(top, steps)
     levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
+    consistent, note = orbit_check(lv, keys, (top, steps))
+    if not consistent:
+        warnings.warn(f"robot {lv.robot.name!r} at {lv.field.frequency_Hz:g} Hz, {lv.field.amplitude_T:g} T: {note}",
+                      RuntimeWarning, stacklevel=3)
     return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels,
-                           lv.link_steps)
+                           lv.link_steps, consistent, note)
 
 
 def _unmet(where: str, lv: _Levels, s: SolverSettings, top: int, steps: int, f: float, r_fine: float,
@@ -367,7 +419,8 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
             # of the steps on the middle mesh, ~1/10 of a step doubling) before refining
             e_step = step_error(lv.by_steps(top - 1), steps)
         if e_space + e_step <= tol:
-            return _accepted(lv, top, steps, r_fine, e_space, e_step)
+            return _accepted(lv, top, steps, r_fine, e_space, e_step,
+                             estimate_keys(lv, [top - 2, top - 1, top], top - 1, steps))
         can_space = lv.segments(top + 1) <= s.max_segments
         can_step = 2 * steps <= s.max_steps_per_stroke
         if can_step and (e_step >= e_space or not can_space):
@@ -454,7 +507,8 @@ def solve_screening(robot: Robot, field: Field, settings: SolverSettings) -> Con
                 and lv.quarter(top - 1, steps)):
             e_step = _screening_step_error(lv.by_steps(top - 1), steps)  # the observed ratio (as controlled)
         if e_space + e_step <= tol:
-            return _accepted(lv, top, steps, r_fine, e_space, e_step)
+            return _accepted(lv, top, steps, r_fine, e_space, e_step,
+                             estimate_keys(lv, ks, k_step, steps, STEP_RATIO_MIN_STEPS))
         can_space = lv.segments(top + 1) <= s.max_segments
         can_step = 2 * steps <= s.max_steps_per_stroke
         if can_step and (e_step >= e_space or not can_space):
