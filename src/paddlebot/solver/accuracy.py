@@ -353,6 +353,27 @@ def _accepted(lv: _Levels, top: int, steps: int, r_fine: float, e_space: float, 
                            lv.link_steps, consistent, note)
 
 
+def _displacements(lv: _Levels, ks: list[int], top: int, steps: int,
+                   k_step: int) -> tuple[list[float] | None, bool, bool]:
+    """Displacements per period (m) of meshes ``ks`` at ``steps``, whether mesh ``k_step`` also
+    resolves half the steps (the step estimate's half-step solve), and whether a level diverged
+    (then no displacements); raises _Unresolved as :meth:`_Levels.get` does."""
+    try:
+        d = [lv.get(k, steps, coarse=k < top)[1].displacement_m for k in ks]
+        return d, lv.resolves(k_step, steps // 2), False
+    except DivergenceError:
+        return None, False, True
+
+
+def _too_fine(where: str, lv: _Levels, s: SolverSettings, k_lo: int, top: int) -> SimulationError:
+    """The error when the meshes k_lo..top the speed needs exceed ``max_segments``."""
+    return SimulationError(
+        f"{where}: the speed needs meshes of {lv.segments(k_lo)}-{lv.segments(top)} links "
+        f"(the coarser ones do not resolve the stroke), more than solver.max_segments = {s.max_segments}; "
+        f"raise solver.max_segments or use solver.accuracy = 'fixed'"
+    )
+
+
 def _unmet(where: str, lv: _Levels, s: SolverSettings, top: int, steps: int, f: float, r_fine: float,
            e_space: float, e_step: float, tol: float, rtol_name: str) -> SimulationError:
     """The error when the resolution limits are reached before the estimate meets the tolerance."""
@@ -379,21 +400,12 @@ def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> Co
     steps, top = s.steps_per_stroke, 2
     while True:
         if lv.segments(top) > s.max_segments:
-            raise SimulationError(
-                f"{where}: the speed needs meshes of {lv.segments(top - 2)}-{lv.segments(top)} links "
-                f"(the coarser ones do not resolve the stroke), more than solver.max_segments = {s.max_segments}; "
-                f"raise solver.max_segments or use solver.accuracy = 'fixed'"
-            )
+            raise _too_fine(where, lv, s, top - 2, top)
         try:
-            d = [lv.get(k, steps, coarse=k < top)[1].displacement_m for k in (top - 2, top - 1, top)]
-            half_resolved = lv.resolves(top - 1, steps // 2)  # the step estimate's half-step solve
+            d, half_resolved, diverged = _displacements(lv, [top - 2, top - 1, top], top, steps, top - 1)
         except _Unresolved as err:
             top = err.k + 3  # the meshes move above the unresolved one
             continue
-        except DivergenceError:
-            half_resolved, diverged = False, True
-        else:
-            diverged = False
         if not half_resolved:  # the step is too coarse for the stroke: double it
             if 2 * steps > s.max_steps_per_stroke and diverged:
                 raise SimulationError(
@@ -467,23 +479,14 @@ def solve_screening(robot: Robot, field: Field, settings: SolverSettings) -> Con
     steps, top, n_meshes = max(s.steps_per_stroke // 2, 2), 1, 2
     while True:
         if lv.segments(top) > s.max_segments:
-            raise SimulationError(
-                f"{where}: the speed needs meshes of {lv.segments(top - n_meshes + 1)}-{lv.segments(top)} links "
-                f"(the coarser ones do not resolve the stroke), more than solver.max_segments = {s.max_segments}; "
-                f"raise solver.max_segments or use solver.accuracy = 'fixed'"
-            )
+            raise _too_fine(where, lv, s, top - n_meshes + 1, top)
         ks = list(range(top - n_meshes + 1, top + 1))
         k_step = top if n_meshes == 2 else top - 1  # the mesh whose step error is measured
         try:
-            d = [lv.get(k, steps, coarse=k < top)[1].displacement_m for k in ks]
-            half_resolved = lv.resolves(k_step, steps // 2)
+            d, half_resolved, diverged = _displacements(lv, ks, top, steps, k_step)
         except _Unresolved as err:
             top, n_meshes = err.k + 3, 3  # the meshes move above the unresolved one
             continue
-        except DivergenceError:
-            half_resolved, diverged = False, True
-        else:
-            diverged = False
         if not half_resolved:  # the step is too coarse for the stroke: double it
             if 2 * steps > s.max_steps_per_stroke:
                 raise SimulationError(
