@@ -79,9 +79,6 @@ __all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_freq
 #: The line summary.md carries until the plan is verified by simulation (control.verify replaces it).
 UNVERIFIED_LINE = "Predicted from the speed maps only (not verified by simulation)."
 
-#: ``speed_map_fn(robot_config_path, frequencies_Hz) -> mean_speed DataArray`` (see planner docs)
-
-
 def _rng(lo: float, hi: float, unit: str, **kw: Any) -> Any:
     return PField(ge=lo, le=hi, json_schema_extra={"unit": unit}, **kw)
 
