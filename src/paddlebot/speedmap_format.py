@@ -6,10 +6,21 @@ positive, distinct), values the steady mean speed along the robot's forward axis
 ``mean_speed_error`` along ``frequency``: the solver's error estimate of each speed (m/s, >= 0;
 NaN where unknown). Producers (the speed-map cache, synthetic maps, plan requests) build it with
 :func:`make_speed_map`; consumers (the planner, plans, figures) read it with :func:`read_speed_map`.
+
+A *speed surface* is the same DataArray over more of the drive: dims ``("duty", "amplitude",
+"frequency")`` with coordinates ``duty`` (fraction of the square wave's period at +B0) and
+``amplitude`` (T) besides ``frequency``, and ``mean_speed_error`` on the same dims. It is built
+with :func:`make_speed_surface` (or :func:`stack_drive_maps` from one frequency map per
+(amplitude, duty)) and read with :func:`read_speed_surface`, which also reads a frequency map (as a
+surface with one amplitude and one duty, unknown unless given). Its *columns* are the drive points
+(frequency, amplitude, duty) in the canonical order, frequency fastest: what the planner chooses
+among. A consumer that only knows frequency maps (the closed loop's estimator) gets a ValueError
+from :func:`read_speed_map` naming the surface's dims.
 """
 
 from __future__ import annotations
 
+import csv
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -17,11 +28,19 @@ from typing import Any, NamedTuple
 import numpy as np
 import xarray as xr
 
-__all__ = ["make_speed_map", "read_speed_map", "speed_map_name", "SpeedMapData", "SpeedMapFn", "as_speed_map", "crossings"]
+__all__ = ["make_speed_map", "read_speed_map", "speed_map_name", "SpeedMapData", "SpeedMapFn", "as_speed_map", "crossings",
+           "make_speed_surface", "read_speed_surface", "stack_drive_maps", "SpeedSurface", "is_surface", "DRIVE_RTOL",
+           "drive_columns", "write_speed_maps_csv"]
 
 NAME = "mean_speed"
 DIM = "frequency"
 ERROR = "mean_speed_error"
+AMPLITUDE = "amplitude"
+DUTY = "duty"
+#: A speed surface's dims, in this canonical order (frequency varies fastest in its columns).
+SURFACE_DIMS = (DUTY, AMPLITUDE, DIM)
+#: Two drive values within this relative distance are the same grid value (phase vs surface slice).
+DRIVE_RTOL = 1e-9
 
 #: ``fn(robot_config_path, frequencies_Hz[, field])`` -> that robot's speed map (plan requests, closed loop).
 SpeedMapFn = Callable[..., xr.DataArray]
@@ -71,6 +90,9 @@ def read_speed_map(da: Any, index: int = 0) -> SpeedMapData:
     Raises ValueError naming the map for a wrong type or dims, non-positive or repeated
     frequencies, or a map that is all NaN.
     """
+    if is_surface(da):
+        raise ValueError(f"speed map {index} ({speed_map_name(da, index)}) is a speed surface over {da.dims}: this "
+                         f"needs a frequency-only map (one amplitude and duty; select a slice with .sel)")
     if not isinstance(da, xr.DataArray) or da.dims != (DIM,) or DIM not in da.coords:
         raise ValueError(
             f"speed map {index} must be an xarray.DataArray with dims ('{DIM}',) and a '{DIM}' "
@@ -110,3 +132,143 @@ def as_speed_map(da: Any, name: str, config: Path, freqs: np.ndarray) -> xr.Data
     attrs = {k: v for k, v in da.attrs.items() if k not in ("robot", "units", "long_name")}
     errors = m.errors_m_s if np.isfinite(m.errors_m_s).any() else None
     return make_speed_map(name, m.frequencies_Hz, m.speeds_m_s, errors, **{**attrs, "config": str(config)})
+
+
+# ---------------------------------------------------------------------------- speed surfaces
+class SpeedSurface(NamedTuple):
+    """A speed surface read back: robot name, the grid (frequencies Hz ascending, amplitudes T and
+    duties, each ascending; NaN for a frequency map's unknown amplitude/duty), speeds and error
+    estimates (m/s) shaped (n_duty, n_amplitude, n_frequency)."""
+
+    robot: str
+    frequencies_Hz: np.ndarray
+    amplitudes_T: np.ndarray
+    duties: np.ndarray
+    speeds_m_s: np.ndarray
+    errors_m_s: np.ndarray
+
+    def columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The drive points flattened (:func:`drive_columns`): (f Hz, B T, duty, U m/s, error m/s), each (K,)."""
+        F, B, D = drive_columns(self.frequencies_Hz, self.amplitudes_T, self.duties)
+        return F, B, D, self.speeds_m_s.ravel(), self.errors_m_s.ravel()
+
+    def slice_index(self, amplitude_T: float, duty: float) -> tuple[int, int] | None:
+        """(duty index, amplitude index) of the slice at this drive (within DRIVE_RTOL; an unknown
+        amplitude or duty matches any value); None when the surface has no such slice."""
+        def find(grid: np.ndarray, v: float) -> int | None:
+            if grid.size == 1 and not np.isfinite(grid[0]):
+                return 0
+            hit = np.flatnonzero(np.abs(grid - v) <= DRIVE_RTOL * max(abs(v), 1e-300))
+            return int(hit[0]) if hit.size else None
+        a, d = find(self.amplitudes_T, amplitude_T), find(self.duties, duty)
+        return None if a is None or d is None else (d, a)
+
+
+def drive_columns(frequencies_Hz: Any, amplitudes_T: Any, duties: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The drive points of a (duty, amplitude, frequency) grid as flat columns, frequency fastest:
+    (f Hz, B T, duty), each (n_duty * n_amplitude * n_frequency,). The one column order of speed
+    surfaces, plan tables and design batches."""
+    D, B, F = np.meshgrid(np.asarray(duties, float), np.asarray(amplitudes_T, float),
+                          np.asarray(frequencies_Hz, float), indexing="ij")
+    return F.ravel(), B.ravel(), D.ravel()
+
+
+def is_surface(da: Any) -> bool:
+    """True for a speed surface (a DataArray with an ``amplitude`` or ``duty`` dim)."""
+    return isinstance(da, xr.DataArray) and (AMPLITUDE in da.dims or DUTY in da.dims)
+
+
+def make_speed_surface(robot: str, frequencies_Hz: Sequence[float], amplitudes_T: Sequence[float],
+                       duties: Sequence[float], speeds_m_s: Any, errors_m_s: Any = None, **attrs: Any) -> xr.DataArray:
+    """A speed surface of ``robot``: speeds (m/s) shaped (n_duty, n_amplitude, n_frequency) on the
+    grid ``duties`` x ``amplitudes_T`` (T) x ``frequencies_Hz`` (Hz), with error estimates (m/s) when
+    given; extra ``attrs`` are kept."""
+    f, a, d = (np.asarray(x, dtype=float).reshape(-1) for x in (frequencies_Hz, amplitudes_T, duties))
+    u = np.asarray(speeds_m_s, dtype=float)
+    shape = (d.size, a.size, f.size)
+    if u.shape != shape:
+        raise ValueError(f"speeds {u.shape} must be shaped (duty, amplitude, frequency) = {shape}")
+    coords: dict[str, Any] = {
+        DIM: (DIM, f, {"units": "Hz", "long_name": "drive frequency"}),
+        AMPLITUDE: (AMPLITUDE, a, {"units": "T", "long_name": "field amplitude B0"}),
+        DUTY: (DUTY, d, {"units": "1", "long_name": "square wave: fraction of the period at +B0"}),
+    }
+    if errors_m_s is not None:
+        err = np.asarray(errors_m_s, dtype=float)
+        if err.shape != shape:
+            raise ValueError(f"errors {err.shape} must be shaped like the speeds {shape}")
+        coords[ERROR] = (SURFACE_DIMS, err, {"units": "m/s", "long_name": "estimated error of the mean speed"})
+    return xr.DataArray(u, dims=SURFACE_DIMS, coords=coords, name=NAME,
+                        attrs={"units": "m/s", "long_name": "steady mean speed along the robot's forward axis",
+                               **attrs, "robot": str(robot)})
+
+
+def stack_drive_maps(robot: str, amplitudes_T: Sequence[float], duties: Sequence[float],
+                     maps: Sequence[Sequence[xr.DataArray]], **attrs: Any) -> xr.DataArray:
+    """The surface of ``robot`` from frequency maps ``maps[d][a]`` (one per duty and amplitude, all on
+    one frequency grid)."""
+    data = [[read_speed_map(m, i) for i, m in enumerate(row)] for row in maps]
+    f = data[0][0].frequencies_Hz
+    for row in data:
+        for m in row:
+            if m.frequencies_Hz.shape != f.shape or not np.allclose(m.frequencies_Hz, f, rtol=1e-12, atol=0):
+                raise ValueError(f"{robot}: the maps of a speed surface must share one frequency grid")
+    U = np.array([[m.speeds_m_s for m in row] for row in data])
+    E = np.array([[m.errors_m_s for m in row] for row in data])
+    return make_speed_surface(robot, f, amplitudes_T, duties, U, E if np.isfinite(E).any() else None, **attrs)
+
+
+def read_speed_surface(da: Any, index: int = 0) -> SpeedSurface:
+    """Check a speed surface (or a frequency map: one slice, amplitude and duty NaN unless the map has
+    scalar ``amplitude`` / ``duty`` coordinates) and return its :class:`SpeedSurface`, each axis sorted.
+
+    Raises ValueError naming the map for wrong dims, non-positive or repeated grid values, or all NaN.
+    """
+    if not is_surface(da):
+        m = read_speed_map(da, index)
+        amp = float(da.coords[AMPLITUDE]) if AMPLITUDE in da.coords else np.nan
+        duty = float(da.coords[DUTY]) if DUTY in da.coords else np.nan
+        return SpeedSurface(m.robot, m.frequencies_Hz, np.array([amp]), np.array([duty]),
+                            m.speeds_m_s[None, None, :], m.errors_m_s[None, None, :])
+    name = speed_map_name(da, index)
+    if set(da.dims) - set(SURFACE_DIMS) or DIM not in da.dims:
+        raise ValueError(f"{name}: a speed surface's dims must be a subset of {SURFACE_DIMS} including "
+                         f"'{DIM}'; got {da.dims}")
+    for d in SURFACE_DIMS:
+        if d not in da.dims:
+            if d not in da.coords:
+                raise ValueError(f"{name}: a speed surface without a '{d}' dim needs a scalar '{d}' coordinate")
+            da = da.expand_dims(d)
+    da = da.transpose(*SURFACE_DIMS).sortby(list(SURFACE_DIMS))
+    f, a, d = (np.asarray(da[k].values, dtype=float) for k in (DIM, AMPLITUDE, DUTY))
+    for key, g, lo, hi in ((DIM, f, 0.0, np.inf), (AMPLITUDE, a, 0.0, 1.0), (DUTY, d, 0.0, 1.0)):
+        if np.any(~np.isfinite(g)) or np.any(g <= lo) or np.any(g > hi) or np.any(np.diff(g) <= 0):
+            raise ValueError(f"{name}: speed-surface {key} values must be finite, distinct and in ({lo:g}, {hi:g}]")
+    v = np.asarray(da.values, dtype=float)
+    if not np.isfinite(v).any():
+        raise ValueError(f"{name}: speed surface is all NaN")
+    err = np.asarray(da[ERROR].values, dtype=float) if ERROR in da.coords else np.full(v.shape, np.nan)
+    return SpeedSurface(name, f, a, d, v, err)
+
+
+def write_speed_maps_csv(maps: Sequence[xr.DataArray], path: str | Path) -> Path:
+    """speed_maps.csv: frequency (and, for speed surfaces, amplitude and duty), then each robot's speed
+    and its error estimate (m/s; NaN: none)."""
+    data = [read_speed_surface(m, i) for i, m in enumerate(maps)]
+    f = data[0].frequencies_Hz
+    surface = any(np.isfinite(d.amplitudes_T).any() or np.isfinite(d.duties).any() for d in data)
+    ref = data[0]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["frequency_Hz"] + (["amplitude_T", "duty"] if surface else [])
+                   + [c for d in data for c in (f"{d.robot}_m_per_s", f"{d.robot}_error_m_per_s")])
+        for di in range(ref.duties.size):
+            for ai in range(ref.amplitudes_T.size):
+                for k in range(f.size):
+                    row = [repr(float(f[k]))] + ([repr(float(ref.amplitudes_T[ai])), repr(float(ref.duties[di]))]
+                                                 if surface else [])
+                    for d in data:
+                        row += [repr(float(np.interp(f[k], d.frequencies_Hz, d.speeds_m_s[di, ai]))),
+                                repr(float(np.interp(f[k], d.frequencies_Hz, d.errors_m_s[di, ai])))]
+                    w.writerow(row)
+    return Path(path)

@@ -534,7 +534,7 @@ def _corner_rows(space: DesignSpace, values: list[dict[str, float]], label: str 
     """Speed maps (K, corners, F) of each design at the corners of its scatter box."""
     nc = 2 ** len(space.scatter.parameters)
     if not values:
-        return np.empty((0, nc, len(space.drive.frequencies())))
+        return np.empty((0, nc, space.drive.columns()[0].size))
     flat = [c for v in values for c in _corners(space, v)]
     ev = evaluate_designs(space, flat, label=label, **ev_kw)
     return ev.U.reshape(len(values), nc, -1)

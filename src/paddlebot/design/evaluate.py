@@ -24,8 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from .. import units
 from .._version import VERSION_STAMP
 from ..params import get_dotted
+from ..speedmap_format import make_speed_map, make_speed_surface
 from ..studies.engine import run_batch
 from ..studies.spec import SweepSpec, json_sha256
 from ..studies.speedmap import default_cache_dir
@@ -36,8 +38,10 @@ __all__ = ["Evaluated", "evaluate_designs", "tip_excess_deg"]
 
 @dataclass
 class Evaluated:
-    """A batch of designs on the band grid ``f`` (Hz): speeds ``U`` and their error estimates ``E``
-    (m/s, NaN where not solved), tip angle extremes (deg), and why a design is invalid (None: valid)."""
+    """A batch of designs at the drive's columns: frequencies ``f`` (Hz), amplitudes ``B`` (T) and
+    duties ``D`` (each (K,), frequency fastest; one amplitude and 50 % duty without a drive grid),
+    speeds ``U`` and their error estimates ``E`` (m/s, NaN where not solved), tip angle extremes
+    (deg), and why a design is invalid (None: valid)."""
 
     values: list[dict[str, float]]
     f: np.ndarray
@@ -46,6 +50,8 @@ class Evaluated:
     tip_min_deg: np.ndarray
     tip_max_deg: np.ndarray
     reasons: list[str | None] = field(default_factory=list)
+    B: np.ndarray | None = None
+    D: np.ndarray | None = None
 
     @property
     def valid(self) -> np.ndarray:
@@ -61,13 +67,25 @@ class Evaluated:
     def subset(self, idx: Sequence[int]) -> "Evaluated":
         idx = list(idx)
         return Evaluated([self.values[i] for i in idx], self.f, self.U[idx], self.E[idx], self.tip_min_deg[idx],
-                         self.tip_max_deg[idx], [self.reasons[i] for i in idx])
+                         self.tip_max_deg[idx], [self.reasons[i] for i in idx], self.B, self.D)
 
     @staticmethod
     def concat(parts: Sequence["Evaluated"]) -> "Evaluated":
         return Evaluated([v for p in parts for v in p.values], parts[0].f, np.vstack([p.U for p in parts]),
                          np.vstack([p.E for p in parts]), np.vstack([p.tip_min_deg for p in parts]),
-                         np.vstack([p.tip_max_deg for p in parts]), [r for p in parts for r in p.reasons])
+                         np.vstack([p.tip_max_deg for p in parts]), [r for p in parts for r in p.reasons], parts[0].B,
+                         parts[0].D)
+
+    def speed_map(self, i: int, name: str, drive: Any) -> Any:
+        """Design ``i``'s speeds as the plan's speed map: a frequency map, or a speed surface over
+        ``drive.grid`` (a :class:`~paddlebot.design.space.Drive`)."""
+        grid = drive.grid
+        if grid is None:
+            return make_speed_map(name, self.f, self.U[i], self.E[i])
+        amps, duties = grid
+        shape = (len(duties), len(amps), self.f.size // (len(duties) * len(amps)))
+        return make_speed_surface(name, self.f[: shape[2]], amps, duties, self.U[i].reshape(shape),
+                                  self.E[i].reshape(shape))
 
 
 def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *, client: Any = None,
@@ -76,7 +94,7 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
     """Simulate every design (a {dotted robot parameter: SI value} dict over ``space.robot``) at every
     frequency of ``space.drive``; see the module docstring. ``chunk``: designs per store (the
     library's 32, so a smaller library that is a prefix of a larger one shares its stores)."""
-    f = space.drive.frequencies()
+    f, B, D = space.drive.columns()
     n, K = len(designs), f.size
     U, E = np.full((n, K), np.nan), np.full((n, K), np.nan)
     tmin, tmax = np.full((n, K), np.nan), np.full((n, K), np.nan)
@@ -98,6 +116,9 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
                     col += [int(round(v)) if k == "n_paddles" else float(v)] * K
                 axes[f"robot.{k}"] = col
             axes["field.frequency_Hz"] = [float(x) for x in f] * len(part)
+            if space.drive.grid is not None:  # without a grid the batch (and its cache key) is as before
+                axes["field.amplitude_T"] = [float(x) for x in B] * len(part)
+                axes["field.duty"] = [float(x) for x in D] * len(part)
             # one name per chunk: the engine's task keys are built from the sweep's name and point index
             spec = SweepSpec(name=f"design-{space.name}-{c}", mode="list", robot=space.robot, field=space.drive.field(),
                              solver=space.solver, axes=axes)
@@ -114,15 +135,21 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
         for j, i in enumerate(run):
             bad = np.flatnonzero(status[j] != "ok")
             if bad.size:
-                reasons[i] = f"simulation failed at {f[bad[0]]:.3g} Hz: {errors[j, bad[0]]}"
+                reasons[i] = f"simulation failed at {_drive_label(f, B, D, bad[0])}: {errors[j, bad[0]]}"
                 continue
             ok = space.tip_ok(tmin[i], tmax[i])
             if not ok.all():
                 k = int(np.flatnonzero(~ok)[0])
                 m = space.limits.tip_margin_deg
-                reasons[i] = (f"tip leaves ({m:g}, {180 - m:g}) deg at {f[k]:.3g} Hz "
+                reasons[i] = (f"tip leaves ({m:g}, {180 - m:g}) deg at {_drive_label(f, B, D, k)} "
                               f"({tmin[i, k]:.1f} to {tmax[i, k]:.1f} deg)")
-    return Evaluated(list(designs), f, U, E, tmin, tmax, reasons)
+    return Evaluated(list(designs), f, U, E, tmin, tmax, reasons, B, D)
+
+
+def _drive_label(f: np.ndarray, B: np.ndarray, D: np.ndarray, k: int) -> str:
+    """``"3.2 Hz"``, or ``"3.2 Hz, 10 mT, duty 0.3"`` when the drive has a grid."""
+    grid = np.ptp(B) > 0 or np.ptp(D) > 0
+    return f"{f[k]:.3g} Hz" + (f", {units.mT(B[k]):.3g} mT, duty {D[k]:.2g}" if grid else "")
 
 
 def batch_key(spec: SweepSpec) -> str:

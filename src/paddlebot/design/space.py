@@ -25,6 +25,8 @@ Format (SI units, as everywhere; defaults and their sources in ``docs/design.md`
     frequency_min_Hz = 1.0
     frequency_max_Hz = 25.0
     frequency_count = 24
+    amplitudes_T = [5e-3, 10e-3, 20e-3]  # optional: the plans' amplitude grid (each phase picks one)
+    duties = [0.3, 0.5, 0.7]             # optional: ... and duty grid; every design is simulated at each
 
     [design.targets]   paper = true, random_sets = 100, box_mm = 10.0, mode = "forward", seed = 0, exact = true
     [design.scatter]   relative = 0.1, parameters = [E, M, tau_d dotted names]
@@ -51,6 +53,7 @@ from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
 from ..configfiles import load_robot_tables, load_toml
+from ..speedmap_format import drive_columns
 from ..params import (
     ConfigError,
     Field,
@@ -126,12 +129,28 @@ class Drive(_M):
     frequency_min_Hz: float = PField(default=1.0, ge=1e-3, le=1e4)
     frequency_max_Hz: float = PField(default=25.0, ge=1e-3, le=1e4)
     frequency_count: int = PField(default=24, ge=2, le=2000)
+    amplitudes_T: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=20)  # the plan's amplitude grid
+    duties: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=20)  # ... and duty grid
+
+    @field_validator("amplitudes_T", "duties", mode="before")
+    @classmethod
+    def _grid(cls, v: Any) -> Any:
+        return tuple(sorted(v)) if isinstance(v, (list, tuple)) else v
 
     @model_validator(mode="after")
     def _check(self) -> "Drive":
-        if self.amplitude_T > self.max_amplitude_T:
-            raise ValueError(f"amplitude_T = {self.amplitude_T:g} exceeds max_amplitude_T = {self.max_amplitude_T:g} T "
-                             "(the coil system's limit)")
+        for a in (self.amplitude_T, *(self.amplitudes_T or ())):
+            if not 0 < a <= self.max_amplitude_T:
+                raise ValueError(f"amplitude {a:g} T exceeds max_amplitude_T = {self.max_amplitude_T:g} T "
+                                 "(the coil system's limit)")
+        for d in self.duties or ():
+            if not 0.1 <= d <= 0.9:
+                raise ValueError(f"duties: {d:g} is outside [0.1, 0.9]")
+        if self.waveform == "sine" and self.duties not in (None, (0.5,)):
+            raise ValueError("duties: a sine wave has no duty cycle (omit duties)")
+        for key, g in (("amplitudes_T", self.amplitudes_T), ("duties", self.duties)):
+            if g is not None and len(set(g)) != len(g):
+                raise ValueError(f"{key} = {list(g)}: values must be distinct")
         if not self.frequency_min_Hz < self.frequency_max_Hz:
             raise ValueError(f"frequency_min_Hz = {self.frequency_min_Hz:g} must be < frequency_max_Hz = "
                              f"{self.frequency_max_Hz:g}")
@@ -140,6 +159,19 @@ class Drive(_M):
     def frequencies(self) -> np.ndarray:
         """The band's log-spaced grid (Hz): where constraints are checked and speed maps computed."""
         return np.geomspace(self.frequency_min_Hz, self.frequency_max_Hz, self.frequency_count)
+
+    @property
+    def grid(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """(amplitudes T, duties) when the plans range over a drive grid (speed surfaces); None: one
+        amplitude (``amplitude_T``) at 50 % duty, frequency maps."""
+        if self.amplitudes_T is None and self.duties is None:
+            return None
+        return self.amplitudes_T or (self.amplitude_T,), self.duties or (0.5,)
+
+    def columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The drive points every design is simulated at: (f Hz, B T, duty), each (K,), frequency fastest."""
+        amps, duties = self.grid or ((self.amplitude_T,), (0.5,))
+        return drive_columns(self.frequencies(), amps, duties)
 
     def field(self) -> Field:
         return Field(waveform=self.waveform, amplitude_T=self.amplitude_T, frequency_Hz=self.frequency_min_Hz)
@@ -169,6 +201,14 @@ class Search(_M):
     seed: int = PField(default=0, ge=0)
     single_popsize: int = PField(default=6, ge=1, le=1000)    # differential_evolution popsize (x n parameters)
     single_maxiter: int = PField(default=8, ge=0, le=10000)   # 0: the fastest library design
+    # fastest design, restarted search (docs/design.md): designs evaluated in all (the last restart cut to it);
+    # None: one run of single_maxiter generations; with a budget, single_maxiter caps each restart's generations
+    single_budget: int | None = PField(default=None, ge=1, le=10_000_000)
+    single_pop_growth: float = PField(default=2.0, ge=1.0, le=10.0)  # population factor per restart
+    single_stall: int = PField(default=10, ge=1, le=10000)  # generations without a gain >= single_stall_tol end a restart
+    single_stall_tol: float = PField(default=1e-3, ge=0.0, le=1.0)   # relative gain of the restart's best
+    single_finalists: int = PField(default=3, ge=1, le=100)  # distinct best designs re-ranked on the final maps
+    single_restart_with_best: bool = False  # restarts also start from the best design so far (traps them there)
     refine_popsize: int = PField(default=3, ge=1, le=1000)
     refine_maxiter: int = PField(default=2, ge=0, le=10000)   # 0: no local refinement
     refine_box: float = PField(default=0.1, gt=0.0, le=1.0)   # half-width of the refinement box (unit cube)

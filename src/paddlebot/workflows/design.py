@@ -52,7 +52,7 @@ from ..design.evaluate import Evaluated, evaluate_designs  # noqa: E402
 from ..design.single import fastest_design, final_space  # noqa: E402
 from ..design.space import DesignSpace, load_design_space  # noqa: E402
 from ..params import Field, Robot
-from ..speedmap_format import make_speed_map  # noqa: E402
+from ..speedmap_format import write_speed_maps_csv  # noqa: E402
 from .design_md import design_markdown, section_markdown
 from .plan import plan_and_verify  # noqa: E402
 
@@ -198,12 +198,12 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
             r, out / f"design{i + 1}.toml",
             f"Co-designed robot {i + 1} of {K} (paddlebot design, space {space.name!r}).\n"
             + "\n".join(f"{k} = {v:.6g}" for k, v in values[i].items()),
-            field=space.drive.field().model_copy(update={"frequency_Hz": float(final.f[int(np.argmax(np.nan_to_num(final.U[i], nan=-np.inf)))])}))
+            field=_best_field(space, final, i))
     fsingle = write_robot_toml(single.robot, out / "fastest.toml", "The fastest single design (paddlebot design).",
                                field=space.drive.field().model_copy(update={"frequency_Hz": single.frequency_Hz}))
     files["fastest"] = fsingle
-    maps = [make_speed_map(r.name, final.f, final.U[i], final.E[i]) for i, r in enumerate(robots)]
-    files["speed_maps_csv"] = _write_maps_csv(maps, out / "speed_maps.csv")
+    maps = [final.speed_map(i, r.name, space.drive) for i, r in enumerate(robots)]
+    files["speed_maps_csv"] = write_speed_maps_csv(maps, out / "speed_maps.csv")
     req = _write_request(space, out, robots)
     files["plan_request"] = req
     plan_info: dict[str, Any] = {"feasible": False}
@@ -340,14 +340,13 @@ def _with_margin(space: DesignSpace, pool: Evaluated, ranked: list, sets: list, 
     return chosen, {"tried": tried, "held": False, "level": 0, "rank": 1}
 
 
-def _write_maps_csv(maps: list, path: Path) -> Path:
-    f = maps[0].frequency.values
-    rows = ["frequency_Hz," + ",".join(f"{m.attrs['robot']}_m_per_s,{m.attrs['robot']}_error_m_per_s" for m in maps)]
-    for k in range(f.size):
-        rows.append(repr(float(f[k])) + "," + ",".join(
-            f"{float(m.values[k])!r},{float(m.mean_speed_error.values[k])!r}" for m in maps))
-    path.write_text("\n".join(rows) + "\n")
-    return path
+def _best_field(space: DesignSpace, ev: Evaluated, i: int) -> Field:
+    """The drive of design ``i``'s fastest column (its robot file's ``[field]``)."""
+    k = int(np.argmax(np.nan_to_num(ev.U[i], nan=-np.inf)))
+    update: dict[str, float] = {"frequency_Hz": float(ev.f[k])}
+    if space.drive.grid is not None:
+        update.update(amplitude_T=float(ev.B[k]), duty=float(ev.D[k]))
+    return space.drive.field().model_copy(update=update)
 
 
 def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
@@ -367,7 +366,11 @@ def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
     lines += ["[planner]", 'directions = "axes"', "whole_cycles = true", f"position_tol_m = {P.position_tol_m!r}"]
     if P.max_phases is not None:
         lines.append(f"max_phases = {P.max_phases}")
-    lines += [f'waveform = "{D.waveform}"', f"amplitude_T = {D.amplitude_T!r}", "",
+    lines += [f'waveform = "{D.waveform}"', f"amplitude_T = {D.amplitude_T!r}", f"max_amplitude_T = {D.max_amplitude_T!r}"]
+    if D.grid is not None:
+        lines += [f"amplitudes_T = [{', '.join(repr(float(a)) for a in D.grid[0])}]",
+                  f"duties = [{', '.join(repr(float(d)) for d in D.grid[1])}]"]
+    lines += ["",
               "[planner.frequencies_Hz]", f"min = {D.frequency_min_Hz!r}", f"max = {D.frequency_max_Hz!r}",
               f"count = {D.frequency_count}", 'spacing = "log"', "",
               "[export]", f"sample_rate_Hz = {max(500.0, 20 * D.frequency_max_Hz)!r}", "write_samples = false", ""]
@@ -380,9 +383,10 @@ def _plan_and_verify(req: Path, plan_dir: Path, final: Evaluated, robots: list[R
                      client: Any, verify: bool) -> dict[str, Any]:
     by_name = {r.name: i for i, r in enumerate(robots)}
 
-    def maps(cp: Path, f: np.ndarray):  # the final error-controlled maps, not a recomputation
+    def maps(cp: Path, f: np.ndarray, field: Field | None = None):  # the final error-controlled maps, not a recomputation
         i = by_name[load_robot(cp).name]
-        return make_speed_map(robots[i].name, final.f, final.U[i], final.E[i])
+        m = final.speed_map(i, robots[i].name, space.drive)
+        return m if field is None else m.sel(amplitude=field.amplitude_T, duty=field.duty)  # one slice of the surface
 
     try:
         run = plan_and_verify(req, plan_dir, speed_map_fn=maps, client=client, verify=verify)
@@ -396,19 +400,19 @@ def _plan_and_verify(req: Path, plan_dir: Path, final: Evaluated, robots: list[R
         info.update(verification=ver, simulated_error_m=ver.errors_m, all_met=ver.all_met)
         if not ver.all_met:
             sim_client = None if isinstance(client, str) else client  # "serial": simulate in this process
-            info["corrected"] = _corrected_plan(res, ver, run.robots, final, robots, run.request,
+            info["corrected"] = _corrected_plan(res, ver, run.robots, final, robots, run.request, space,
                                                 plan_dir / "corrected", sim_client)
     return info
 
 
-def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robots: list[Robot], rq: Any,
+def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robots: list[Robot], rq: Any, space: DesignSpace,
                     out: Path, client: Any) -> dict[str, Any]:
     """Pre-compensate the switch transients: re-plan aiming at target - (simulated - target) of the
     first plan, simulate the whole new plan and compare with the true targets (model-based: the
     transients of a fabricated robot differ by its scatter)."""
 
     offset = ver.simulated_m - res.targets_m
-    maps = [make_speed_map(r.name, final.f, final.U[i], final.E[i]) for i, r in enumerate(robots)]
+    maps = [final.speed_map(i, r.name, space.drive) for i, r in enumerate(robots)]
     P = rq.planner
     try:
         res2 = plan_motion(maps, res.starts_m, res.targets_m - offset, directions="axes", whole_cycles=True,

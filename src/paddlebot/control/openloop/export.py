@@ -4,7 +4,7 @@ The field is ``B(t) = b(theta(t)) * axis_p`` in phase ``p``, where ``theta`` is 
 (in cycles), accumulated across phases so that frequency changes are phase continuous
 (design.md sec 4), and ``b`` is the waveform:
 
-- ``square``: bipolar, 50 % duty: ``+B0`` for the first half of every cycle, ``-B0`` for the second;
+- ``square``: bipolar, duty ``D`` (the phase's, 0.5 by default): ``+B0`` for the first ``D`` of every cycle, ``-B0`` for the rest;
 - ``sine``: ``B0 sin(2 pi theta)``.
 
 Samples are at ``t_n = n / sample_rate_Hz``; sample ``n`` belongs to phase ``p`` when
@@ -118,13 +118,14 @@ def sample_field(plan: Plan, sample_rate_Hz: float, calibration_T_per_A: Sequenc
         data, coords={"time": ("time", t, {"units": "s"})},
         attrs={"sample_rate_Hz": fs, "total_duration_s": plan.total_duration_s, "robots": ",".join(plan.robots),
                "calibration_T_per_A": "none" if cal is None else ",".join(f"{c:g}" for c in cal),
-               "square_wave": "bipolar, 50 % duty, +B0 in the first half of each cycle; phase continuous"},
+               "square_wave": "bipolar, +B0 for the first duty fraction of each cycle (phase_table.csv), then -B0; "
+                              "phase continuous"},
     )
 
 
 def phase_table(plan: Plan) -> list[dict]:
     """One row per phase: index, axis, axis_x/y/z, waveform, frequency_Hz, cycles, start_s, end_s,
-    duration_s, amplitude_T, whole_cycles."""
+    duration_s, amplitude_T, duty, whole_cycles."""
     rows = []
     for i, (p, s) in enumerate(zip(plan.phases, plan.start_times_s)):
         rows.append({
@@ -132,7 +133,7 @@ def phase_table(plan: Plan) -> list[dict]:
             "waveform": p.waveform, "frequency_Hz": p.frequency_Hz,
             "cycles": p.n_cycles if p.n_cycles is not None else p.cycles,
             "start_s": float(s), "end_s": float(s + p.duration_s), "duration_s": p.duration_s,
-            "amplitude_T": p.amplitude_T, "whole_cycles": p.is_whole_cycle,
+            "amplitude_T": p.amplitude_T, "duty": p.duty, "whole_cycles": p.is_whole_cycle,
         })
     return rows
 
@@ -142,7 +143,7 @@ def write_phase_table(plan: Plan, path: str | Path) -> Path:
     path = Path(path)
     rows = phase_table(plan)
     cols = ["index", "axis", "axis_x", "axis_y", "axis_z", "waveform", "frequency_Hz", "cycles", "start_s",
-            "end_s", "duration_s", "amplitude_T", "whole_cycles"]
+            "end_s", "duration_s", "amplitude_T", "duty", "whole_cycles"]
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=cols)
         w.writeheader()

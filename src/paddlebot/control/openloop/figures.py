@@ -7,7 +7,7 @@ All inputs are SI (m, s, Hz); trajectories are drawn in mm. Matplotlib uses the 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import matplotlib
 
@@ -16,9 +16,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ... import units
-from ...speedmap_format import (
-    crossings,  # noqa: E402
-    read_speed_map,  # noqa: E402
+from ...speedmap_format import (  # noqa: E402
+    SpeedSurface,
+    crossings,
+    read_speed_surface,
 )
 from .plan import Plan  # noqa: E402
 
@@ -133,36 +134,61 @@ def plot_trajectories_3d(trajectories: Mapping[str, np.ndarray], path_png: str |
 def plot_speed_maps(speed_maps: Sequence, path: str | Path, plan: Plan | None = None, title: str | None = None,
                     mark_crossings: bool = False) -> Path:
     """Speed maps U_i(f) (um/s vs Hz, paper Fig 8): each map's error estimate as a band and bars
-    where it has one, the plan's phase frequencies (dashed) and the maps' crossings (dotted) if asked."""
-    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    data = [read_speed_map(da, k) for k, da in enumerate(speed_maps)]
+    where it has one, the plan's phase frequencies (dashed) and the maps' crossings (dotted) if asked.
+    Speed surfaces get one panel per (amplitude, duty) slice, each marking its own phases."""
+    data = [read_speed_surface(da, k) for k, da in enumerate(speed_maps)]
+    nd, na = data[0].duties.size, data[0].amplitudes_T.size
+    fig, axes = plt.subplots(nd, na, figsize=(7 if na == 1 else 3.6 * na, 4.5 if nd == 1 else 3.0 * nd),
+                             constrained_layout=True, squeeze=False, sharex=True, sharey=True)
     shown_err = False
-    for k, m in enumerate(data):
-        color = f"C{k % 10}"
-        ax.plot(m.frequencies_Hz, units.um(m.speeds_m_s), "o-", ms=3, color=color, label=m.robot)
-        if np.isfinite(m.errors_m_s).any():
-            lo, hi = units.um(m.speeds_m_s - m.errors_m_s), units.um(m.speeds_m_s + m.errors_m_s)
-            ax.fill_between(m.frequencies_Hz, lo, hi, color=color, alpha=0.25, lw=0)
-            ax.errorbar(m.frequencies_Hz, units.um(m.speeds_m_s), yerr=units.um(m.errors_m_s), fmt="none", ecolor=color,
-                        elinewidth=0.8, capsize=1.5)
-            shown_err = True
-    if plan is not None:
-        for fr in sorted({p.frequency_Hz for p in plan.phases}):
-            ax.axvline(fr, color="0.7", lw=0.6, ls="--", zorder=0)
-    if mark_crossings:
-        for i in range(len(data)):
-            for j in range(i + 1, len(data)):
-                for fc in crossings(data[i].frequencies_Hz, data[i].speeds_m_s,
-                                    np.interp(data[i].frequencies_Hz, data[j].frequencies_Hz, data[j].speeds_m_s)):
-                    ax.axvline(fc, color="gray", ls=":", lw=0.8)
-    ax.axhline(0, color="k", lw=0.5)
-    ax.set_xscale("log")
-    ax.set_xlabel("drive frequency (Hz)")
-    ax.set_ylabel("mean speed (um/s)")
-    notes = [n for n, on in (("dotted: crossings", mark_crossings), ("bands: error estimate", shown_err)) if on]
-    ax.set_title((title or "speed maps") + (f" ({'; '.join(notes)})" if notes else ""), fontsize=10)
-    ax.legend()
-    ax.grid(alpha=0.3, which="both")
+    for di in range(nd):
+        for ai in range(na):
+            ax = axes[di, ai]
+            amp, duty = data[0].amplitudes_T[ai], data[0].duties[di]
+            shown_err |= _draw_slice(ax, data, di, ai, mark_crossings)
+            if plan is not None:
+                for fr in sorted({p.frequency_Hz for p in plan.phases
+                                  if (nd * na == 1 or data[0].slice_index(p.amplitude_T, p.duty) == (di, ai))}):
+                    ax.axvline(fr, color="0.7", lw=0.6, ls="--", zorder=0)
+            if nd * na > 1:
+                ax.set_title(f"{units.mT(amp):.3g} mT, duty {duty:.2g}", fontsize=9)
+            if di == nd - 1:
+                ax.set_xlabel("drive frequency (Hz)")
+            if ai == 0:
+                ax.set_ylabel("mean speed (um/s)")
+    notes = [n for n, on in (("dotted: crossings", mark_crossings), ("bands: error estimate", shown_err),
+                             ("dashed: the plan's phases", plan is not None and nd * na > 1)) if on]
+    head = (title or "speed maps") + (f" ({'; '.join(notes)})" if notes else "")
+    if nd * na == 1:
+        axes[0, 0].set_title(head, fontsize=10)
+    else:
+        fig.suptitle(head, fontsize=10)
+    axes[0, 0].legend(fontsize=8)
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return Path(path)
+
+
+def _draw_slice(ax: Any, data: Sequence[SpeedSurface], di: int, ai: int, mark_crossings: bool) -> bool:
+    """One (duty, amplitude) slice of every robot's map on ``ax``; True when an error band was drawn."""
+    shown_err = False
+    for k, m in enumerate(data):
+        color = f"C{k % 10}"
+        u, e = m.speeds_m_s[di, ai], m.errors_m_s[di, ai]
+        ax.plot(m.frequencies_Hz, units.um(u), "o-", ms=3, color=color, label=m.robot)
+        if np.isfinite(e).any():
+            ax.fill_between(m.frequencies_Hz, units.um(u - e), units.um(u + e), color=color, alpha=0.25, lw=0)
+            ax.errorbar(m.frequencies_Hz, units.um(u), yerr=units.um(e), fmt="none", ecolor=color,
+                        elinewidth=0.8, capsize=1.5)
+            shown_err = True
+    if mark_crossings:
+        for i in range(len(data)):
+            for j in range(i + 1, len(data)):
+                fi = data[i].frequencies_Hz
+                for fc in crossings(fi, data[i].speeds_m_s[di, ai],
+                                    np.interp(fi, data[j].frequencies_Hz, data[j].speeds_m_s[di, ai])):
+                    ax.axvline(fc, color="gray", ls=":", lw=0.8)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xscale("log")
+    ax.grid(alpha=0.3, which="both")
+    return shown_err

@@ -26,9 +26,9 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from ...configfiles import toml_table, toml_value
 from ...params import Field as DriveField
-from ...speedmap_format import read_speed_map
+from ...speedmap_format import read_speed_surface
 
-__all__ = ["Phase", "Plan", "axis_label", "AXIS_VECTORS"]
+__all__ = ["Phase", "Plan", "axis_label", "AXIS_VECTORS", "phase_displacements"]
 
 #: Named field axes accepted by :class:`Phase` (``"x"`` is the same as ``"+x"``).
 AXIS_VECTORS: dict[str, tuple[float, float, float]] = {
@@ -59,11 +59,12 @@ class Phase(BaseModel):
     Attributes
     ----------
     axis : (3,) unit vector (or ``"x"``, ``"+y"``, ``"-z"`` ...): field axis = robots' body direction.
-    waveform : ``"square"`` (bipolar, 50 % duty) or ``"sine"``.
+    waveform : ``"square"`` (bipolar, +B0 for ``duty`` of each period, then -B0) or ``"sine"``.
     frequency_Hz : drive frequency f (Hz), > 0.
     n_cycles : whole number of cycles (>= 1) or ``None`` for a continuous-duration phase.
     duration_s : phase duration (s); filled from ``n_cycles / frequency_Hz`` for whole-cycle phases.
     amplitude_T : field amplitude B0 (T), default 7 mT.
+    duty : square wave: the fraction of each period at +B0 (default 0.5; a sine's is 0.5).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -74,6 +75,7 @@ class Phase(BaseModel):
     n_cycles: int | None = Field(default=None, ge=1)
     duration_s: float | None = Field(default=None, gt=0.0)
     amplitude_T: float = Field(default=7e-3, gt=0.0, le=1.0)
+    duty: float = Field(default=0.5, ge=0.01, le=0.99)
 
     @field_validator("axis", mode="before")
     @classmethod
@@ -105,13 +107,15 @@ class Phase(BaseModel):
                     f"duration_s = {self.duration_s!r} disagrees with n_cycles / frequency_Hz = {exact!r} s"
                 )
             object.__setattr__(self, "duration_s", exact)
+        if self.waveform == "sine" and self.duty != 0.5:
+            raise ValueError(f"duty = {self.duty:g}: a sine wave has no duty cycle (leave it at 0.5)")
         return self
 
     @property
     def drive(self) -> DriveField:
-        """The phase's drive as a :class:`paddlebot.params.Field` (a square wave's duty is the
-        Field default, 50 %: the duty the speed maps and the planner assume)."""
-        return DriveField(waveform=self.waveform, amplitude_T=self.amplitude_T, frequency_Hz=self.frequency_Hz)
+        """The phase's drive as a :class:`paddlebot.params.Field` (waveform, amplitude, frequency, duty)."""
+        return DriveField(waveform=self.waveform, amplitude_T=self.amplitude_T, frequency_Hz=self.frequency_Hz,
+                          duty=self.duty)
 
     @property
     def axis_vector(self) -> np.ndarray:
@@ -206,32 +210,37 @@ class Plan(BaseModel):
 
     # ------------------------------------------------------------------ predictions
     def speed_matrix(self, speed_maps: Sequence[Any]) -> np.ndarray:
-        """(n_robots, n_phases) speed U_i(f_p) (m/s) at each phase's frequency.
+        """(n_robots, n_phases) speed U_i (m/s) in each phase's drive.
 
-        ``speed_maps`` are ``mean_speed`` DataArrays (dim ``frequency``, Hz); they are matched to
-        ``robots`` by their ``attrs["robot"]`` (or by position if names are missing). Values off
-        the grid are linearly interpolated; a frequency outside a map's range raises ValueError.
+        ``speed_maps`` are ``mean_speed`` DataArrays: frequency maps (dim ``frequency``, Hz; they hold
+        for every phase's amplitude and duty) or speed surfaces (the slice at each phase's amplitude
+        and duty, which must be on the surface's grid); they are matched to ``robots`` by their
+        ``attrs["robot"]`` (or by position if names are missing). Values between grid frequencies
+        are linearly interpolated; a frequency outside a map's range or a drive off a surface's
+        grid raises ValueError.
         """
         maps = _match_maps(self.robots, speed_maps)
         f = np.array([p.frequency_Hz for p in self.phases], dtype=float)
         out = np.zeros((len(self.robots), f.size))
         for i, da in enumerate(maps):
-            _, grid, vals, _ = read_speed_map(da, i)
+            s = read_speed_surface(da, i)
+            grid = s.frequencies_Hz
             if f.size and (f.min() < grid[0] * (1 - 1e-12) or f.max() > grid[-1] * (1 + 1e-12)):
                 raise ValueError(
                     f"{self.robots[i]}: plan frequencies {f.min():g}-{f.max():g} Hz leave the speed map's "
                     f"range {grid[0]:g}-{grid[-1]:g} Hz"
                 )
-            out[i] = np.interp(f, grid, vals)
+            for k, p in enumerate(self.phases):
+                at = s.slice_index(p.amplitude_T, p.duty)
+                if at is None:
+                    raise ValueError(f"{self.robots[i]}: phase {k} ({p.amplitude_T:g} T, duty {p.duty:g}) is off the "
+                                     f"speed surface's grid ({s.amplitudes_T.tolist()} T x duties {s.duties.tolist()})")
+                out[i, k] = np.interp(f[k], grid, s.speeds_m_s[at])
         return out
 
     def phase_displacements(self, speed_maps: Sequence[Any]) -> np.ndarray:
         """(n_phases, n_robots, 3) displacement of each robot in each phase (m)."""
-        U = self.speed_matrix(speed_maps)  # (n, P)
-        if not self.phases:
-            return np.zeros((0, len(self.robots), 3))
-        axes = np.array([p.axis for p in self.phases])  # (P, 3)
-        return (U.T * self.durations_s[:, None])[:, :, None] * axes[:, None, :]
+        return phase_displacements(self.speed_matrix(speed_maps), self)
 
     def predicted_displacements(self, speed_maps: Sequence[Any]) -> np.ndarray:
         """(n_robots, 3) net displacement of each robot predicted from the speed maps (m)."""
@@ -281,6 +290,15 @@ class Plan(BaseModel):
 
 
 # ---------------------------------------------------------------------- helpers
+def phase_displacements(U: np.ndarray, plan: Plan) -> np.ndarray:
+    """(n_phases, n_robots, 3) displacement (m) of each robot in each phase of ``plan`` given its speed
+    in each phase ``U`` (n_robots, n_phases; m/s)."""
+    if not plan.phases:
+        return np.zeros((0, len(plan.robots), 3))
+    axes = np.array([p.axis for p in plan.phases])  # (P, 3)
+    return (U.T * plan.durations_s[:, None])[:, :, None] * axes[:, None, :]
+
+
 def _read_if_path(text_or_path: str | Path) -> str:
     if isinstance(text_or_path, Path):
         return text_or_path.read_text()

@@ -47,7 +47,7 @@ from .block import solve_block
 from .directions import any_columns, fibonacci_directions, plan_any
 from .feasibility import ZERO_DISP_M, InfeasiblePlanError, diagnose_axis
 from .lp import solve_lp
-from .plan import Phase, Plan
+from .plan import Phase, Plan, phase_displacements
 from .speeds import (
     HETEROGENEITY_WARN_BELOW,
     condition,
@@ -178,7 +178,9 @@ class _Problem:
     """A validated planning problem: speed matrix, positions, derived diagnostics."""
 
     names: list[str]
-    f: np.ndarray  # (K,) Hz
+    f: np.ndarray  # (K,) Hz of each column
+    B: np.ndarray  # (K,) amplitude T of each column (the planner's amplitude_T for frequency maps)
+    D: np.ndarray  # (K,) duty of each column (0.5 for frequency maps)
     U: np.ndarray  # (n, K) m/s
     E: np.ndarray  # (n, K) error estimates of U, m/s (NaN: unknown)
     starts: np.ndarray  # (n, 3) m
@@ -196,7 +198,8 @@ class _Problem:
 
 def _validate(speed_maps: Sequence[xr.DataArray], starts_m: Any, targets_m: Any, directions: str,
               position_tol_m: float, max_phases: int | None, travel_penalty: float,
-              max_speed_rel_error: float | None = None) -> _Problem:
+              max_speed_rel_error: float | None = None, amplitude_T: float = 7e-3,
+              waveform: str = "square") -> _Problem:
     """Check the inputs (ValueError naming the argument), stack the speed maps and drop the
     frequencies whose speed error is too large (``max_speed_rel_error``)."""
     if directions not in ("axes", "signed-axes", "any"):
@@ -211,8 +214,14 @@ def _validate(speed_maps: Sequence[xr.DataArray], starts_m: Any, targets_m: Any,
         raise ValueError(f"max_speed_rel_error = {max_speed_rel_error!r} must be > 0 or None")
     table = stack_speed_maps(speed_maps)
     names, f, U, E, notes = table.names, table.f, table.U, table.E, table.notes
+    # a frequency map does not say its drive: it is the planner's (amplitude_T, 50 % duty)
+    B = np.where(np.isfinite(table.B), table.B, amplitude_T)
+    D = np.where(np.isfinite(table.D), table.D, 0.5)
+    if waveform == "sine" and np.any(D != 0.5):
+        raise ValueError("waveform = 'sine' has no duty cycle: give speed surfaces without a duty dim (or duty 0.5)")
     if max_speed_rel_error is not None:
-        f, U, E = _drop_inaccurate(names, f, U, E, max_speed_rel_error, notes)
+        keep = _keep_accurate(names, f, U, E, max_speed_rel_error, notes)
+        f, B, D, U, E = f[keep], B[keep], D[keep], U[:, keep], E[:, keep]
     n = U.shape[0]
     starts = np.asarray(starts_m, dtype=float).reshape(-1, 3) if np.size(starts_m) else np.zeros((0, 3))
     targets = np.asarray(targets_m, dtype=float).reshape(-1, 3) if np.size(targets_m) else np.zeros((0, 3))
@@ -234,16 +243,16 @@ def _validate(speed_maps: Sequence[xr.DataArray], starts_m: Any, targets_m: Any,
             f"condition {cond:.3g}): separating the robots needs long plans and amplifies speed-map errors"
         )
     travel_k = np.abs(U).sum(axis=0)  # (K,) gross travel rate of all robots at f_k (m/s)
-    return _Problem(names, f, U, E, starts, targets, directions != "axes", 1.0 + travel_penalty * travel_k,
+    return _Problem(names, f, B, D, U, E, starts, targets, directions != "axes", 1.0 + travel_penalty * travel_k,
                     hidx, cond, notes)
 
 
-def _drop_inaccurate(names: list[str], f: np.ndarray, U: np.ndarray, E: np.ndarray, max_rel: float,
-                     notes: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Keep the frequencies where every robot's speed is known to ``max_rel`` of itself."""
+def _keep_accurate(names: list[str], f: np.ndarray, U: np.ndarray, E: np.ndarray, max_rel: float,
+                   notes: list[str]) -> np.ndarray:
+    """Mask of the columns where every robot's speed is known to ``max_rel`` of itself."""
     if not np.isfinite(E).any():
         notes.append("max_speed_rel_error is set but the speed maps carry no error estimate: no frequency dropped")
-        return f, U, E
+        return np.ones(f.size, dtype=bool)
     with np.errstate(divide="ignore", invalid="ignore"):
         rel = np.where(np.isfinite(E), E / np.abs(U), np.inf)  # unknown error: not known to be accurate
     keep = np.all(rel <= max_rel, axis=0)
@@ -255,7 +264,7 @@ def _drop_inaccurate(names: list[str], f: np.ndarray, U: np.ndarray, E: np.ndarr
         notes.append(f"dropped {int((~keep).sum())} of {f.size} frequencies where a speed's error estimate exceeds "
                      f"{max_rel:.3g} of it (robots {', '.join(worst)}): "
                      f"{np.round(f[~keep], 4).tolist()}")
-    return f[keep], U[:, keep], E[:, keep]
+    return keep
 
 
 
@@ -283,20 +292,23 @@ def _check_feasible(prob: _Problem) -> None:
                                   axis=",".join(x.axis for x in errors if x.axis))
 
 
-def _phase(d: np.ndarray, fk: float, t: float, cycles: int | None, waveform: str, amplitude_T: float) -> Phase:
+def _phase(prob: _Problem, d: np.ndarray, k: int, t: float, cycles: int | None, waveform: str) -> Phase:
+    """The phase of column ``k`` (its frequency, amplitude and duty) along ``d``."""
+    drive = dict(axis=tuple(d), waveform=waveform, frequency_Hz=float(prob.f[k]), amplitude_T=float(prob.B[k]),
+                 duty=float(prob.D[k]))
     if cycles is not None:
-        return Phase(axis=tuple(d), waveform=waveform, frequency_Hz=float(fk), n_cycles=int(cycles),
-                     amplitude_T=amplitude_T)
-    return Phase(axis=tuple(d), waveform=waveform, frequency_Hz=float(fk), duration_s=float(t),
-                 amplitude_T=amplitude_T)
+        return Phase(**drive, n_cycles=int(cycles))
+    return Phase(**drive, duration_s=float(t))
 
 
 def _solve_axes(prob: _Problem, *, whole_cycles: bool, tol_row: float, max_phases: int | None, deadline: float,
-                notes: list[str], waveform: str, amplitude_T: float) -> tuple[list[Phase], dict[str, dict]]:
-    """Axes modes: one block per axis, phases in frequency order within each axis."""
+                notes: list[str], waveform: str) -> tuple[list[Phase], list[int], dict[str, dict]]:
+    """Axes modes: one block per axis, phases in column order (frequency, then amplitude and duty)
+    within each axis; also returns each phase's column."""
     U, f, K, n = prob.U, prob.f, prob.f.size, len(prob.names)
     per_axis: dict[str, dict] = {}
     phases: list[Phase] = []
+    cols: list[int] = []
     if prob.signed:
         A, colfreq, group = np.hstack([U, -U]), np.tile(np.arange(K), 2), np.repeat([0, 1], K)
     else:
@@ -317,8 +329,9 @@ def _solve_axes(prob: _Problem, *, whole_cycles: bool, tol_row: float, max_phase
         for j in np.flatnonzero(t > 0)[np.argsort(f[colfreq[t > 0]], kind="stable")]:
             d = unit * (1.0 if group[j] == 0 else -1.0)
             cyc = info.get("cycles", {}).get(int(j)) if whole_cycles else None
-            phases.append(_phase(d, f[colfreq[j]], t[j], cyc, waveform, amplitude_T))
-    return phases, per_axis
+            phases.append(_phase(prob, d, int(colfreq[j]), t[j], cyc, waveform))
+            cols.append(int(colfreq[j]))
+    return phases, cols, per_axis
 
 
 def _direction_groups(dirs: np.ndarray) -> np.ndarray:
@@ -327,8 +340,7 @@ def _direction_groups(dirs: np.ndarray) -> np.ndarray:
 
 
 def _solve_any(prob: _Problem, n_directions: int, *, whole_cycles: bool, tol_row: float, max_phases: int | None,
-               deadline: float, notes: list[str], waveform: str, amplitude_T: float
-               ) -> tuple[list[Phase], dict[str, dict]]:
+               deadline: float, notes: list[str], waveform: str) -> tuple[list[Phase], list[int], dict[str, dict]]:
     """"any" mode: the exact continuous-direction LP, then (whole cycles or a phase cap) the MILP."""
     U, f, K, n = prob.U, prob.f, prob.f.size, len(prob.names)
     t_any, dirs, ks, iters = plan_any(U, prob.e, prob.cost_k, n_directions)
@@ -347,21 +359,20 @@ def _solve_any(prob: _Problem, n_directions: int, *, whole_cycles: bool, tol_row
     info["n_columns"] = int(A.shape[1])
     act = np.flatnonzero(t > 0)
     order = sorted(act, key=lambda j: (tuple(-np.round(dirs[j], _ORDER_DECIMALS)), f[ks[j]]))
-    phases = [_phase(dirs[j], f[ks[j]], t[j], info.get("cycles", {}).get(int(j)) if whole_cycles else None,
-                     waveform, amplitude_T) for j in order]
-    return phases, {"xyz": info}
+    phases = [_phase(prob, dirs[j], int(ks[j]), t[j], info.get("cycles", {}).get(int(j)) if whole_cycles else None,
+                     waveform) for j in order]
+    return phases, [int(ks[j]) for j in order], {"xyz": info}
 
 
-def _build_result(prob: _Problem, phases: list[Phase], per_axis: dict[str, dict], meta: dict[str, Any],
-                  whole_cycles: bool) -> PlanResult:
-    """The plan and its predictions from the speed maps (final positions, errors, gross travel)."""
+def _build_result(prob: _Problem, phases: list[Phase], cols: list[int], per_axis: dict[str, dict],
+                  meta: dict[str, Any], whole_cycles: bool) -> PlanResult:
+    """The plan and its predictions from the speed maps (final positions, errors, gross travel);
+    ``cols``: each phase's column of the speed table."""
     plan = Plan(phases=phases, robots=prob.names, meta=meta)
-    maps_for_plan = [make_speed_map(nm, prob.f, prob.U[i]) for i, nm in enumerate(prob.names)]
-    final = prob.starts + plan.predicted_displacements(maps_for_plan)
-    Up = plan.speed_matrix(maps_for_plan)
+    Up = prob.U[:, cols].reshape(len(prob.names), len(cols))
+    final = prob.starts + phase_displacements(Up, plan).sum(axis=0)
     gross = (np.abs(Up) * plan.durations_s[None, :]).sum(axis=1)
-    fp = np.array([p.frequency_Hz for p in phases])
-    Ep = np.array([np.interp(fp, prob.f, prob.E[i]) for i in range(len(prob.names))]).reshape(len(prob.names), fp.size)
+    Ep = prob.E[:, cols].reshape(len(prob.names), len(cols))
     bound = (Ep * plan.durations_s[None, :]).sum(axis=1)  # NaN where an estimate is missing
     if not whole_cycles:
         short = [p for p in phases if p.cycles < 1.0]
@@ -444,14 +455,14 @@ def plan_motion(
     """
     deadline = time.perf_counter() + time_limit_s
     prob = _validate(speed_maps, starts_m, targets_m, directions, position_tol_m, max_phases, travel_penalty,
-                     max_speed_rel_error)
+                     max_speed_rel_error, amplitude_T, waveform)
     _check_feasible(prob)
     common = dict(whole_cycles=whole_cycles, tol_row=position_tol_m / math.sqrt(3.0), max_phases=max_phases,
-                  deadline=deadline, notes=prob.notes, waveform=waveform, amplitude_T=amplitude_T)
+                  deadline=deadline, notes=prob.notes, waveform=waveform)
     if directions == "any":
-        phases, per_axis = _solve_any(prob, n_directions, **common)
+        phases, cols, per_axis = _solve_any(prob, n_directions, **common)
     else:
-        phases, per_axis = _solve_axes(prob, **common)
+        phases, cols, per_axis = _solve_axes(prob, **common)
     meta = {
         "directions": directions,
         "whole_cycles": bool(whole_cycles),
@@ -468,7 +479,9 @@ def plan_motion(
         "max_speed_rel_error": max_speed_rel_error,
         "planner": "paddlebot.control.openloop.planner.plan_motion",
     }
-    result = _build_result(prob, phases, per_axis, meta, whole_cycles)
+    if prob.B.size and (np.ptp(prob.B) > 0 or np.ptp(prob.D) > 0):
+        meta["drive_grid"] = {"amplitudes_T": np.unique(prob.B).tolist(), "duties": np.unique(prob.D).tolist()}
+    result = _build_result(prob, phases, cols, per_axis, meta, whole_cycles)
     if directions == "any" and compare_with_axes:
         _compare_with_axes(result, speed_maps, prob, whole_cycles=whole_cycles, position_tol_m=position_tol_m,
                            max_phases=max_phases, travel_penalty=travel_penalty, waveform=waveform,

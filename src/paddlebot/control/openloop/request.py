@@ -17,6 +17,9 @@ Format (all keys optional except ``robots``; positions in mm, everything else SI
     n_directions = 8             # "any" mode: initial sphere grid
     waveform = "square"
     amplitude_T = 7e-3
+    amplitudes_T = [3.5e-3, 7e-3, 14e-3]   # optional: each phase picks its amplitude from this grid
+    duties = [0.3, 0.5, 0.7]     # optional: ... and its square wave's duty (fraction of the period at +B0)
+    max_amplitude_T = 20e-3      # the coil system's limit: every amplitudes_T entry must respect it
     time_limit_s = 5.0           # MILP budget
     max_speed_rel_error = 0.05   # drop frequencies whose speed error estimate exceeds 5 %; omit to keep all
     [planner.frequencies_Hz]
@@ -36,12 +39,14 @@ Format (all keys optional except ``robots``; positions in mm, everything else SI
     local_amplitude = true       # verification: each robot feels the amplitude at its position
 
 :func:`run_plan_request` plans it with speed maps from an injected ``speed_map_fn`` and writes
-plan.toml/json, the field program, figures and a summary table.
+plan.toml/json, the field program, figures and a summary table. With ``amplitudes_T`` or ``duties``
+the speed maps are speed surfaces over (frequency, amplitude, duty) (speedmap_format), one
+frequency map per (amplitude, duty) from ``speed_map_fn``, and the planner's columns range over the
+whole grid; without them every phase has ``amplitude_T`` and 50 % duty, as before.
 """
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 from typing import Any, Literal
@@ -55,7 +60,7 @@ from ... import units
 from ...coils.planning import load_request_coils
 from ...configfiles import load_robot, load_toml
 from ...params import ConfigError, Field, Robot, validate
-from ...speedmap_format import SpeedMapFn, as_speed_map, read_speed_map
+from ...speedmap_format import SpeedMapFn, as_speed_map, stack_drive_maps, write_speed_maps_csv
 from .coil_export import write_coil_phase_table, write_coil_program
 from .coil_plan import plan_with_coils
 from .export import (
@@ -74,7 +79,11 @@ from .plan import Plan
 from .planner import InfeasiblePlanError, PlanResult, plan_motion
 
 __all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_frequencies", "request_field", "request_robots",
-           "UNVERIFIED_LINE"]
+           "request_speed_maps", "UNVERIFIED_LINE", "DUTY_RANGE"]
+
+#: Duties a request may plan with: a square wave's +B0 fraction of the period (params.Field allows
+#: 0.01-0.99; below 0.1 a 25 Hz stroke lasts < 4 ms, shorter than the drivers' rise times).
+DUTY_RANGE = (0.1, 0.9)
 
 #: The line summary.md carries until the plan is verified by simulation (control.verify replaces it).
 UNVERIFIED_LINE = "Predicted from the speed maps only (not verified by simulation)."
@@ -115,9 +124,38 @@ class PlannerSection(_M):
     n_directions: int = PField(default=8, ge=0, le=2000)
     waveform: Literal["square", "sine"] = "square"
     amplitude_T: float = _rng(1e-6, 1.0, "T", default=7e-3)
+    amplitudes_T: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=50)
+    duties: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=50)
+    max_amplitude_T: float = _rng(1e-6, 1.0, "T", default=20e-3)
     time_limit_s: float = _rng(0.1, 3600.0, "s", default=5.0)
     max_speed_rel_error: float | None = _rng(1e-6, 10.0, "", default=None)
     frequencies_Hz: FrequencyGrid = FrequencyGrid()
+
+    @field_validator("amplitudes_T", "duties", mode="before")
+    @classmethod
+    def _grid(cls, v: Any) -> Any:
+        return tuple(v) if isinstance(v, list) else v
+
+    @model_validator(mode="after")
+    def _drive_grid(self) -> "PlannerSection":
+        for key, values, lo, hi in (("amplitudes_T", self.amplitudes_T or (), 0.0, self.max_amplitude_T),
+                                    ("duties", self.duties or (), DUTY_RANGE[0], DUTY_RANGE[1])):
+            bad = [v for v in values if not (lo < v <= hi if key == "amplitudes_T" else lo <= v <= hi)]
+            if bad:
+                allowed = f"(0, max_amplitude_T = {hi:g}] T" if key == "amplitudes_T" else f"[{lo:g}, {hi:g}]"
+                raise ValueError(f"{key} = {list(values)}: {bad[0]:g} is outside {allowed}")
+            if len(set(values)) != len(values):
+                raise ValueError(f"{key} = {list(values)}: values must be distinct")
+        if self.waveform == "sine" and self.duties not in (None, (0.5,)):
+            raise ValueError(f"duties = {list(self.duties or ())}: a sine wave has no duty cycle (omit duties)")
+        return self
+
+    @property
+    def drive_grid(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """(amplitudes T, duties), each ascending, when the request plans over a drive grid; else None."""
+        if self.amplitudes_T is None and self.duties is None:
+            return None
+        return tuple(sorted(self.amplitudes_T or (self.amplitude_T,))), tuple(sorted(self.duties or (0.5,)))
 
 
 class ExportSection(_M):
@@ -185,6 +223,9 @@ class PlanRequest(_M):
             raise ValueError(f"robots: names must be unique, got {names}")
         if all(r.start_mm == r.target_mm for r in self.robots):
             raise ValueError("robots: every target equals its start: nothing to plan")
+        if self.coils is not None and self.planner.drive_grid is not None:
+            raise ValueError("planner.amplitudes_T / planner.duties with a [coils] section: not supported (a coil "
+                             "plan uses each axis's realized wave at planner.amplitude_T); remove one of them")
         fmax = self.planner.frequencies_Hz.max
         if self.export.sample_rate_Hz <= 2 * fmax:
             raise ValueError(f"export.sample_rate_Hz = {self.export.sample_rate_Hz:g} must exceed 2 x "
@@ -240,6 +281,23 @@ def request_frequencies(req: PlanRequest) -> np.ndarray:
     return req.planner.frequencies_Hz.values()
 
 
+def request_speed_maps(req: PlanRequest, configs: list[Path], speed_map_fn: SpeedMapFn) -> list[xr.DataArray]:
+    """Each robot's speed map on the request's grid (a speed surface when it has a drive grid),
+    named as in the request, from ``speed_map_fn(config, frequencies_Hz[, field])``."""
+    freqs = request_frequencies(req)
+    grid = req.planner.drive_grid
+    if grid is None:
+        return [as_speed_map(speed_map_fn(cp, freqs), r.name, cp, freqs) for r, cp in zip(req.robots, configs)]
+    amps, duties = grid
+    base = request_field(req)
+    out = []
+    for r, cp in zip(req.robots, configs):
+        rows = [[as_speed_map(speed_map_fn(cp, freqs, base.model_copy(update={"amplitude_T": a, "duty": d})), r.name,
+                              cp, freqs) for a in amps] for d in duties]
+        out.append(stack_drive_maps(r.name, amps, duties, rows, config=str(cp)))
+    return out
+
+
 def request_field(req: PlanRequest) -> Field:
     """The drive the request plans for: ``[planner]``'s waveform and amplitude_T (the frequency is
     swept). Speed maps for the plan must be computed in this field (its amplitude is part of the
@@ -277,8 +335,8 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
     coils = None
     try:
         if req.coils is None:
-            maps = [as_speed_map(speed_map_fn(cp, freqs), r.name, cp, freqs) for r, cp in zip(req.robots, configs)]
-            files["speed_maps_csv"] = _write_speed_maps(maps, out / "speed_maps.csv")
+            maps = request_speed_maps(req, configs, speed_map_fn)
+            files["speed_maps_csv"] = write_speed_maps_csv(maps, out / "speed_maps.csv")
             result: PlanResult = plan_motion(maps, req.starts_m(), req.targets_m(), **options)
         else:  # per-axis realized speed maps on the playable frequencies (paddlebot.control.openloop.coil_plan)
 
@@ -286,7 +344,7 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
             axis_maps, result, _ = plan_with_coils(coils, configs, [r.name for r in req.robots], req.starts_m(),
                                                    req.targets_m(), freqs, speed_map_fn, options)
             for a, m in axis_maps.items():
-                files[f"speed_maps_{a}_csv"] = _write_speed_maps(m, out / f"speed_maps_{a}.csv")
+                files[f"speed_maps_{a}_csv"] = write_speed_maps_csv(m, out / f"speed_maps_{a}.csv")
             maps = next(iter(axis_maps.values()))
     except InfeasiblePlanError as err:
         (out / "summary.md").write_text(f"# Plan request {request_path.name}: infeasible\n\n{err}\n")
@@ -329,28 +387,14 @@ def run_plan_request(request_path: str | Path, out_dir: str | Path, speed_map_fn
              UNVERIFIED_LINE, "",
              result.summary_markdown().rstrip(), ""]
     lines += [f"- note: {n}" for n in notes if n not in result.warnings]
-    lines += ["", "## Phases", "", "| # | axis | frequency (Hz) | cycles | start (s) | duration (s) |", "|---|---|---|---|---|---|"]
+    lines += ["", "## Phases", "", "| # | axis | frequency (Hz) | amplitude (mT) | duty | cycles | start (s) | duration (s) |",
+              "|---|---|---|---|---|---|---|---|"]
     for i, (p, s) in enumerate(zip(plan.phases, plan.start_times_s)):
         cyc = str(p.n_cycles) if p.n_cycles is not None else f"{p.cycles:.4g}"
-        lines.append(f"| {i} | {p.label} | {p.frequency_Hz:.4g} | {cyc} | {s:.6g} | {p.duration_s:.6g} |")
+        lines.append(f"| {i} | {p.label} | {p.frequency_Hz:.4g} | {units.mT(p.amplitude_T):.4g} | {p.duty:.3g} | {cyc} "
+                     f"| {s:.6g} | {p.duration_s:.6g} |")
     lines += ["", "## Files", ""] + [f"- {k}: {v.name}" for k, v in files.items()]
     summary = "\n".join(lines) + "\n"
     files["summary"] = out / "summary.md"
     files["summary"].write_text(summary)
     return {"result": result, "plan": plan, "files": files, "summary": summary, "notes": notes}
-
-
-def _write_speed_maps(maps: list[xr.DataArray], path: Path) -> Path:
-    """speed_maps.csv: frequency, then each robot's speed and its error estimate (m/s; NaN: none)."""
-    data = [read_speed_map(m, i) for i, m in enumerate(maps)]
-    f = data[0].frequencies_Hz
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["frequency_Hz"] + [c for d in data for c in (f"{d.robot}_m_per_s", f"{d.robot}_error_m_per_s")])
-        for k in range(f.size):
-            row = [repr(float(f[k]))]
-            for d in data:
-                row += [repr(float(np.interp(f[k], d.frequencies_Hz, d.speeds_m_s))),
-                        repr(float(np.interp(f[k], d.frequencies_Hz, d.errors_m_s)))]
-            w.writerow(row)
-    return path

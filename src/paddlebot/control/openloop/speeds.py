@@ -1,4 +1,4 @@
-"""The robots' speed maps side by side: one speed matrix on one frequency grid, and how separable it is.
+"""The robots' speed maps side by side: one speed matrix on one drive grid, and how separable it is.
 
 :func:`speed_matrix` stacks speed maps (the format of :mod:`paddlebot.speedmap_format`) on a common
 grid; :func:`heterogeneity_index` says how different the robots' maps are (0: they cannot be
@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 import xarray as xr
 
-from ...speedmap_format import read_speed_map
+from ...speedmap_format import SpeedSurface, read_speed_surface
 
 __all__ = ["SpeedTable", "stack_speed_maps", "speed_matrix", "heterogeneity_index", "condition", "HETEROGENEITY_WARN_BELOW"]
 
@@ -26,38 +26,62 @@ HETEROGENEITY_WARN_BELOW = 0.02
 
 @dataclass
 class SpeedTable:
-    """Speed maps stacked on one frequency grid: names, ``f`` (K,) Hz, ``U`` (n, K) m/s, ``E`` (n, K)
-    error estimates in m/s (NaN where a map carries none), and notes on what stacking did."""
+    """Speed maps stacked on one drive grid: names, the columns' frequencies ``f`` (K,) Hz, amplitudes
+    ``B`` (K,) T and duties ``D`` (K,) (NaN for frequency maps, which do not say: the planner's
+    drive), ``U`` (n, K) m/s, ``E`` (n, K) error estimates in m/s (NaN where a map carries none), and
+    notes on what stacking did. A frequency map has one column per frequency; a speed surface one per
+    (frequency, amplitude, duty), frequency fastest (speedmap_format)."""
 
     names: list[str]
     f: np.ndarray
     U: np.ndarray
     E: np.ndarray
     notes: list[str]
+    B: np.ndarray | None = None
+    D: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.B is None:
+            self.B = np.full(self.f.shape, np.nan)
+        if self.D is None:
+            self.D = np.full(self.f.shape, np.nan)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    if a.shape != b.shape:
+        return False
+    nan_a, nan_b = ~np.isfinite(a), ~np.isfinite(b)
+    return bool(np.array_equal(nan_a, nan_b) and np.allclose(a[~nan_a], b[~nan_b], rtol=1e-12, atol=0))
 
 
 def stack_speed_maps(speed_maps: Sequence[xr.DataArray]) -> SpeedTable:
-    """Stack speed maps (and their error estimates) on one frequency grid.
+    """Stack speed maps or surfaces (and their error estimates) on one drive grid.
 
-    Maps on different grids are linearly interpolated onto the union of their grid points inside
-    the common range (a note says so; an error estimate is interpolated the same way); no overlap,
-    duplicate names, wrong dims or all-NaN maps raise ValueError. Frequencies where any speed is
-    NaN are dropped (noted).
+    Maps on different frequency grids are linearly interpolated onto the union of their grid points
+    inside the common range (a note says so; an error estimate is interpolated the same way);
+    surfaces must share their amplitudes and duties. No overlap, duplicate names, different
+    amplitude/duty grids, wrong dims or all-NaN maps raise ValueError. Columns where any speed is NaN
+    are dropped (noted).
     """
     maps = list(speed_maps)
     if not maps:
         raise ValueError("plan_motion needs at least one speed map")
-    data = [read_speed_map(da, i) for i, da in enumerate(maps)]
+    data = [read_speed_surface(da, i) for i, da in enumerate(maps)]
     names = [d.robot for d in data]
     notes: list[str] = []
     if len(set(names)) != len(names):
         raise ValueError(f"robot names in the speed maps must be unique, got {names}")
+    for d in data[1:]:
+        if not (_same(d.amplitudes_T, data[0].amplitudes_T) and _same(d.duties, data[0].duties)):
+            raise ValueError(f"speed surfaces of {data[0].robot} and {d.robot} have different amplitude or duty grids "
+                             f"({data[0].amplitudes_T.tolist()} T x {data[0].duties.tolist()} vs "
+                             f"{d.amplitudes_T.tolist()} T x {d.duties.tolist()}): compute them on one drive grid")
     grids = [d.frequencies_Hz for d in data]
     same = all(g.shape == grids[0].shape and np.allclose(g, grids[0], rtol=1e-12, atol=0) for g in grids)
     if same:
         f = grids[0]
-        U = np.vstack([d.speeds_m_s for d in data])
-        E = np.vstack([d.errors_m_s for d in data])
+        U = np.stack([d.speeds_m_s for d in data])
+        E = np.stack([d.errors_m_s for d in data])
     else:
         lo, hi = max(g[0] for g in grids), min(g[-1] for g in grids)
         if lo > hi:
@@ -66,19 +90,28 @@ def stack_speed_maps(speed_maps: Sequence[xr.DataArray]) -> SpeedTable:
                 + ", ".join(f"{n} {g[0]:g}-{g[-1]:g} Hz" for n, g in zip(names, grids))
             )
         f = np.unique(np.concatenate([g[(g >= lo) & (g <= hi)] for g in grids]))
-        U = np.vstack([np.interp(f, d.frequencies_Hz, d.speeds_m_s) for d in data])
-        E = np.vstack([np.interp(f, d.frequencies_Hz, d.errors_m_s) for d in data])
+
+        def on_f(d: SpeedSurface, v: np.ndarray) -> np.ndarray:
+            return np.array([[np.interp(f, d.frequencies_Hz, row) for row in plane] for plane in v])
+        U = np.stack([on_f(d, d.speeds_m_s) for d in data])
+        E = np.stack([on_f(d, d.errors_m_s) for d in data])
         notes.append(
             f"speed maps were on different frequency grids; interpolated linearly onto {f.size} points "
             f"in their common range {lo:g}-{hi:g} Hz"
         )
+    ref = data[0]._replace(frequencies_Hz=f, speeds_m_s=U[0])
+    fc, Bc, Dc, _, _ = ref.columns()
+    n = len(data)
+    U, E = U.reshape(n, -1), E.reshape(n, -1)
     bad = ~np.all(np.isfinite(U), axis=0)
     if bad.any():
-        notes.append(f"dropped {int(bad.sum())} frequencies where a speed map is NaN: {np.round(f[bad], 4).tolist()}")
-        f, U, E = f[~bad], U[:, ~bad], E[:, ~bad]
-    if f.size == 0:
+        what = "frequencies" if fc.size == f.size else "drive points"
+        notes.append(f"dropped {int(bad.sum())} {what} where a speed map is NaN: {np.round(fc[bad], 4).tolist()}"
+                     + ("" if fc.size == f.size else " Hz"))
+        fc, Bc, Dc, U, E = fc[~bad], Bc[~bad], Dc[~bad], U[:, ~bad], E[:, ~bad]
+    if fc.size == 0:
         raise ValueError("no frequency has a finite speed for every robot")
-    return SpeedTable(names, f, U, E, notes)
+    return SpeedTable(names, fc, U, E, notes, Bc, Dc)
 
 
 def speed_matrix(speed_maps: Sequence[xr.DataArray]) -> tuple[list[str], np.ndarray, np.ndarray, list[str]]:

@@ -1,0 +1,213 @@
+"""Richer field programs: speed surfaces over (frequency, amplitude, duty) and the planner's columns over them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from paddlebot.cli import app
+from paddlebot.control.openloop.export import phase_table, sample_field
+from paddlebot.control.openloop.plan import Phase, Plan
+from paddlebot.control.openloop.planner import InfeasiblePlanError, plan_motion
+from paddlebot.design.evaluate import evaluate_designs
+from paddlebot.design.space import DesignSpace, Drive, Search, Targets
+from paddlebot.speedmap_format import (
+    is_surface,
+    make_speed_map,
+    make_speed_surface,
+    read_speed_map,
+    read_speed_surface,
+    stack_drive_maps,
+)
+from paddlebot.testing import SyntheticPoint
+from paddlebot.workflows.design import run_design
+
+EX = Path(__file__).resolve().parents[1] / "examples"
+UM = 1e-6
+
+
+def _two_robot_surface(with_duty: bool = False):
+    """Hand-solved case on x: columns (f, B) -> speeds (um/s) of robots a, b:
+    (1 Hz, 5 mT) (1, 1); (2 Hz, 5 mT) (0.5, 0.5); (1 Hz, 10 mT) (2, 0); (2 Hz, 10 mT) (0, 1).
+    Targets (2, 1) mm: the 5 mT slice alone is infeasible (both robots move alike); over the grid the
+    LP optimum is 1000 s of (1 Hz, 5 mT) + 500 s of (1 Hz, 10 mT) = 1500 s (dual y = (0.5, 0.5) s/um:
+    y.U_k <= 1 on every column, equality on the two active ones)."""
+    f = np.array([1.0, 2.0])
+    a = np.array([[1.0, 0.5], [2.0, 0.0]]) * UM  # robot a: [amplitude][frequency]
+    b = np.array([[1.0, 0.5], [0.0, 1.0]]) * UM
+    if with_duty:  # the same numbers on a duty axis (amplitude fixed)
+        return [make_speed_surface(n, f, [7e-3], [0.5, 0.3], u[:, None, :]) for n, u in (("a", a), ("b", b))]
+    return [make_speed_surface(n, f, [5e-3, 10e-3], [0.5], u[None]) for n, u in (("a", a), ("b", b))]
+
+
+def test_surface_reads_back_with_its_error_and_in_canonical_column_order():
+    f, amps, duties = np.array([1.0, 3.0, 9.0]), np.array([5e-3, 10e-3]), np.array([0.3, 0.5])
+    U = np.arange(12.0).reshape(2, 2, 3) * UM
+    E = 0.01 * U + 1e-9
+    da = make_speed_surface("r", f, amps, duties, U, E)
+    assert is_surface(da) and not is_surface(make_speed_map("r", f, U[0, 0]))
+    s = read_speed_surface(da.transpose("frequency", "duty", "amplitude"))  # any dim order reads the same
+    np.testing.assert_array_equal(s.speeds_m_s, U)
+    np.testing.assert_array_equal(s.errors_m_s, E)
+    fc, Bc, Dc, Uc, Ec = s.columns()
+    assert fc.tolist() == [1.0, 3.0, 9.0] * 4  # frequency fastest
+    assert Bc.tolist() == [5e-3] * 3 + [10e-3] * 3 + [5e-3] * 3 + [10e-3] * 3
+    assert Dc.tolist() == [0.3] * 6 + [0.5] * 6
+    np.testing.assert_array_equal(Uc, U.ravel())
+    assert s.slice_index(10e-3, 0.3) == (0, 1) and s.slice_index(8e-3, 0.3) is None
+    with pytest.raises(ValueError, match="speed surface"):  # consumers of frequency maps say so
+        read_speed_map(da)
+    with pytest.raises(ValueError, match="distinct"):
+        read_speed_surface(make_speed_surface("r", f, [5e-3, 5e-3], [0.5], U[:1]))
+    # stacked from frequency maps, one per (amplitude, duty)
+    rows = [[make_speed_map("r", f, U[d, a], E[d, a]) for a in range(2)] for d in range(2)]
+    st = read_speed_surface(stack_drive_maps("r", amps, duties, rows))
+    np.testing.assert_array_equal(st.speeds_m_s, U)
+    np.testing.assert_array_equal(st.errors_m_s, E)
+    # a frequency map reads as a one-slice surface whose drive is unknown (the planner's)
+    one = read_speed_surface(make_speed_map("r", f, U[0, 0]))
+    assert one.speeds_m_s.shape == (1, 1, 3) and np.isnan(one.amplitudes_T[0]) and one.slice_index(3e-3, 0.7) == (0, 0)
+
+
+@pytest.mark.parametrize("with_duty", [False, True])
+def test_planner_with_amplitude_or_duty_columns_recovers_the_hand_solved_two_robot_case(with_duty):
+    maps = _two_robot_surface(with_duty)
+    starts, targets = np.zeros((2, 3)), np.array([[2e-3, 0, 0], [1e-3, 0, 0]])
+    one_slice = [m.isel(duty=[0], amplitude=[0]) for m in maps]
+    with pytest.raises(InfeasiblePlanError):  # one amplitude (one duty): the robots cannot be separated
+        plan_motion(one_slice, starts, targets, compare_with_axes=False)
+    res = plan_motion(maps, starts, targets)
+    assert res.total_time_s == pytest.approx(1500.0, rel=1e-9)
+    got = sorted(((p.frequency_Hz, p.amplitude_T, p.duty, p.duration_s) for p in res.plan.phases), key=lambda g: -g[3])
+    hi = (7e-3, 0.3) if with_duty else (10e-3, 0.5)
+    lo = (7e-3, 0.5) if with_duty else (5e-3, 0.5)
+    assert got == [pytest.approx((1.0, *lo, 1000.0)), pytest.approx((1.0, *hi, 500.0))]
+    np.testing.assert_allclose(res.predicted_final_m, targets, atol=1e-12)
+    # the plan predicts the same from the surfaces themselves (each phase reads its own slice)
+    np.testing.assert_allclose(res.plan.predicted_displacements(maps), targets, atol=1e-12)
+    assert res.plan.meta["drive_grid"]["duties" if with_duty else "amplitudes_T"] == ([0.3, 0.5] if with_duty
+                                                                                      else [5e-3, 10e-3])
+    # whole cycles: 1 Hz phases of 1000 and 500 cycles hit the targets exactly
+    wc = plan_motion(maps, starts, targets, whole_cycles=True)
+    assert sorted(p.n_cycles for p in wc.plan.phases) == [500, 1000]
+    # a phase off the surface's grid is refused, not silently interpolated
+    off = Plan(phases=[Phase(axis="x", frequency_Hz=1.0, amplitude_T=6e-3, duration_s=1.0)], robots=["a", "b"])
+    with pytest.raises(ValueError, match="off the speed surface's grid"):
+        off.speed_matrix(maps)
+
+
+def test_surfaces_on_different_drive_grids_are_refused():
+    f = np.array([1.0, 2.0])
+    a = make_speed_surface("a", f, [5e-3, 10e-3], [0.5], np.ones((1, 2, 2)) * UM)
+    b = make_speed_surface("b", f, [5e-3, 12e-3], [0.5], np.ones((1, 2, 2)) * UM)
+    with pytest.raises(ValueError, match="different amplitude or duty grids"):
+        plan_motion([a, b], np.zeros((2, 3)), np.ones((2, 3)) * 1e-3)
+
+
+def test_a_phase_carries_its_duty_into_the_drive_the_export_and_the_toml():
+    p = Phase(axis="+x", frequency_Hz=2.0, n_cycles=3, amplitude_T=14e-3, duty=0.3)
+    assert p.drive.duty == 0.3 and p.drive.amplitude_T == 14e-3
+    plan = Plan(phases=[p], robots=["r"])
+    back = Plan.from_toml(plan.to_toml())
+    assert back.phases[0].duty == 0.3 and back == plan
+    assert phase_table(plan)[0]["duty"] == 0.3
+    ds = sample_field(plan, 1000.0)
+    bx = ds["Bx"].values
+    assert np.mean(bx > 0) == pytest.approx(0.3, abs=2e-3)  # +B0 for 30 % of each period
+    assert np.max(bx) == pytest.approx(14e-3)
+    with pytest.raises(ValueError, match="no duty cycle"):
+        Phase(axis="x", waveform="sine", frequency_Hz=1.0, duration_s=1.0, duty=0.3)
+
+
+def _request(tmp_path: Path, extra: str) -> Path:
+    cfg = (EX / "robots" / "robot1.toml").as_posix()
+    cfg2 = (EX / "robots" / "robot2.toml").as_posix()
+    req = tmp_path / "grid.toml"
+    req.write_text(
+        f'[[robots]]\nname = "A"\nconfig = "{cfg}"\nstart_mm = [0.0, 0.0, 0.0]\ntarget_mm = [2.0, 0.0, 0.0]\n'
+        f'[[robots]]\nname = "B"\nconfig = "{cfg2}"\nstart_mm = [0.0, 1.0, 0.0]\ntarget_mm = [1.0, 1.0, 0.0]\n'
+        f'[planner]\nwhole_cycles = true\n{extra}\n'
+        '[planner.frequencies_Hz]\nmin = 1.0\nmax = 2.0\ncount = 2\nspacing = "linear"\n[export]\nsample_rate_Hz = 100.0\n')
+    return req
+
+
+def test_plan_request_with_an_amplitude_grid_computes_one_map_per_amplitude_and_plans_over_them(tmp_path, monkeypatch):
+    import paddlebot.workflows.plan as wplan
+
+    seen = []
+
+    def fake(robot, freqs, field=None, **kw):  # the hand-solved speeds, robot1 = a, robot2 = b
+        seen.append((robot.name, field.amplitude_T, field.duty))
+        hi = field.amplitude_T > 7e-3
+        table = {("robot1", False): [1.0, 0.5], ("robot1", True): [2.0, 0.0],
+                 ("robot2", False): [1.0, 0.5], ("robot2", True): [0.0, 1.0]}
+        return make_speed_map(robot.name, freqs, np.array(table[(robot.name, hi)]) * UM)
+
+    monkeypatch.setattr(wplan, "speed_map", fake)
+    req = _request(tmp_path, "amplitudes_T = [10e-3, 5e-3]")
+    res = CliRunner().invoke(app, ["plan", str(req), "--out", str(tmp_path / "out"), "--no-verify", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert sorted(set(seen)) == [("robot1", 5e-3, 0.5), ("robot1", 10e-3, 0.5), ("robot2", 5e-3, 0.5),
+                                 ("robot2", 10e-3, 0.5)]
+    plan = Plan.from_toml(tmp_path / "out" / "plan.toml")
+    assert plan.total_duration_s == pytest.approx(1500.0)
+    assert sorted(p.amplitude_T for p in plan.phases) == [5e-3, 10e-3]
+    csv_head = (tmp_path / "out" / "speed_maps.csv").read_text().splitlines()
+    assert csv_head[0].startswith("frequency_Hz,amplitude_T,duty,A_m_per_s") and len(csv_head) == 1 + 4
+    assert "| amplitude (mT) | duty |" in (tmp_path / "out" / "summary.md").read_text()
+
+
+@pytest.mark.parametrize("extra, words", [
+    ("amplitudes_T = [5e-3, 30e-3]", ["amplitudes_T", "0.03", "max_amplitude_T"]),
+    ("duties = [0.5, 0.95]", ["duties", "0.95", "[0.1, 0.9]"]),
+    ('waveform = "sine"\nduties = [0.3, 0.5]', ["duties", "sine"]),
+    ("amplitudes_T = [5e-3, 5e-3]", ["amplitudes_T", "distinct"]),
+])
+def test_a_bad_drive_grid_is_one_line_naming_the_key(tmp_path, extra, words):
+    res = CliRunner().invoke(app, ["plan", str(_request(tmp_path, extra)), "--out", str(tmp_path / "o"), "--no-verify"])
+    assert res.exit_code == 2, res.output
+    err = [ln for ln in res.output.splitlines() if ln.startswith("error: ")]
+    assert len(err) == 1 and "Traceback" not in res.output
+    for w in words:
+        assert w in err[0], err[0]
+
+
+@dataclass
+class AmplitudePoint:
+    """SyntheticPoint whose speed grows with the amplitude by a power that differs between designs
+    (1 + disk time constant in s), so a drive grid separates them; picklable for the sweep engine."""
+
+    def __call__(self, robot, field, settings):
+        out = SyntheticPoint()(robot, field, settings)
+        out["mean_speed_m_s"] *= (field.amplitude_T / 7e-3) ** (1.0 + robot.disk.time_constant_s)
+        return out
+
+
+def test_a_design_run_over_an_amplitude_grid_simulates_every_column_and_writes_surfaces(tmp_path):
+    vary = {"disk.radius_m": (5e-6, 30e-6), "disk.time_constant_s": (0.01, 1.0)}
+    space = DesignSpace(vary=vary, n_robots=2, targets=Targets(random_sets=3),
+                        drive=Drive(frequency_min_Hz=1.0, frequency_max_Hz=10.0, frequency_count=4,
+                                    amplitudes_T=[10e-3, 5e-3]),
+                        search=Search(library_size=8, single_popsize=2, single_maxiter=1, refine_maxiter=0,
+                                      search_sets=2, candidates=5, scatter_candidates=0))
+    f, B, D = space.drive.columns()
+    assert f.size == 8 and B.tolist() == [5e-3] * 4 + [10e-3] * 4 and set(D) == {0.5}
+    ev = evaluate_designs(space, [{"disk.radius_m": 15e-6, "disk.time_constant_s": 0.25}], client="serial",
+                          cache_dir=tmp_path / "c", point_fn=AmplitudePoint())
+    # each column simulated in its own drive: the 10 mT half is (10/5)^1.25 times the 5 mT half
+    np.testing.assert_allclose(ev.U[0, 4:] / ev.U[0, :4], 2.0 ** 1.25, rtol=1e-9)
+    s = read_speed_surface(ev.speed_map(0, "d", space.drive))
+    assert s.speeds_m_s.shape == (1, 2, 4) and s.amplitudes_T.tolist() == [5e-3, 10e-3]
+    res = run_design(space, tmp_path / "out", client="serial", cache_dir=tmp_path / "c", point_fn=AmplitudePoint(),
+                     final_point_fn=AmplitudePoint(), verify=False)
+    req = (tmp_path / "out" / "plan_request.toml").read_text()
+    assert "amplitudes_T = [0.005, 0.01]" in req and "duties = [0.5]" in req
+    assert (tmp_path / "out" / "speed_maps.csv").read_text().startswith("frequency_Hz,amplitude_T,duty,")
+    if res["plan"]["feasible"]:
+        assert {p.amplitude_T for p in res["plan"]["plan"].phases} <= {5e-3, 10e-3}
+    with pytest.raises(ValueError, match="max_amplitude_T"):
+        Drive(amplitudes_T=[5e-3, 30e-3])
