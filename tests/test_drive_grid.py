@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -179,11 +180,17 @@ def test_a_bad_drive_grid_is_one_line_naming_the_key(tmp_path, extra, words):
 @dataclass
 class AmplitudePoint:
     """SyntheticPoint whose speed grows with the amplitude by a power that differs between designs
-    (1 + disk time constant in s), so a drive grid separates them; picklable for the sweep engine."""
+    (1 + disk time constant in s), so a drive grid separates them; picklable for the sweep engine.
+    ``swing_grows``: the tip's swing is proportional to the amplitude (its value at 5 mT)."""
+
+    swing_grows: bool = False
 
     def __call__(self, robot, field, settings):
         out = SyntheticPoint()(robot, field, settings)
         out["mean_speed_m_s"] *= (field.amplitude_T / 7e-3) ** (1.0 + robot.disk.time_constant_s)
+        if self.swing_grows:  # the stroke widens with the torque
+            half = (out["tip_angle_max_deg"] - out["tip_angle_min_deg"]) / 2 * field.amplitude_T / 5e-3
+            out["tip_angle_min_deg"], out["tip_angle_max_deg"] = 90.0 - half, 90.0 + half
         return out
 
 
@@ -200,6 +207,18 @@ def test_a_design_run_over_an_amplitude_grid_simulates_every_column_and_writes_s
                           cache_dir=tmp_path / "c", point_fn=AmplitudePoint())
     # each column simulated in its own drive: the 10 mT half is (10/5)^1.25 times the 5 mT half
     np.testing.assert_allclose(ev.U[0, 4:] / ev.U[0, :4], 2.0 ** 1.25, rtol=1e-9)
+    # a tip beyond the margin at 10 mT only (the base band is 5 mT, nearest amplitude_T = 7 mT): the design stays
+    # valid and that 10 mT point is unusable (NaN); beyond it at the base band too: invalid
+    tight = space.model_copy(update={"limits": space.limits.model_copy(update={"tip_margin_deg": 30.0})})
+    ev2 = evaluate_designs(tight, [{"disk.radius_m": 15e-6, "disk.time_constant_s": 0.25}], client="serial",
+                           cache_dir=tmp_path / "c2", point_fn=AmplitudePoint(swing_grows=True))
+    # (the swing is widest at 1 Hz: 133 deg at 10 mT leaves the (30, 150) deg band, 81 deg at 2.2 Hz does not)
+    assert ev2.valid.all() and np.isnan(ev2.U[0, 4]) and np.isfinite(ev2.U[0, :4]).all()
+    assert np.isfinite(ev2.U[0, 5:]).all()
+    tighter = space.model_copy(update={"limits": space.limits.model_copy(update={"tip_margin_deg": 60.0})})
+    ev3 = evaluate_designs(tighter, [{"disk.radius_m": 15e-6, "disk.time_constant_s": 0.25}], client="serial",
+                           cache_dir=tmp_path / "c2", point_fn=AmplitudePoint(swing_grows=True))
+    assert not ev3.valid.any() and "5 mT" in ev3.reasons[0]
     s = read_speed_surface(ev.speed_map(0, "d", space.drive))
     assert s.speeds_m_s.shape == (1, 2, 4) and s.amplitudes_T.tolist() == [5e-3, 10e-3]
     res = run_design(space, tmp_path / "out", client="serial", cache_dir=tmp_path / "c", point_fn=AmplitudePoint(),
@@ -207,7 +226,59 @@ def test_a_design_run_over_an_amplitude_grid_simulates_every_column_and_writes_s
     req = (tmp_path / "out" / "plan_request.toml").read_text()
     assert "amplitudes_T = [0.005, 0.01]" in req and "duties = [0.5]" in req
     assert (tmp_path / "out" / "speed_maps.csv").read_text().startswith("frequency_Hz,amplitude_T,duty,")
+    md = (tmp_path / "out" / "design.md").read_text()
+    assert "5 / 10 mT x duty 0.5" in md and "## Bound: the ideal set" in md
+    env = res["envelope"]  # the bound is the paper-free sets' displacement over the envelope's fastest speed
+    assert env.n_designs >= 8 and np.all(res["ideal_time_s"] > 0)
     if res["plan"]["feasible"]:
         assert {p.amplitude_T for p in res["plan"]["plan"].phases} <= {5e-3, 10e-3}
     with pytest.raises(ValueError, match="max_amplitude_T"):
         Drive(amplitudes_T=[5e-3, 30e-3])
+
+
+def test_the_design_objective_turns_robots_round_with_signed_axes():
+    """Robot 1 is faster than robot 2 at both columns, yet both must move 1 mm along y: infeasible
+    along +y only; with the robots turned round, a s at (2, 1) um/s plus b s of -(3, 1): a = 2000,
+    b = 1000 on the exact targets (the other pairs are collinear or need negative durations), and
+    within the planner's band beta = 10 um / sqrt(3) per robot a + b = 3000 s - 7 beta / (1 um/s)."""
+    from paddlebot.design.coset import Box, TargetSet, box_check, set_times
+
+    U = np.array([[2.0, 3.0], [1.0, 1.0]]) * UM
+    starts, targets = np.zeros((2, 3)), np.array([[0, 1e-3, 0], [0, 1e-3, 0]])
+    assert np.isinf(set_times(U, [TargetSet("t", starts, targets)])[0])
+    t = set_times(U, [TargetSet("t", starts, targets, signed=True)])[0]
+    assert t == pytest.approx(3000.0 - 7 * 10 / np.sqrt(3), rel=1e-6)
+    assert not box_check(U, Box(1e-3)).feasible and box_check(U, Box(1e-3, signed=True)).feasible
+    space = DesignSpace(vary={"disk.radius_m": (5e-6, 30e-6)}, n_robots=2, targets=Targets(random_sets=2),
+                        planner={"directions": "signed-axes"})
+    from paddlebot.design.coset import space_box, target_sets
+    assert all(ts.signed for ts in target_sets(space)) and space_box(space).signed
+
+
+def test_the_ideal_set_bound_is_the_displacement_over_the_fastest_speed_and_no_plan_beats_it():
+    from paddlebot.design.bound import ideal_set_time, speed_envelope
+    from paddlebot.design.coset import TargetSet, set_times
+    from paddlebot.design.evaluate import Evaluated
+
+    rng = np.random.default_rng(3)
+    f = np.geomspace(1, 25, 6)
+    U = rng.normal(0, 1, (12, 6)) * UM
+    U[0, 2] = 5 * UM  # the fastest forward speed of any design
+    U[1, 4] = -4 * UM  # ... and backward
+    ev = Evaluated([{}] * 12, f, U, np.zeros_like(U), np.zeros_like(U), np.zeros_like(U), [None] * 11 + ["bad"])
+    env = speed_envelope(ev)
+    assert env.n_designs == 11 and np.nanmax(env.forward_m_s) == 5 * UM and np.nanmax(env.backward_m_s) == 4 * UM
+    e = np.array([[2e-3, -1e-3, 0.0], [1e-3, 0.0, 3e-3], [0.5e-3, -2e-3, 0.0]])
+    axes = TargetSet("t", np.zeros((3, 3)), e)
+    signed = TargetSet("t", np.zeros((3, 3)), e, signed=True)
+    # axes only: x 2 mm at 5 um/s; y 2 mm backward at 4 um/s; z 3 mm at 5 um/s
+    assert ideal_set_time(env, [axes])[0] == pytest.approx(400 + 500 + 600)
+    # signed: every direction at 5 um/s
+    assert ideal_set_time(env, [signed])[0] == pytest.approx(400 + 400 + 600)
+    # no set of these designs plans faster than the bound (1 %: the planner's 10 um band on mm moves)
+    finite = 0
+    for idx in itertools.combinations(range(11), 3):
+        t = set_times(U[list(idx)], [signed])[0]
+        finite += int(np.isfinite(t))
+        assert not t < ideal_set_time(env, [signed])[0] * (1 - 1e-2)
+    assert finite > 20

@@ -84,11 +84,11 @@ def speed_map_name(da: xr.DataArray, index: int) -> str:
     return str(da.name) if da.name not in (None, NAME) else f"robot{index + 1}"
 
 
-def read_speed_map(da: Any, index: int = 0) -> SpeedMapData:
+def read_speed_map(da: Any, index: int = 0, allow_nan: bool = False) -> SpeedMapData:
     """Check a speed map and return its :class:`SpeedMapData`, sorted by frequency.
 
     Raises ValueError naming the map for a wrong type or dims, non-positive or repeated
-    frequencies, or a map that is all NaN.
+    frequencies, or a map that is all NaN (unless ``allow_nan``: a writer's input).
     """
     if is_surface(da):
         raise ValueError(f"speed map {index} ({speed_map_name(da, index)}) is a speed surface over {da.dims}: this "
@@ -105,7 +105,7 @@ def read_speed_map(da: Any, index: int = 0) -> SpeedMapData:
     g, v = g[order], v[order]
     if np.any(~np.isfinite(g)) or np.any(g <= 0) or np.any(np.diff(g) <= 0):
         raise ValueError(f"{name}: speed-map frequencies must be finite, positive and distinct")
-    if not np.isfinite(v).any():
+    if not allow_nan and not np.isfinite(v).any():
         raise ValueError(f"{name}: speed map is all NaN")
     err = np.asarray(da[ERROR].values, dtype=float)[order] if ERROR in da.coords else np.full(g.shape, np.nan)
     return SpeedMapData(name, g, v, err)
@@ -218,14 +218,14 @@ def stack_drive_maps(robot: str, amplitudes_T: Sequence[float], duties: Sequence
     return make_speed_surface(robot, f, amplitudes_T, duties, U, E if np.isfinite(E).any() else None, **attrs)
 
 
-def read_speed_surface(da: Any, index: int = 0) -> SpeedSurface:
+def read_speed_surface(da: Any, index: int = 0, allow_nan: bool = False) -> SpeedSurface:
     """Check a speed surface (or a frequency map: one slice, amplitude and duty NaN unless the map has
     scalar ``amplitude`` / ``duty`` coordinates) and return its :class:`SpeedSurface`, each axis sorted.
 
     Raises ValueError naming the map for wrong dims, non-positive or repeated grid values, or all NaN.
     """
     if not is_surface(da):
-        m = read_speed_map(da, index)
+        m = read_speed_map(da, index, allow_nan)
         amp = float(da.coords[AMPLITUDE]) if AMPLITUDE in da.coords else np.nan
         duty = float(da.coords[DUTY]) if DUTY in da.coords else np.nan
         return SpeedSurface(m.robot, m.frequencies_Hz, np.array([amp]), np.array([duty]),
@@ -245,7 +245,7 @@ def read_speed_surface(da: Any, index: int = 0) -> SpeedSurface:
         if np.any(~np.isfinite(g)) or np.any(g <= lo) or np.any(g > hi) or np.any(np.diff(g) <= 0):
             raise ValueError(f"{name}: speed-surface {key} values must be finite, distinct and in ({lo:g}, {hi:g}]")
     v = np.asarray(da.values, dtype=float)
-    if not np.isfinite(v).any():
+    if not allow_nan and not np.isfinite(v).any():
         raise ValueError(f"{name}: speed surface is all NaN")
     err = np.asarray(da[ERROR].values, dtype=float) if ERROR in da.coords else np.full(v.shape, np.nan)
     return SpeedSurface(name, f, a, d, v, err)
@@ -254,7 +254,7 @@ def read_speed_surface(da: Any, index: int = 0) -> SpeedSurface:
 def write_speed_maps_csv(maps: Sequence[xr.DataArray], path: str | Path) -> Path:
     """speed_maps.csv: frequency (and, for speed surfaces, amplitude and duty), then each robot's speed
     and its error estimate (m/s; NaN: none)."""
-    data = [read_speed_surface(m, i) for i, m in enumerate(maps)]
+    data = [read_speed_surface(m, i, allow_nan=True) for i, m in enumerate(maps)]
     f = data[0].frequencies_Hz
     surface = any(np.isfinite(d.amplitudes_T).any() or np.isfinite(d.duties).any() for d in data)
     ref = data[0]

@@ -56,6 +56,7 @@ class TargetSet:
     name: str
     starts_m: np.ndarray
     targets_m: np.ndarray
+    signed: bool = False  # the plan may turn the robots round (signed axes: columns U and -U)
 
     @property
     def displacements_m(self) -> np.ndarray:
@@ -68,9 +69,10 @@ def target_sets(space: DesignSpace, n_random: int | None = None) -> list[TargetS
     uniform in the box ahead of the start (``mode = "forward"``: every displacement in [0, box], as
     in the paper's example) or anywhere in the box (``"box"``: robots must also move backward)."""
     T, K = space.targets, space.n_robots
+    signed = space.planner.directions == "signed-axes"
     out = []
     if T.paper and K == 3:
-        out.append(TargetSet("paper Sec 2.5", PAPER_STARTS_MM * 1e-3, PAPER_TARGETS_MM * 1e-3))
+        out.append(TargetSet("paper Sec 2.5", PAPER_STARTS_MM * 1e-3, PAPER_TARGETS_MM * 1e-3, signed))
     rng = np.random.default_rng(T.seed)
     n = T.random_sets if n_random is None else n_random
     for j in range(T.random_sets):
@@ -80,7 +82,7 @@ def target_sets(space: DesignSpace, n_random: int | None = None) -> list[TargetS
         else:  # start and target anywhere in the box
             t = units.from_mm(rng.uniform(0, T.box_mm, (K, 3)))
         if j < n:
-            out.append(TargetSet(f"random {j}", s, t))
+            out.append(TargetSet(f"random {j}", s, t, signed))
     return out
 
 
@@ -128,6 +130,7 @@ class Box:
     box_m: float
     mode: str = "forward"
     axes: int = 3
+    signed: bool = False  # the plan may turn the robots round (signed axes: columns U and -U)
 
     def bounds(self) -> tuple[float, float]:
         return (0.0, self.box_m) if self.mode == "forward" else (-self.box_m, self.box_m)
@@ -136,7 +139,13 @@ class Box:
 def space_box(space: DesignSpace) -> Box | None:
     """The design space's target distribution as a :class:`Box` (None when ``targets.exact`` is off)."""
     T = space.targets
-    return Box(units.from_mm(T.box_mm), T.mode) if T.exact else None
+    return Box(units.from_mm(T.box_mm), T.mode, signed=space.planner.directions == "signed-axes") if T.exact else None
+
+
+def plan_columns(U: np.ndarray, signed: bool) -> np.ndarray:
+    """The planner's columns along one axis: the speeds U (K, F), and with ``signed`` also -U (the
+    robots turned round: design.md 4)."""
+    return np.concatenate([U, -U], axis=-1) if signed else U
 
 
 def box_vertices(k: int, box: Box) -> np.ndarray:
@@ -220,7 +229,7 @@ def box_check(U: np.ndarray, box: Box, band_m: float | None = None, complete: bo
     the LP at each vertex (2^K - 1 forward, 2^K signed). With ``complete=False`` the single-robot
     vertices come first and, when one of them is infeasible, the others are skipped (the box is
     infeasible anyway: the search's fast path). ``cone``: also the band-free cone criterion."""
-    U = np.asarray(U, float)
+    U = plan_columns(np.asarray(U, float), box.signed)
     V = box_vertices(U.shape[0], box)
     times, short = np.full(len(V), np.nan), np.full(len(V), np.nan)
     n_single = int(np.sum(np.count_nonzero(V, axis=1) == 1)) if box.mode == "forward" else len(V)
@@ -242,7 +251,7 @@ def _set_times(U: np.ndarray, sets: Sequence[TargetSet]) -> tuple[np.ndarray, np
     for j, ts in enumerate(sets):
         tot = 0.0
         for a in range(3):
-            t, sh = axis_time(U, ts.displacements_m[:, a])
+            t, sh = axis_time(plan_columns(U, ts.signed), ts.displacements_m[:, a])
             tot += t
             short[j] += sh
         out[j] = tot

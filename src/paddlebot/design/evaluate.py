@@ -11,7 +11,11 @@ afresh (its numbers differ) instead of meeting a store it may not reuse.
 
 Constraints checked from the simulation: every point of a design must solve, and its tip must stay
 within (margin, 180 deg - margin) over the whole stroke at every band frequency
-(:meth:`DesignSpace.tip_ok`). Designs that break an input limit (:meth:`DesignSpace.input_violation`)
+(:meth:`DesignSpace.tip_ok`), at the drive's amplitude and 50 % duty (its base band,
+:meth:`~paddlebot.design.space.Drive.base_columns`). With a drive grid, a design whose tip leaves
+the margin (or whose solve fails) at another drive point stays valid, and that point's speed is
+NaN for it: a plan of a set containing it cannot use that point (the planner and the set objective
+drop columns with an unknown speed), as a lab would not drive its robots into their bodies. Designs that break an input limit (:meth:`DesignSpace.input_violation`)
 are not simulated.
 """
 
@@ -132,17 +136,21 @@ def evaluate_designs(space: DesignSpace, designs: Sequence[dict[str, float]], *,
         for name, arr in (("mean_speed", U), ("mean_speed_error", E), ("tip_angle_min_deg", tmin),
                           ("tip_angle_max_deg", tmax)):
             arr[run] = got[name].astype(float).reshape(shape)
+        base = space.drive.base_columns()
         for j, i in enumerate(run):
-            bad = np.flatnonzero(status[j] != "ok")
+            bad = np.flatnonzero((status[j] != "ok") & base)
             if bad.size:
                 reasons[i] = f"simulation failed at {_drive_label(f, B, D, bad[0])}: {errors[j, bad[0]]}"
                 continue
-            ok = space.tip_ok(tmin[i], tmax[i])
-            if not ok.all():
-                k = int(np.flatnonzero(~ok)[0])
+            ok = space.tip_ok(tmin[i], tmax[i]) & (status[j] == "ok")
+            if not ok[base].all():
+                k = int(np.flatnonzero(~ok & base)[0])
                 m = space.limits.tip_margin_deg
                 reasons[i] = (f"tip leaves ({m:g}, {180 - m:g}) deg at {_drive_label(f, B, D, k)} "
                               f"({tmin[i, k]:.1f} to {tmax[i, k]:.1f} deg)")
+            elif not ok.all():  # a drive point of the grid off the base band: unusable for this design, not fatal
+                U[i, ~ok] = np.nan
+                E[i, ~ok] = np.nan
     return Evaluated(list(designs), f, U, E, tmin, tmax, reasons, B, D)
 
 

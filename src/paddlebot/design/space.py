@@ -31,7 +31,7 @@ Format (SI units, as everywhere; defaults and their sources in ``docs/design.md`
     [design.targets]   paper = true, random_sets = 100, box_mm = 10.0, mode = "forward", seed = 0, exact = true
     [design.scatter]   relative = 0.1, parameters = [E, M, tau_d dotted names]
     [design.search]    library_size, seed, single_popsize, single_maxiter, refine_popsize, ...
-    [design.planner]   position_tol_m = 10e-6, max_phases = 3
+    [design.planner]   position_tol_m = 10e-6, max_phases = 3, directions = "axes" | "signed-axes"
 
 An optional top-level ``[solver]`` table sets the solver settings of the search (default: one
 fixed resolution, 24 links and 24 steps per stroke, ~7 ms a point, speeds within ~10-20 %); the
@@ -139,9 +139,11 @@ class Drive(_M):
 
     @model_validator(mode="after")
     def _check(self) -> "Drive":
-        for a in (self.amplitude_T, *(self.amplitudes_T or ())):
-            if not 0 < a <= self.max_amplitude_T:
-                raise ValueError(f"amplitude {a:g} T exceeds max_amplitude_T = {self.max_amplitude_T:g} T "
+        for key, a in [("amplitude_T", self.amplitude_T)] + [("amplitudes_T entry", a) for a in self.amplitudes_T or ()]:
+            if not a > 0:
+                raise ValueError(f"{key} = {a:g} must be > 0 (T)")
+            if a > self.max_amplitude_T:
+                raise ValueError(f"{key} = {a:g} exceeds max_amplitude_T = {self.max_amplitude_T:g} T "
                                  "(the coil system's limit)")
         for d in self.duties or ():
             if not 0.1 <= d <= 0.9:
@@ -167,6 +169,18 @@ class Drive(_M):
         if self.amplitudes_T is None and self.duties is None:
             return None
         return self.amplitudes_T or (self.amplitude_T,), self.duties or (0.5,)
+
+    def base_columns(self) -> np.ndarray:
+        """(K,) mask of the base band among :meth:`columns`: the grid's amplitude nearest
+        ``amplitude_T`` and duty nearest 0.5 (every column without a grid), where every design
+        must solve and keep its tip within the margin."""
+        _, B, D = self.columns()
+        if self.grid is None:
+            return np.ones(B.size, dtype=bool)
+        amps, duties = (np.asarray(g, float) for g in self.grid)
+        a = amps[np.argmin(np.abs(amps - self.amplitude_T))]
+        d = duties[np.argmin(np.abs(duties - 0.5))]
+        return (B == a) & (D == d)
 
     def columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The drive points every design is simulated at: (f Hz, B T, duty), each (K,), frequency fastest."""
@@ -224,6 +238,7 @@ class Search(_M):
 class PlannerOptions(_M):
     position_tol_m: float = PField(default=10e-6, ge=1e-9, le=1e-2)
     max_phases: int | None = PField(default=3, ge=1, le=1000)
+    directions: Literal["axes", "signed-axes"] = "axes"  # signed: the robots may be turned round (design.md 4)
 
 
 class DesignSpace(_M):

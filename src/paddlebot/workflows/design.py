@@ -48,6 +48,7 @@ from ..design.coset import (
     space_box,
     target_sets,
 )
+from ..design.bound import ideal_set_time, speed_envelope  # noqa: E402
 from ..design.evaluate import Evaluated, evaluate_designs  # noqa: E402
 from ..design.single import fastest_design, final_space  # noqa: E402
 from ..design.space import DesignSpace, load_design_space  # noqa: E402
@@ -219,8 +220,10 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
         files["speed_maps_png"] = png
     files["history_png"] = _plot_history(history, out / "history.png")
     files["library_png"] = _plot_library(pool, chosen, out / "library.png")
+    explored = Evaluated.concat([lib, final] + ([single.evaluated] if single.evaluated is not None else []))
+    env = speed_envelope(explored)
     result = {
-        "space": space, "single": single, "values": values, "robots": robots, "final": final, "library": pool,
+        "space": space, "single": single, "envelope": env, "ideal_time_s": ideal_set_time(env, all_sets), "values": values, "robots": robots, "final": final, "library": pool,
         "chosen": chosen, "sets_infeasible": n_inf, "sets": len(all_sets), "objective_time_s": agg, "box": final_box,
         "paper_time_s": (float(set_objective(final.U, all_sets[:1], "worst")[1]) if space.targets.paper and K == 3
                          else math.nan),
@@ -350,7 +353,8 @@ def _best_field(space: DesignSpace, ev: Evaluated, i: int) -> Field:
 
 
 def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
-    """plan_request.toml: the paper's Sec 2.5 targets (K = 3; else the first random set), +x/+y/+z."""
+    """plan_request.toml: the paper's Sec 2.5 targets (K = 3; else the first random set), along +x/+y/+z
+    (or, with ``planner.directions = "signed-axes"``, +-x/+-y/+-z)."""
     K = len(robots)
     if K == 3:
         starts, targets, what = PAPER_STARTS_MM, PAPER_TARGETS_MM, "the paper's Sec 2.5 targets"
@@ -358,12 +362,13 @@ def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
         ts = target_sets(space.model_copy(update={"targets": space.targets.model_copy(update={"paper": False})}), 1)[0]
         starts, targets, what = units.mm(ts.starts_m), units.mm(ts.targets_m), "the first random target set"
     D, P = space.drive, space.planner
-    lines = [f"# PLAN_REQUEST: the co-designed robots ({space.name}) steered to {what} along +x/+y/+z only.", ""]
+    along = "+x/+y/+z only" if P.directions == "axes" else "+-x/+-y/+-z (the robots may be turned round)"
+    lines = [f"# PLAN_REQUEST: the co-designed robots ({space.name}) steered to {what} along {along}.", ""]
     for i, r in enumerate(robots):
         lines += ["[[robots]]", f'name = "{r.name}"', f'config = "design{i + 1}.toml"',
                   f"start_mm = [{', '.join(repr(float(v)) for v in starts[i])}]",
                   f"target_mm = [{', '.join(repr(float(v)) for v in targets[i])}]", ""]
-    lines += ["[planner]", 'directions = "axes"', "whole_cycles = true", f"position_tol_m = {P.position_tol_m!r}"]
+    lines += ["[planner]", f'directions = "{P.directions}"', "whole_cycles = true", f"position_tol_m = {P.position_tol_m!r}"]
     if P.max_phases is not None:
         lines.append(f"max_phases = {P.max_phases}")
     lines += [f'waveform = "{D.waveform}"', f"amplitude_T = {D.amplitude_T!r}", f"max_amplitude_T = {D.max_amplitude_T!r}"]
@@ -415,7 +420,7 @@ def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robo
     maps = [final.speed_map(i, r.name, space.drive) for i, r in enumerate(robots)]
     P = rq.planner
     try:
-        res2 = plan_motion(maps, res.starts_m, res.targets_m - offset, directions="axes", whole_cycles=True,
+        res2 = plan_motion(maps, res.starts_m, res.targets_m - offset, directions=P.directions, whole_cycles=True,
                            position_tol_m=P.position_tol_m, max_phases=P.max_phases, waveform=P.waveform,
                            amplitude_T=P.amplitude_T, time_limit_s=P.time_limit_s)
     except InfeasiblePlanError as err:
@@ -489,7 +494,7 @@ def _um(v: float) -> str:
 
 def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dict]:
     """The reproduce report's section: co-design 3 robots for the paper's targets (+x/+y/+z only),
-    plan and verify by simulation, beside the paper robots' 63.3 h signed-axes plan. Figures go to
+    plan and verify by simulation, beside the paper robots' 62.8 h signed-axes plan. Figures go to
     ``out/design``. Quick: the first 96 designs of the example's library (the same stores as
     ``paddlebot design`` on the example, so cached after either), no optimiser generations or
     refinement, 20 random target sets, no exact box constraint (reported, not enforced: see

@@ -11,11 +11,21 @@ from .. import units
 
 __all__ = ["design_markdown", "section_markdown"]
 
-PAPER_SIGNED_PLAN_H = 63.3
+#: The paper robots' Sec 2.5 plan (signed axes, whole cycles, 200 frequencies at 7 mT): 226032 s at
+#: MODEL_REVISION m9 (`paddlebot plan examples/plans/paper_sec25_signed.toml`).
+PAPER_SIGNED_PLAN_H = 62.8
 
 
 def _h(s: float) -> str:
     return f"{s / 3600:.3g} h" if math.isfinite(s) else "infeasible"
+
+
+def _drive(sp: Any) -> str:
+    """``"7 mT"``, or the plans' drive grid: ``"5 / 10 / 20 mT x duty 0.5"``."""
+    if sp.drive.grid is None:
+        return f"{units.mT(sp.drive.amplitude_T):g} mT"
+    amps, duties = sp.drive.grid
+    return " / ".join(f"{units.mT(a):g}" for a in amps) + " mT x duty " + " / ".join(f"{d:g}" for d in duties)
 
 
 def _plan_lines(r: dict[str, Any]) -> list[str]:
@@ -23,7 +33,8 @@ def _plan_lines(r: dict[str, Any]) -> list[str]:
     if not p.get("feasible"):
         return [f"The plan request (plan_request.toml) is **infeasible** on the final maps: {p.get('reason', 'maps incomplete')}"]
     ratio = PAPER_SIGNED_PLAN_H / (p['time_s'] / 3600)
-    lines = [f"Plan for the request (+x/+y/+z only, whole cycles): **{_h(p['time_s'])}** in {p['phases']} phases, "
+    along = "+x/+y/+z only" if r["space"].planner.directions == "axes" else "signed axes: the robots may be turned round"
+    lines = [f"Plan for the request ({along}, whole cycles): **{_h(p['time_s'])}** in {p['phases']} phases, "
              + (f"{ratio:.1f}x shorter than" if ratio >= 1 else f"{1 / ratio:.1f}x longer than")
              + f" the paper robots' {PAPER_SIGNED_PLAN_H} h signed-axes plan."]
     if "verification" in p:
@@ -44,11 +55,33 @@ def _plan_lines(r: dict[str, Any]) -> list[str]:
     return lines
 
 
+def bound_lines(r: dict[str, Any]) -> list[str]:
+    """The ideal set's bound (design.bound): what any set of the explored designs could reach."""
+    env, ideal, sp = r["envelope"], r["ideal_time_s"], r["space"]
+    signed = sp.planner.directions == "signed-axes"
+    fw, bw = env.fastest(signed)
+    k = int(np.nanargmax(np.maximum(np.nan_to_num(env.forward_m_s), np.nan_to_num(env.backward_m_s))))
+    grid = sp.drive.grid is not None
+    at = f"{env.f[k]:.3g} Hz" + (f", {units.mT(env.B[k]):.3g} mT, duty {env.D[k]:.2g}" if grid else "")
+    plan_s = r["plan"].get("time_s", math.nan) if r["plan"].get("feasible") else math.nan
+    lines = ["## Bound: the ideal set", "",
+             f"No design of the {env.n_designs} simulated (library, search, final maps) swims faster than "
+             f"{units.um(max(fw, bw)):.3g} um/s (at {at}). An ideal set whose robots could each take any speed up to "
+             f"that at every drive point plans the paper's targets in **{_h(ideal[0])}**"
+             f" and the worst of the {len(ideal)} target sets in {_h(float(np.max(ideal)))}: no set of these designs "
+             "is faster (design.bound; a bound as explored, lowered only by a faster design)."]
+    if math.isfinite(plan_s) and math.isfinite(ideal[0]) and ideal[0] > 0:
+        lines.append(f"The co-designed set's plan ({_h(plan_s)}) is {plan_s / ideal[0]:.3g}x the bound: the rest is the "
+                     "price of separability (the robots' speed maps are not independent).")
+    lines.append("")
+    return lines
+
+
 def design_markdown(r: dict[str, Any]) -> str:
     sp, s = r["space"], r["single"]
     K = len(r["robots"])
     L = ["# Design study " + sp.name, "",
-         f"Design space: {sp.dim} parameters ({', '.join(sp.names)}); drive {units.mT(sp.drive.amplitude_T):g} mT "
+         f"Design space: {sp.dim} parameters ({', '.join(sp.names)}); drive {_drive(sp)} "
          f"{sp.drive.waveform}, band {sp.drive.frequency_min_Hz:g}-{sp.drive.frequency_max_Hz:g} Hz "
          f"({sp.drive.frequency_count} frequencies); tip within ({sp.limits.tip_margin_deg:g}, "
          f"{180 - sp.limits.tip_margin_deg:g}) deg at every band frequency; E in "
@@ -87,6 +120,8 @@ def design_markdown(r: dict[str, Any]) -> str:
                  + f" | {units.um(np.nanmax(fin.U[i])):.3g} | {np.nanmin(fin.tip_min_deg[i]):.0f}-{np.nanmax(fin.tip_max_deg[i]):.0f} "
                  f"| {fin.reasons[i] or 'yes'} |")
     L += [""] + _plan_lines(r) + [""]
+    if "envelope" in r:
+        L += bound_lines(r)
     sc = r["scatter"]
     mg = r.get("margin", {})
     exact = sp.targets.exact
