@@ -282,3 +282,42 @@ def test_the_ideal_set_bound_is_the_displacement_over_the_fastest_speed_and_no_p
         finite += int(np.isfinite(t))
         assert not t < ideal_set_time(env, [signed])[0] * (1 - 1e-2)
     assert finite > 20
+
+
+def test_verification_names_a_long_phase_in_which_a_robot_never_settled():
+    import xarray as xr
+
+    from paddlebot.control.openloop.execute import Execution
+    from paddlebot.control.openloop.verify import Verification
+
+    plan = Plan(phases=[Phase(axis="x", frequency_Hz=2.0, n_cycles=5000),
+                        Phase(axis="-x", frequency_Hz=25.0, n_cycles=40000, amplitude_T=20e-3, duty=0.3),
+                        Phase(axis="y", frequency_Hz=1.0, n_cycles=200)], robots=["a", "b"])
+    sim = np.array([[11, 40000, 200], [9, 120, 200]])  # a: every cycle of phase 1; phase 2 is short anyway
+    ds = xr.Dataset({"position": (("robot", "point", "xyz"), np.zeros((2, 4, 3))),
+                     "cycles_simulated": (("robot", "phase"), sim)}, attrs={"mode": "smart"})
+    v = Verification(robots=["a", "b"], targets_m=np.zeros((2, 3)), predicted_m=np.zeros((2, 3)),
+                     simulated_m=np.zeros((2, 3)), tolerance_m=10e-6, execution=Execution(ds), plan=plan)
+    assert v.unsettled() == [(1, ["a"])]
+    assert "Phase 1 (-x, 25 Hz, 20 mT, duty 0.3): a never settled" in v.verdict()
+    brute = Verification(robots=["a", "b"], targets_m=np.zeros((2, 3)), predicted_m=np.zeros((2, 3)),
+                         simulated_m=np.zeros((2, 3)), tolerance_m=10e-6,
+                         execution=Execution(ds.assign_attrs(mode="brute")), plan=plan)
+    assert brute.unsettled() == [] and "never settled" not in brute.verdict()
+
+
+def test_a_drive_point_excluded_after_verification_is_unknown_on_every_map_of_that_drive():
+    from paddlebot.params import Field
+    from paddlebot.workflows.plan import _without
+
+    f = np.array([1.0, 2.0, 25.0])
+
+    def fn(cp, freqs, field=None):
+        return make_speed_map("r", freqs, np.array([1.0, 2.0, 3.0]) * UM)
+
+    wrapped = _without(fn, [(25.0, 20e-3, 0.3)], Field(amplitude_T=7e-3))
+    hit = wrapped("r.toml", f, Field(amplitude_T=20e-3, duty=0.3))
+    assert np.isnan(hit.values[2]) and np.isfinite(hit.values[:2]).all()
+    for other in (Field(amplitude_T=20e-3, duty=0.5), Field(amplitude_T=7e-3, duty=0.3), None):
+        assert np.isfinite(wrapped("r.toml", f, other).values).all()
+    assert _without(fn, [], Field()) is fn

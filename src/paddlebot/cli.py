@@ -431,7 +431,9 @@ def design(
     console.print(f"fastest single design: {units.um(s.speed_m_s):.4g} um/s at {s.frequency_Hz:.3g} Hz "
                   f"({s.body_lengths_per_s:.3g} body lengths/s)", soft_wrap=True)
     if p.get("feasible"):
-        line = f"co-designed set: plan {p['time_s'] / 3600:.3g} h along +x/+y/+z ({p['phases']} phases)"
+        from .workflows.design_md import directions_label
+
+        line = f"co-designed set: plan {p['time_s'] / 3600:.3g} h along {directions_label(res['space'])} ({p['phases']} phases)"
         if "verification" in p:
             line += "; " + p["verification"].verdict()
         console.print(line, soft_wrap=True, markup=False)

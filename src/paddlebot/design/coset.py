@@ -297,11 +297,13 @@ def set_objective(U: np.ndarray, sets: Sequence[TargetSet], objective: str,
 
 def separability(U: np.ndarray) -> float:
     """Smallest singular value of the row-normalised speed matrix / sqrt(F): the heterogeneity index."""
+    U = np.nan_to_num(U, nan=0.0)  # an unknown speed (a drive point unusable for that design) adds nothing
     R = U / np.maximum(np.abs(U).max(axis=1, keepdims=True), 1e-300)
     return float(np.linalg.svd(R / math.sqrt(U.shape[1]), compute_uv=False)[-1])
 
 
 def _proxy(U: np.ndarray, subsets: np.ndarray) -> np.ndarray:
+    U = np.nan_to_num(U, nan=0.0)  # as in separability
     top = np.abs(U).max(axis=1)
     R = U / np.maximum(top[:, None], 1e-300) / math.sqrt(U.shape[1])
     sv = np.linalg.svd(R[subsets], compute_uv=False)[:, -1]
@@ -445,7 +447,7 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
     corners = _corner_rows(space, values, **ev_kw) if robust else None
     bestJ = set_objective(U, sets, space.objective, box)[2]
     if robust:
-        bestJ += _SCATTER_WEIGHT * _combos_lost(corners, combos, sets, box)
+        bestJ += _SCATTER_WEIGHT * _combos_lost(corners, combos, sets, box, space.drive.base_columns())
     if S.refine_maxiter == 0:
         return values, U, bestJ
     for rnd, i in itertools.product(range(S.refine_rounds), range(len(values))):  # rounds over the members
@@ -470,7 +472,7 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
                 for n, j in enumerate(better):
                     rows[j] = corners.copy()
                     rows[j][i] = cor[n]
-                    J[j] += _SCATTER_WEIGHT * _combos_lost(rows[j], combos, sets, box)
+                    J[j] += _SCATTER_WEIGHT * _combos_lost(rows[j], combos, sets, box, space.drive.base_columns())
                 J[ev.valid & ~np.isin(np.arange(len(us)), better)] += _SCATTER_WEIGHT  # not checked: no better
             for j, u in enumerate(us):
                 if ev.valid[j]:
@@ -549,13 +551,16 @@ def _corner_rows(space: DesignSpace, values: list[dict[str, float]], label: str 
     return ev.U.reshape(len(values), nc, -1)
 
 
-def _combos_lost(rows: np.ndarray, combos: list[list[int]], sets: Sequence[TargetSet], box: Box | None) -> int:
+def _combos_lost(rows: np.ndarray, combos: list[list[int]], sets: Sequence[TargetSet], box: Box | None,
+                 base: np.ndarray | None = None) -> int:
     """Scatter combinations (rows: (K, corners, F) speed maps) at which a target set or the box is
-    infeasible: the margin as a count (the search's scatter objective, ``search.refine_scatter``)."""
+    infeasible: the margin as a count (the search's scatter objective, ``search.refine_scatter``).
+    ``base``: the columns every corner must solve (Drive.base_columns; default all)."""
+    base = np.ones(rows.shape[-1], dtype=bool) if base is None else base
     lost = 0
     for combo in combos:
         Uc = np.vstack([rows[i, c] for i, c in enumerate(combo)])
-        if not np.isfinite(Uc).all():
+        if not np.isfinite(Uc[:, base]).all():  # a corner that fails on the base band (off it: unusable points)
             lost += 1
         elif box is not None and not box_check(Uc, box, complete=False).feasible:
             lost += 1
@@ -580,7 +585,7 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
                if ev.reasons[i * nc + c] is not None]
     nominal = evaluate_designs(space, values, client=client, cache_dir=cache_dir, point_fn=point_fn)
     box = space_box(space)
-    box_nom = box_check(nominal.U, box) if box is not None and np.isfinite(nominal.U).all() else None
+    box_nom = box_check(nominal.U, box) if box is not None and np.isfinite(nominal.U[:, space.drive.base_columns()]).all() else None
     t_nom, sh_nom = _set_times(nominal.U, sets)
     feasible = np.isfinite(t_nom)  # only sets feasible at nominal count as lost to scatter
     nomJ = score(t_nom, space.objective, sh_nom)[1]
@@ -590,7 +595,7 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
     check_box = box_nom is not None and box_nom.feasible
     for combo in combos:
         Uc = np.vstack([Urows[i, c] for i, c in enumerate(combo)])
-        if not np.isfinite(Uc).all():
+        if not np.isfinite(Uc[:, space.drive.base_columns()]).all():
             n_inf += len(sub)
             box_lost += int(check_box)
             continue

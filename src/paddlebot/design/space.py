@@ -219,7 +219,7 @@ class Search(_M):
     # None: one run of single_maxiter generations; with a budget, single_maxiter caps each restart's generations
     single_budget: int | None = PField(default=None, ge=1, le=10_000_000)
     single_pop_growth: float = PField(default=2.0, ge=1.0, le=10.0)  # population factor per restart
-    single_stall: int = PField(default=10, ge=1, le=10000)  # generations without a gain >= single_stall_tol end a restart
+    single_stall: int = PField(default=30, ge=1, le=10000)  # generations without a gain >= single_stall_tol end a restart
     single_stall_tol: float = PField(default=1e-3, ge=0.0, le=1.0)   # relative gain of the restart's best
     single_finalists: int = PField(default=3, ge=1, le=100)  # distinct best designs re-ranked on the final maps
     single_restart_with_best: bool = False  # restarts also start from the best design so far (traps them there)

@@ -54,7 +54,7 @@ from ..design.single import fastest_design, final_space  # noqa: E402
 from ..design.space import DesignSpace, load_design_space  # noqa: E402
 from ..params import Field, Robot
 from ..speedmap_format import write_speed_maps_csv  # noqa: E402
-from .design_md import design_markdown, section_markdown
+from .design_md import design_markdown, directions_label, section_markdown
 from .plan import plan_and_verify  # noqa: E402
 
 __all__ = ["run_design", "write_robot_toml", "design_section"]
@@ -353,8 +353,8 @@ def _best_field(space: DesignSpace, ev: Evaluated, i: int) -> Field:
 
 
 def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
-    """plan_request.toml: the paper's Sec 2.5 targets (K = 3; else the first random set), along +x/+y/+z
-    (or, with ``planner.directions = "signed-axes"``, +-x/+-y/+-z)."""
+    """plan_request.toml: the paper's Sec 2.5 targets (K = 3; else the first random set), along the
+    space's ``planner.directions``."""
     K = len(robots)
     if K == 3:
         starts, targets, what = PAPER_STARTS_MM, PAPER_TARGETS_MM, "the paper's Sec 2.5 targets"
@@ -362,8 +362,7 @@ def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
         ts = target_sets(space.model_copy(update={"targets": space.targets.model_copy(update={"paper": False})}), 1)[0]
         starts, targets, what = units.mm(ts.starts_m), units.mm(ts.targets_m), "the first random target set"
     D, P = space.drive, space.planner
-    along = "+x/+y/+z only" if P.directions == "axes" else "+-x/+-y/+-z (the robots may be turned round)"
-    lines = [f"# PLAN_REQUEST: the co-designed robots ({space.name}) steered to {what} along {along}.", ""]
+    lines = [f"# PLAN_REQUEST: the co-designed robots ({space.name}) steered to {what} along {directions_label(space)}.", ""]
     for i, r in enumerate(robots):
         lines += ["[[robots]]", f'name = "{r.name}"', f'config = "design{i + 1}.toml"',
                   f"start_mm = [{', '.join(repr(float(v)) for v in starts[i])}]",

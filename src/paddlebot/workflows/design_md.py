@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import units
 
-__all__ = ["design_markdown", "section_markdown"]
+__all__ = ["design_markdown", "section_markdown", "directions_label"]
 
 #: The paper robots' Sec 2.5 plan (signed axes, whole cycles, 200 frequencies at 7 mT): 226032 s at
 #: MODEL_REVISION m9 (`paddlebot plan examples/plans/paper_sec25_signed.toml`).
@@ -18,6 +18,11 @@ PAPER_SIGNED_PLAN_H = 62.8
 
 def _h(s: float) -> str:
     return f"{s / 3600:.3g} h" if math.isfinite(s) else "infeasible"
+
+
+def directions_label(sp: Any) -> str:
+    """How the design's plans steer: ``"+x/+y/+z only"`` or the signed axes."""
+    return "+x/+y/+z only" if sp.planner.directions == "axes" else "+-x/+-y/+-z (signed axes: the robots may be turned round)"
 
 
 def _drive(sp: Any) -> str:
@@ -33,8 +38,7 @@ def _plan_lines(r: dict[str, Any]) -> list[str]:
     if not p.get("feasible"):
         return [f"The plan request (plan_request.toml) is **infeasible** on the final maps: {p.get('reason', 'maps incomplete')}"]
     ratio = PAPER_SIGNED_PLAN_H / (p['time_s'] / 3600)
-    along = "+x/+y/+z only" if r["space"].planner.directions == "axes" else "signed axes: the robots may be turned round"
-    lines = [f"Plan for the request ({along}, whole cycles): **{_h(p['time_s'])}** in {p['phases']} phases, "
+    lines = [f"Plan for the request ({directions_label(r['space'])}, whole cycles): **{_h(p['time_s'])}** in {p['phases']} phases, "
              + (f"{ratio:.1f}x shorter than" if ratio >= 1 else f"{1 / ratio:.1f}x longer than")
              + f" the paper robots' {PAPER_SIGNED_PLAN_H} h signed-axes plan."]
     if "verification" in p:
@@ -163,7 +167,7 @@ def design_markdown(r: dict[str, Any]) -> str:
           "- Speed against the tip margin: the fastest cilia are long, soft and strongly magnetized, and their tip swings "
           "past 180 deg at the low end of the band (it would hit the body); the margin at the band's lowest frequency is "
           "what bounds the speed, so a coil system that need not go below ~1 Hz allows faster robots.",
-          "- Speed against separability: along +x/+y/+z only each robot must have frequencies where it moves while the "
+          "- Speed against separability: along +x/+y/+z only (and, less, along signed axes) each robot must have frequencies where it moves while the "
           "others barely move or go backward; the fastest designs all peak at similar frequencies, so the chosen set "
           "trades top speed for maps that cross and reverse (library.png).",
           "- Plan time against switch transients: fewer, longer phases leave fewer transients; the open-loop plan's "
@@ -177,7 +181,7 @@ def design_markdown(r: dict[str, Any]) -> str:
 
 def box_line(r: dict[str, Any]) -> str:
     """The exact check over the whole target distribution, on the final maps."""
-    bc, sp = r.get("box"), r["space"]
+    bc = r.get("box")
     if bc is None:
         return "Exact check over the target distribution: not done (the final maps are incomplete)."
     lo, hi = bc.box.bounds()
@@ -193,15 +197,16 @@ def box_line(r: dict[str, Any]) -> str:
                 f"(each axis at the vertex ({v}) mm, {_h(bc.worst_axis_s)} per axis); sampled: {r['sets'] - r['sets_infeasible']} "
                 f"of {r['sets']} sets feasible." + cone)
     return (head + f"**{bc.n_infeasible} vertices infeasible**: some target sets of the distribution cannot be reached "
-            f"along +x/+y/+z only; sampled: {r['sets'] - r['sets_infeasible']} of {r['sets']} sets feasible." + cone)
+            f"along {directions_label(r['space'])}; sampled: {r['sets'] - r['sets_infeasible']} of {r['sets']} sets feasible." + cone)
 
 
 def section_markdown(r: dict[str, Any], rel: str) -> str:
     """The reproduce report's section (figures under ``rel``)."""
-    s, p = r["single"], r["plan"]
+    s = r["single"]
     sc = r["scatter"]
     L = ["## Co-designed robots", "",
-         f"Three robots co-designed for the paper's Sec 2.5 targets along +x/+y/+z only (examples/design/paper_targets.toml, "
+         f"Three robots co-designed for the paper's Sec 2.5 targets along {directions_label(r['space'])} "
+         f"(examples/design/paper_targets.toml, "
          f"quick settings: {len(r['library'].values)}-design library), beside the paper's robots, whose +x/+y/+z request is "
          f"infeasible and whose signed-axes plan takes {PAPER_SIGNED_PLAN_H} h.", ""]
     L += _plan_lines(r)

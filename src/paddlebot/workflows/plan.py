@@ -16,6 +16,7 @@ import numpy as np
 
 from ..coils.config import CoilSystem
 from ..coils.planning import CoilDrive, explain_verification, load_request_coils
+from .. import units
 from ..configfiles import load_robot
 from ..control.openloop.figures import plot_trajectories_3d
 from ..control.openloop.planner import PlanResult
@@ -29,10 +30,10 @@ from ..control.openloop.request import (
 from ..control.openloop.verify import Verification, verify_plan
 from ..params import Field, Robot
 from ..resources import EXAMPLES
-from ..speedmap_format import SpeedMapFn
+from ..speedmap_format import DRIVE_RTOL, SpeedMapFn
 from ..studies.speedmap import speed_map
 
-__all__ = ["PlanRun", "plan_and_verify", "request_speed_map_fn", "quick_request"]
+__all__ = ["PlanRun", "plan_and_verify", "request_speed_map_fn", "quick_request", "MAX_REPLANS"]
 
 
 @dataclass
@@ -48,6 +49,7 @@ class PlanRun:
     coils: CoilSystem | None = None
     coils_text: str = ""
     coils_facts: dict[str, Any] = field(default_factory=dict)
+    excluded: list[tuple[float, float, float]] = field(default_factory=list)  # drive points re-planned without
 
     @property
     def result(self) -> PlanResult:
@@ -79,10 +81,60 @@ def plan_and_verify(request_path: str | Path, out: str | Path, *, speed_map_fn: 
     ``client``: a Dask client, None (local) or "serial". ``status(text)``: a context manager shown
     while verifying (e.g. rich's ``console.status``); ``on_plan(outcome)`` is called once the plan
     is made, before the verification starts. Raises InfeasiblePlanError, ConfigError,
-    SpeedMapError as run_plan_request does."""
+    SpeedMapError as run_plan_request does.
+
+    A verified phase in which some robot never settles onto a periodic stroke (its speed is not the
+    map's: ``Verification.unsettled``) has its drive point (frequency, amplitude, duty) removed from
+    every robot's map and the request is planned and verified again, up to :data:`MAX_REPLANS`
+    times; ``PlanRun.excluded`` lists the points and summary.md says so."""
     request_path, out = Path(request_path), Path(out)
     req, configs = load_plan_request(request_path)
     fn = speed_map_fn or request_speed_map_fn(req, client, progress)
+    excluded: list[tuple[float, float, float]] = []
+    for rounds in range(MAX_REPLANS + 1):
+        run = _plan_and_verify_once(request_path, out, req, configs, _without(fn, excluded, request_field(req)),
+                                    client, verify, trajectories_title, status, on_plan)
+        bad = run.verification.unsettled() if run.verification is not None else []
+        if not bad or rounds == MAX_REPLANS or run.coils is not None:
+            break
+        excluded += [(p.frequency_Hz, p.amplitude_T, p.duty) for p in (run.result.plan.phases[k] for k, _ in bad)]
+    run.excluded = excluded
+    if excluded:
+        pts = "; ".join(f"{f:.4g} Hz, {units.mT(b):.3g} mT, duty {d:.2g}" for f, b, d in excluded)
+        note = (f"\nRe-planned without {len(excluded)} drive point(s) at which a robot never settled onto a periodic "
+                f"stroke in the first verification (its speed there depends on the previous phase): {pts}.\n")
+        for name in ("summary.md", "verification.md"):
+            if (out / name).is_file():
+                (out / name).write_text((out / name).read_text() + note)
+    return run
+
+
+#: How many times :func:`plan_and_verify` re-plans without drive points where a robot never settled.
+MAX_REPLANS = 2
+
+
+def _without(fn: SpeedMapFn, excluded: list[tuple[float, float, float]], base: Field) -> SpeedMapFn:
+    """``fn`` with the speeds at the ``excluded`` (frequency Hz, amplitude T, duty) points set to NaN
+    (the planner drops a column with an unknown speed); ``base``: the drive of a call without a field."""
+    if not excluded:
+        return fn
+
+    def wrapped(config_path: Path, frequencies_Hz: np.ndarray, fld: Field | None = None):
+        m = fn(config_path, frequencies_Hz) if fld is None else fn(config_path, frequencies_Hz, fld)
+        d = fld or base
+        f = np.asarray(m["frequency"].values, dtype=float)
+        drop = np.zeros(f.size, dtype=bool)
+        for fx, b, du in excluded:
+            if np.isclose(b, d.amplitude_T, rtol=DRIVE_RTOL, atol=0) and np.isclose(du, d.duty, rtol=DRIVE_RTOL, atol=0):
+                drop |= np.isclose(f, fx, rtol=DRIVE_RTOL, atol=0)
+        return m.where(~drop) if drop.any() else m
+
+    return wrapped
+
+
+def _plan_and_verify_once(request_path: Path, out: Path, req: PlanRequest, configs: list[Path], fn: SpeedMapFn,
+                          client: Any, verify: bool, trajectories_title: str, status: Callable[[str], Any] | None,
+                          on_plan: Callable[[dict[str, Any]], None] | None) -> PlanRun:
     outcome = run_plan_request(request_path, out, fn)
     run = PlanRun(request=req, configs=configs, robots=request_robots(req, configs), outcome=outcome)
     if on_plan is not None:

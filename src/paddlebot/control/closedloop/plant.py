@@ -201,7 +201,7 @@ class SimulatedPlant:
         if self.coils is not None:
             return self.coils.true_field(phase, np.zeros(3) if position_m is None else position_m, self.amplitude_factor)
         return Field(waveform=phase.waveform, amplitude_T=phase.amplitude_T * self.amplitude_factor,
-                     frequency_Hz=phase.frequency_Hz)
+                     frequency_Hz=phase.frequency_Hz, duty=phase.duty)
 
     def factor(self, i: int, f_Hz: float | np.ndarray) -> np.ndarray:
         """Robot i's systematic factor at f (1 without one)."""
@@ -342,7 +342,7 @@ def read_phase_table(path: str | Path) -> list[Phase]:
         try:
             axis = (float(r["axis_x"]), float(r["axis_y"]), float(r["axis_z"]))
             kw = dict(axis=axis, waveform=r["waveform"], frequency_Hz=float(r["frequency_Hz"]),
-                      amplitude_T=float(r["amplitude_T"]))
+                      amplitude_T=float(r["amplitude_T"]), duty=float(r.get("duty") or 0.5))  # older tables: 50 %
             if r["whole_cycles"] == "True":
                 phases.append(Phase(**kw, n_cycles=int(r["cycles"])))
             else:

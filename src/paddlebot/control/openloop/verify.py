@@ -18,10 +18,17 @@ import numpy as np
 from ... import units
 from ...params import Robot
 from .execute import Execution, execute
+from .plan import Plan
 from .planner import PlanResult
 from .request import UNVERIFIED_LINE
 
-__all__ = ["Verification", "verify_plan"]
+__all__ = ["Verification", "verify_plan", "UNSETTLED_MIN_CYCLES"]
+
+#: A phase this long (cycles) in which a robot never reaches a periodic stroke is reported: its speed
+#: map's orbit is not the stroke the robot is on (shorter phases end inside their switch transient).
+UNSETTLED_MIN_CYCLES = 1000
+UNSETTLED_WHY = ("its speed is not the speed map's (the stroke at that drive point depends on where the previous "
+                 "phase left the cilia, docs/model.md); re-plan without that drive point")
 
 #: Why simulated positions differ from the speed-map prediction (stated wherever a tolerance is missed).
 WHY_MISSED = (
@@ -42,6 +49,23 @@ class Verification:
     tolerance_m: float
     execution: Execution
     error_bound_m: np.ndarray | None = None  # the plan's speed-map error bound per robot (m; NaN: none)
+    plan: Plan | None = None  # the plan simulated (names the phases that never settled)
+
+    def unsettled(self) -> list[tuple[int, list[str]]]:
+        """Phases of at least :data:`UNSETTLED_MIN_CYCLES` cycles in which some robot never settled onto
+        a periodic stroke (every cycle simulated, no orbit reached): (phase index, robots)."""
+        ds = self.execution.dataset
+        if self.plan is None or "cycles_simulated" not in ds or ds.attrs.get("mode") != "smart":
+            return []  # brute mode simulates every cycle of every phase
+        sim = ds["cycles_simulated"].values  # (robots, phases)
+        out = []
+        for k, p in enumerate(self.plan.phases):
+            n = int(round(p.cycles))
+            if n >= UNSETTLED_MIN_CYCLES:
+                who = [r for i, r in enumerate(self.robots) if sim[i, k] >= n]
+                if who:
+                    out.append((k, who))
+        return out
 
     @property
     def errors_m(self) -> np.ndarray:
@@ -81,11 +105,16 @@ class Verification:
 
     def verdict(self) -> str:
         tol = units.um(self.tolerance_m)
+        notes = "".join(
+            f" Phase {k} ({self.plan.phases[k].label}, {self.plan.phases[k].frequency_Hz:.4g} Hz, "
+            f"{units.mT(self.plan.phases[k].amplitude_T):.3g} mT, duty {self.plan.phases[k].duty:.2g}): "
+            f"{', '.join(who)} never settled onto a periodic stroke in its {int(round(self.plan.phases[k].cycles))} "
+            f"cycles; {UNSETTLED_WHY}." for k, who in self.unsettled())
         if self.all_met:
-            return f"Every robot ends within the request's tolerance of {tol:.3g} um."
+            return f"Every robot ends within the request's tolerance of {tol:.3g} um." + notes
         missed = [r for r, m in zip(self.robots, self.met) if not m]
         return (f"{len(missed)} of {len(self.robots)} robots ({', '.join(missed)}) end outside the request's tolerance "
-                f"of {tol:.3g} um (worst {units.um(self.errors_m.max()):.1f} um): {WHY_MISSED}.")
+                f"of {tol:.3g} um (worst {units.um(self.errors_m.max()):.1f} um): {WHY_MISSED}." + notes)
 
     def write(self, out: Path, starts_m: np.ndarray) -> dict[str, Path]:
         """verification.csv (one row per robot) and verification.md in ``out``."""
@@ -118,7 +147,7 @@ def verify_plan(result: PlanResult, robots: Sequence[Robot], tolerance_m: float,
     ex = execute(result.plan, robots, result.starts_m, client=client, field_fn=field_fn)
     v = Verification(robots=list(result.robots), targets_m=result.targets_m, predicted_m=result.predicted_final_m,
                      simulated_m=ex.final_positions_m, tolerance_m=float(tolerance_m), execution=ex,
-                     error_bound_m=result.position_error_bound_m)
+                     error_bound_m=result.position_error_bound_m, plan=result.plan)
     if out is not None:
         v.write(out, result.starts_m)
         ex.dataset.to_netcdf(out / "execution.nc", engine="h5netcdf")
