@@ -47,6 +47,10 @@ _SCATTER_WEIGHT = 1e7  # s per scatter combination that loses a set or the box (
 SEARCH_MIXES = 4  # seeded mixed corners of the search's scatter checks (beside the same-corner combinations)
 REPORT_MIXES = 16  # ... and of the final set's scatter report
 _SCREEN_MAX = 20000  # subsets screened by the proxy (all of them when there are fewer)
+#: Subsets passing the pairwise box screen that are planned, the best by the proxy: along +x/+y/+z
+#: the screen leaves a few hundred (the example: 716 of 13,244), with signed axes nearly every pair
+#: passes and planning 20,000 subsets (~0.2 s each) would take an hour.
+_PLAN_MAX = 1000
 _SWAP_STARTS = 3  # swap searches, from the best screened subsets
 _EXHAUSTIVE = 200  # at most this many K-subsets: plan every one
 
@@ -365,9 +369,9 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
     n_all = math.comb(len(cand), k)
     rng = np.random.default_rng(seed)
     cliques = _cliques(cand, k, pairs_ok) if box is not None and k >= 3 else None
-    if cliques:  # the subsets whose every pair keeps its box feasible: plan them all (up to _SCREEN_MAX)
+    if cliques:  # the subsets whose every pair keeps its box feasible: plan them all (the best _PLAN_MAX by the proxy)
         subs = np.array(cliques, dtype=int).reshape(-1, k)
-        n_screen = len(subs)
+        n_screen = min(len(subs), _PLAN_MAX)
         what = f"{len(subs)} of {n_all} subsets pass the pairwise box screen"
     elif n_all <= _SCREEN_MAX:
         subs = np.array(list(itertools.combinations(cand, k)), dtype=int).reshape(-1, k)

@@ -41,7 +41,7 @@ from ..params import Robot, SolverSettings
 from .evaluate import Evaluated, evaluate_designs, tip_excess_deg
 from .space import DesignSpace
 
-__all__ = ["BatchMap", "SingleDesign", "fastest_design", "final_space", "restart_seed", "speed_of"]
+__all__ = ["BatchMap", "SingleDesign", "column_of", "fastest_design", "final_space", "restart_seed", "speed_of"]
 
 _INVALID = 1e3  # objective of an invalid design (+ its tip excess in deg); valid designs score -speed in um/s
 _UNTRIED = 1e12  # objective of the members of a generation cut off by the budget (never accepted)
@@ -73,13 +73,21 @@ def restart_seed(seed: int, k: int) -> int:
     return seed if k == 0 else int(np.random.SeedSequence([seed, k]).generate_state(1)[0])
 
 
-def speed_of(ev: Evaluated, i: int, frequency_Hz: float | None = None) -> tuple[float, float]:
-    """(speed m/s, frequency Hz): at the band frequency nearest ``frequency_Hz``, else the best on the band."""
+def column_of(ev: Evaluated, i: int, frequency_Hz: float | None = None) -> int:
+    """Design ``i``'s drive column: its fastest at the band frequency nearest ``frequency_Hz``, else
+    its fastest on the whole grid."""
+    row = np.where(np.isfinite(ev.U[i]), ev.U[i], -np.inf)
     if frequency_Hz is not None:
-        k = int(np.argmin(np.abs(np.log(ev.f / frequency_Hz))))
-    else:
-        row = np.where(np.isfinite(ev.U[i]), ev.U[i], -np.inf)
-        k = int(np.argmax(row))
+        near = np.abs(np.log(ev.f / frequency_Hz))
+        row = np.where(near <= near.min() * (1 + 1e-12) + 1e-15, row, -np.inf)
+        if not np.isfinite(row).any():
+            return int(np.argmin(near))
+    return int(np.argmax(row))
+
+
+def speed_of(ev: Evaluated, i: int, frequency_Hz: float | None = None) -> tuple[float, float]:
+    """(speed m/s, frequency Hz) of design ``i`` at its :func:`column_of`."""
+    k = column_of(ev, i, frequency_Hz)
     return float(ev.U[i, k]), float(ev.f[k])
 
 
@@ -105,6 +113,8 @@ class SingleDesign:
     history: list[dict[str, Any]] = field(default_factory=list)
     evaluated: Evaluated | None = None  # every design the optimiser simulated (its generations), for the co-design pool
     search_speed_m_s: float = float("nan")  # the returned design's speed on the search maps
+    amplitude_T: float = float("nan")  # the drive point of ``speed_m_s``: amplitude (T) and duty
+    duty: float = 0.5
     finalists: list[dict[str, Any]] = field(default_factory=list)  # re-ranked on the final maps, search order
     # per run: population, generations (its batches, the initial population as generation 0), designs, why it ended
     restarts: list[dict[str, Any]] = field(default_factory=list)
@@ -254,17 +264,21 @@ def fastest_design(space: DesignSpace, *, client: Any = None, cache_dir: str | P
         ev0 = evaluate_designs(fs, [{**values, "disk.radius_m": 0.0}], client=client, cache_dir=cache_dir,
                                point_fn=final_point_fn, progress=progress, label="fastest design: final maps, no disk")
         i0 = 0
-    v, fk = speed_of(ev, w, frequency_Hz)
-    kf = int(np.argmin(np.abs(ev.f - fk)))
+    kf = column_of(ev, w, frequency_Hz)
+    v, fk = float(ev.U[w, kf]), float(ev.f[kf])
     v0, f0 = speed_of(ev0, i0, frequency_Hz)
     active = [n + (" (lower)" if ui < 0.01 else " (upper)") for n, ui in zip(space.names, u) if ui < 0.01 or ui > 0.99]
-    if frequency_Hz is None and ev.f.size > 1 and kf in (0, ev.f.size - 1):
+    if frequency_Hz is None and ev.f.size > 1 and fk in (ev.f.min(), ev.f.max()):
         # the best over the band at its edge: the coil system's band is what limits the speed there
-        active.append("drive.frequency_min_Hz (band edge)" if kf == 0 else "drive.frequency_max_Hz (band edge)")
+        active.append("drive.frequency_min_Hz (band edge)" if fk == ev.f.min() else "drive.frequency_max_Hz (band edge)")
+    if ev.B is not None and ev.B.size and ev.B[kf] == ev.B.max() and np.ptp(ev.B) > 0:
+        active.append("drive.amplitudes_T (the grid's largest amplitude)")
     m = space.limits.tip_margin_deg
     tmin, tmax = float(np.nanmin(ev.tip_min_deg[w])), float(np.nanmax(ev.tip_max_deg[w]))
     robot = space.robot_of(values, "fastest")
     return SingleDesign(values=values, robot=robot, speed_m_s=v, speed_error_m_s=float(ev.E[w, kf]), frequency_Hz=fk,
+                        amplitude_T=float(ev.B[kf]) if ev.B is not None else space.drive.amplitude_T,
+                        duty=float(ev.D[kf]) if ev.D is not None else 0.5,
                         body_lengths_per_s=v / (2 * robot.body.radius_m), active_bounds=active, tip_min_deg=tmin,
                         tip_max_deg=tmax, tip_limit_active=min(tmin - m, 180 - m - tmax) < 3.0,
                         valid_final=ev.reasons[w], no_disk_speed_m_s=v0, no_disk_frequency_Hz=f0,

@@ -201,7 +201,9 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
             + "\n".join(f"{k} = {v:.6g}" for k, v in values[i].items()),
             field=_best_field(space, final, i))
     fsingle = write_robot_toml(single.robot, out / "fastest.toml", "The fastest single design (paddlebot design).",
-                               field=space.drive.field().model_copy(update={"frequency_Hz": single.frequency_Hz}))
+                               field=space.drive.field().model_copy(update={"frequency_Hz": single.frequency_Hz,
+                                                                            "amplitude_T": single.amplitude_T,
+                                                                            "duty": single.duty}))
     files["fastest"] = fsingle
     maps = [final.speed_map(i, r.name, space.drive) for i, r in enumerate(robots)]
     files["speed_maps_csv"] = write_speed_maps_csv(maps, out / "speed_maps.csv")

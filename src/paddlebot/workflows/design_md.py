@@ -33,6 +33,21 @@ def _drive(sp: Any) -> str:
     return " / ".join(f"{units.mT(a):g}" for a in amps) + " mT x duty " + " / ".join(f"{d:g}" for d in duties)
 
 
+def _search_line(sp: Any, s: Any) -> str:
+    """How the fastest design was searched (one run, or restarts within a budget)."""
+    S = sp.search
+    if S.single_budget is None:
+        how = (f"{s.evaluations} designs in {S.single_maxiter} generations of differential evolution "
+               f"(population {S.single_popsize} x {sp.dim}, seed {S.seed})")
+    else:
+        runs = ", ".join(f"{r['population']} x {r['generations']} ({r['ended']})"
+                         for r in s.restarts) or "none"
+        how = (f"{s.evaluations} of a budget of {S.single_budget} designs by restarted differential evolution "
+               f"(seed {S.seed}; restarts, members x generations: {runs})")
+    return (f"- search: {how}: the best found, not a bound; a larger budget (`search.single_budget`) or other seeds "
+            "can find faster designs (docs/design.md)")
+
+
 def _plan_lines(r: dict[str, Any]) -> list[str]:
     p, tol = r["plan"], r["space"].planner.position_tol_m
     if not p.get("feasible"):
@@ -97,7 +112,7 @@ def design_markdown(r: dict[str, Any]) -> str:
          f"Wall time {r['wall_s']:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in r["timings"].items()) + ").", "",
          "## Fastest single design", "",
          f"**{units.um(s.speed_m_s):.4g} um/s** (+- {units.um(s.speed_error_m_s):.2g}) at {s.frequency_Hz:.3g} Hz and "
-         f"{units.mT(sp.drive.amplitude_T):g} mT = {s.body_lengths_per_s:.3g} body lengths/s (body diameter "
+         f"{units.mT(s.amplitude_T):g} mT" + (f", duty {s.duty:g}" if s.duty != 0.5 else "") + f" = {s.body_lengths_per_s:.3g} body lengths/s (body diameter "
          f"{units.um(2 * s.robot.body.radius_m):.0f} um); file fastest.toml.",
          f"- active bounds: {', '.join(s.active_bounds) or 'none'}; tip {s.tip_min_deg:.1f} <-> {s.tip_max_deg:.1f} deg "
          f"over the band" + (" (the tip margin binds)" if s.tip_limit_active else ""),
@@ -105,9 +120,7 @@ def design_markdown(r: dict[str, Any]) -> str:
          f"{s.no_disk_frequency_Hz:.3g} Hz)" + (f"; that design breaks a limit: {s.no_disk_reason}" if s.no_disk_reason else "")
          + f"; the disk multiplies the speed by {s.disk_gain:.3g}",
          f"- final (error-controlled) check: {s.valid_final or 'within every limit'}",
-         f"- search: {s.evaluations} designs in {sp.search.single_maxiter} generations of differential evolution "
-         f"(population {sp.search.single_popsize} x {sp.dim}, seed {sp.search.seed}): the best found, not a bound; "
-         f"more generations (`search.single_maxiter`) or other seeds can find faster designs (docs/design.md)", "",
+         _search_line(sp, s), "",
          "| parameter | value |", "|---|---|"] + [f"| {k} | {v:.4g} |" for k, v in s.values.items()]
     L += ["", f"## Co-designed set (K = {K}, objective: {sp.objective} planned time)", "",
           f"Target sets: {r['sets']} (" + ("the paper's Sec 2.5 targets + " if sp.targets.paper and K == 3 else "")
@@ -214,7 +227,7 @@ def section_markdown(r: dict[str, Any], rel: str) -> str:
     L += ["", ("Fastest library design (quick: no optimiser generations; `paddlebot design` on the example runs them)"
                if quick else "Fastest single design within the default limits")
           + f": {units.um(s.speed_m_s):.4g} um/s at {s.frequency_Hz:.3g} Hz, "
-          f"{units.mT(r['space'].drive.amplitude_T):g} mT ({s.body_lengths_per_s:.3g} body lengths/s)."
+          f"{units.mT(s.amplitude_T):g} mT ({s.body_lengths_per_s:.3g} body lengths/s)."
           + ("" if r["space"].targets.exact else " Quick: the search plans the paper's targets without the exact box "
              "constraint (`paddlebot design` on the example enforces it: every target set of the box feasible).")
           + f" Random forward target sets feasible: {r['sets'] - r['sets_infeasible'] - 1} of {r['sets'] - 1}"

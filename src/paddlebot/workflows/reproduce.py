@@ -26,6 +26,7 @@ from ..studies import paper
 from .closed_loop import closed_loop_section
 from .coils import coils_section
 from .design import design_section
+from .time_to_target import time_to_target_section
 from .figures import plot_cycle, plot_shapes
 from .paper import plot_fig8, plot_studies, report_sections
 from .plan import plan_and_verify, quick_request, request_speed_map_fn
@@ -159,29 +160,31 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
     ``paddlebot control ... --trials 20``)."""
     out.mkdir(parents=True, exist_ok=True)
     warnings.filterwarnings("ignore", category=RuntimeWarning, message=".*leaves.*")
-    log("1/7 default robot: steady cycle (Figs 3-4)")
+    log("1/8 default robot: steady cycle (Figs 3-4)")
     single_md, _ = single_robot(out)
     with dask_client(scheduler, workers) as client:
-        log("2/7 Table 2 and Figs 5-7 sweeps" + (" (quick grids)" if quick else ""))
+        log("2/8 Table 2 and Figs 5-7 sweeps" + (" (quick grids)" if quick else ""))
         results = paper.run_studies(out, quick=quick, client=client, progress=progress)
         plot_studies(results, out)
-        log("3/7 Fig 8 speed maps")
+        log("3/8 Fig 8 speed maps")
         maps = paper.fig8_maps(quick=quick, client=client, progress=progress)
         plot_fig8(maps, out)
-        log("4/7 Sec 2.5 control plan, verified by simulation")
-        plan_md, _ = plan_section(out, client, quick)
+        log("4/8 Sec 2.5 control plan, verified by simulation")
+        plan_md, plan_info = plan_section(out, client, quick)
         # the co-design is always the quick one (96 library designs, no optimiser generations):
         # the full one is `paddlebot design examples/design/paper_targets.toml` (minutes)
-        log("5/7 robot-set co-design for the Sec 2.5 targets along +x/+y/+z (quick library)")
-        design_md, _ = design_section(out, client, quick=True)
+        log("5/8 robot-set co-design for the Sec 2.5 targets along +x/+y/+z (quick library)")
+        design_md, design_res = design_section(out, client, quick=True)
+        log("6/8 time to target: the paper robots over amplitude and duty grids, beside the co-designed set")
+        ttt_md = time_to_target_section(out, client, design_res, plan_info, count=40 if quick else None)
         control_md = ""
         if control_trials > 0:
-            log(f"6/7 closed-loop control: {control_trials} trial(s) per case")
+            log(f"7/8 closed-loop control: {control_trials} trial(s) per case")
             control_md, _ = closed_loop_section(out, client, quick, trials=control_trials)
         # the coil case is always the quick one (10 plan frequencies, 6 map frequencies): its full
         # version, 200 realized-wave frequencies per axis, is minutes from a cold cache
         # (`paddlebot plan examples/plans/paper_sec25_coils10.toml`, benchmarks/bench_coils.py)
-        log("7/7 real coils: the 10 cm and 5 cm triads, the Sec 2.5 plan on the 10 cm one")
+        log("8/8 real coils: the 10 cm and 5 cm triads, the Sec 2.5 plan on the 10 cm one")
         coils_md, _ = coils_section(out, client, quick=True)
     text = "\n".join([
         f"# paddlebot {VERSION_STAMP}: the paper's results, reproduced", "",
@@ -189,7 +192,7 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
         "Model decisions: ../shared/design.md and docs/model.md. " + ("**Quick run (coarse grids).**" if quick else ""), "",
         single_md, report_sections(results, maps), "",
         "![Table 2](table2.png) ![Fig 5](fig5.png) ![Fig 6](fig6.png) ![Fig 7](fig7.png) ![Fig 8](fig8.png)", "",
-        plan_md, "", design_md, "", control_md, "", coils_md,
+        plan_md, "", design_md, "", ttt_md, "", control_md, "", coils_md,
     ])
     path = out / "report.md"
     path.write_text(text)
