@@ -226,6 +226,8 @@ def test_a_design_run_over_an_amplitude_grid_simulates_every_column_and_writes_s
     req = (tmp_path / "out" / "plan_request.toml").read_text()
     assert "amplitudes_T = [0.005, 0.01]" in req and "duties = [0.5]" in req
     assert (tmp_path / "out" / "speed_maps.csv").read_text().startswith("frequency_Hz,amplitude_T,duty,")
+    if not np.isfinite(res["final"].U).all():  # the drive points the design's plan could not use travel with it
+        assert "exclude = [[" in req
     md = (tmp_path / "out" / "design.md").read_text()
     assert "5 / 10 mT x duty 0.5" in md and "## Bound: the ideal set" in md
     env = res["envelope"]  # the bound is the paper-free sets' displacement over the envelope's fastest speed
@@ -308,7 +310,7 @@ def test_verification_names_a_long_phase_in_which_a_robot_never_settled():
 
 def test_a_drive_point_excluded_after_verification_is_unknown_on_every_map_of_that_drive():
     from paddlebot.params import Field
-    from paddlebot.workflows.plan import _without
+    from paddlebot.control.openloop.request import without_drive_points as _without
 
     f = np.array([1.0, 2.0, 25.0])
 
@@ -321,3 +323,26 @@ def test_a_drive_point_excluded_after_verification_is_unknown_on_every_map_of_th
     for other in (Field(amplitude_T=20e-3, duty=0.5), Field(amplitude_T=7e-3, duty=0.3), None):
         assert np.isfinite(wrapped("r.toml", f, other).values).all()
     assert _without(fn, [], Field()) is fn
+
+
+def test_a_request_excludes_drive_points_it_may_not_use(tmp_path, monkeypatch):
+    """The hand-solved case without (1 Hz, 5 mT): (1 Hz, 10 mT) (2, 0) and (2 Hz, 10 mT) (0, 1) for
+    1000 s each = 2000 s (dual y = (0.5, 1) s/um: (0.5, 0.5) prices at 0.75 <= 1)."""
+    import paddlebot.workflows.plan as wplan
+
+    def fake(robot, freqs, field=None, **kw):
+        hi = field.amplitude_T > 7e-3
+        table = {("robot1", False): [1.0, 0.5], ("robot1", True): [2.0, 0.0],
+                 ("robot2", False): [1.0, 0.5], ("robot2", True): [0.0, 1.0]}
+        return make_speed_map(robot.name, freqs, np.array(table[(robot.name, hi)]) * UM)
+
+    monkeypatch.setattr(wplan, "speed_map", fake)
+    req = _request(tmp_path, "amplitudes_T = [10e-3, 5e-3]\nexclude = [[1.0, 5e-3, 0.5]]")
+    res = CliRunner().invoke(app, ["plan", str(req), "--out", str(tmp_path / "out"), "--no-verify", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    plan = Plan.from_toml(tmp_path / "out" / "plan.toml")
+    assert plan.total_duration_s == pytest.approx(2000.0)
+    assert all(p.amplitude_T == 10e-3 for p in plan.phases)
+    bad = CliRunner().invoke(app, ["plan", str(_request(tmp_path, "exclude = [[1.0, 5e-3]]")), "--out",
+                                   str(tmp_path / "o2"), "--no-verify"])
+    assert bad.exit_code == 2 and "exclude" in bad.output and "Traceback" not in bad.output

@@ -207,7 +207,7 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     files["fastest"] = fsingle
     maps = [final.speed_map(i, r.name, space.drive) for i, r in enumerate(robots)]
     files["speed_maps_csv"] = write_speed_maps_csv(maps, out / "speed_maps.csv")
-    req = _write_request(space, out, robots)
+    req = _write_request(space, out, robots, final)
     files["plan_request"] = req
     plan_info: dict[str, Any] = {"feasible": False}
     t = time.perf_counter()
@@ -354,7 +354,7 @@ def _best_field(space: DesignSpace, ev: Evaluated, i: int) -> Field:
     return space.drive.field().model_copy(update=update)
 
 
-def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
+def _write_request(space: DesignSpace, out: Path, robots: list[Robot], final: Evaluated | None = None) -> Path:
     """plan_request.toml: the paper's Sec 2.5 targets (K = 3; else the first random set), along the
     space's ``planner.directions``."""
     K = len(robots)
@@ -376,6 +376,13 @@ def _write_request(space: DesignSpace, out: Path, robots: list[Robot]) -> Path:
     if D.grid is not None:
         lines += [f"amplitudes_T = [{', '.join(repr(float(a)) for a in D.grid[0])}]",
                   f"duties = [{', '.join(repr(float(d)) for d in D.grid[1])}]"]
+    if final is not None and not np.isfinite(final.U).all():  # the drive points some robot of the set cannot use
+        bad = np.flatnonzero(~np.isfinite(final.U).all(axis=0))
+        pts = ", ".join(f"[{final.f[k]!r}, {float(final.B[k] if final.B is not None else D.amplitude_T)!r}, "
+                        f"{float(final.D[k] if final.D is not None else 0.5)!r}]" for k in bad)
+        lines += ["# drive points [frequency_Hz, amplitude_T, duty] where some robot's tip leaves the margin or its",
+                  "# error-controlled speed is unknown: the design's plan does not use them, nor may this one",
+                  f"exclude = [{pts}]"]
     lines += ["",
               "[planner.frequencies_Hz]", f"min = {D.frequency_min_Hz!r}", f"max = {D.frequency_max_Hz!r}",
               f"count = {D.frequency_count}", 'spacing = "log"', "",

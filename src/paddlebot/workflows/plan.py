@@ -26,11 +26,12 @@ from ..control.openloop.request import (
     request_field,
     request_robots,
     run_plan_request,
+    without_drive_points,
 )
 from ..control.openloop.verify import Verification, verify_plan
 from ..params import Field, Robot
 from ..resources import EXAMPLES
-from ..speedmap_format import DRIVE_RTOL, SpeedMapFn
+from ..speedmap_format import SpeedMapFn
 from ..studies.speedmap import speed_map
 
 __all__ = ["PlanRun", "plan_and_verify", "request_speed_map_fn", "quick_request", "MAX_REPLANS"]
@@ -92,7 +93,7 @@ def plan_and_verify(request_path: str | Path, out: str | Path, *, speed_map_fn: 
     fn = speed_map_fn or request_speed_map_fn(req, client, progress)
     excluded: list[tuple[float, float, float]] = []
     for rounds in range(MAX_REPLANS + 1):
-        run = _plan_and_verify_once(request_path, out, req, configs, _without(fn, excluded, request_field(req)),
+        run = _plan_and_verify_once(request_path, out, req, configs, without_drive_points(fn, excluded, request_field(req)),
                                     client, verify, trajectories_title, status, on_plan)
         bad = run.verification.unsettled() if run.verification is not None else []
         if not bad or rounds == MAX_REPLANS or run.coils is not None:
@@ -111,25 +112,6 @@ def plan_and_verify(request_path: str | Path, out: str | Path, *, speed_map_fn: 
 
 #: How many times :func:`plan_and_verify` re-plans without drive points where a robot never settled.
 MAX_REPLANS = 2
-
-
-def _without(fn: SpeedMapFn, excluded: list[tuple[float, float, float]], base: Field) -> SpeedMapFn:
-    """``fn`` with the speeds at the ``excluded`` (frequency Hz, amplitude T, duty) points set to NaN
-    (the planner drops a column with an unknown speed); ``base``: the drive of a call without a field."""
-    if not excluded:
-        return fn
-
-    def wrapped(config_path: Path, frequencies_Hz: np.ndarray, fld: Field | None = None):
-        m = fn(config_path, frequencies_Hz) if fld is None else fn(config_path, frequencies_Hz, fld)
-        d = fld or base
-        f = np.asarray(m["frequency"].values, dtype=float)
-        drop = np.zeros(f.size, dtype=bool)
-        for fx, b, du in excluded:
-            if np.isclose(b, d.amplitude_T, rtol=DRIVE_RTOL, atol=0) and np.isclose(du, d.duty, rtol=DRIVE_RTOL, atol=0):
-                drop |= np.isclose(f, fx, rtol=DRIVE_RTOL, atol=0)
-        return m.where(~drop) if drop.any() else m
-
-    return wrapped
 
 
 def _plan_and_verify_once(request_path: Path, out: Path, req: PlanRequest, configs: list[Path], fn: SpeedMapFn,

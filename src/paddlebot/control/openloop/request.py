@@ -20,6 +20,7 @@ Format (all keys optional except ``robots``; positions in mm, everything else SI
     amplitudes_T = [3.5e-3, 7e-3, 14e-3]   # optional: each phase picks its amplitude from this grid
     duties = [0.3, 0.5, 0.7]     # optional: ... and its square wave's duty (fraction of the period at +B0)
     max_amplitude_T = 20e-3      # the coil system's limit: every amplitudes_T entry must respect it
+    exclude = [[25.0, 20e-3, 0.3]]   # optional: drive points [frequency_Hz, amplitude_T, duty] never to use
     time_limit_s = 5.0           # MILP budget
     max_speed_rel_error = 0.05   # drop frequencies whose speed error estimate exceeds 5 %; omit to keep all
     [planner.frequencies_Hz]
@@ -60,7 +61,7 @@ from ... import units
 from ...coils.planning import load_request_coils
 from ...configfiles import load_robot, load_toml
 from ...params import ConfigError, Field, Robot, validate
-from ...speedmap_format import SpeedMapFn, as_speed_map, stack_drive_maps, write_speed_maps_csv
+from ...speedmap_format import DRIVE_RTOL, SpeedMapFn, as_speed_map, stack_drive_maps, write_speed_maps_csv
 from .coil_export import write_coil_phase_table, write_coil_program
 from .coil_plan import plan_with_coils
 from .export import (
@@ -79,7 +80,7 @@ from .plan import Plan
 from .planner import InfeasiblePlanError, PlanResult, plan_motion
 
 __all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_frequencies", "request_field", "request_robots",
-           "request_speed_maps", "UNVERIFIED_LINE", "DUTY_RANGE"]
+           "request_speed_maps", "without_drive_points", "UNVERIFIED_LINE", "DUTY_RANGE"]
 
 #: Duties a request may plan with: a square wave's +B0 fraction of the period (params.Field allows
 #: 0.01-0.99; below 0.1 a 25 Hz stroke lasts < 4 ms, shorter than the drivers' rise times).
@@ -127,6 +128,7 @@ class PlannerSection(_M):
     amplitudes_T: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=50)
     duties: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=50)
     max_amplitude_T: float = _rng(1e-6, 1.0, "T", default=20e-3)
+    exclude: tuple[tuple[float, float, float], ...] = ()  # drive points (frequency Hz, amplitude T, duty) not to use
     time_limit_s: float = _rng(0.1, 3600.0, "s", default=5.0)
     max_speed_rel_error: float | None = _rng(1e-6, 10.0, "", default=None)
     frequencies_Hz: FrequencyGrid = FrequencyGrid()
@@ -135,6 +137,16 @@ class PlannerSection(_M):
     @classmethod
     def _grid(cls, v: Any) -> Any:
         return tuple(v) if isinstance(v, list) else v
+
+    @field_validator("exclude", mode="before")
+    @classmethod
+    def _points(cls, v: Any) -> Any:
+        if isinstance(v, list):
+            for x in v:
+                if not (isinstance(x, (list, tuple)) and len(x) == 3):
+                    raise ValueError(f"exclude: {x!r} must be [frequency_Hz, amplitude_T, duty]")
+            return tuple(tuple(x) for x in v)
+        return v
 
     @model_validator(mode="after")
     def _drive_grid(self) -> "PlannerSection":
@@ -281,10 +293,31 @@ def request_frequencies(req: PlanRequest) -> np.ndarray:
     return req.planner.frequencies_Hz.values()
 
 
+def without_drive_points(fn: SpeedMapFn, excluded: list[tuple[float, float, float]], base: Field) -> SpeedMapFn:
+    """``fn`` with the speeds at the ``excluded`` (frequency Hz, amplitude T, duty) points set to NaN
+    (the planner drops a column with an unknown speed); ``base``: the drive of a call without a field."""
+    if not excluded:
+        return fn
+
+    def wrapped(config_path: Path, frequencies_Hz: np.ndarray, fld: Field | None = None):
+        m = fn(config_path, frequencies_Hz) if fld is None else fn(config_path, frequencies_Hz, fld)
+        d = fld or base
+        f = np.asarray(m["frequency"].values, dtype=float)
+        drop = np.zeros(f.size, dtype=bool)
+        for fx, b, du in excluded:
+            if np.isclose(b, d.amplitude_T, rtol=DRIVE_RTOL, atol=0) and np.isclose(du, d.duty, rtol=DRIVE_RTOL, atol=0):
+                drop |= np.isclose(f, fx, rtol=DRIVE_RTOL, atol=0)
+        return m.where(~drop) if drop.any() else m
+
+    return wrapped
+
+
 def request_speed_maps(req: PlanRequest, configs: list[Path], speed_map_fn: SpeedMapFn) -> list[xr.DataArray]:
     """Each robot's speed map on the request's grid (a speed surface when it has a drive grid),
-    named as in the request, from ``speed_map_fn(config, frequencies_Hz[, field])``."""
+    named as in the request, from ``speed_map_fn(config, frequencies_Hz[, field])``; the drive points
+    of ``planner.exclude`` are unknown (NaN) on every map, so the planner does not use them."""
     freqs = request_frequencies(req)
+    speed_map_fn = without_drive_points(speed_map_fn, [tuple(x) for x in req.planner.exclude], request_field(req))
     grid = req.planner.drive_grid
     if grid is None:
         return [as_speed_map(speed_map_fn(cp, freqs), r.name, cp, freqs) for r, cp in zip(req.robots, configs)]
