@@ -386,15 +386,10 @@ def test_scatter_aware_refinement_scores_the_margin_and_never_loses_it(tmp_path)
     """search.refine_scatter: each candidate is re-planned at the scatter corners (here +-30 % in tau_d,
     which the synthetic speed depends on); its objective is the nominal one plus 1e7 s per lost
     combination, and the refined set loses no more combinations than the set it started from."""
-    from paddlebot.design.coset import (
-        SEARCH_MIXES,
-        _combos,
-        _combos_lost,
-        _corner_rows,
-        refine_set,
-        scatter_check,
-        space_box,
-    )
+    from paddlebot.design.coset import space_box
+    from paddlebot.design.refine import refine_set
+    from paddlebot.design.scatter import SEARCH_MIXES, combos_lost, corner_rows, scatter_check
+    from paddlebot.design.scatter import scatter_combos as _combos
     from paddlebot.design.space import Scatter
 
     space = _space(scatter=Scatter(relative=0.3, parameters=("disk.time_constant_s",)),
@@ -406,9 +401,9 @@ def test_scatter_aware_refinement_scores_the_margin_and_never_loses_it(tmp_path)
     start = [lib.values[i] for i in S]
     combos = _combos(2, 3, space.search.seed, SEARCH_MIXES)
     box = space_box(space)  # the whole distribution, as the search's constraint (targets.exact)
-    lost0 = _combos_lost(_corner_rows(space, start, **kw), combos, sets, box)
+    lost0 = combos_lost(corner_rows(space, start, **kw), combos, sets, box)
     values, U, J = refine_set(space, start, lib.U[S], sets, **kw)
-    lost = _combos_lost(_corner_rows(space, values, **kw), combos, sets, box)
+    lost = combos_lost(corner_rows(space, values, **kw), combos, sets, box)
     assert J == pytest.approx(set_objective(U, sets, space.objective, box)[2] + 1e7 * lost, rel=1e-12)
     assert lost <= lost0
     J0 = set_objective(lib.U[S], sets, space.objective, box)[2] + 1e7 * lost0
@@ -418,7 +413,7 @@ def test_scatter_aware_refinement_scores_the_margin_and_never_loses_it(tmp_path)
     assert scatter_check(space, values, sets, n_random=SEARCH_MIXES, **kw).holds
     plain = space.model_copy(update={"search": space.search.model_copy(update={"refine_scatter": False})})
     v_plain = refine_set(plain, start, lib.U[S], sets, **kw)[0]
-    assert _combos_lost(_corner_rows(space, v_plain, **kw), combos, sets, box) > 0  # the nominal objective alone loses it
+    assert combos_lost(corner_rows(space, v_plain, **kw), combos, sets, box) > 0  # the nominal objective alone loses it
 
 
 def test_a_final_map_without_a_speed_at_one_frequency_still_plans(tmp_path):

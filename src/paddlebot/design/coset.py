@@ -1,4 +1,4 @@
-"""Robot-set co-design: K designs one field can steer independently along +x/+y/+z.
+"""Robot-set co-design: K designs one field can steer independently (+x/+y/+z or signed axes).
 
 The objective is the planner's own: for a set of speed maps U (K robots x band frequencies) and a
 target set (starts, targets), the plan time is the sum over the axes of the LP
@@ -11,10 +11,9 @@ Route: a library of single designs (one evaluated batch) -> (all K-subsets when 
 200) screen K-subsets of its valid designs by
 a cheap separability proxy (smallest singular value of the row-normalised speed matrix times the
 slowest robot's top speed) -> the best ``candidates`` by the LP objective on the search sets ->
-swap search from the best three (replace one member by any library design while that improves) -> local refinement of
-each member in a box around it (differential evolution, batches on the sweep engine) -> fabrication
-scatter: every robot at the corners of +-rel in E, M and tau_d (same corner for all robots, and
-seeded random mixes), all target sets re-planned.
+swap search from the best three (replace one member by any library design while that improves) ->
+local refinement of each member in a box around it (:mod:`paddlebot.design.refine`) -> fabrication
+scatter (:mod:`paddlebot.design.scatter`).
 """
 
 from __future__ import annotations
@@ -22,30 +21,23 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Sequence
+from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
-from scipy.optimize import differential_evolution, linprog
+from scipy.optimize import linprog
 
 from .. import units
-from ..params import get_dotted
-from .evaluate import evaluate_designs
-from .single import BatchMap
 from .space import DesignSpace
 
-__all__ = ["TargetSet", "target_sets", "axis_time", "set_times", "score", "choose_subset", "refine_set",
-           "scatter_check", "ScatterReport", "set_objective", "PAPER_STARTS_MM", "PAPER_TARGETS_MM", "separability", "BAND_M",
-           "Box", "BoxCheck", "box_check", "box_vertices", "cone_contains", "space_box"]
+__all__ = ["TargetSet", "target_sets", "axis_time", "set_times", "set_times_shortfall", "score", "choose_subset",
+           "set_objective", "PAPER_STARTS_MM", "PAPER_TARGETS_MM", "separability", "BAND_M", "INFEASIBLE_WEIGHT",
+           "Box", "BoxCheck", "box_check", "box_vertices", "cone_contains", "space_box", "plan_columns"]
 
 PAPER_STARTS_MM = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 3.0], [1.0, 3.0, 0.0]])
 PAPER_TARGETS_MM = np.array([[7.0, 11.0, 15.0], [3.0, 10.0, 13.0], [1.0, 5.0, 10.0]])
 BAND_M = 10e-6 / math.sqrt(3)  # the planner's whole-cycle band for the default 10 um tolerance (m)
-_INFEASIBLE_WEIGHT = 1e9  # s per infeasible target set in the scalar objective
-_SCATTER_WEIGHT = 1e7  # s per scatter combination that loses a set or the box (refine_scatter): above any plan time
-SEARCH_MIXES = 4  # seeded mixed corners of the search's scatter checks (beside the same-corner combinations)
-REPORT_MIXES = 16  # ... and of the final set's scatter report
+INFEASIBLE_WEIGHT = 1e9  # s per infeasible target set in the scalar objective
 _SCREEN_MAX = 20000  # subsets screened by the proxy (all of them when there are fewer)
 #: Subsets passing the pairwise box screen that are planned, the best by the proxy: along +x/+y/+z
 #: the screen leaves a few hundred (the example: 716 of 13,244), with signed axes nearly every pair
@@ -247,10 +239,10 @@ def box_check(U: np.ndarray, box: Box, band_m: float | None = None, complete: bo
 
 def set_times(U: np.ndarray, sets: Sequence[TargetSet]) -> np.ndarray:
     """Plan time (s, sum over x, y, z; inf if infeasible) of each target set for speed maps U (K, F)."""
-    return _set_times(U, sets)[0]
+    return set_times_shortfall(U, sets)[0]
 
 
-def _set_times(U: np.ndarray, sets: Sequence[TargetSet]) -> tuple[np.ndarray, np.ndarray]:
+def set_times_shortfall(U: np.ndarray, sets: Sequence[TargetSet]) -> tuple[np.ndarray, np.ndarray]:
     out, short = np.empty(len(sets)), np.zeros(len(sets))
     for j, ts in enumerate(sets):
         tot = 0.0
@@ -284,10 +276,10 @@ def score(times: np.ndarray, objective: str, shortfall: np.ndarray | None = None
         if objective == "worst" and box is not None and box_ok:  # the exact worst case over the distribution
             agg = box.worst_s if not ok.any() else max(agg, box.worst_s)
     sh = np.zeros(times.size) if shortfall is None else np.asarray(shortfall)
-    penalty = float(np.sum(_INFEASIBLE_WEIGHT * (1.0 + sh[~ok])))
+    penalty = float(np.sum(INFEASIBLE_WEIGHT * (1.0 + sh[~ok])))
     if not box_ok:
         n_inf += 1
-        penalty += _INFEASIBLE_WEIGHT * (1.0 + box.total_shortfall)
+        penalty += INFEASIBLE_WEIGHT * (1.0 + box.total_shortfall)
     return n_inf, agg, penalty + (agg if math.isfinite(agg) else 0.0)
 
 
@@ -295,7 +287,7 @@ def set_objective(U: np.ndarray, sets: Sequence[TargetSet], objective: str,
                   box: Box | None = None) -> tuple[int, float, float]:
     """:func:`score` of the speed maps U (K, F) over the target sets, and over the whole box of
     displacements (:func:`box_check`) when ``box`` is given."""
-    t, sh = _set_times(U, sets)
+    t, sh = set_times_shortfall(U, sets)
     return score(t, objective, sh, box_check(U, box, complete=False) if box is not None else None)
 
 
@@ -356,11 +348,11 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
             if fixed and k <= 4 and (bc is None or bc.feasible):  # which design takes which robot's targets:
                 best_t = math.inf                                   # the best assignment on those sets
                 for p in itertools.permutations(key):
-                    t = float(np.sum(_set_times(U[list(p)], [sets[i] for i in fixed])[0]))
+                    t = float(np.sum(set_times_shortfall(U[list(p)], [sets[i] for i in fixed])[0]))
                     if t < best_t:
                         best_t, perm = t, list(p)
             assigned[key] = perm
-            t, sh = _set_times(U[perm], sets)
+            t, sh = set_times_shortfall(U[perm], sets)
             n_inf, agg, cache[key] = score(t, objective, sh, bc)
             hist.append({"stage": "subset", "evaluation": len(hist), "objective_s": cache[key],
                          "infeasible": n_inf, "time_s": agg})
@@ -395,7 +387,7 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
                         continue
                     S = cur.copy()
                     S[pos] = c
-                    if curJ < _INFEASIBLE_WEIGHT and not pairs_ok(S):  # cannot beat a feasible set
+                    if curJ < INFEASIBLE_WEIGHT and not pairs_ok(S):  # cannot beat a feasible set
                         continue
                     j = J(S)
                     if j < curJ * (1 - 1e-9):
@@ -427,193 +419,3 @@ def _cliques(cand: Sequence[int], k: int, pairs_ok: Callable[[Sequence[int]], bo
 
     grow((), 0)
     return out
-
-
-def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray, sets: Sequence[TargetSet], *,
-               client: Any = None, cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
-               progress: bool = False, history: list | None = None,
-               log: Callable[[str], None] = lambda m: None,
-               states: list | None = None, mixes: int = SEARCH_MIXES) -> tuple[list[dict[str, float]], np.ndarray, float]:
-    """Refine each member in turn: differential evolution in a box of half-width ``search.refine_box``
-    (unit cube) around it, the others fixed, on the set objective (with the exact box constraint
-    when ``targets.exact``; with ``search.refine_scatter``, plus 1e7 s per scatter combination, of
-    the 2^n corners for all robots and ``mixes`` seeded mixes, that loses a set or the box). Returns
-    (values, U, objective); ``states`` (a list) receives each improved set as (values, U, objective),
-    in order."""
-    S = space.search
-    box = space_box(space)
-    hist = history if history is not None else []
-    values, U = list(values), U.copy()
-    ev_kw = dict(client=client, cache_dir=cache_dir, point_fn=point_fn, progress=progress)
-    robust = S.refine_scatter and space.scatter.relative > 0
-    nc = 2 ** len(space.scatter.parameters)
-    combos = _combos(nc, len(values), S.seed, mixes)
-    corners = _corner_rows(space, values, **ev_kw) if robust else None
-    bestJ = set_objective(U, sets, space.objective, box)[2]
-    if robust:
-        bestJ += _SCATTER_WEIGHT * _combos_lost(corners, combos, sets, box, space.drive.base_columns())
-    if S.refine_maxiter == 0:
-        return values, U, bestJ
-    for rnd, i in itertools.product(range(S.refine_rounds), range(len(values))):  # rounds over the members
-        u0 = space.encode(values[i])
-        lo, hi = np.clip(u0 - S.refine_box, 0, 1), np.clip(u0 + S.refine_box, 0, 1)
-        found: dict[str, Any] = {"J": bestJ}
-        gen = [0]
-
-        def batch(us: list[np.ndarray], i: int = i, found: dict = found, gen: list = gen) -> list[float]:
-            designs = [space.decode(u) for u in us]
-            label = f"refine robot {i + 1}: generation {gen[0]}"
-            ev = evaluate_designs(space, designs, label=label, **ev_kw)
-            J = np.full(len(us), 10 * _INFEASIBLE_WEIGHT * len(sets))
-            for j in np.flatnonzero(ev.valid):
-                Ui = U.copy()
-                Ui[i] = ev.U[j]
-                J[j] = set_objective(Ui, sets, space.objective, box)[2]
-            rows: dict[int, np.ndarray] = {}
-            if robust:  # the corners of the candidates that beat the best so far (the margin only adds)
-                better = [int(j) for j in np.flatnonzero(ev.valid & (J < found["J"]))]
-                cor = _corner_rows(space, [designs[j] for j in better], label=label + " (scatter)", **ev_kw)
-                for n, j in enumerate(better):
-                    rows[j] = corners.copy()
-                    rows[j][i] = cor[n]
-                    J[j] += _SCATTER_WEIGHT * _combos_lost(rows[j], combos, sets, box, space.drive.base_columns())
-                J[ev.valid & ~np.isin(np.arange(len(us)), better)] += _SCATTER_WEIGHT  # not checked: no better
-            for j, u in enumerate(us):
-                if ev.valid[j]:
-                    hist.append({"stage": f"refine {i + 1}", "evaluation": len(hist), "objective_s": float(J[j])})
-                if J[j] < found["J"]:
-                    found.update(J=float(J[j]), u=u.copy(), row=ev.U[j].copy(), corners=rows.get(j))
-            gen[0] += 1
-            return [float(x) for x in J]
-
-        differential_evolution(lambda u: 0.0, list(zip(lo, hi)), workers=BatchMap(batch), updating="deferred",
-                               popsize=S.refine_popsize, maxiter=S.refine_maxiter, seed=S.seed + i + 1000 * rnd, x0=u0,
-                               polish=False, tol=0.0)
-        if "u" in found and found["J"] < bestJ:
-            values[i], U[i], bestJ = space.decode(found["u"]), found["row"], found["J"]
-            if robust:
-                corners = found["corners"]
-            if states is not None:
-                states.append((list(values), U.copy(), bestJ))
-        log(f"co-design: refined robot {i + 1}" + (f" (round {rnd + 1})" if S.refine_rounds > 1 else "")
-            + f": objective {bestJ:.4g}")
-    return values, U, bestJ
-
-
-@dataclass
-class ScatterReport:
-    """The set re-planned with every robot perturbed (+-rel in the scatter parameters)."""
-
-    relative: float
-    parameters: list[str]
-    combinations: int
-    infeasible: int           # (combination, target set) pairs that became infeasible
-    sets: int                 # target sets feasible at nominal (the ones checked)
-    nominal_objective_s: float
-    worst_objective_s: float  # worst over the combinations of the worst/mean time
-    invalid_designs: list[str] = field(default_factory=list)  # perturbed designs breaking a constraint
-    first_nominal_s: float = math.nan  # the first set's (the paper's) time, nominal and worst under scatter
-    first_worst_s: float = math.nan
-    box: Box | None = None             # the whole distribution (targets.exact): checked at every combination
-    box_nominal: BoxCheck | None = None
-    box_lost: int = 0                  # combinations at which a displacement of the box becomes infeasible
-    box_worst_s: float = math.nan      # worst-case time over the box, worst over the combinations that keep it
-
-    @property
-    def holds(self) -> bool:
-        """Every set feasible at nominal stays feasible at every combination, and so does the whole
-        box of displacements when it was at nominal (perturbed designs that break a constraint are
-        reported in ``invalid_designs``, not counted here)."""
-        return self.infeasible == 0 and self.box_lost == 0
-
-
-def _corners(space: DesignSpace, values: dict[str, float]) -> list[dict[str, float]]:
-    rel = space.scatter.relative
-    params = list(space.scatter.parameters)
-    base = {p: values.get(p, float(get_dotted(space.robot, p))) for p in params}
-    out = []
-    for signs in itertools.product((-1.0, 1.0), repeat=len(params)):
-        out.append({**values, **{p: base[p] * (1 + s * rel) for p, s in zip(params, signs)}})
-    return out
-
-
-def _combos(nc: int, k: int, seed: int, n_random: int) -> list[list[int]]:
-    """Scatter combinations of k robots over nc corners: each corner for all robots, then
-    ``n_random`` seeded mixes (one corner per robot)."""
-    rng = np.random.default_rng(seed + 1)
-    return [[c] * k for c in range(nc)] + [list(rng.integers(0, nc, k)) for _ in range(n_random)]
-
-
-def _corner_rows(space: DesignSpace, values: list[dict[str, float]], label: str = "fabrication scatter",
-                 **ev_kw: Any) -> np.ndarray:
-    """Speed maps (K, corners, F) of each design at the corners of its scatter box."""
-    nc = 2 ** len(space.scatter.parameters)
-    if not values:
-        return np.empty((0, nc, space.drive.columns()[0].size))
-    flat = [c for v in values for c in _corners(space, v)]
-    ev = evaluate_designs(space, flat, label=label, **ev_kw)
-    return ev.U.reshape(len(values), nc, -1)
-
-
-def _combos_lost(rows: np.ndarray, combos: list[list[int]], sets: Sequence[TargetSet], box: Box | None,
-                 base: np.ndarray | None = None) -> int:
-    """Scatter combinations (rows: (K, corners, F) speed maps) at which a target set or the box is
-    infeasible: the margin as a count (the search's scatter objective, ``search.refine_scatter``).
-    ``base``: the columns every corner must solve (Drive.base_columns; default all)."""
-    base = np.ones(rows.shape[-1], dtype=bool) if base is None else base
-    lost = 0
-    for combo in combos:
-        Uc = np.vstack([rows[i, c] for i, c in enumerate(combo)])
-        if not np.isfinite(Uc[:, base]).all():  # a corner that fails on the base band (off it: unusable points)
-            lost += 1
-        elif box is not None and not box_check(Uc, box, complete=False).feasible:
-            lost += 1
-        elif not np.all(np.isfinite(set_times(Uc, sets))):
-            lost += 1
-    return lost
-
-
-def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequence[TargetSet], *, client: Any = None,
-                  cache_dir: str | Path | None = None, point_fn: Callable[..., Any] | None = None,
-                  n_random: int = REPORT_MIXES, progress: bool = False) -> ScatterReport:
-    """Re-plan every target set with each robot at a corner of the scatter box (the same corner for
-    all robots, and ``n_random`` seeded mixes), on the maps of ``space``'s solver (the search's; the final
-    report passes the final space, whose solver is the error-controlled default)."""
-    corners = [_corners(space, v) for v in values]
-    flat = [c for cs in corners for c in cs]
-    ev = evaluate_designs(space, flat, client=client, cache_dir=cache_dir, point_fn=point_fn, progress=progress,
-                          label="fabrication scatter")
-    nc = len(corners[0])
-    Urows = ev.U.reshape(len(values), nc, -1)
-    invalid = [f"robot {i + 1} corner {c}: {ev.reasons[i * nc + c]}" for i in range(len(values)) for c in range(nc)
-               if ev.reasons[i * nc + c] is not None]
-    nominal = evaluate_designs(space, values, client=client, cache_dir=cache_dir, point_fn=point_fn)
-    box = space_box(space)
-    box_nom = box_check(nominal.U, box) if box is not None and np.isfinite(nominal.U[:, space.drive.base_columns()]).all() else None
-    t_nom, sh_nom = _set_times(nominal.U, sets)
-    feasible = np.isfinite(t_nom)  # only sets feasible at nominal count as lost to scatter
-    nomJ = score(t_nom, space.objective, sh_nom)[1]
-    combos = _combos(nc, len(values), space.search.seed, n_random)
-    n_inf, worst, first, box_lost, box_worst = 0, 0.0, 0.0, 0, 0.0
-    sub = [ts for ts, ok in zip(sets, feasible) if ok]
-    check_box = box_nom is not None and box_nom.feasible
-    for combo in combos:
-        Uc = np.vstack([Urows[i, c] for i, c in enumerate(combo)])
-        if not np.isfinite(Uc[:, space.drive.base_columns()]).all():
-            n_inf += len(sub)
-            box_lost += int(check_box)
-            continue
-        if check_box:
-            bc = box_check(Uc, box, complete=False)
-            box_lost += int(not bc.feasible)
-            if bc.feasible:
-                box_worst = max(box_worst, bc.worst_s)
-        t, sh = _set_times(Uc, sub)
-        ni, agg, _ = score(t, space.objective, sh)
-        n_inf += ni
-        worst = max(worst, agg)
-        first = max(first, float(t[0]) if t.size else math.nan)
-    return ScatterReport(space.scatter.relative, list(space.scatter.parameters), len(combos), n_inf, len(sub),
-                         nomJ, worst, invalid, first_nominal_s=float(t_nom[0]) if feasible[0] else math.inf,
-                         first_worst_s=first if feasible[0] else math.inf, box=box, box_nominal=box_nom,
-                         box_lost=box_lost, box_worst_s=box_worst if check_box else math.nan)

@@ -2,7 +2,7 @@
 
 :func:`run_design` (what ``paddlebot design SPEC.toml`` runs): library -> fastest single design ->
 K-subset -> local refinement -> final error-controlled maps (constraints re-checked) -> robot TOML
-files, speed maps, a plan request for the paper's targets (+x/+y/+z), the plan verified by
+files, speed maps, a plan request for the paper's targets (the space's directions and drive grid), the plan verified by
 simulating it whole, the fabrication-scatter check, figures and ``design.md``. Every simulation
 batch is a sweep store in the cache, so a re-run (or a run after an interruption) recomputes only
 what is missing.
@@ -36,18 +36,16 @@ from ..control.openloop.verify import Verification
 from ..design.coset import (
     PAPER_STARTS_MM,
     PAPER_TARGETS_MM,
-    REPORT_MIXES,
-    SEARCH_MIXES,
     box_check,
     choose_subset,
-    refine_set,
-    scatter_check,
     separability,
     set_objective,
     set_times,
     space_box,
     target_sets,
 )
+from ..design.refine import refine_set
+from ..design.scatter import REPORT_MIXES, SEARCH_MIXES, scatter_check
 from ..design.bound import ideal_set_time, speed_envelope  # noqa: E402
 from ..design.evaluate import Evaluated, evaluate_designs  # noqa: E402
 from ..design.single import fastest_design, final_space  # noqa: E402
@@ -378,7 +376,7 @@ def _write_request(space: DesignSpace, out: Path, robots: list[Robot], final: Ev
                   f"duties = [{', '.join(repr(float(d)) for d in D.grid[1])}]"]
     if final is not None and not np.isfinite(final.U).all():  # the drive points some robot of the set cannot use
         bad = np.flatnonzero(~np.isfinite(final.U).all(axis=0))
-        pts = ", ".join(f"[{final.f[k]!r}, {float(final.B[k] if final.B is not None else D.amplitude_T)!r}, "
+        pts = ", ".join(f"[{float(final.f[k])!r}, {float(final.B[k] if final.B is not None else D.amplitude_T)!r}, "
                         f"{float(final.D[k] if final.D is not None else 0.5)!r}]" for k in bad)
         lines += ["# drive points [frequency_Hz, amplitude_T, duty] where some robot's tip leaves the margin or its",
                   "# error-controlled speed is unknown: the design's plan does not use them, nor may this one",
@@ -501,8 +499,9 @@ def _um(v: float) -> str:
 
 
 def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dict]:
-    """The reproduce report's section: co-design 3 robots for the paper's targets (+x/+y/+z only),
-    plan and verify by simulation, beside the paper robots' 62.8 h signed-axes plan. Figures go to
+    """The reproduce report's section: co-design 3 robots for the paper's targets (the example's
+    directions and drive grid), plan and verify by simulation, beside the paper robots' 62.8 h
+    signed-axes plan. Figures go to
     ``out/design``. Quick: the first 96 designs of the example's library (the same stores as
     ``paddlebot design`` on the example, so cached after either), no optimiser generations or
     refinement, 20 random target sets, no exact box constraint (reported, not enforced: see

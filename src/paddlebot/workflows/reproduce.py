@@ -173,7 +173,7 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
         plan_md, plan_info = plan_section(out, client, quick)
         # the co-design is always the quick one (96 library designs, no optimiser generations):
         # the full one is `paddlebot design examples/design/paper_targets.toml` (minutes)
-        log("5/8 robot-set co-design for the Sec 2.5 targets along +x/+y/+z (quick library)")
+        log("5/8 robot-set co-design for the Sec 2.5 targets (quick library)")
         design_md, design_res = design_section(out, client, quick=True)
         log("6/8 time to target: the paper robots over amplitude and duty grids, beside the co-designed set")
         ttt_md = time_to_target_section(out, client, design_res, plan_info, count=40 if quick else None)
