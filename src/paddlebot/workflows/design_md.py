@@ -84,7 +84,8 @@ def bound_lines(r: dict[str, Any]) -> list[str]:
     at = f"{env.f[k]:.3g} Hz" + (f", {units.mT(env.B[k]):.3g} mT, duty {env.D[k]:.2g}" if grid else "")
     plan_s = r["plan"].get("time_s", math.nan) if r["plan"].get("feasible") else math.nan
     lines = ["## Bound: the ideal set", "",
-             f"No design of the {env.n_designs} simulated (library, search, final maps) swims faster than "
+             f"No design of the {env.n_designs} simulated (library and search on the search's coarse maps, ~10-20 % "
+             f"speed error; the final maps error-controlled) swims faster than "
              f"{units.um(max(fw, bw)):.3g} um/s (at {at}). An ideal set whose robots could each take any speed up to "
              f"that at every drive point plans the paper's targets in **{_h(ideal[0])}**"
              f" and the worst of the {len(ideal)} target sets in {_h(float(np.max(ideal)))}: no set of these designs "
