@@ -24,11 +24,12 @@ demo: install
 demo-quick: install
 	$(BIN)/paddlebot reproduce --quick --out $(OUT)
 
-# the import contracts ([tool.importlinter] in pyproject.toml), then every test (slow ones too) on 2 processes;
+# the import contracts ([tool.importlinter] in pyproject.toml), then every test (slow ones too) on 2 processes
+# (one BLAS thread each: two processes on two cores);
 # `$(BIN)/python -m pytest -m "not slow"` is the quick local subset
 test: install
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest -q -n 2
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2
 
 bench: install
 	$(BIN)/python benchmarks/run.py

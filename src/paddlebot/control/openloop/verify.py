@@ -54,8 +54,10 @@ class Verification:
     def unsettled(self) -> list[tuple[int, list[str]]]:
         """Phases of at least :data:`UNSETTLED_MIN_CYCLES` cycles in which some robot never settled onto
         a periodic stroke (every cycle simulated, no orbit reached): (phase index, robots)."""
+        if self.plan is None or self.execution is None:
+            return []
         ds = self.execution.dataset
-        if self.plan is None or "cycles_simulated" not in ds or ds.attrs.get("mode") != "smart":
+        if "cycles_simulated" not in ds or ds.attrs.get("mode") != "smart":
             return []  # brute mode simulates every cycle of every phase
         sim = ds["cycles_simulated"].values  # (robots, phases)
         out = []
