@@ -155,7 +155,7 @@ def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, work
     """Run everything and write ``out/report.md``; returns its path.
 
     ``control_trials``: seeded closed-loop trials per case in the closed-loop section (0 skips it;
-    default 1: ``make demo`` then takes 2-3.5 min on 2 cores after the install, README; 2 per
+    default 1: ``make demo`` then takes ~4-4.5 min on 2 cores after the install, README; 2 per
     case added about 40 s at m7; the full evaluation of docs/closed_loop.md is
     ``paddlebot control ... --trials 20``)."""
     out.mkdir(parents=True, exist_ok=True)
