@@ -124,6 +124,15 @@ def test_a_phase_carries_its_duty_into_the_drive_the_export_and_the_toml():
         Phase(axis="x", waveform="sine", frequency_Hz=1.0, duration_s=1.0, duty=0.3)
 
 
+def _hand_solved_map(robot, freqs, field):
+    """The hand-solved speeds of :func:`_two_robot_surface` as a speed-map function: robot1 = a,
+    robot2 = b, the 10 mT slice above 7 mT (frequencies 1 and 2 Hz)."""
+    hi = field.amplitude_T > 7e-3
+    table = {("robot1", False): [1.0, 0.5], ("robot1", True): [2.0, 0.0],
+             ("robot2", False): [1.0, 0.5], ("robot2", True): [0.0, 1.0]}
+    return make_speed_map(robot.name, freqs, np.array(table[(robot.name, hi)]) * UM)
+
+
 def _request(tmp_path: Path, extra: str) -> Path:
     cfg = (EX / "robots" / "robot1.toml").as_posix()
     cfg2 = (EX / "robots" / "robot2.toml").as_posix()
@@ -141,12 +150,9 @@ def test_plan_request_with_an_amplitude_grid_computes_one_map_per_amplitude_and_
 
     seen = []
 
-    def fake(robot, freqs, field=None, **kw):  # the hand-solved speeds, robot1 = a, robot2 = b
+    def fake(robot, freqs, field=None, **kw):
         seen.append((robot.name, field.amplitude_T, field.duty))
-        hi = field.amplitude_T > 7e-3
-        table = {("robot1", False): [1.0, 0.5], ("robot1", True): [2.0, 0.0],
-                 ("robot2", False): [1.0, 0.5], ("robot2", True): [0.0, 1.0]}
-        return make_speed_map(robot.name, freqs, np.array(table[(robot.name, hi)]) * UM)
+        return _hand_solved_map(robot, freqs, field)
 
     monkeypatch.setattr(wplan, "speed_map", fake)
     req = _request(tmp_path, "amplitudes_T = [10e-3, 5e-3]")
@@ -330,13 +336,7 @@ def test_a_request_excludes_drive_points_it_may_not_use(tmp_path, monkeypatch):
     1000 s each = 2000 s (dual y = (0.5, 1) s/um: (0.5, 0.5) prices at 0.75 <= 1)."""
     import paddlebot.workflows.plan as wplan
 
-    def fake(robot, freqs, field=None, **kw):
-        hi = field.amplitude_T > 7e-3
-        table = {("robot1", False): [1.0, 0.5], ("robot1", True): [2.0, 0.0],
-                 ("robot2", False): [1.0, 0.5], ("robot2", True): [0.0, 1.0]}
-        return make_speed_map(robot.name, freqs, np.array(table[(robot.name, hi)]) * UM)
-
-    monkeypatch.setattr(wplan, "speed_map", fake)
+    monkeypatch.setattr(wplan, "speed_map", lambda robot, freqs, field=None, **kw: _hand_solved_map(robot, freqs, field))
     req = _request(tmp_path, "amplitudes_T = [10e-3, 5e-3]\nexclude = [[1.0, 5e-3, 0.5]]")
     res = CliRunner().invoke(app, ["plan", str(req), "--out", str(tmp_path / "out"), "--no-verify", "--workers", "1"])
     assert res.exit_code == 0, res.output
