@@ -333,7 +333,8 @@ class _Loop:
 def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequence[xr.DataArray],
                     targets_m: Any, settings: ControllerSettings | None = None,
                     solver: SolverSettings | None = None, log: Callable[[str], None] | None = None,
-                    twin_field: Callable[[Phase], Any] | None = None) -> ClosedLoopResult:
+                    twin_field: Callable[[Phase], Any] | None = None,
+                    observer: Callable[[str, Any, dict], None] | None = None) -> ClosedLoopResult:
     """Drive ``plant`` until every robot is within ``settings.tolerance_m`` of ``targets_m`` (n, 3; m).
 
     ``robots`` and ``nominal_maps`` are the model (nominal designs and their speed maps, in the
@@ -341,7 +342,11 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
     result for evaluation; no decision reads it. ``twin_field(phase)``: the field the nominal twin
     plays (a coil system's realized wave at the centre: control.closedloop.coil_loop.LoopCoils.centre_field;
     default the phase's ideal drive); the maps must then be of the realized waves, on frequencies
-    the drivers play (the planner commands nothing else).
+    the drivers play (the planner commands nothing else). ``observer(event, loop, info)``, if given,
+    is told what the loop believes as it goes (a live dashboard): ``"plan"`` after every re-plan
+    (info: ``plan``, the PlanResult, and ``sequence``, its phases in playing order), ``"played"``
+    after every chunk (info: ``phase``, ``kind``); ``loop.est`` is the estimator. It must not change
+    the loop's state.
     """
     s = settings or ControllerSettings()
     L = _Loop(plant, robots, nominal_maps, targets_m, s, solver, twin_field)
@@ -371,6 +376,8 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
         if s.time_budget_s is None:
             L.budget = min(max(L.budget, L.t + s.replan_budget_factor * res.total_time_s),
                            max(s.max_budget_factor * first.total_time_s, L.budget))
+        if observer:
+            observer("plan", L, {"plan": res, "sequence": seq, "committed": committed})
         picks = L.chunks(seq, committed)
         if not picks:
             status = "workspace" if L.budget - L.t >= s.min_cut_s else "time budget"
@@ -381,6 +388,8 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
                           "plan_time_s": res.total_time_s, "plan_phases": len(res.plan.phases)})
             L.play(ph)
             points.append(_point(L, plant))
+            if observer:
+                observer("played", L, {"phase": ph, "kind": kind})
             if log:
                 log(f"t = {L.t / 3600:7.3f} h  {kind:5s} {ph.label} {ph.frequency_Hz:7.3f} Hz x {ph.n_cycles:8d}  "
                     f"est. errors (um) {np.round(units.um(np.linalg.norm(L.targets - L.est.positions_m, axis=1)), 1)}")
