@@ -1,4 +1,4 @@
-"""Command line: ``paddlebot simulate | sweep | reproduce | plan | coils | control | design | examples``.
+"""Command line: ``paddlebot simulate | sweep | reproduce | plan | coils | control | design | lab | examples``.
 
 Each command parses and checks its options, calls one job of :mod:`paddlebot.workflows` (or the
 library function that is that job) and prints the result. Imports of the heavy layers stay inside
@@ -442,6 +442,62 @@ def design(
                       markup=False)
     console.print(f"wrote {res['files']['design_md']} (robot files, maps, plan request and figures beside it)",
                   soft_wrap=True)
+
+
+@app.command()
+def lab(
+    request_toml: Path = typer.Argument(..., help="plan request (TOML)"),
+    simulate: bool = typer.Option(False, "--simulate", help="a simulated rig plays the coil driver and the tracker"),
+    scatter: float = typer.Option(0.2, "--scatter", help="simulated robots: fabrication scatter (cv)"),
+    noise_um: float = typer.Option(2.0, "--noise-um", help="tracker noise, sd per coordinate (um): the simulated "
+                                   "tracker's, and what the estimator assumes"),
+    speedup: float = typer.Option(1000.0, "--speedup", help="simulated rig: x real time (0: as fast as it goes)"),
+    frame_rate: float = typer.Option(0.1, "--frame-rate", help="simulated tracker: frames per second (phase-locked)"),
+    seed: int = typer.Option(0, "--seed", help="simulated robots and noise"),
+    host: str = typer.Option("127.0.0.1", "--host", help="bind address (beyond the loopback a token is required)"),
+    port: int = typer.Option(8050, "--port", help="TCP port"),
+    log: Path = typer.Option(Path("out/lab"), "--log", help="session log directory (an existing one is resumed)"),
+    autostart: Optional[bool] = typer.Option(None, "--autostart/--no-autostart",
+                                             help="start once every robot is seen at rest (default: with --simulate)"),
+    margin_mm: float = typer.Option(10.0, "--workspace-margin-mm", help="workspace box: the nominal path +- this"),
+) -> None:
+    """A live closed-loop session: tracker and coil driver over HTTP, a browser dashboard, a resumable log."""
+    from .control.closedloop.montecarlo import ControlRequestError
+    from .control.openloop.planner import InfeasiblePlanError
+    from .lab.serve import SimulationOptions, build_lab, serve
+    from .lab.session import LogMismatchError
+    from .studies.speedmap import SpeedMapError
+
+    if not (0 <= scatter <= 2):
+        _fail(f"--scatter {scatter:g}: a coefficient of variation in [0, 2]")
+    if not (0 <= noise_um <= 1e4):
+        _fail(f"--noise-um {noise_um:g}: must lie in [0, 10000] um")
+    if not (speedup == 0 or 0 < speedup <= 1e7):
+        _fail(f"--speedup {speedup:g}: x real time in (0, 1e7], or 0 (as fast as it goes)")
+    if not (0 < frame_rate <= 1e3):
+        _fail(f"--frame-rate {frame_rate:g}: must lie in (0, 1000] frames per second")
+    if seed < 0:
+        _fail(f"--seed {seed}: must be >= 0")
+    if not (0 < port < 65536):
+        _fail(f"--port {port}: must lie in 1-65535")
+    if not (0 <= margin_mm <= 1e3):
+        _fail(f"--workspace-margin-mm {margin_mm:g}: must lie in [0, 1000] mm")
+    _out_dir(log, "--log")
+    sim = SimulationOptions(scatter, units.from_um(noise_um), frame_rate, seed, speedup) if simulate else None
+    with _one_line_warnings():
+        try:
+            console.log("speed maps and the nominal plan")
+            built = build_lab(request_toml, log, simulate=sim, host=host, autostart=autostart,
+                              workspace_margin_m=units.from_mm(margin_mm))
+        except (ConfigError, ControlRequestError, InfeasiblePlanError, SpeedMapError, LogMismatchError) as e:
+            _fail(str(e))
+        if built.session.resumed:
+            console.print(f"resuming the session in {log}: {len(built.session.store)} frames, "
+                          f"{len(built.session.logged)} phases logged", soft_wrap=True, markup=False)
+        try:
+            serve(built, host, port, say=lambda m: console.print(m, soft_wrap=True, markup=False))
+        except OSError as e:
+            _fail(f"--host {host} --port {port}: cannot serve there ({e.strerror or e})")
 
 
 @app.command()

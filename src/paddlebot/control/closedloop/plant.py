@@ -28,7 +28,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Protocol, Sequence
+from typing import IO, Any, Iterator, Mapping, Protocol, Sequence
 
 import numpy as np
 import xarray as xr
@@ -41,7 +41,8 @@ from ..openloop.plan import Phase, Plan
 from .twin import RobotSet
 
 __all__ = ["Observation", "Plant", "SimulatedPlant", "ReplayPlant", "ReplayMismatchError", "SystematicFactor",
-           "SCATTER_PARAMETERS", "draw_true_robots", "read_phase_table", "write_positions", "read_positions"]
+           "SCATTER_PARAMETERS", "draw_true_robots", "read_phase_table", "write_positions", "read_positions",
+           "append_positions", "POSITION_COLUMNS"]
 
 #: Parameters a scalar ``scatter`` applies to: stiffness, magnetization, disk friction (lag time).
 SCATTER_PARAMETERS = ("cilium.youngs_modulus_Pa", "cilium.magnetization_A_per_m", "disk.time_constant_s")
@@ -294,42 +295,69 @@ class SimulatedPlant:
 
 
 # ----------------------------------------------------------------------------- files
+POSITION_COLUMNS = ("time_s", "robot", "x_m", "y_m", "z_m")
+
+
+def _position_rows(robots: Sequence[str], obs: Observation) -> Iterator[list[str]]:
+    """The CSV rows of one observation: one per robot per frame, floats round-trip exact; a robot
+    not seen in a frame (NaN) has no row."""
+    for t, frame in zip(obs.time_s, obs.position_m):
+        for name, p in zip(robots, frame):
+            if np.all(np.isfinite(p)):
+                yield [repr(float(t)), name, repr(float(p[0])), repr(float(p[1])), repr(float(p[2]))]
+
+
 def write_positions(path: str | Path, robots: Sequence[str], observations: Sequence[Observation]) -> Path:
-    """``time_s, robot, x_m, y_m, z_m``: one row per robot per frame (floats written round-trip exact)."""
+    """``time_s, robot, x_m, y_m, z_m``: one row per robot per frame (floats written round-trip exact;
+    a robot the tracker did not see in a frame, NaN, has no row)."""
     path = Path(path)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["time_s", "robot", "x_m", "y_m", "z_m"])
+        w.writerow(POSITION_COLUMNS)
         for obs in observations:
-            for t, frame in zip(obs.time_s, obs.position_m):
-                for name, p in zip(robots, frame):
-                    w.writerow([repr(float(t)), name, repr(float(p[0])), repr(float(p[1])), repr(float(p[2]))])
+            w.writerows(_position_rows(robots, obs))
     return path
 
 
-def read_positions(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """(robots in order of appearance, frame times (N,) in s, positions (N, n, 3) in m) from a
-    positions CSV; every frame must list every robot once."""
+def append_positions(fh: IO[str], robots: Sequence[str], obs: Observation) -> None:
+    """Append one observation's rows to an open positions CSV (the header is the caller's: a new file
+    starts with :data:`POSITION_COLUMNS`) and flush, so a killed process loses no frame it took."""
+    csv.writer(fh).writerows(_position_rows(robots, obs))
+    fh.flush()
+
+
+def read_positions(path: str | Path, robots: Sequence[str] | None = None) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(robots, frame times (N,) in s, positions (N, n, 3) in m) from a positions CSV. ``robots``: their
+    order (default: order of appearance); a robot without a row in a frame is NaN there (not seen);
+    two rows of one robot in one frame are an error. A torn last line (a writer killed mid-row) is
+    ignored."""
     path = Path(path)
     with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    need = {"time_s", "robot", "x_m", "y_m", "z_m"}
-    if not rows or not need <= set(rows[0]):
+        text = fh.read()
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # the last row was cut short
+    rows = list(csv.DictReader(text.splitlines()))
+    need = set(POSITION_COLUMNS)
+    if not text or not need <= set(csv.DictReader(text.splitlines()).fieldnames or ()):
         raise ValueError(f"{path}: a positions CSV needs the columns {sorted(need)}")
-    robots = list(dict.fromkeys(r["robot"] for r in rows))
-    frames: dict[float, dict[str, tuple[float, float, float]]] = {}
+    names = list(robots) if robots is not None else list(dict.fromkeys(r["robot"] for r in rows))
+    index = {n: k for k, n in enumerate(names)}
+    frames: dict[float, np.ndarray] = {}
     for j, r in enumerate(rows):
         try:
             t, p = float(r["time_s"]), (float(r["x_m"]), float(r["y_m"]), float(r["z_m"]))
-        except ValueError:
+        except (TypeError, ValueError):
             raise ValueError(f"{path}: row {j + 2} has a value that is not a number") from None
-        frames.setdefault(t, {})[r["robot"]] = p
+        if r["robot"] not in index:
+            raise ValueError(f"{path}: row {j + 2} names robot {r['robot']!r}, not one of {names}")
+        frame = frames.setdefault(t, np.full((len(names), 3), np.nan))
+        k = index[r["robot"]]
+        if np.isfinite(frame[k, 0]):
+            raise ValueError(f"{path}: row {j + 2}: robot {r['robot']!r} twice in the frame at t = {t!r} s")
+        frame[k] = p
     times = np.array(sorted(frames))
-    missing = [t for t in times if len(frames[t]) != len(robots)]
-    if missing:
-        raise ValueError(f"{path}: the frame at t = {missing[0]!r} s lacks some of the robots {robots}")
-    pos = np.array([[frames[t][name] for name in robots] for t in times]).reshape(times.size, len(robots), 3)
-    return robots, times, pos
+    pos = np.array([frames[t] for t in times]).reshape(times.size, len(names), 3)
+    return names, times, pos
 
 
 def read_phase_table(path: str | Path) -> list[Phase]:

@@ -1,0 +1,120 @@
+"""`paddlebot lab`: a lab session from a PLAN_REQUEST, on a real or a simulated rig, served over HTTP.
+
+:func:`build_lab` makes the closed loop's problem of the request (its speed maps, nominal plan and
+workspace box, as `paddlebot control` does), the :class:`~.session.LabSession` on ``log_dir``
+(resumed when it holds one), and with ``simulate`` the :class:`~.rig.SimulatedRig`; :func:`serve`
+starts the controller and the rig and runs the app on uvicorn until interrupted.
+"""
+
+from __future__ import annotations
+
+import secrets
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..control.closedloop.montecarlo import Case, Problem, problem_from_request, trial_plant
+from ..control.openloop.coil_export import coil_phase_table
+from ..control.openloop.plan import Phase, Plan
+from ..control.openloop.request import load_plan_request
+from ..workflows.plan import request_speed_map_fn
+from .app import create_app
+from .rig import SimulatedRig
+from .session import LabSession
+
+__all__ = ["SimulationOptions", "Lab", "build_lab", "serve", "LOOPBACK"]
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """The simulated rig (SI units): fabrication scatter (cv), tracker noise, frame rate, seed, speedup."""
+
+    scatter: float = 0.2
+    noise_m: float = 2e-6
+    frame_rate_Hz: float = 0.1
+    seed: int = 0
+    speedup: float = 1000.0
+    faults: Any = None  # control.closedloop.tracks.TrackFaults, or None: clean tracks
+
+    def key(self) -> dict:
+        """What a resumed simulation must share with the logged one (not the speedup)."""
+        return {"scatter": self.scatter, "noise_m": self.noise_m, "frame_rate_Hz": self.frame_rate_Hz,
+                "seed": self.seed, "faults": repr(self.faults)}
+
+
+@dataclass
+class Lab:
+    session: LabSession
+    rig: SimulatedRig | None
+    token: str | None
+    app: Any
+
+    def start(self) -> None:
+        self.session.start_controller()
+        if self.rig is not None:
+            self.rig.start()
+
+
+def _coil_rows(problem: Problem) -> Callable[[Phase], dict] | None:
+    if problem.coils is None:
+        return None
+    system = problem.coils.system
+
+    def rows(ph: Phase) -> dict:
+        r = coil_phase_table(Plan(phases=[ph], robots=problem.names), system)[0]
+        return {k: r[k] for k in ("axis", "sign", "current_A", "peak_voltage_V", "rise_ms", "current_limit_A",
+                                  "voltage_limit_V")}
+
+    return rows
+
+
+def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: SimulationOptions | None = None,
+              host: str = "127.0.0.1", autostart: bool | None = None, speed_map_fn: Any = None,
+              problem: Problem | None = None, workspace_margin_m: float = 10e-3) -> Lab:
+    """The session, its rig (with ``simulate``), the token (None on the loopback) and the app. A
+    simulated session starts by itself (``autostart`` None: when simulating)."""
+    if problem is None:
+        req = load_plan_request(request_path)[0]
+        problem = problem_from_request(request_path, speed_map_fn or request_speed_map_fn(req, "serial"),
+                                       workspace_margin_m, oracle_frequencies=0)
+    key = {"simulation": simulate.key() if simulate is not None else None}
+    twin_field = None if problem.coils is None else problem.coils.centre_field
+    if simulate is not None:
+        problem = replace(problem, controller=replace(problem.controller, noise_m=max(simulate.noise_m, 1e-9)))
+    session = LabSession(problem, log_dir, key_extra=key, coil_rows=_coil_rows(problem),
+                         autostart=simulate is not None if autostart is None else autostart, twin_field=twin_field)
+    rig = None
+    extra = None
+    if simulate is not None:
+        plant = trial_plant(problem, Case("lab", simulate.scatter, simulate.noise_m, frame_rate_Hz=simulate.frame_rate_Hz),
+                            simulate.seed)
+        if simulate.faults is not None:
+            from ..control.closedloop.tracks import FaultyTracks
+
+            plant = FaultyTracks(plant, simulate.faults, seed=simulate.seed)
+        rig = SimulatedRig(session, plant, simulate.speedup)
+
+        def extra() -> dict:  # the simulation's truth, for the people watching (no decision reads it)
+            true = np.asarray(plant.true_positions_m, float)
+            return {"true_errors_m": dict(zip(session.robots, np.linalg.norm(true - session.targets_m, axis=1).tolist())),
+                    "true_position_m": dict(zip(session.robots, true.tolist()))}
+
+    token = None if host in LOOPBACK else secrets.token_urlsafe(16)
+    return Lab(session, rig, token, create_app(session, token, extra))
+
+
+def serve(lab: Lab, host: str = "127.0.0.1", port: int = 8050, say: Callable[[str], None] = print) -> None:
+    """Start the controller (and the rig) and serve the app until interrupted (Ctrl-C keeps the log:
+    the same --log resumes)."""
+    import uvicorn
+
+    lab.start()
+    url = f"http://{'localhost' if host in LOOPBACK else host}:{port}/" + (f"?token={lab.token}" if lab.token else "")
+    say(f"dashboard: {url}")
+    if lab.token:
+        say(f"token: {lab.token} (Authorization: Bearer TOKEN, or ?token=TOKEN)")
+    uvicorn.run(lab.app, host=host, port=port, log_level="warning", timeout_graceful_shutdown=2)

@@ -1,0 +1,123 @@
+// paddlebot lab dashboard: the session's state over server-sent events, the plots from GET /dashboard.
+"use strict";
+const params = new URLSearchParams(window.location.search);
+const token = params.get("token");
+const q = (path) => token ? `${path}${path.includes("?") ? "&" : "?"}token=${encodeURIComponent(token)}` : path;
+const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+const mm = (v) => v === null ? null : v * 1e3;
+const um = (v) => v === null ? null : v * 1e6;
+let lastDrawnVersion = -1, drawing = false, lastDraw = 0, updates = 0;
+
+function fmt(v, digits = 3) { return v === null || v === undefined ? "–" : Number(v).toPrecision(digits); }
+
+function showState(st) {
+  const el = document.getElementById("status");
+  el.textContent = st.status; el.dataset.status = st.status;
+  document.getElementById("reason").textContent = st.reason || "";
+  document.getElementById("tol").textContent = fmt(um(st.tolerance_m), 3);
+  const cur = st.current_phase;
+  const rows = [
+    ["drive clock", `${fmt(st.time_s / 3600, 4)} h`],
+    ["phase", cur ? `#${cur.index}: ${cur.axis}, ${fmt(cur.frequency_Hz, 4)} Hz, ${cur.cycles} cycles, ${fmt(cur.amplitude_T * 1e3, 3)} mT, duty ${fmt(cur.duty, 2)}` : "–"],
+    ["phase ends at", cur ? `${fmt(cur.end_s / 3600, 4)} h` : "–"],
+    ["coil", st.coils ? `${st.coils.axis}: ${fmt(st.coils.current_A, 3)} A, peak ${fmt(st.coils.peak_voltage_V, 3)} V` : "–"],
+    ["phases commanded", st.phases_commanded], ["frames logged", st.frames], ["frames refused", st.rejected],
+    ["plan left", `${fmt(st.plan_time_s / 3600, 3)} h (first plan ${fmt(st.first_plan_time_s / 3600, 3)} h)`],
+  ];
+  document.getElementById("summary").innerHTML = rows.map(([k, v]) => `<tr><td>${k}</td><td>${v}</td></tr>`).join("");
+  const body = document.querySelector("#robots tbody");
+  body.innerHTML = st.robots.map((r) => {
+    const e = st.errors_m[r], sd = st.estimate_sd_m[r], t = st.true_errors_m ? st.true_errors_m[r] : null;
+    const sdn = sd && sd[0] !== null ? Math.hypot(...sd) : null;
+    const cls = e !== null && e <= st.tolerance_m ? "ok" : "far";
+    return `<tr data-robot="${r}"><td>${r}</td><td class="${cls} err">${fmt(um(e), 4)}</td><td>${fmt(um(sdn), 2)}</td><td class="true">${fmt(um(t), 4)}</td></tr>`;
+  }).join("");
+  const over = ["converged", "aborted", "stopped", "ended", "error"].includes(st.status);
+  document.getElementById("start").disabled = st.status !== "waiting";
+  document.getElementById("pause").disabled = st.status !== "running";
+  document.getElementById("resume").disabled = st.status !== "paused";
+  document.getElementById("abort").disabled = over;
+}
+
+function circle(x, y, r, color) {
+  return { type: "circle", xref: "x", yref: "y", x0: x - r, x1: x + r, y0: y - r, y1: y + r, line: { color, width: 1, dash: "dot" } };
+}
+
+function view(d, a, b, names) {
+  const traces = [], shapes = [];
+  const tol = mm(d.state.tolerance_m);
+  d.state.robots.forEach((r, i) => {
+    const c = COLORS[i % COLORS.length];
+    const tr = d.tracked.position_m[i];
+    traces.push({ x: tr.map((p) => mm(p[a])), y: tr.map((p) => mm(p[b])), mode: "markers", marker: { size: 3, color: c, opacity: 0.35 }, name: `${r} tracked`, legendgroup: r });
+    const es = d.points.estimate_m[i];
+    traces.push({ x: es.map((p) => mm(p[a])), y: es.map((p) => mm(p[b])), mode: "lines+markers", line: { color: c, width: 2 }, marker: { size: 4 }, name: `${r} estimated`, legendgroup: r });
+    if (d.plan_ahead_m.length) {
+      const pa = d.plan_ahead_m[i];
+      traces.push({ x: pa.map((p) => mm(p[a])), y: pa.map((p) => mm(p[b])), mode: "lines", line: { color: c, dash: "dash", width: 1.5 }, name: `${r} plan ahead`, legendgroup: r });
+    }
+    const t = d.state.targets_m[r];
+    traces.push({ x: [mm(t[a])], y: [mm(t[b])], mode: "markers", marker: { symbol: "x", size: 10, color: c }, name: `${r} target`, legendgroup: r });
+    shapes.push(circle(mm(t[a]), mm(t[b]), tol, c));
+  });
+  return { traces, layout: { title: { text: `${names[0]}-${names[1]} view (tolerance circles)`, font: { size: 13 } },
+    xaxis: { title: `${names[0]} (mm)` }, yaxis: { title: `${names[1]} (mm)`, scaleanchor: "x" }, shapes,
+    margin: { l: 55, r: 10, t: 30, b: 40 }, legend: { font: { size: 9 } }, uirevision: names.join("") } };
+}
+
+function draw(d) {
+  const xy = view(d, 0, 1, ["x", "y"]), xz = view(d, 0, 2, ["x", "z"]);
+  Plotly.react("xy", xy.traces, xy.layout, { responsive: true });
+  Plotly.react("xz", xz.traces, xz.layout, { responsive: true });
+  const tol = um(d.state.tolerance_m);
+  const hours = d.points.time_s.map((t) => t / 3600);
+  const et = d.state.robots.map((r, i) => ({ x: hours, y: d.points.error_m[i].map(um), mode: "lines+markers", marker: { size: 3 }, line: { color: COLORS[i % COLORS.length] }, name: r }));
+  et.push({ x: [0, Math.max(...hours, 1e-3)], y: [tol, tol], mode: "lines", line: { color: "#555", dash: "dot" }, name: "tolerance" });
+  Plotly.react("errors", et, { title: { text: "estimated error vs time", font: { size: 13 } }, xaxis: { title: "drive clock (h)" },
+    yaxis: { title: "distance from target (µm)", type: "log" }, margin: { l: 60, r: 10, t: 30, b: 40 }, uirevision: "e" }, { responsive: true });
+  const f = d.maps.frequency_Hz, mt = [];
+  d.state.robots.forEach((r, i) => {
+    const c = COLORS[i % COLORS.length];
+    mt.push({ x: f, y: d.maps.nominal_m_s[i].map(um), mode: "lines", line: { color: c, dash: "dash", width: 1 }, name: `${r} nominal`, legendgroup: r });
+    const L = d.maps.learned[i];
+    if (L) {
+      const hi = L.mean.map((m, k) => um(m + 2 * L.sd[k])), lo = L.mean.map((m, k) => um(m - 2 * L.sd[k]));
+      mt.push({ x: f.concat([...f].reverse()), y: hi.concat([...lo].reverse()), fill: "toself", fillcolor: c + "22", line: { width: 0 }, name: `${r} learned ±2 sd`, legendgroup: r, hoverinfo: "skip" });
+      mt.push({ x: f, y: L.mean.map(um), mode: "lines", line: { color: c, width: 2 }, name: `${r} learned`, legendgroup: r });
+      const ms = d.maps.measured_Hz[i] || [];
+      const interp = (x) => { let k = f.findIndex((v) => v >= x); if (k <= 0) k = 1; const w = (Math.log(x) - Math.log(f[k - 1])) / (Math.log(f[k]) - Math.log(f[k - 1])); return um(L.mean[k - 1] * (1 - w) + L.mean[k] * w); };
+      mt.push({ x: ms, y: ms.map(interp), mode: "markers", marker: { color: c, size: 7, symbol: "circle-open" }, name: `${r} measured`, legendgroup: r });
+    }
+  });
+  Plotly.react("maps", mt, { title: { text: "speed maps: learned (±2 sd band) beside nominal", font: { size: 13 } },
+    xaxis: { title: "frequency (Hz)", type: "log" }, yaxis: { title: "mean speed (µm/s)" }, margin: { l: 60, r: 10, t: 30, b: 40 },
+    legend: { font: { size: 9 } }, uirevision: "m" }, { responsive: true });
+  updates += 1;
+  document.body.dataset.updates = String(updates);
+  document.body.dataset.drawnVersion = String(d.state.version);
+  document.body.dataset.drawnStatus = d.state.status;
+}
+
+async function refresh(st) {
+  if (drawing || (st.version === lastDrawnVersion)) return;
+  const now = Date.now();
+  const over = ["converged", "aborted", "stopped", "ended", "error"].includes(st.status);
+  if (!over && now - lastDraw < 1000) { setTimeout(() => refresh(st), 1000 - (now - lastDraw)); return; }
+  drawing = true;
+  try {
+    const r = await fetch(q("dashboard"));
+    if (r.ok) { const d = await r.json(); lastDrawnVersion = d.state.version; lastDraw = Date.now(); showState(d.state); draw(d); }
+  } finally { drawing = false; }
+}
+
+async function act(action) {
+  const r = await fetch(q(`control/${action}`), { method: "POST" });
+  const body = await r.json();
+  document.getElementById("message").textContent = r.ok ? "" : body.error;
+  if (r.ok) showState(body);
+}
+
+for (const a of ["start", "pause", "resume", "abort"]) document.getElementById(a).addEventListener("click", () => act(a));
+const source = new EventSource(q("events"));
+source.onmessage = (ev) => { const st = JSON.parse(ev.data); showState(st); refresh(st); };
+source.onerror = () => { document.getElementById("status").textContent = "reconnecting"; };
