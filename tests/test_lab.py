@@ -14,6 +14,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -115,14 +116,16 @@ def test_frames_are_checked_with_one_line_reasons():
         assert e.value.status == status and words in e.value.reason and "\n" not in e.value.reason, (body, e.value.reason)
 
 
-def _drive(client: TestClient, plant: SimulatedPlant, robots: list[str], bad_every: int = 0) -> dict:
-    """A fake coil driver and tracker over the API: play each commanded phase once on ``plant`` and
-    post its frames one by one; every ``bad_every``-th frame also post a bad one (each kind in turn)."""
+def _drive(client: TestClient, plant: SimulatedPlant, robots: list[str], per_post: int = 30, bad_every: int = 0) -> dict:
+    """A fake coil driver and tracker over the API: play each commanded phase once on ``plant`` (built
+    from the command's fields, as a driver would) and post its frames, ``per_post`` frames per request
+    (one second of frames at 30 frames/s); every ``bad_every``-th request also post a bad one (each
+    kind in turn)."""
     obs = plant.initial()
     for t, fr in zip(obs.time_s, obs.position_m):
         assert client.post("/frames", json=frame_rows(robots, float(t), fr)).status_code == 200
     assert client.post("/control/start").json()["status"] == "running"
-    played, n, kinds, last = -1, 0, {}, float(obs.time_s[-1])
+    played, n, posts, kinds, last = -1, 0, 0, {}, float(obs.time_s[-1])
     bad = [
         (lambda t: b"{oops", 400),
         (lambda t: json.dumps({"time_s": t + 1e-3, "robot": "Z", "x_m": 0, "y_m": 0, "z_m": 0}), 422),
@@ -143,31 +146,41 @@ def _drive(client: TestClient, plant: SimulatedPlant, robots: list[str], bad_eve
         ph = Phase(axis=cmd["axis_vector"], waveform=cmd["waveform"], frequency_Hz=cmd["frequency_Hz"],
                    amplitude_T=cmd["amplitude_T"], duty=cmd["duty"], n_cycles=cmd["cycles"])  # what a driver plays
         obs = plant.apply(ph)
-        for t, fr in zip(obs.time_s, obs.position_m):
-            n += 1
-            if bad_every and n % bad_every == 0:
-                make, status = bad[len(kinds) % len(bad)]
-                r = client.post("/frames", content=make(float(t)))
+        for k in range(0, obs.n_frames, per_post):
+            posts += 1
+            if bad_every and posts % bad_every == 0:
+                make, status = bad[sum(kinds.values()) % len(bad)]
+                r = client.post("/frames", content=make(float(obs.time_s[k])))
                 assert r.status_code == status and "\n" not in r.json()["error"], r.json()
                 kinds[status] = kinds.get(status, 0) + 1
-            r = client.post("/frames", json=frame_rows(robots, float(t), fr))
+            rows = [row for t, fr in zip(obs.time_s[k:k + per_post], obs.position_m[k:k + per_post])
+                    for row in frame_rows(robots, float(t), fr)]
+            r = client.post("/frames", json=rows)
             assert r.status_code == 200, r.json()
-            last = float(t)
+            n += min(per_post, obs.n_frames - k)
+            last = float(obs.time_s[min(k + per_post, obs.n_frames) - 1])
     raise AssertionError("the session did not end in time")
 
 
 def test_a_tracker_at_30_frames_per_second_over_the_api(setup, tmp_path):
-    req, pb, _ = setup
-    lab = build_lab(req, tmp_path / "log", problem=pb, autostart=False)
+    """A short session (30-60 um moves, 60 s probes) tracked at 30 frames/s (~40,000 frames)."""
+    req, _, d = setup
+    tiny = d / "tiny.toml"
+    tiny.write_text(REQUEST.replace("[0.1, 0.06, 0.0]", "[0.03, 0.02, 0.0]").replace("[0.56, 0.05, 0.02]", "[0.52, 0.025, 0.01]")
+                    .replace("[1.05, 0.1, 0.0]", "[1.02, 0.03, 0.0]"))
+    pb = coarse_problem(tiny, d / "cache")
+    pb.controller = replace(pb.controller, probe_s=60.0)
+    lab = build_lab(tiny, tmp_path / "log", problem=pb, autostart=False)
     plant = SimulatedPlant(pb.robots, pb.starts_m, scatter=0.2, noise_m=2e-6, frame_rate_Hz=30.0, seed=5,
                            settings=COARSE)
     lab.start()
     with TestClient(lab.app) as client:
         assert client.get("/command").json()["command"] == "hold"
         assert client.post("/control/pause").status_code == 409  # not started
-        out = _drive(client, plant, pb.names, bad_every=997)
+        out = _drive(client, plant, pb.names, bad_every=97)
         st = client.get("/state").json()
     assert st["status"] == "converged", st
+    assert out["frames"] > 10_000
     assert np.all(np.linalg.norm(plant.true_positions_m - pb.targets_m, axis=1) <= pb.controller.tolerance_m)
     assert set(out["bad"]) == {400, 409, 422} and st["rejected"] == sum(out["bad"].values())
     rows = _positions_rows(tmp_path / "log" / "positions.csv")
@@ -234,7 +247,7 @@ def test_a_killed_server_resumes_from_its_log_exactly(setup, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     args = [sys.executable, str(script), str(req), str(d / "cache"), str(tmp_path / "log")]
     port = _free_port()
-    p = subprocess.Popen([*args, str(port)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    p = subprocess.Popen([*args, str(port)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline, st = time.monotonic() + 120, None
         while time.monotonic() < deadline:
@@ -248,7 +261,7 @@ def test_a_killed_server_resumes_from_its_log_exactly(setup, tmp_path):
         p.wait()
     killed_at = read_phase_table(tmp_path / "log" / "phase_table.csv")
     port = _free_port()
-    p = subprocess.Popen([*args, str(port)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    p = subprocess.Popen([*args, str(port)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:

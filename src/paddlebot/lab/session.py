@@ -115,6 +115,7 @@ class LabSession:
         self.result: Any = None
         self._track: list[tuple[float, np.ndarray]] = []
         self._thread: threading.Thread | None = None
+        self._coils_of: tuple[int, dict | None] = (-1, None)  # the current phase's coil rows (index, rows)
         self.resumed = self._open_log({"problem": problem_key(problem), "robots": self.robots, **(key_extra or {})})
 
     # ------------------------------------------------------------------ the log
@@ -384,6 +385,11 @@ class LabSession:
         if self.current is not None:
             k, ph, start, end = self.current
             cur = {"index": k, **_phase_dict(ph), "start_s": start, "end_s": end}
+        coils = None
+        if cur is not None and self.coil_rows is not None:
+            if self._coils_of[0] != cur["index"]:
+                self._coils_of = (cur["index"], self.coil_rows(self.current[1]))
+            coils = self._coils_of[1]
         return {
             "status": self.status, "reason": self.reason, "version": self.version,
             "robots": self.robots, "tolerance_m": self.tolerance_m,
@@ -395,7 +401,7 @@ class LabSession:
             "program_end_s": self.t_end, "phases_commanded": len(self.commanded), "frames": len(self.store),
             "rejected": self.rejected, "current_phase": cur, "steps": max(len(pts) - 1, 0),
             "plan_time_s": _finite(self.live.plan_time_s), "first_plan_time_s": _finite(self.live.first_plan_time_s),
-            "resumed": self.resumed,
+            "resumed": self.resumed, "coils": coils,
         }
 
     def dashboard(self) -> dict:

@@ -82,7 +82,7 @@ function draw(d) {
     const L = d.maps.learned[i];
     if (L) {
       const hi = L.mean.map((m, k) => um(m + 2 * L.sd[k])), lo = L.mean.map((m, k) => um(m - 2 * L.sd[k]));
-      mt.push({ x: f.concat([...f].reverse()), y: hi.concat([...lo].reverse()), fill: "toself", fillcolor: c + "22", line: { width: 0 }, name: `${r} learned ±2 sd`, legendgroup: r, hoverinfo: "skip" });
+      mt.push({ x: f.concat([...f].reverse()), y: hi.concat([...lo].reverse()), mode: "lines", fill: "toself", fillcolor: c + "22", line: { width: 0 }, name: `${r} learned ±2 sd`, legendgroup: r, hoverinfo: "skip" });
       mt.push({ x: f, y: L.mean.map(um), mode: "lines", line: { color: c, width: 2 }, name: `${r} learned`, legendgroup: r });
       const ms = d.maps.measured_Hz[i] || [];
       const interp = (x) => { let k = f.findIndex((v) => v >= x); if (k <= 0) k = 1; const w = (Math.log(x) - Math.log(f[k - 1])) / (Math.log(f[k]) - Math.log(f[k - 1])); return um(L.mean[k - 1] * (1 - w) + L.mean[k] * w); };
