@@ -7,7 +7,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: install demo demo-quick test bench clean
+.PHONY: install chromium demo demo-quick test bench clean
 
 $(BIN)/activate: pyproject.toml
 	@test -n "$(PY)" || { echo "error: no Python 3.11-3.13 on PATH (set PY=/path/to/python)"; exit 1; }
@@ -18,6 +18,16 @@ $(BIN)/activate: pyproject.toml
 
 install: $(BIN)/activate
 
+# tests/test_lab_browser.py drives a system Chromium (Playwright cannot download its own browser here):
+# Debian's chromium, installed when none is on PATH (as root, or with sudo); PADDLEBOT_CHROMIUM=/path skips this
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+chromium:
+	@test -n "$$PADDLEBOT_CHROMIUM" || command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	{ echo "installing Debian's chromium for the dashboard's browser test"; \
+	  $(SUDO) apt-get install -y -q chromium >/dev/null 2>&1 || \
+	  { $(SUDO) apt-get update -q >/dev/null 2>&1 && $(SUDO) apt-get install -y -q chromium >/dev/null; } || \
+	  { echo "error: cannot install chromium with apt-get; install it or set PADDLEBOT_CHROMIUM=/path/to/chromium"; exit 1; }; }
+
 demo: install
 	$(BIN)/paddlebot reproduce --out $(OUT)
 
@@ -27,7 +37,7 @@ demo-quick: install
 # the import contracts ([tool.importlinter] in pyproject.toml), then every test (slow ones too) on 2 processes
 # (one BLAS thread each: two processes on two cores);
 # `$(BIN)/python -m pytest -m "not slow"` is the quick local subset
-test: install
+test: install chromium
 	$(BIN)/lint-imports
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2
 

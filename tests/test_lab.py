@@ -282,3 +282,28 @@ def test_a_killed_server_resumes_from_its_log_exactly(setup, tmp_path):
     assert rows == _positions_rows(tmp_path / "ref" / "positions.csv")
     events = [json.loads(x)["event"] for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
     assert events.count("phase") == len(want) and "resume-log" in events
+
+
+def test_lab_command_mistakes_end_in_one_line(setup, tmp_path):
+    from typer.testing import CliRunner
+
+    from paddlebot.cli import app
+
+    req, pb, _ = setup
+    runner = CliRunner()
+    cases = [
+        ([str(tmp_path / "missing.toml")], "missing.toml"),
+        ([str(req), "--speedup", "-1"], "--speedup -1"),
+        ([str(req), "--port", "70000"], "--port 70000"),
+        ([str(req), "--scatter", "3"], "--scatter 3"),
+        ([str(req), "--log", str(req)], "is a file"),
+    ]
+    for args, words in cases:
+        res = runner.invoke(app, ["lab", *args, "--log", str(tmp_path / "log")] if "--log" not in args else ["lab", *args])
+        assert res.exit_code == 2 and words in res.output and len(res.output.strip().splitlines()) == 1, (args, res.output)
+    # a log of another session is not resumed
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "session.json").write_text(json.dumps({"key": {"problem": "something else"}}))
+    with pytest.raises(Exception, match="holds a session of another problem"):
+        build_lab(req, other, problem=pb)

@@ -482,6 +482,12 @@ def lab(
         _fail(f"--port {port}: must lie in 1-65535")
     if not (0 <= margin_mm <= 1e3):
         _fail(f"--workspace-margin-mm {margin_mm:g}: must lie in [0, 1000] mm")
+    from .control.openloop.request import load_plan_request
+
+    try:  # the request and every robot file it names, before any computing
+        load_plan_request(request_toml)
+    except ConfigError as e:
+        _fail(str(e))
     _out_dir(log, "--log")
     sim = SimulationOptions(scatter, units.from_um(noise_um), frame_rate, seed, speedup) if simulate else None
     with _one_line_warnings():

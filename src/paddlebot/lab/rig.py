@@ -42,6 +42,7 @@ class SimulatedRig:
             raise ValueError(f"speedup = {speedup!r} must be > 0 (x real time) or 0 (as fast as it goes)")
         self.session, self.plant, self.speedup = session, plant, float(speedup)
         self.error: str | None = None
+        self.truth: list[tuple[float, np.ndarray]] = []  # (time s, true positions m) at rest and at each phase's end
         self._thread: threading.Thread | None = None
 
     def start(self) -> threading.Thread:
@@ -49,8 +50,10 @@ class SimulatedRig:
         self._thread.start()
         return self._thread
 
-    def true_positions_m(self) -> np.ndarray | None:
-        return getattr(self.plant, "true_positions_m", None)
+    def true_positions_at(self, time_s: float) -> np.ndarray | None:
+        """The true positions (m) at the last phase end at or before ``time_s`` (None: none yet)."""
+        hits = [p for t, p in self.truth if t <= time_s + 1e-9 * max(abs(time_s), 1.0)]
+        return hits[-1] if hits else None
 
     def _post(self, t: float, frame: np.ndarray) -> None:
         s = self.session
@@ -65,6 +68,7 @@ class SimulatedRig:
         s = self.session
         try:
             obs = self.plant.initial()
+            self.truth.append((0.0, np.array(self.plant.true_positions_m, float)))
             for t, fr in zip(obs.time_s, obs.position_m):
                 self._post(float(t), fr)
             k = 0
@@ -72,8 +76,9 @@ class SimulatedRig:
                 got = s.wait_for_phase(k)
                 if got is None:
                     return
-                phase, start, _ = got
+                phase, start, end = got
                 obs = self.plant.apply(phase)
+                self.truth.append((end, np.array(self.plant.true_positions_m, float)))
                 wall0 = time.monotonic()
                 for t, fr in zip(obs.time_s, obs.position_m):
                     if self.speedup > 0:

@@ -98,8 +98,10 @@ def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: Simula
             plant = FaultyTracks(plant, simulate.faults, seed=simulate.seed)
         rig = SimulatedRig(session, plant, simulate.speedup)
 
-        def extra() -> dict:  # the simulation's truth, for the people watching (no decision reads it)
-            true = np.asarray(plant.true_positions_m, float)
+        def extra() -> dict:  # the simulation's truth where the estimate is, for the people watching (no decision reads it)
+            true = rig.true_positions_at(session.state()["estimate_time_s"])
+            if true is None:
+                return {}
             return {"true_errors_m": dict(zip(session.robots, np.linalg.norm(true - session.targets_m, axis=1).tolist())),
                     "true_position_m": dict(zip(session.robots, true.tolist()))}
 

@@ -72,7 +72,7 @@ class _Live:
     points: list[dict] = field(default_factory=list)  # per step: time_s, estimate, sd
     plan_ahead: list[list[list[float]]] = field(default_factory=list)  # per robot: positions along the plan
     maps: list[dict] = field(default_factory=list)  # per robot: learned mean and sd on the nominal grid
-    measured: list[list[float]] = field(default_factory=list)  # per robot: frequencies with a speed observation
+    measured: list[list[list[float]]] = field(default_factory=list)  # per robot: speed observations (f Hz, U m/s, sd m/s)
     plan_time_s: float = math.nan
     first_plan_time_s: float = math.nan
 
@@ -359,7 +359,7 @@ class LabSession:
                 mean, sd = m.posterior(m.f)
                 maps.append({"mean": mean.tolist(), "sd": sd.tolist()})
             lv.maps = maps
-            lv.measured = [sorted({float(o[0]) for o in m.obs.values()}) for m in est.speed]
+            lv.measured = [[[o[0], o[1], float(np.sqrt(o[2]))] for o in sorted(m.obs.values())] for m in est.speed]
             self.version += 1
 
     def wait(self, timeout_s: float | None = None) -> bool:
@@ -402,6 +402,7 @@ class LabSession:
             "rejected": self.rejected, "current_phase": cur, "steps": max(len(pts) - 1, 0),
             "plan_time_s": _finite(self.live.plan_time_s), "first_plan_time_s": _finite(self.live.first_plan_time_s),
             "resumed": self.resumed, "coils": coils,
+            "estimate_time_s": pts[-1]["time_s"] if pts else 0.0,  # the drive clock the estimates are for
         }
 
     def dashboard(self) -> dict:
@@ -423,7 +424,7 @@ class LabSession:
                 "maps": {"frequency_Hz": pb.maps[0].frequency.values.tolist(),
                          "nominal_m_s": [m.values.tolist() for m in pb.maps],
                          "nominal_sd_m_s": [_finite_list(read_speed_map(m).errors_m_s) for m in pb.maps],
-                         "learned": lv.maps, "measured_Hz": lv.measured},
+                         "learned": lv.maps, "measured": lv.measured},
             }
 
 

@@ -84,9 +84,9 @@ function draw(d) {
       const hi = L.mean.map((m, k) => um(m + 2 * L.sd[k])), lo = L.mean.map((m, k) => um(m - 2 * L.sd[k]));
       mt.push({ x: f.concat([...f].reverse()), y: hi.concat([...lo].reverse()), mode: "lines", fill: "toself", fillcolor: c + "22", line: { width: 0 }, name: `${r} learned ±2 sd`, legendgroup: r, hoverinfo: "skip" });
       mt.push({ x: f, y: L.mean.map(um), mode: "lines", line: { color: c, width: 2 }, name: `${r} learned`, legendgroup: r });
-      const ms = d.maps.measured_Hz[i] || [];
-      const interp = (x) => { let k = f.findIndex((v) => v >= x); if (k <= 0) k = 1; const w = (Math.log(x) - Math.log(f[k - 1])) / (Math.log(f[k]) - Math.log(f[k - 1])); return um(L.mean[k - 1] * (1 - w) + L.mean[k] * w); };
-      mt.push({ x: ms, y: ms.map(interp), mode: "markers", marker: { color: c, size: 7, symbol: "circle-open" }, name: `${r} measured`, legendgroup: r });
+      const ms = d.maps.measured[i] || [];
+      mt.push({ x: ms.map((o) => o[0]), y: ms.map((o) => um(o[1])), error_y: { type: "data", array: ms.map((o) => 2 * um(o[2])), visible: true, color: c, thickness: 1 },
+        mode: "markers", marker: { color: c, size: 7, symbol: "circle-open" }, name: `${r} measured (±2 sd)`, legendgroup: r });
     }
   });
   Plotly.react("maps", mt, { title: { text: "speed maps: learned (±2 sd band) beside nominal", font: { size: 13 } },
