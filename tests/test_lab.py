@@ -298,9 +298,16 @@ def test_lab_command_mistakes_end_in_one_line(setup, tmp_path):
         ([str(req), "--scatter", "3"], "--scatter 3"),
         ([str(req), "--log", str(req)], "is a file"),
     ]
+    import socket
+
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    cases.append(([str(req), "--port", str(busy.getsockname()[1])], "cannot serve there"))
     for args, words in cases:
         res = runner.invoke(app, ["lab", *args, "--log", str(tmp_path / "log")] if "--log" not in args else ["lab", *args])
         assert res.exit_code == 2 and words in res.output and len(res.output.strip().splitlines()) == 1, (args, res.output)
+    busy.close()
     # a log of another session is not resumed
     other = tmp_path / "other"
     other.mkdir()

@@ -460,6 +460,8 @@ def lab(
     autostart: Optional[bool] = typer.Option(None, "--autostart/--no-autostart",
                                              help="start once every robot is seen at rest (default: with --simulate)"),
     margin_mm: float = typer.Option(10.0, "--workspace-margin-mm", help="workspace box: the nominal path +- this"),
+    exit_when_done: bool = typer.Option(False, "--exit-when-done", help="stop serving once the session is over "
+                                        "(exit 0 when it converged, 1 otherwise)"),
 ) -> None:
     """A live closed-loop session: tracker and coil driver over HTTP, a browser dashboard, a resumable log."""
     from .control.closedloop.montecarlo import ControlRequestError
@@ -488,6 +490,13 @@ def lab(
         load_plan_request(request_toml)
     except ConfigError as e:
         _fail(str(e))
+    import socket
+
+    try:  # the address, before the speed maps are computed
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as sock:
+            sock.bind((host, port))
+    except OSError as e:
+        _fail(f"--host {host} --port {port}: cannot serve there ({e.strerror or e})")
     _out_dir(log, "--log")
     sim = SimulationOptions(scatter, units.from_um(noise_um), frame_rate, seed, speedup) if simulate else None
     with _one_line_warnings():
@@ -501,9 +510,17 @@ def lab(
             console.print(f"resuming the session in {log}: {len(built.session.store)} frames, "
                           f"{len(built.session.logged)} phases logged", soft_wrap=True, markup=False)
         try:
-            serve(built, host, port, say=lambda m: console.print(m, soft_wrap=True, markup=False))
+            status = serve(built, host, port, say=lambda m: console.print(m, soft_wrap=True, markup=False),
+                           exit_when_done=exit_when_done)
         except OSError as e:
-            _fail(f"--host {host} --port {port}: cannot serve there ({e.strerror or e})")
+            _fail(f"--host {host} --port {port}: {e.strerror or e}")
+    st = built.session.state()
+    errs = ", ".join(f"{n} {units.um(e):.3g}" for n, e in st["errors_m"].items() if e is not None)
+    console.print(f"session {status} ({st['reason']}) after {st['program_end_s'] / 3600:.3g} h of drive, "
+                  f"{st['phases_commanded']} phases; estimated errors (um): {errs}; log: {log}", soft_wrap=True,
+                  markup=False)
+    if exit_when_done and status != "converged":
+        raise typer.Exit(1)
 
 
 @app.command()

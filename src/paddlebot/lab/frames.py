@@ -15,7 +15,7 @@ import bisect
 import json
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 

@@ -9,6 +9,8 @@ starts the controller and the rig and runs the app on uvicorn until interrupted.
 from __future__ import annotations
 
 import secrets
+import threading
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
@@ -109,14 +111,28 @@ def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: Simula
     return Lab(session, rig, token, create_app(session, token, extra))
 
 
-def serve(lab: Lab, host: str = "127.0.0.1", port: int = 8050, say: Callable[[str], None] = print) -> None:
+def serve(lab: Lab, host: str = "127.0.0.1", port: int = 8050, say: Callable[[str], None] = print,
+          exit_when_done: bool = False, linger_s: float = 3.0) -> str:
     """Start the controller (and the rig) and serve the app until interrupted (Ctrl-C keeps the log:
-    the same --log resumes)."""
+    the same --log resumes), or with ``exit_when_done`` until ``linger_s`` after the session is over
+    (the dashboards' last update). Returns the session's status."""
     import uvicorn
 
+    server = uvicorn.Server(uvicorn.Config(lab.app, host=host, port=port, log_level="warning",
+                                           timeout_graceful_shutdown=2))
     lab.start()
     url = f"http://{'localhost' if host in LOOPBACK else host}:{port}/" + (f"?token={lab.token}" if lab.token else "")
     say(f"dashboard: {url}")
     if lab.token:
         say(f"token: {lab.token} (Authorization: Bearer TOKEN, or ?token=TOKEN)")
-    uvicorn.run(lab.app, host=host, port=port, log_level="warning", timeout_graceful_shutdown=2)
+    if exit_when_done:
+        def watch() -> None:
+            lab.session.wait()
+            time.sleep(linger_s)
+            server.should_exit = True
+
+        threading.Thread(target=watch, name="paddlebot-lab-exit", daemon=True).start()
+    server.run()
+    if not server.started:
+        raise OSError(f"cannot serve on {host}:{port} (in use, or not an address of this machine)")
+    return lab.session.status
