@@ -32,10 +32,10 @@ from pathlib import Path
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import httpx  # noqa: E402
-import numpy as np  # noqa: E402
-from rich.console import Console  # noqa: E402
-from rich.table import Table  # noqa: E402
+import httpx
+import numpy as np
+from rich.console import Console
+from rich.table import Table
 
 ROOT = Path(__file__).resolve().parents[1]
 EX = ROOT / "examples" / "robots"
@@ -119,7 +119,7 @@ def frames_under_load(seconds: float, dashboards: int = 3, rate: float = 30.0) -
         robots = st["robots"]
         at = np.zeros((len(robots), 3))  # the robots stay where they start: the server's work is the same
         at[:, 0] = np.arange(len(robots)) * 0.6e-3
-        frame = lambda t: [{"time_s": t, "robot": r, "x_m": p[0], "y_m": p[1], "z_m": p[2]}  # noqa: E731
+        frame = lambda t: [{"time_s": t, "robot": r, "x_m": p[0], "y_m": p[1], "z_m": p[2]}
                            for r, p in zip(robots, at)]
         for k in range(10):
             client.post("/frames", json=frame(-1.0 + k * 0.1))
@@ -173,7 +173,11 @@ def frames_under_load(seconds: float, dashboards: int = 3, rate: float = 30.0) -
 
 def session_against_batch(speedups: list[float], seed: int = 0) -> list[dict]:
     from paddlebot.control.closedloop.controller import run_closed_loop
-    from paddlebot.control.closedloop.montecarlo import Case, problem_from_request, trial_plant
+    from paddlebot.control.closedloop.montecarlo import (
+        Case,
+        problem_from_request,
+        trial_plant,
+    )
     from paddlebot.control.openloop.request import load_plan_request
     from paddlebot.lab.serve import SimulationOptions, build_lab
     from paddlebot.workflows.plan import request_speed_map_fn

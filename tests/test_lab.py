@@ -23,8 +23,16 @@ from fastapi.testclient import TestClient
 
 from paddlebot.configfiles import load_robot
 from paddlebot.control.closedloop.controller import run_closed_loop
-from paddlebot.control.closedloop.montecarlo import Case, problem_from_request, trial_plant
-from paddlebot.control.closedloop.plant import SimulatedPlant, read_phase_table, read_positions
+from paddlebot.control.closedloop.montecarlo import (
+    Case,
+    problem_from_request,
+    trial_plant,
+)
+from paddlebot.control.closedloop.plant import (
+    SimulatedPlant,
+    read_phase_table,
+    read_positions,
+)
 from paddlebot.control.openloop.plan import Phase
 from paddlebot.lab.frames import FrameError, parse_frames
 from paddlebot.lab.rig import frame_rows
@@ -46,7 +54,7 @@ REQUEST = (
 
 
 def coarse_problem(req: Path, cache: Path):
-    fn = lambda cp, f, field=None: speed_map(load_robot(cp), f, field=field, settings=COARSE,  # noqa: E731
+    fn = lambda cp, f, field=None: speed_map(load_robot(cp), f, field=field, settings=COARSE,
                                              client="serial", cache_dir=cache)
     pb = problem_from_request(req, fn, 10e-3, 0)
     pb.solver = COARSE

@@ -27,7 +27,7 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--
 
 
 @pytest.fixture
-def server(setup, tmp_path):  # noqa: F811
+def server(setup, tmp_path):  # noqa: F811 - the fixture imported above
     req, pb, _ = setup
     lab = build_lab(req, tmp_path / "log", simulate=replace(SIM, speedup=1000.0), problem=pb, autostart=False)
     port = _free_port()

@@ -23,7 +23,12 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request
-from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, StreamingResponse
+from fastapi.responses import (
+    FileResponse,
+    HTMLResponse,
+    JSONResponse,
+    StreamingResponse,
+)
 
 from .frames import FrameError
 from .session import LabSession
@@ -62,7 +67,7 @@ def create_app(session: LabSession, token: str | None = None, extra_state: Any =
         return st
 
     @app.middleware("http")
-    async def _token(request: Request, call_next):  # noqa: ANN001, ANN202
+    async def _token(request: Request, call_next):
         if request.url.path not in ("/", "/static/dashboard.js", "/static/plotly.min.js") and not authorized(request):
             return refuse(401, "a token is required: Authorization: Bearer TOKEN or ?token=TOKEN (printed at the start)")
         return await call_next(request)
@@ -111,7 +116,7 @@ def create_app(session: LabSession, token: str | None = None, extra_state: Any =
 
     @app.get("/events")
     async def events(request: Request) -> StreamingResponse:
-        async def stream():  # noqa: ANN202
+        async def stream():
             seen, quiet = -1, 0.0
             while not await request.is_disconnected():
                 if session.version != seen:

@@ -89,7 +89,7 @@ class SimulatedRig:
                         return
                     self._post(float(t), fr)
                 k += 1
-        except Exception as err:  # noqa: BLE001 - shown in the session's state
+        except Exception as err:
             self.error = f"{type(err).__name__}: {err}"
             with s.cv:
                 if not s.over:

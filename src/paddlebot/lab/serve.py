@@ -17,7 +17,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..control.closedloop.montecarlo import Case, Problem, problem_from_request, trial_plant
+from ..control.closedloop.montecarlo import (
+    Case,
+    Problem,
+    problem_from_request,
+    trial_plant,
+)
 from ..control.openloop.coil_export import coil_phase_table
 from ..control.openloop.plan import Phase, Plan
 from ..control.openloop.request import load_plan_request

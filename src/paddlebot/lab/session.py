@@ -324,7 +324,7 @@ class LabSession:
                 self.version += 1
                 self.cv.notify_all()
             return
-        except Exception as err:  # noqa: BLE001 - the session reports it and the server stays up
+        except Exception as err:
             with self.cv:
                 self.status, self.reason = "error", f"{type(err).__name__}: {err}"
                 self._event("error", reason=self.reason)
