@@ -322,3 +322,25 @@ def test_lab_command_mistakes_end_in_one_line(setup, tmp_path):
     (other / "session.json").write_text(json.dumps({"key": {"problem": "something else"}}))
     with pytest.raises(Exception, match="holds a session of another problem"):
         build_lab(req, other, problem=pb)
+
+
+def test_a_robot_tracked_outside_the_workspace_stops_the_field(setup, tmp_path):
+    req, pb, _ = setup
+    lab = build_lab(req, tmp_path / "log", problem=pb, autostart=False)
+    s, lo = lab.session, lab.session.box_m[0]
+    inside = pb.starts_m
+    for k in range(29):  # refused one by one (a glitch), the session carries on
+        fr = inside.copy()
+        fr[1] = lo - 1e-3
+        with pytest.raises(FrameError, match="outside the workspace"):
+            s.post_frames(json.dumps(frame_rows(pb.names, -10.0 + k * 0.1, fr)))
+        assert s.status == "waiting"
+    s.post_frames(json.dumps(frame_rows(pb.names, -5.0, inside)))  # seen inside again: the count restarts
+    for k in range(30):
+        fr = inside.copy()
+        fr[1] = lo - 1e-3
+        with pytest.raises(FrameError):
+            s.post_frames(json.dumps(frame_rows(pb.names, -4.0 + k * 0.1, fr)))
+    assert s.status == "stopped" and "B tracked outside the workspace in 30 frames" in s.reason
+    assert s.command()["command"] == "stop" and s.rejected == 59
+    s.close()
