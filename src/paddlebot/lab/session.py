@@ -75,6 +75,7 @@ class _Live:
     measured: list[list[list[float]]] = field(default_factory=list)  # per robot: speed observations (f Hz, U m/s, sd m/s)
     plan_time_s: float = math.nan
     first_plan_time_s: float = math.nan
+    plans_cut: int = 0  # re-plans whose MILP stopped at its time limit (not repeatable on a resume)
 
 
 class LabSession:
@@ -346,6 +347,10 @@ class LabSession:
         with self.cv:
             lv = self.live
             if event == "plan":
+                cut = [ax for ax, i in info["plan"].per_axis.items() if "time limit" in str(i.get("status", ""))]
+                if cut:  # a decision the clock cut short: a resumed session may not make it again
+                    lv.plans_cut += 1
+                    self._event("plan-cut-by-time-limit", axes=cut)
                 lv.plan_time_s = float(info["plan"].total_time_s)
                 if math.isnan(lv.first_plan_time_s):
                     lv.first_plan_time_s = lv.plan_time_s
@@ -401,7 +406,7 @@ class LabSession:
             "program_end_s": self.t_end, "phases_commanded": len(self.commanded), "frames": len(self.store),
             "rejected": self.rejected, "current_phase": cur, "steps": max(len(pts) - 1, 0),
             "plan_time_s": _finite(self.live.plan_time_s), "first_plan_time_s": _finite(self.live.first_plan_time_s),
-            "resumed": self.resumed, "coils": coils,
+            "resumed": self.resumed, "coils": coils, "plans_cut_by_time_limit": self.live.plans_cut,
             "estimate_time_s": pts[-1]["time_s"] if pts else 0.0,  # the drive clock the estimates are for
         }
 
