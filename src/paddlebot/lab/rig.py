@@ -4,7 +4,8 @@
 session commands, plays it on a plant (control.closedloop.plant.SimulatedPlant, possibly wrapped in
 track faults), and posts the plant's frames through :meth:`LabSession.post_frames`, the tracker's own
 door (the same checks and the same log), ``speedup`` times faster than real time (0: as fast as
-the simulation goes). Restarted on a resumed session, it plays the logged phases again (the plant
+the simulation goes). With ``autostart`` it starts the session once its frames at rest are posted.
+Restarted on a resumed session, it plays the logged phases again (the plant
 is seeded, so its truth and frames are the same) and posts only the frames the log lacks.
 """
 
@@ -37,10 +38,10 @@ def frame_rows(robots: list[str], t: float, frame_m: np.ndarray) -> list[dict]:
 class SimulatedRig:
     """Driver and tracker played by ``plant`` (see the module docstring)."""
 
-    def __init__(self, session: LabSession, plant: Any, speedup: float = 1000.0) -> None:
+    def __init__(self, session: LabSession, plant: Any, speedup: float = 1000.0, autostart: bool = True) -> None:
         if not (speedup == 0 or (speedup > 0 and math.isfinite(speedup))):
             raise ValueError(f"speedup = {speedup!r} must be > 0 (x real time) or 0 (as fast as it goes)")
-        self.session, self.plant, self.speedup = session, plant, float(speedup)
+        self.session, self.plant, self.speedup, self.autostart = session, plant, float(speedup), autostart
         self.error: str | None = None
         self.truth: list[tuple[float, np.ndarray]] = []  # (time s, true positions m) at rest and at each phase's end
         self._thread: threading.Thread | None = None
@@ -71,6 +72,11 @@ class SimulatedRig:
             self.truth.append((0.0, np.array(self.plant.true_positions_m, float)))
             for t, fr in zip(obs.time_s, obs.position_m):
                 self._post(float(t), fr)
+            if self.autostart and not s.started:  # once every frame at rest is in (the start takes them all)
+                try:
+                    s.control("start")
+                except FrameError:
+                    pass  # started meanwhile, or over
             k = 0
             while True:
                 got = s.wait_for_phase(k)

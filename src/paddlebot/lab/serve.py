@@ -92,8 +92,9 @@ def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: Simula
     twin_field = None if problem.coils is None else problem.coils.centre_field
     if simulate is not None:
         problem = replace(problem, controller=replace(problem.controller, noise_m=max(simulate.noise_m, 1e-9)))
+    autostart = simulate is not None if autostart is None else autostart
     session = LabSession(problem, log_dir, key_extra=key, coil_rows=_coil_rows(problem),
-                         autostart=simulate is not None if autostart is None else autostart, twin_field=twin_field)
+                         autostart=autostart and simulate is None, twin_field=twin_field)
     rig = None
     extra = None
     if simulate is not None:
@@ -103,7 +104,7 @@ def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: Simula
             from ..control.closedloop.tracks import FaultyTracks
 
             plant = FaultyTracks(plant, simulate.faults, seed=simulate.seed)
-        rig = SimulatedRig(session, plant, simulate.speedup)
+        rig = SimulatedRig(session, plant, simulate.speedup, autostart=autostart)
 
         def extra() -> dict:  # the simulation's truth where the estimate is, for the people watching (no decision reads it)
             true = rig.true_positions_at(session.state()["estimate_time_s"])

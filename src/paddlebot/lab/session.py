@@ -47,13 +47,15 @@ from ..control.openloop.plan import Phase, Plan
 from ..speedmap_format import read_speed_map
 from .frames import TIME_EPS_S, Frame, FrameError, FrameStore, parse_frames
 
-__all__ = ["LabSession", "SessionAborted", "LogMismatchError", "STATUSES"]
+__all__ = ["LabSession", "SessionAborted", "LogMismatchError", "STATUSES", "AUTOSTART_FRAMES"]
 
 #: running: playing; paused: holding at a phase boundary; converged: every robot within the tolerance;
 #: aborted: by a person; stopped: the safety check turned the field off; ended: the loop gave up
 #: (time budget, step limit, infeasible); waiting: for the start; error: the session could not go on.
 STATUSES = ("waiting", "running", "paused", "converged", "aborted", "stopped", "ended", "error")
 _OUTSIDE_STOP_ROWS = 30  # this many refused rows in a row of one robot outside the workspace: stop the field
+#: --autostart with a real tracker: the session starts once every robot was seen at rest this many times
+AUTOSTART_FRAMES = 10
 _TRACK_POINTS = 4000  # the dashboard's tracked positions: the latest this many frames (and every phase end)
 
 
@@ -443,8 +445,8 @@ class _LabPlant:
     def initial(self) -> Observation:
         s = self.s
         with s.cv:
-            if s.autostart and not s.started:
-                s.cv.wait_for(lambda: s.over or np.all(s.store.seen(0.0) > 0))
+            if s.autostart and not s.started:  # every robot seen at rest AUTOSTART_FRAMES times: start
+                s.cv.wait_for(lambda: s.over or np.all(s.store.seen(0.0) >= AUTOSTART_FRAMES))
                 if not s.over and not s.started:
                     s.started, s.status = True, "running"
                     s._event("start", auto=True)
