@@ -344,3 +344,29 @@ def test_a_robot_tracked_outside_the_workspace_stops_the_field(setup, tmp_path):
     assert s.status == "stopped" and "B tracked outside the workspace in 30 frames" in s.reason
     assert s.command()["command"] == "stop" and s.rejected == 59
     s.close()
+
+
+def test_a_session_on_faulty_tracks_converges_and_its_log_replays(setup, tmp_path):
+    """Mis-detections 300 um off, lost robots and a slow drift, through the rig and the API's checks:
+    the session converges, every frame is logged as posted (lost robots as empty coordinates), and
+    the batch loop on a ReplayPlant of the log makes the same decisions."""
+    from paddlebot.control.closedloop.plant import ReplayPlant
+    from paddlebot.control.closedloop.tracks import TrackFaults
+
+    req, pb, _ = setup
+    sim = replace(SIM, faults=TrackFaults(outlier_frac=0.05, missing_frac=0.05, drift_m_s=2e-9))
+    lab = build_lab(req, tmp_path / "log", simulate=sim, problem=pb)
+    lab.start()
+    assert lab.session.wait(120)
+    st = lab.session.state()
+    assert st["status"] == "converged" and st["rejected"] == 0, st
+    true = lab.rig.true_positions_at(st["estimate_time_s"])
+    assert np.all(np.linalg.norm(true - pb.targets_m, axis=1) <= pb.controller.tolerance_m)
+    _, t, pos = read_positions(tmp_path / "log" / "positions.csv", pb.names)
+    seen = np.isfinite(pos[:, :, 0])
+    assert 0.02 < 1 - seen.mean() < 0.09  # lost robot-frames, kept in the log as such
+    log = tmp_path / "log"
+    replay = ReplayPlant(log / "phase_table.csv", log / "positions.csv")
+    res = run_closed_loop(replay, pb.robots, pb.maps, pb.targets_m, lab.session.problem.controller, solver=COARSE)
+    assert [p.model_dump() for p in res.executed.phases] == [p.model_dump() for p in lab.session.commanded]
+    lab.session.close()

@@ -454,6 +454,11 @@ def lab(
     speedup: float = typer.Option(1000.0, "--speedup", help="simulated rig: x real time (0: as fast as it goes)"),
     frame_rate: float = typer.Option(0.1, "--frame-rate", help="simulated tracker: frames per second (phase-locked)"),
     seed: int = typer.Option(0, "--seed", help="simulated robots and noise"),
+    outliers: float = typer.Option(0.0, "--outliers", help="simulated tracker: fraction of robot-frames mis-detected "
+                                   "300 um off"),
+    missing: float = typer.Option(0.0, "--missing", help="simulated tracker: fraction of robot-frames lost (bursts of 3)"),
+    drift_um_s: float = typer.Option(0.0, "--drift-um-s", help="simulated fluid: a common drift of every robot (um/s; "
+                                     "0.002 is slow)"),
     host: str = typer.Option("127.0.0.1", "--host", help="bind address (beyond the loopback a token is required)"),
     port: int = typer.Option(8050, "--port", help="TCP port"),
     log: Path = typer.Option(Path("out/lab"), "--log", help="session log directory (an existing one is resumed)"),
@@ -498,7 +503,16 @@ def lab(
     except OSError as e:
         _fail(f"--host {host} --port {port}: cannot serve there ({e.strerror or e})")
     _out_dir(log, "--log")
-    sim = SimulationOptions(scatter, units.from_um(noise_um), frame_rate, seed, speedup) if simulate else None
+    for name, v in (("--outliers", outliers), ("--missing", missing)):
+        if not (0 <= v < 0.5):
+            _fail(f"{name} {v:g}: a fraction of robot-frames in [0, 0.5)")
+    if not (0 <= drift_um_s < 10):
+        _fail(f"--drift-um-s {drift_um_s:g}: must lie in [0, 10) um/s")
+    from .control.closedloop.tracks import TrackFaults
+
+    faults = TrackFaults(outlier_frac=outliers, missing_frac=missing, drift_m_s=units.from_um(drift_um_s))
+    sim = (SimulationOptions(scatter, units.from_um(noise_um), frame_rate, seed, speedup, None if faults.none else faults)
+           if simulate else None)
     with _one_line_warnings():
         try:
             console.log("speed maps and the nominal plan")

@@ -23,6 +23,7 @@ from ..control.closedloop.montecarlo import (
     problem_from_request,
     trial_plant,
 )
+from ..control.closedloop.tracks import TrackFaults
 from ..control.openloop.coil_export import coil_phase_table
 from ..control.openloop.plan import Phase, Plan
 from ..control.openloop.request import load_plan_request
@@ -45,7 +46,7 @@ class SimulationOptions:
     frame_rate_Hz: float = 0.1
     seed: int = 0
     speedup: float = 1000.0
-    faults: Any = None  # control.closedloop.tracks.TrackFaults, or None: clean tracks
+    faults: TrackFaults | None = None  # mis-detections, lost robots, a common drift (None: clean tracks)
 
     def key(self) -> dict:
         """What a resumed simulation must share with the logged one (not the speedup)."""
@@ -98,12 +99,9 @@ def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: Simula
     rig = None
     extra = None
     if simulate is not None:
-        plant = trial_plant(problem, Case("lab", simulate.scatter, simulate.noise_m, frame_rate_Hz=simulate.frame_rate_Hz),
-                            simulate.seed)
-        if simulate.faults is not None:
-            from ..control.closedloop.tracks import FaultyTracks
-
-            plant = FaultyTracks(plant, simulate.faults, seed=simulate.seed)
+        faults = None if simulate.faults is None or simulate.faults.none else simulate.faults
+        plant = trial_plant(problem, Case("lab", simulate.scatter, simulate.noise_m, frame_rate_Hz=simulate.frame_rate_Hz,
+                                          faults=faults), simulate.seed)
         rig = SimulatedRig(session, plant, simulate.speedup, autostart=autostart)
 
         def extra() -> dict:  # the simulation's truth where the estimate is, for the people watching (no decision reads it)

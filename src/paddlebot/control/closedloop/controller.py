@@ -10,7 +10,8 @@ plays one chunk of it, and updates the estimates from the frames taken meanwhile
   at most ``max_chunk_s``;
 - the end game (within ``end_game_m``): frequencies >= ``end_game_min_Hz`` only (small switch
   transients), the tolerance's band, the targets shifted by the transients the nominal twin
-  predicts for the plan's own sequence, and the plan played whole before looking again;
+  predicts for the plan's own sequence and by the common drift the estimator predicts over it (far
+  from the targets: over the whole remaining plan), and the plan played whole before looking again;
 - every chunk shortened so that no robot's predicted position (``safety_sigmas`` sd and
   ``safety_margin_m`` included) leaves the workspace box;
 
@@ -67,6 +68,7 @@ class ControllerSettings:
     probe_error_frac: float = 0.3  # ... or its error over the phase is below this x the tolerance
     probe_first: bool = True  # probe every unknown frequency of the plan before the long phases
     adjust_transients: bool = True  # aim past the predicted switch transients
+    adjust_drift: bool = True  # ... and past the common drift the estimator predicts over the plan
     transient_iterations: int = 3
     budget_factor: float = 3.0  # time budget = this x the first plan's time (or it + min_budget_s), unless time_budget_s
     # ... raised after each re-plan to the time spent + this x the plan on the learned maps (robots slower
@@ -194,6 +196,11 @@ class _Loop:
                 off[i] += ph.axis_vector * k * tr[p, i]
         return off
 
+    def drift_offsets(self, phases: Sequence[Phase]) -> np.ndarray:
+        """(n, 3) displacement the predicted common drift adds over the phases (m; the same for every robot)."""
+        d, _ = self.est.drift_m(sum(ph.duration_s for ph in phases), self.t)
+        return np.broadcast_to(d, (len(self.names), 3)).copy()
+
     def plan(self, positions: np.ndarray, offsets: np.ndarray | None = None, tight: bool = True,
              min_frequency_Hz: float = 0.0, tolerance_m: float | None = None) -> PlanResult:
         """plan_motion on the learned maps (from ``min_frequency_Hz`` up). Tight: the planner band is
@@ -224,6 +231,15 @@ class _Loop:
         s = self.s
         if np.max(np.abs(self.targets - pos)) > s.end_game_m:
             res = self.plan(pos, tight=False)
+            if s.adjust_drift:  # aim past the drift over the whole remaining plan (to a tenth of its band)
+                tol = 0.1 * s.far_frac * float(np.max(np.abs(self.targets - pos)))
+                offsets = np.zeros_like(pos)
+                for _ in range(s.transient_iterations):
+                    new = self.drift_offsets(res.plan.phases)
+                    if np.max(np.abs(new - offsets)) <= tol:
+                        break
+                    offsets = new
+                    res = self.plan(pos, offsets, tight=False)
             return res, self.order(res, False), False
         fmin = s.end_game_min_Hz
         try:
@@ -235,10 +251,11 @@ class _Loop:
         if unknown:  # probe those; the others wait (played uncommitted, nothing would aim past their transients)
             return res, sorted(unknown, key=lambda p: not self.is_current(p)), False
         seq = self.order(res, True)
-        if s.adjust_transients:
+        if s.adjust_transients or s.adjust_drift:
             offsets = np.zeros_like(pos)
             for _ in range(s.transient_iterations):
-                new = self.transient_offsets(seq)
+                new = (self.transient_offsets(seq) if s.adjust_transients else 0.0) \
+                    + (self.drift_offsets(seq) if s.adjust_drift else 0.0)
                 if np.max(np.abs(new - offsets)) <= _OFFSET_CONVERGED_M:
                     break
                 offsets = new
@@ -247,15 +264,18 @@ class _Loop:
         return res, seq, True
 
     # ------------------------------------------------------------------ chunks
-    def inside(self, ph: Phase, n: int, transient_m: np.ndarray) -> bool:
+    def inside(self, ph: Phase, n: int, transient_m: np.ndarray, lead_s: float = 0.0) -> bool:
         """Every robot's predicted position after n cycles of ph (with ``transient_m``, the twin's
-        transients of the phase), +- safety_sigmas sd, is in the box."""
+        transients of the phase; ``lead_s`` after now: the phases before it), +- safety_sigmas sd, is
+        in the box (the common drift from now to the phase's end included)."""
         lo, hi = self.box
         pos, sd = self.est.positions_m, self.est.position_sd_m
         c = int(np.argmax(np.abs(ph.axis_vector)))
         sign = float(np.sign(ph.axis_vector[c]))
+        dm, dsd = self.est.drift_m(lead_s + n / ph.frequency_Hz, self.t) if self.s.adjust_drift else (np.zeros(3),) * 2
         for i in range(len(self.names)):
             d, sdd = self.est.predict(i, ph.frequency_Hz, n / ph.frequency_Hz, transient_m[i])
+            d, sdd = d + sign * dm[c], math.hypot(sdd, dsd[c])
             x = pos[i, c] + sign * d
             spread = self.s.safety_sigmas * math.hypot(sd[i, c], sdd) + self.s.safety_margin_m
             now_out = pos[i, c] < lo[c] or pos[i, c] > hi[c]
@@ -273,12 +293,13 @@ class _Loop:
         # the transient is over within the first cycles: the whole chunk's stands for every length;
         # the twin's state is the one ``before`` leaves (its runs are cached: the plan's own prediction)
         tr = self.twin.predict([*before, ph.model_copy(update={"n_cycles": n, "duration_s": n / ph.frequency_Hz})])[-1]
-        if self.inside(ph, n, tr):
+        lead = sum(b.duration_s for b in before)
+        if self.inside(ph, n, tr, lead):
             return n
         lo, hi = 0, n  # find the largest count that keeps every robot inside
         while hi - lo > 1:
             mid = (lo + hi) // 2
-            lo, hi = (mid, hi) if self.inside(ph, mid, tr) else (lo, mid)
+            lo, hi = (mid, hi) if self.inside(ph, mid, tr, lead) else (lo, mid)
         return lo
 
     def _cut(self, ph: Phase, cap: int, before: Sequence[Phase] = ()) -> Phase | None:

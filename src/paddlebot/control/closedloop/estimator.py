@@ -20,6 +20,16 @@ Three linear-Gaussian models per robot, refitted from the tracked frames after e
   scale), with the position at the run's start as an informative prior. A run with enough settled
   frames yields speed and transient observations (flat priors on U and q); a short one is fitted
   with the models' predictions as priors and yields a transient observation only.
+- :class:`~.drift.DriftModel`: the common drift velocity ``v(t)`` (3,) of the fluid that carries every robot
+  alike: per coordinate a Gaussian process in time (a constant plus a squared-exponential part),
+  observed by the coordinates off the phase axis (all robots: an intercept each, a common slope).
+  Along the phase axis it cannot be told from the speeds within a run, so a run's speed observation
+  is its slope minus the drift there (recomputed as later runs along other axes learn it).
+
+Real tracks: a robot not seen in a frame is a NaN row and is skipped; a robot-frame more than
+``outlier_sd`` sd from its fit (any coordinate; leave-one-out residual, the noise or a robust scale
+of the fit's residuals, whichever is larger) is dropped for all its coordinates and the fits redone
+(docs/closed_loop.md, Real tracks).
 """
 
 from __future__ import annotations
@@ -32,8 +42,9 @@ import numpy as np
 import xarray as xr
 
 from ...speedmap_format import make_speed_map, read_speed_map
+from .drift import DriftModel, common_slope
 
-__all__ = ["EstimatorSettings", "SpeedModel", "TransientModel", "Tracker", "Run", "fit_run"]
+__all__ = ["EstimatorSettings", "SpeedModel", "TransientModel", "Tracker", "Run", "fit_run", "gate_residuals"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +66,19 @@ class EstimatorSettings:
     min_fit_frames: int = 5  # settled frames a run needs to measure a speed
     settled_frac: float = 0.01  # a frame is settled once the nominal transient is within this of its end
     speed_jitter_rel: float = 1e-4  # added relative sd of a measured speed (round-off, orbit resolution)
+    outlier_sd: float = 6.0  # a robot-frame this many sd off its fit (any coordinate) is a mis-detection
+    gate_iterations: int = 5  # drop-and-refit rounds per chunk at most
+    robust_min_frames: int = 10  # a fit's robust residual scale (1.4826 MAD) is used from this many frames
+    learn_drift: bool = True  # learn a common drift of every robot (False: robots still off the phase axis)
+    drift_sd_m_s: float = 0.03e-6  # prior sd of the drift velocity's constant part, per coordinate (m/s)
+    drift_var_sd_m_s: float = 0.02e-6  # ... of its slowly varying part (m/s)
+    drift_length_s: float = 5400.0  # ... and that part's correlation time (s)
+    drift_window: float = 4.0  # drift observations within this many correlation times of a query count
+    drift_max_obs: int = 60  # ... at most this many (the nearest)
+    drift_merge_s: float = 900.0  # drift observations one after another are merged up to this span (s)
+    # the drift models compared by marginal likelihood, (constant part, varying part) x their sds: none,
+    # constant, slowly varying, varying (no drift is the default: it costs clean tracks nothing)
+    drift_models: tuple[tuple[float, float], ...] = ((0.0, 0.0), (1.0, 0.0), (1.0, 0.1), (1.0, 1.0))
 
 
 def _legendre(u: np.ndarray, n: int) -> np.ndarray:
@@ -204,6 +228,21 @@ class TransientModel:
         return h @ mean, np.sqrt(np.einsum("...i,ij,...j->...", h, cov, h))
 
 
+def gate_residuals(r: np.ndarray, pred_var: np.ndarray, in_fit: np.ndarray, noise_var: float,
+                   robust_min: int) -> np.ndarray:
+    """Standardized leave-one-out residuals of a linear-Gaussian fit (dimensionless): a frame in the
+    fit (leverage ``h = pred_var / noise_var``) ``|r| / sqrt(noise_var (1 - h))``, one outside it
+    ``|r| / sqrt(noise_var + pred_var)``; divided by the robust scale 1.4826 x their median over the
+    frames in the fit when there are ``robust_min`` of them and it exceeds 1 (a fit that does not
+    describe its frames to the noise, e.g. a poor prediction, gates nothing it should keep)."""
+    r = np.abs(np.asarray(r, float))
+    h = np.clip(np.asarray(pred_var, float) / noise_var, 0.0, 0.99)
+    z = np.where(in_fit, r / np.sqrt(noise_var * (1.0 - h)), r / np.sqrt(noise_var * (1.0 + h)))
+    if np.count_nonzero(in_fit) >= robust_min:
+        z = z / max(1.0, 1.4826 * float(np.median(z[in_fit])))
+    return z
+
+
 @dataclass
 class Run:
     """Back-to-back chunks at one axis and frequency for one robot: the frames along the axis."""
@@ -216,13 +255,19 @@ class Run:
     xi0_m: float  # position along the phase axis at the start (prior mean, m)
     xi0_var: float  # its variance (m^2)
     tau_s: list[np.ndarray] = field(default_factory=list)  # frame times since t0 (s), per chunk
-    xi_m: list[np.ndarray] = field(default_factory=list)  # frame positions along the phase axis (m)
+    xi_m: list[np.ndarray] = field(default_factory=list)  # frame positions along the phase axis (m; NaN: not seen)
     e_m: list[np.ndarray] = field(default_factory=list)  # nominal transient up to each frame (m)
+    base: list[np.ndarray] = field(default_factory=list)  # frames seen and not dropped off the axis, per chunk
     duration_s: float = 0.0
     transient_m: float = 0.0  # the nominal transient over the run so far, to its last chunk's end (m)
+    apparent: tuple[float, float] | None = None  # measured slope (m/s, drift included) and its variance
+    used: np.ndarray | None = None  # the frames the last fit used
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.concatenate(self.tau_s), np.concatenate(self.xi_m), np.concatenate(self.e_m)
+
+    def mask(self) -> np.ndarray:
+        return np.concatenate(self.base)
 
 
 def fit_run(tau: np.ndarray, xi: np.ndarray, e: np.ndarray, noise_var: float, prior_mean: np.ndarray,
@@ -253,7 +298,10 @@ class Tracker:
         self.runs: list[list[Run]] = [[] for _ in range(n_robots)]
 
     def static_update(self, i: int, coords: Sequence[int], frames: np.ndarray) -> None:
-        """Frames (N, 3) that see robot i's coordinates ``coords`` at rest: average them in."""
+        """Frames (N, 3) that see robot i's coordinates ``coords`` at rest: average them in (rows with
+        a NaN, a frame that did not see the robot, are skipped)."""
+        frames = np.asarray(frames, dtype=float)
+        frames = frames[np.all(np.isfinite(frames), axis=1)]
         if frames.shape[0] == 0:
             return
         for c in coords:
@@ -272,8 +320,18 @@ class Tracker:
         return np.sqrt(self.var)
 
 
+@dataclass
+class _RunFit:
+    mean: np.ndarray
+    cov: np.ndarray
+    measured: bool  # the frames measured the speed (flat priors on U and q)
+    used: np.ndarray  # the run's frames the fit used (seen, not dropped)
+    prior: tuple[np.ndarray, np.ndarray]  # the priors it used
+
+
 class Estimator:
-    """Speed, transient and position models of every robot, updated chunk by chunk (module docstring)."""
+    """Speed, transient, drift and position models of every robot, updated chunk by chunk (module
+    docstring)."""
 
     def __init__(self, nominal_maps: Sequence[xr.DataArray], noise_m: float,
                  settings: EstimatorSettings | None = None) -> None:
@@ -281,6 +339,10 @@ class Estimator:
         self.speed = [SpeedModel(m, s) for m in nominal_maps]
         self.transient = [TransientModel(s) for _ in nominal_maps]
         self.tracker = Tracker(len(nominal_maps), noise_m, s)
+        self.drift = DriftModel(s)
+        self.t_s = 0.0  # the end of the last chunk (s)
+        self.missing_frames = 0  # robot-frames not seen (NaN)
+        self.dropped_frames = 0  # robot-frames dropped as mis-detections
         self._count = 0
 
     @property
@@ -288,9 +350,27 @@ class Estimator:
         return len(self.speed)
 
     def initial(self, frames_m: np.ndarray) -> None:
-        """Frames (N, n, 3) of the robots at rest before the first phase."""
+        """Frames (N, n, 3) of the robots at rest before the first phase (a NaN row: not seen). A
+        robot-frame beyond ``outlier_sd`` sd of the robot's median frame (any coordinate) is dropped.
+        (Their common slope is no observation of the drift: ten frames over 90 s at 2 um measure it to
+        ~0.013 um/s, noise against a slow drift.)"""
+        s, tr = self.settings, self.tracker
+        frames = np.asarray(frames_m, dtype=float)
+        ok = np.all(np.isfinite(frames), axis=2)
+        self.missing_frames += int(np.count_nonzero(~ok))
         for i in range(self.n_robots):
-            self.tracker.static_update(i, (0, 1, 2), frames_m[:, i, :])
+            rows = np.flatnonzero(ok[:, i])
+            if rows.size == 0:
+                raise ValueError(f"robot {i}: no frame before the first phase shows it (all NaN): its start is unknown")
+            f = frames[rows, i, :]
+            dev = np.abs(f - np.median(f, axis=0))
+            scale = math.sqrt(tr.noise_var)
+            if rows.size >= s.robust_min_frames:
+                scale = max(scale, 1.4826 * float(np.median(dev)))
+            bad = np.any(dev > s.outlier_sd * scale, axis=1)
+            ok[rows[bad], i] = False
+            self.dropped_frames += int(np.count_nonzero(bad))
+            tr.static_update(i, (0, 1, 2), frames[ok[:, i], i, :])
 
     @property
     def positions_m(self) -> np.ndarray:
@@ -309,68 +389,208 @@ class Estimator:
         m, sd = model.scale(self.speed[i].ratio(f_Hz)[0])
         return float(m), float(sd)
 
-    def predict(self, i: int, f_Hz: float, duration_s: float, nominal_transient_m: float) -> tuple[float, float]:
-        """Robot i's forward displacement (m) in a phase and its sd: U T + scale x nominal transient."""
+    def drift_m(self, duration_s: float, start_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The common drift displacement (3,) m over ``duration_s`` from ``start_s`` (default: the end
+        of the last chunk) and its sd (3,); zeros without drift learning."""
+        mean, sd = np.zeros(3), np.zeros(3)
+        if not self.settings.learn_drift or duration_s <= 0:
+            return mean, sd
+        a = self.t_s if start_s is None else float(start_s)
+        for c in range(3):
+            v, var = self.drift.velocity(c, a, a + duration_s, "mean")
+            mean[c], sd[c] = v * duration_s, math.sqrt(var) * duration_s
+        return mean, sd
+
+    def predict(self, i: int, f_Hz: float, duration_s: float, nominal_transient_m: float,
+                axis_vector: np.ndarray | None = None, start_s: float | None = None) -> tuple[float, float]:
+        """Robot i's forward displacement (m) in a phase and its sd: U T + scale x nominal transient,
+        plus, given the phase's ``axis_vector``, the predicted drift along it (from ``start_s``)."""
         u, su = self.speed[i].posterior(f_Hz)
         k, sk = self.transient_scale(i, f_Hz)
         s = self.settings
         var = (duration_s * su[0]) ** 2 + (sk * nominal_transient_m) ** 2 \
             + (s.transient_misfit_rel * nominal_transient_m) ** 2 + s.transient_misfit_m**2
-        return float(u[0] * duration_s + k * nominal_transient_m), math.sqrt(var)
+        d = float(u[0] * duration_s + k * nominal_transient_m)
+        if axis_vector is not None and s.learn_drift:
+            a = np.asarray(axis_vector, dtype=float)
+            dm, dsd = self.drift_m(duration_s, start_s)
+            d += float(a @ dm)
+            var += float((a * a) @ (dsd * dsd))
+        return d, math.sqrt(var)
 
+    # ------------------------------------------------------------------ one chunk
     def update(self, phase_axis: np.ndarray, f_Hz: float, t0_s: float, duration_s: float, time_s: np.ndarray,
                frames_m: np.ndarray, transient_m: np.ndarray, transient_total_m: np.ndarray) -> None:
         """One chunk: ``phase_axis`` (a signed coordinate axis), f, its start (s) and duration (s), the
-        frames taken during it (times (N,) s, positions (N, n, 3) m) and the twin's transient at each
-        frame ((n, N) m, forward, since the chunk started) and over the chunk ((n,) m)."""
+        frames taken during it (times (N,) s, positions (N, n, 3) m; a robot not seen in a frame: NaN)
+        and the twin's transient at each frame ((n, N) m, forward, since the chunk started) and over
+        the chunk ((n,) m)."""
         c = int(np.argmax(np.abs(phase_axis)))
         sign = float(np.sign(phase_axis[c]))
         if not np.isclose(abs(phase_axis[c]), 1.0):
             raise ValueError(f"closed-loop phases run along coordinate axes; got {tuple(phase_axis)}")
         others = [k for k in (0, 1, 2) if k != c]
-        tr = self.tracker
+        tr, s = self.tracker, self.settings
+        t = np.asarray(time_s, dtype=float)
+        frames = np.asarray(frames_m, dtype=float).reshape(t.size, self.n_robots, 3)
+        seen = np.all(np.isfinite(frames), axis=2)  # (N, n)
+        self.missing_frames += int(np.count_nonzero(~seen))
+        runs = []
         for i in range(self.n_robots):
-            runs = tr.runs[i]
-            last = runs[-1] if runs else None
+            rl = tr.runs[i]
+            last = rl[-1] if rl else None
             if (last is None or last.axis != c or last.sign != sign or last.frequency_Hz != f_Hz
                     or not math.isclose(last.t0_s + last.duration_s, t0_s, rel_tol=1e-12, abs_tol=1e-9)):
                 self._count += 1
                 last = Run(key=(i, self._count), axis=c, sign=sign, frequency_Hz=f_Hz, t0_s=t0_s,
                            xi0_m=sign * tr.mean[i, c], xi0_var=tr.var[i, c])
-                runs.append(last)
+                rl.append(last)
             offset = last.transient_m
-            last.tau_s.append(np.asarray(time_s, float) - last.t0_s)
-            last.xi_m.append(sign * frames_m[:, i, c])
-            last.e_m.append(offset + transient_m[i])
+            last.tau_s.append(t - last.t0_s)
+            last.xi_m.append(sign * frames[:, i, c])
+            last.e_m.append(offset + np.asarray(transient_m[i], dtype=float))
+            last.base.append(seen[:, i].copy())
             last.duration_s += duration_s
             last.transient_m = offset + float(transient_total_m[i])
-            tr.static_update(i, others, frames_m[:, i, :])
-            self._refit(i, last)
+            runs.append(last)
+        # off the axis: every robot at rest but for the drift; the drift's prior over the chunk
+        prior_m, prior_v = tr.mean.copy(), tr.var.copy()
+        t1_s = t0_s + duration_s
+        off_bad = np.zeros_like(seen)
+        N = t.size
+        for _ in range(s.gate_iterations + 1):
+            for i, run in enumerate(runs):
+                run.base[-1] = seen[:, i] & ~off_bad[:, i]
+            fits = [self._fit(i, run) for i, run in enumerate(runs)]
+            on_used = np.column_stack([f.used[f.used.size - N:] for f in fits]) if N else seen
+            mask = seen & ~off_bad & on_used
+            offs, slopes = {}, {}
+            for k in others:  # the drift over the chunk: the model with the chunk's own common slope
+                slopes[k] = common_slope(t, frames[:, :, k], mask, tr.noise_var) if s.learn_drift else None
+                dv = (0.0, 0.0) if not s.learn_drift else (
+                    self.drift.velocity(k, t0_s, t1_s) if slopes[k] is None
+                    else self.drift.velocity_with(k, t0_s, t1_s, (t0_s, t1_s, *slopes[k])))
+                offs[k] = self._off_axis(t0_s, duration_s, t, frames[:, :, k], mask, prior_m[:, k], prior_v[:, k], dv)
+            z = np.max([o[2] for o in offs.values()], axis=0)
+            new = mask & (z > s.outlier_sd)
+            if not new.any():
+                break
+            off_bad |= new
+        self.dropped_frames += int(np.count_nonzero(seen & ~mask))
+        for i, (run, fit) in enumerate(zip(runs, fits)):
+            self._commit(i, run, fit)
+        for k, (x, v, _) in offs.items():
+            tr.mean[:, k], tr.var[:, k] = x, v
+            if slopes[k] is not None:
+                self.drift.add(k, t0_s, t1_s, *slopes[k])
+        self.t_s = t1_s
+        if s.learn_drift:
+            self._refresh_speeds()
 
-    def _refit(self, i: int, run: Run) -> None:
+    def _off_axis(self, t0_s: float, duration_s: float, t: np.ndarray, y: np.ndarray, mask: np.ndarray,
+                  xp: np.ndarray, vp: np.ndarray, drift: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One coordinate off the phase axis over a chunk: every robot at rest but for the common drift
+        (velocity ``drift``: mean m/s, variance, from the drift model with this chunk's slope). Each
+        robot's position at the chunk's start (prior: the estimate ``xp``, ``vp``) from its frames
+        ``y`` (N, n) where ``mask``, less the drift since. Returns the positions at the chunk's end
+        (n,) m, their variances (the drift's included) and the frames' standardized residuals (N, n)."""
+        s, tr = self.settings, self.tracker
+        v, P = drift
+        tau = t - t0_s
+        pp = np.where(np.isfinite(vp), 1.0 / np.maximum(vp, 1e-30), 0.0)
+        w = 1.0 / tr.noise_var
+        M = mask.astype(float)
+        d = np.where(mask, y - v * tau[:, None], 0.0)
+        prec = np.maximum(pp + w * M.sum(axis=0), 1e-300)
+        x0 = (pp * np.where(np.isfinite(xp), xp, 0.0) + w * d.sum(axis=0)) / prec
+        tbar = w * (M * tau[:, None]).sum(axis=0) / prec  # the data's mean time, weighted with the prior's
+        T = float(duration_s)
+        x_end = x0 + v * T
+        v_end = 1.0 / prec + (T - tbar) ** 2 * P
+        r = np.where(mask, y - (x0[None, :] + v * tau[:, None]), 0.0)
+        pv = 1.0 / prec[None, :] + (tau[:, None] - tbar[None, :]) ** 2 * P
+        z = np.where(mask, gate_residuals(r, pv, mask, tr.noise_var, s.robust_min_frames), 0.0)
+        return x_end, np.maximum(v_end, 1e-24), z
+
+    def _fit(self, i: int, run: Run) -> _RunFit:
+        """The run's fit along its axis (module docstring) on its frames seen and not dropped, with
+        its own frames gated: the fit, drop what lies beyond ``outlier_sd``, refit."""
         tr, s = self.tracker, self.settings
         tau, xi, e = run.arrays()
-        dtr = run.transient_m
-        has_tr = abs(dtr) > 1e-9  # a nanometre transient carries no information on its scale
-        ratio = float(self.speed[i].ratio(run.frequency_Hz)[0])
+        base = run.mask()
+        has_tr = abs(run.transient_m) > 1e-9  # a nanometre transient carries no information on its scale
+        vd, vd_var = (self.drift.velocity(run.axis, run.t0_s, run.t0_s + run.duration_s)
+                      if s.learn_drift else (0.0, 0.0))
         inf = math.inf
-        if np.count_nonzero(tr.settled(run, e)) >= s.min_fit_frames:
-            # the frames measure the speed (slope) and the transient (intercept) by themselves
-            mean, cov = fit_run(tau, xi, e, tr.noise_var, np.array([run.xi0_m, 0.0, 1.0]),
-                                np.array([run.xi0_var, inf, inf if has_tr else 1.0]))
-            self.speed[i].set_observation(run.key, run.frequency_Hz, mean[1], cov[1, 1])
+        H = np.column_stack([np.ones_like(tau), tau, e])
+        used = base.copy()
+        for _ in range(s.gate_iterations + 1):
+            tv, xv, ev = tau[used], xi[used], e[used]
+            measured = np.count_nonzero(tr.settled(run, ev)) >= s.min_fit_frames
+            if measured:  # the frames measure the speed (slope) and the transient (intercept) by themselves
+                prior = (np.array([run.xi0_m, 0.0, 1.0]), np.array([run.xi0_var, inf, inf if has_tr else 1.0]))
+            else:  # too few frames: the models' predictions (the drift along the axis included) are the priors
+                u, su = self.speed[i].posterior(run.frequency_Hz)
+                k, sk = self.transient_scale(i, run.frequency_Hz, exclude=run.key)
+                prior = (np.array([run.xi0_m, u[0] + run.sign * vd, k]),
+                         np.array([run.xi0_var, su[0] ** 2 + vd_var, sk**2 if has_tr else 1.0]))
+            mean, cov = fit_run(tv, xv, ev, tr.noise_var, *prior)
+            if not base.any():
+                break
+            Hb = H[base]
+            pv = np.einsum("ij,jk,ik->i", Hb, cov, Hb)
+            z = gate_residuals(xi[base] - Hb @ mean, pv, used[base], tr.noise_var, s.robust_min_frames)
+            keep = base.copy()
+            keep[base] = z <= s.outlier_sd
+            if np.array_equal(keep, used):
+                break
+            used = keep
+        return _RunFit(mean, cov, bool(measured), used, prior)
+
+    def _commit(self, i: int, run: Run, fit: _RunFit) -> None:
+        """Observations and the position at the run's end from its fit."""
+        tr = self.tracker
+        tau, xi, e = run.arrays()
+        run.used = fit.used
+        dtr = run.transient_m
+        has_tr = abs(dtr) > 1e-9
+        ratio = float(self.speed[i].ratio(run.frequency_Hz)[0])
+        mean, cov = fit.mean, fit.cov
+        if fit.measured:
+            run.apparent = (float(mean[1]), float(cov[1, 1]))
+            self._set_speed(i, run)
             if has_tr:
                 self.transient[i].set_observation(run.key, ratio, dtr, mean[2] * dtr, cov[2, 2] * dtr**2)
-        else:
-            # too few frames: the models' predictions are the priors (no speed observation from this run)
-            u, su = self.speed[i].posterior(run.frequency_Hz)
-            k, sk = self.transient_scale(i, run.frequency_Hz, exclude=run.key)
-            mean, cov = fit_run(tau, xi, e, tr.noise_var, np.array([run.xi0_m, u[0], k]),
-                                np.array([run.xi0_var, su[0] ** 2, sk**2 if has_tr else 1.0]))
-            if has_tr:  # what the frames say about this transient, given the speed
-                m2, c2 = fit_run(tau, xi, e, tr.noise_var, np.array([run.xi0_m, u[0], 1.0]),
-                                 np.array([run.xi0_var, su[0] ** 2, inf]))
-                self.transient[i].set_observation(run.key, ratio, dtr, m2[2] * dtr, c2[2, 2] * dtr**2)
+        elif has_tr:  # what the frames say about this transient, given the speed
+            pm, pv = fit.prior
+            m2, c2 = fit_run(tau[fit.used], xi[fit.used], e[fit.used], tr.noise_var, np.array([pm[0], pm[1], 1.0]),
+                             np.array([pv[0], pv[1], math.inf]))
+            self.transient[i].set_observation(run.key, ratio, dtr, m2[2] * dtr, c2[2, 2] * dtr**2)
         h = np.array([1.0, run.duration_s, dtr])  # the run's end: its last chunk's end
         tr.mean[i, run.axis] = run.sign * float(h @ mean)
         tr.var[i, run.axis] = max(float(h @ cov @ h), 1e-24)
+
+    def _set_speed(self, i: int, run: Run, drift: tuple[float, float] | None = None) -> None:
+        """The run's speed observation: its measured slope less the drift along its axis there."""
+        S, var = run.apparent
+        if drift is None:
+            drift = (self.drift.velocity(run.axis, run.t0_s, run.t0_s + run.duration_s, "slope")
+                     if self.settings.learn_drift else (0.0, 0.0))
+        self.speed[i].set_observation(run.key, run.frequency_Hz, S - run.sign * drift[0], var)
+
+    def _refresh_speeds(self) -> None:
+        """Recompute the speed observations of the runs within the drift's window: runs along other axes
+        since have told the drift along theirs."""
+        s = self.settings
+        horizon = self.t_s - s.drift_window * s.drift_length_s
+        memo: dict[tuple, tuple[float, float]] = {}
+        for i, runs in enumerate(self.tracker.runs):
+            for run in reversed(runs):
+                if run.t0_s + run.duration_s < horizon:
+                    break
+                if run.apparent is None:
+                    continue
+                key = (run.axis, run.t0_s, run.duration_s)
+                if key not in memo:
+                    memo[key] = self.drift.velocity(run.axis, run.t0_s, run.t0_s + run.duration_s, "slope")
+                self._set_speed(i, run, memo[key])

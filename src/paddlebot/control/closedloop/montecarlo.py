@@ -42,6 +42,7 @@ from ..openloop.request import load_plan_request, request_frequencies, request_r
 from .coil_loop import LoopCoils
 from .controller import ControllerSettings, run_closed_loop
 from .plant import SimulatedPlant
+from .tracks import FaultyTracks, TrackFaults
 
 __all__ = ["Case", "Problem", "PAPER_CASES", "ControlRequestError", "problem_from_request", "run_trial",
            "run_montecarlo", "TrialRecords", "problem_key", "summarize", "trial_seed", "trial_plant", "open_loop"]
@@ -58,6 +59,7 @@ class Case:
     amplitude_factor: float = 1.0
     frame_rate_Hz: float = 0.1
     time_target: float = 1.3  # the closed loop should finish within this x the nominal plan's time
+    faults: TrackFaults | None = None  # a real tracker's outliers, lost frames and common drift (None: clean)
 
 
 #: The closed-loop evaluation: scatter 0 / 10 / 20 % with 2 um noise, and a systematic factor in [0.6, 2].
@@ -167,13 +169,15 @@ def trial_seed(seed: int, case_index: int, trial: int) -> int:
     return int(np.random.SeedSequence([seed, case_index, trial]).generate_state(1)[0])
 
 
-def trial_plant(problem: Problem, case: Case, seed: int) -> SimulatedPlant:
-    """The simulated plant of one trial (its true robots and noise follow from ``seed``)."""
-    return SimulatedPlant(problem.robots, problem.starts_m, scatter=case.scatter, noise_m=case.noise_m,
+def trial_plant(problem: Problem, case: Case, seed: int) -> SimulatedPlant | FaultyTracks:
+    """The simulated plant of one trial (its true robots and noise follow from ``seed``; seen through
+    :class:`FaultyTracks` when the case has ``faults``, seeded from ``seed`` too)."""
+    plant = SimulatedPlant(problem.robots, problem.starts_m, scatter=case.scatter, noise_m=case.noise_m,
                           frame_rate_Hz=case.frame_rate_Hz, amplitude_factor=case.amplitude_factor,
                           factor_range=case.factor_range, seed=seed, settings=problem.solver,
                           frequency_range_Hz=(float(problem.maps[0].frequency.min()),
                                               float(problem.maps[0].frequency.max())), coils=problem.coils)
+    return plant if case.faults is None else FaultyTracks(plant, case.faults, seed)
 
 
 def open_loop(plant: SimulatedPlant, plan: Any) -> tuple[np.ndarray, np.ndarray]:

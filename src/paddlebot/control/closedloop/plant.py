@@ -300,16 +300,16 @@ POSITION_COLUMNS = ("time_s", "robot", "x_m", "y_m", "z_m")
 
 def _position_rows(robots: Sequence[str], obs: Observation) -> Iterator[list[str]]:
     """The CSV rows of one observation: one per robot per frame, floats round-trip exact; a robot
-    not seen in a frame (NaN) has no row."""
+    not seen in a frame (NaN) has empty coordinates (so a frame that saw no robot is kept too)."""
     for t, frame in zip(obs.time_s, obs.position_m):
         for name, p in zip(robots, frame):
-            if np.all(np.isfinite(p)):
-                yield [repr(float(t)), name, repr(float(p[0])), repr(float(p[1])), repr(float(p[2]))]
+            xyz = [repr(float(v)) for v in p] if np.all(np.isfinite(p)) else ["", "", ""]
+            yield [repr(float(t)), name, *xyz]
 
 
 def write_positions(path: str | Path, robots: Sequence[str], observations: Sequence[Observation]) -> Path:
     """``time_s, robot, x_m, y_m, z_m``: one row per robot per frame (floats written round-trip exact;
-    a robot the tracker did not see in a frame, NaN, has no row)."""
+    a robot the tracker did not see in a frame, NaN, has empty coordinates)."""
     path = Path(path)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -328,8 +328,8 @@ def append_positions(fh: IO[str], robots: Sequence[str], obs: Observation) -> No
 
 def read_positions(path: str | Path, robots: Sequence[str] | None = None) -> tuple[list[str], np.ndarray, np.ndarray]:
     """(robots, frame times (N,) in s, positions (N, n, 3) in m) from a positions CSV. ``robots``: their
-    order (default: order of appearance); a robot without a row in a frame is NaN there (not seen);
-    two rows of one robot in one frame are an error. A torn last line (a writer killed mid-row) is
+    order (default: order of appearance); a robot with empty coordinates, or without a row, in a frame
+    is NaN there (not seen); two rows of one robot in one frame are an error. A torn last line (a writer killed mid-row) is
     ignored."""
     path = Path(path)
     with open(path, newline="") as fh:
@@ -343,17 +343,21 @@ def read_positions(path: str | Path, robots: Sequence[str] | None = None) -> tup
     names = list(robots) if robots is not None else list(dict.fromkeys(r["robot"] for r in rows))
     index = {n: k for k, n in enumerate(names)}
     frames: dict[float, np.ndarray] = {}
+    seen: set[tuple[float, int]] = set()
     for j, r in enumerate(rows):
         try:
-            t, p = float(r["time_s"]), (float(r["x_m"]), float(r["y_m"]), float(r["z_m"]))
+            t = float(r["time_s"])
+            xyz = (r["x_m"], r["y_m"], r["z_m"])
+            p = (math.nan,) * 3 if all(v == "" for v in xyz) else tuple(float(v) for v in xyz)
         except (TypeError, ValueError):
             raise ValueError(f"{path}: row {j + 2} has a value that is not a number") from None
         if r["robot"] not in index:
             raise ValueError(f"{path}: row {j + 2} names robot {r['robot']!r}, not one of {names}")
         frame = frames.setdefault(t, np.full((len(names), 3), np.nan))
         k = index[r["robot"]]
-        if np.isfinite(frame[k, 0]):
+        if (t, k) in seen:
             raise ValueError(f"{path}: row {j + 2}: robot {r['robot']!r} twice in the frame at t = {t!r} s")
+        seen.add((t, k))
         frame[k] = p
     times = np.array(sorted(frames))
     pos = np.array([frames[t] for t in times]).reshape(times.size, len(names), 3)
