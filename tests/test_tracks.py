@@ -4,25 +4,19 @@ The wrapper's statistics run on a stub plant (no simulation); the estimator's un
 frames with flat speed maps; the closed-loop trials on the coarse model of tests/test_closed_loop.py.
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from paddlebot.control.closedloop.controller import ControllerSettings, run_closed_loop
+from paddlebot.control.closedloop.controller import run_closed_loop
 from paddlebot.control.closedloop.estimator import Estimator
 from paddlebot.control.closedloop.montecarlo import Case, Problem, trial_plant, trial_seed
 from paddlebot.control.closedloop.plant import Observation
 from paddlebot.control.closedloop.tracks import SLOW_DRIFT_M_S, FaultyTracks, TrackFaults
 from paddlebot.control.openloop.plan import Phase
-from paddlebot.control.openloop.request import load_plan_request, request_robots
-from paddlebot.params import SolverSettings
 from paddlebot.speedmap_format import make_speed_map
-from paddlebot.studies.speedmap import speed_map
+from test_closed_loop import TOL, problem  # noqa: F401 - problem: the module fixture (the coarse Sec 2.5 problem)
 
-ROOT = Path(__file__).resolve().parents[1]
-COARSE = SolverSettings(accuracy="fixed", segments=16, steps_per_stroke=16)
-TOL = 10e-6
 NOISE = 2e-6
 
 
@@ -240,18 +234,6 @@ def test_a_common_drift_is_learned_from_runs_along_different_axes():
 
 
 # ----------------------------------------------------------------------------- closed loop
-@pytest.fixture(scope="module")
-def problem(tmp_path_factory):
-    req, configs = load_plan_request(ROOT / "examples" / "plans" / "paper_sec25_signed.toml")
-    robots = request_robots(req, configs)
-    f = np.geomspace(0.3, 25.0, 40)
-    cache = tmp_path_factory.mktemp("cache")
-    maps = [speed_map(r, f, settings=COARSE, client="serial", cache_dir=cache) for r in robots]
-    pb = Problem(robots, maps, req.starts_m(), req.targets_m(), ControllerSettings(tolerance_m=TOL), solver=COARSE)
-    pb.nominal_plan = pb.plan(maps)
-    return pb
-
-
 def _trial(pb: Problem, faults: TrackFaults | None, k: int):
     plant = trial_plant(pb, Case("15 %", 0.15, faults=faults), trial_seed(0, 0, k))
     res = run_closed_loop(plant, pb.robots, pb.maps, pb.targets_m, pb.controller, solver=pb.solver)
@@ -259,7 +241,7 @@ def _trial(pb: Problem, faults: TrackFaults | None, k: int):
 
 
 @pytest.mark.parametrize("k", [0, 1])
-def test_the_loop_on_faulty_tracks_ends_within_the_tolerance_in_the_clean_time(problem, k):
+def test_the_loop_on_faulty_tracks_ends_within_the_tolerance_in_the_clean_time(problem, k):  # noqa: F811 - the fixture
     clean, _ = _trial(problem, None, k)
     faulty, plant = _trial(problem, TrackFaults.typical(), k)
     # 2 % outliers 300 um off, 2 % of frames lost in bursts of 3, a 2 nm/s drift varying over 6 h

@@ -26,6 +26,7 @@ import math
 import os
 import threading
 import time
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -321,19 +322,13 @@ class LabSession:
         except SessionAborted:
             return
         except ReplayMismatchError as err:
-            with self.cv:
-                self.status, self.reason = "error", f"the log does not match this controller: {err}"
-                self._event("error", reason=self.reason)
-                self.version += 1
-                self.cv.notify_all()
+            self._fail(f"the log does not match this controller: {err}")
             return
-        except Exception as err:
-            with self.cv:
-                self.status, self.reason = "error", f"{type(err).__name__}: {err}"
-                self._event("error", reason=self.reason)
-                self.version += 1
-                self.cv.notify_all()
-            raise
+        except Exception as err:  # noqa: BLE001 - an internal error: the state says it, error.log has the traceback
+            (self.dir / "error.log").write_text(traceback.format_exc())
+            self._fail(f"{type(err).__name__}: {err} (traceback in {self.dir / 'error.log'})")
+            return
+        res.dataset.to_netcdf(self.dir / "result.nc", engine="h5netcdf")  # before "over": a waiter may read it
         with self.cv:
             self.result = res
             self.current = None
@@ -342,7 +337,13 @@ class LabSession:
             self._event("end", status=res.status, total_time_s=res.total_time_s)
             self.version += 1
             self.cv.notify_all()
-        res.dataset.to_netcdf(self.dir / "result.nc", engine="h5netcdf")
+
+    def _fail(self, reason: str) -> None:
+        with self.cv:
+            self.status, self.reason = "error", reason
+            self._event("error", reason=reason)
+            self.version += 1
+            self.cv.notify_all()
 
     def _observe(self, event: str, loop: Any, info: dict) -> None:
         est = loop.est
