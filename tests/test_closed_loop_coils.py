@@ -166,3 +166,31 @@ def test_a_coil_run_replays_from_its_lab_files(problem, trial, tmp_path):
                             problem.targets_m, controller, solver=COARSE, twin_field=problem.coils.centre_field)
     assert again.executed.phases == trial["result"].executed.phases and again.status == trial["status"]
     np.testing.assert_array_equal(again.dataset.estimate.values, trial["dataset"].estimate.values)
+
+
+def test_a_lab_session_under_coils_commands_currents_the_drivers_make(problem, tmp_path):
+    """`paddlebot lab` on a [coils] request: each play command carries the axis's current and peak
+    voltage (control.openloop.coil_export), within the driver's limits; the session converges."""
+    import time
+
+    from paddlebot.lab.serve import SimulationOptions, build_lab
+
+    lab = build_lab(tmp_path / "unused.toml", tmp_path / "log", problem=problem,
+                    simulate=SimulationOptions(scatter=0.1, speedup=0, seed=1))
+    lab.start()
+    seen = []
+    deadline = time.monotonic() + 120
+    while not lab.session.over and time.monotonic() < deadline:
+        cmd = lab.session.command()
+        if cmd["command"] == "play" and (not seen or seen[-1]["index"] != cmd["index"]):
+            seen.append(cmd)
+        time.sleep(0.001)
+    assert lab.session.wait(120) and lab.session.status == "converged", lab.session.state()
+    assert seen
+    for cmd in seen:
+        c = cmd["coils"]
+        assert c["axis"] == cmd["axis"][-1] and c["sign"] == (-1 if cmd["axis"].startswith("-") else 1)
+        driver = problem.coils.system.driver(c["axis"])
+        assert 0 < c["current_A"] <= c["current_limit_A"] and 0 < c["peak_voltage_V"] <= c["voltage_limit_V"] + 1e-9
+        assert c["current_A"] == pytest.approx(cmd["amplitude_T"] / driver.tesla_per_amp, rel=1e-12)
+    lab.session.close()
