@@ -370,3 +370,19 @@ def test_a_session_on_faulty_tracks_converges_and_its_log_replays(setup, tmp_pat
     res = run_closed_loop(replay, pb.robots, pb.maps, pb.targets_m, lab.session.problem.controller, solver=COARSE)
     assert [p.model_dump() for p in res.executed.phases] == [p.model_dump() for p in lab.session.commanded]
     lab.session.close()
+
+
+def test_an_aborted_session_stays_aborted_when_started_again(setup, tmp_path):
+    req, pb, _ = setup
+    lab = build_lab(req, tmp_path / "log", problem=pb, autostart=False)
+    with TestClient(lab.app) as client:
+        assert client.post("/frames", content=b"nonsense").status_code == 400
+        assert client.post("/control/abort").json()["status"] == "aborted"
+        assert client.get("/command").json()["command"] == "stop"
+        assert client.post("/control/resume").status_code == 409
+    lab.session.close()
+    again = build_lab(req, tmp_path / "log", problem=pb, autostart=False)
+    st = again.session.state()
+    assert st["status"] == "aborted" and st["resumed"] and st["rejected"] == 1
+    assert again.session.command()["command"] == "stop"
+    again.session.close()

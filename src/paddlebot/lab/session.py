@@ -126,6 +126,7 @@ class LabSession:
     def _open_log(self, key: dict) -> bool:
         meta, pos, table, events = (self.dir / n for n in ("session.json", "positions.csv", "phase_table.csv", "events.jsonl"))
         resumed = meta.exists()
+        ended = None
         if resumed:
             old = json.loads(meta.read_text())
             if old.get("key") != key:
@@ -150,6 +151,11 @@ class LabSession:
                         self.started = True
                     elif ev.get("event") in ("pause", "resume"):
                         self.pause_wanted = ev["event"] == "pause"
+                    elif ev.get("event") in ("abort", "stop"):  # a person's or the safety check's end stands
+                        ended = ("aborted", "aborted by the operator") if ev["event"] == "abort" else ("stopped", ev["reason"])
+            if (self.dir / "rejected.csv").exists():
+                with open(self.dir / "rejected.csv", newline="") as fh:
+                    self.rejected = max(sum(1 for _ in csv.reader(fh)) - 1, 0)
         else:
             meta.write_text(json.dumps({"key": key, "created": _now()}, indent=1))
         new = not pos.exists() or pos.stat().st_size == 0
@@ -163,6 +169,8 @@ class LabSession:
             self._event("resume-log", frames=len(self.store), phases=len(self.logged))
         if self.started:
             self.status = "paused" if self.pause_wanted else "running"
+        if ended is not None:
+            self.status, self.reason = ended
         return resumed
 
     def _event(self, event: str, **info: Any) -> None:
