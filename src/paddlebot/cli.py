@@ -517,7 +517,7 @@ def lab(
         try:
             console.log("speed maps and the nominal plan")
             built = build_lab(request_toml, log, simulate=sim, host=host, autostart=autostart,
-                              workspace_margin_m=units.from_mm(margin_mm))
+                              workspace_margin_m=units.from_mm(margin_mm), noise_m=units.from_um(noise_um))
         except (ConfigError, ControlRequestError, InfeasiblePlanError, SpeedMapError, LogMismatchError) as e:
             _fail(str(e))
         if built.session.resumed:

@@ -82,17 +82,18 @@ def _coil_rows(problem: Problem) -> Callable[[Phase], dict] | None:
 
 def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: SimulationOptions | None = None,
               host: str = "127.0.0.1", autostart: bool | None = None, speed_map_fn: Any = None,
-              problem: Problem | None = None, workspace_margin_m: float = 10e-3) -> Lab:
+              problem: Problem | None = None, workspace_margin_m: float = 10e-3, noise_m: float = 2e-6) -> Lab:
     """The session, its rig (with ``simulate``), the token (None on the loopback) and the app. A
-    simulated session starts by itself (``autostart`` None: when simulating)."""
+    simulated session starts by itself (``autostart`` None: when simulating). ``noise_m``: the
+    tracker's noise the estimator assumes (sd per coordinate, m; simulating: the rig's)."""
     if problem is None:
         req = load_plan_request(request_path)[0]
         problem = problem_from_request(request_path, speed_map_fn or request_speed_map_fn(req, "serial"),
                                        workspace_margin_m, oracle_frequencies=0)
     key = {"simulation": simulate.key() if simulate is not None else None}
     twin_field = None if problem.coils is None else problem.coils.centre_field
-    if simulate is not None:
-        problem = replace(problem, controller=replace(problem.controller, noise_m=max(simulate.noise_m, 1e-9)))
+    noise = simulate.noise_m if simulate is not None else noise_m
+    problem = replace(problem, controller=replace(problem.controller, noise_m=max(noise, 1e-9)))
     autostart = simulate is not None if autostart is None else autostart
     session = LabSession(problem, log_dir, key_extra=key, coil_rows=_coil_rows(problem),
                          autostart=autostart and simulate is None, twin_field=twin_field)
