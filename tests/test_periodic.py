@@ -28,7 +28,7 @@ def test_shooting_speed_equals_converged_marching(f, max_periods):
 
 
 def test_a_diverging_step_is_refined_and_the_result_is_that_of_the_finer_steps():
-    """Issue 7: at 1e-3 Hz the field flips the magnetized tip faster than a coarse step can follow
+    """Regression: at 1e-3 Hz the field flips the magnetized tip faster than a coarse step can follow
     (an unstable mode of W). One resolution: the 32 steps per stroke diverge, 64 solve, and it
     says so; the speed is that of 64 steps, within the step error of the converged one (0.6 %).
     Controlled: the step count is refined as part of the control, and the estimate covers it."""

@@ -28,7 +28,7 @@ def test_reciprocal_stroke_gives_no_net_motion():
 
 @pytest.mark.parametrize("change", [{"cilium.magnetization_A_per_m": 0.0}, "zero field"])
 def test_no_magnetic_torque_gives_exactly_zero_speed_while_the_lag_disk_still_swings(change):
-    """Issue 7: zero field or zero magnetization printed 2.4e-14 um/s (forward), rounding noise of
+    """Regression: zero field or zero magnetization printed 2.4e-14 um/s (forward), rounding noise of
     a cilium that does not move. The speed is now exactly 0 and the direction 'none'. The lag-mode
     disk follows the drive's sign (its definition, docs/model.md), so it still feathers about a
     motionless shaft, which moves no fluid."""
