@@ -119,10 +119,14 @@ class FrameStore:
     def last_time_s(self) -> float:
         return self.times[-1] if self.times else -math.inf
 
-    def add(self, frame: Frame) -> None:
-        if frame.time_s <= self.last_time_s:
-            raise FrameError(409, f"time_s = {frame.time_s!r} s is not after the last frame's {self.last_time_s!r} s "
+    def check_next(self, time_s: float) -> None:
+        """FrameError 409 unless a frame at ``time_s`` would come after every stored one."""
+        if time_s <= self.last_time_s:
+            raise FrameError(409, f"time_s = {time_s!r} s is not after the last frame's {self.last_time_s!r} s "
                                   f"(frame times must increase)")
+
+    def add(self, frame: Frame) -> None:
+        self.check_next(frame.time_s)
         self.times.append(frame.time_s)
         self.positions.append(frame.position_m)
 

@@ -120,6 +120,9 @@ class LabSession:
         self._track: list[tuple[float, np.ndarray]] = []
         self._thread: threading.Thread | None = None
         self._coils_of: tuple[int, dict | None] = (-1, None)  # the current phase's coil rows (index, rows)
+        self._nominal_maps = {"frequency_Hz": problem.maps[0].frequency.values.tolist(),  # the dashboard's, fixed
+                              "nominal_m_s": [m.values.tolist() for m in problem.maps],
+                              "nominal_sd_m_s": [_finite_list(read_speed_map(m).errors_m_s) for m in problem.maps]}
         self.resumed = self._open_log({"problem": problem_key(problem), "robots": self.robots, **(key_extra or {})})
 
     # ------------------------------------------------------------------ the log
@@ -207,8 +210,9 @@ class LabSession:
                     raise FrameError(422, outside)
                 for fr in frames:
                     self.store.add(fr)
-                    append_positions(self._positions, self.robots, Observation(np.array([fr.time_s]), fr.position_m[None]))
                     self._remember(fr.time_s, fr.position_m)
+                append_positions(self._positions, self.robots, Observation(np.array([fr.time_s for fr in frames]),
+                                                                           np.array([fr.position_m for fr in frames])))
                 self.version += 1
                 self.cv.notify_all()
             return {"accepted": len(frames), "last_time_s": frames[-1].time_s}
@@ -217,9 +221,7 @@ class LabSession:
             raise
 
     def _check_time(self, fr: Frame) -> None:
-        if fr.time_s <= self.store.last_time_s:
-            raise FrameError(409, f"time_s = {fr.time_s!r} s is not after the last frame's {self.store.last_time_s!r} s "
-                                  f"(frame times must increase)")
+        self.store.check_next(fr.time_s)
         if fr.time_s <= 0 and self.started:
             raise FrameError(409, f"time_s = {fr.time_s!r} s: the session has started; frames at time_s <= 0 "
                                   f"(robots at rest before the first phase) are taken only before the start")
@@ -424,7 +426,6 @@ class LabSession:
     def dashboard(self) -> dict:
         """Everything the dashboard draws (SI units): tracks, estimates, targets, plan ahead, maps."""
         with self.cv:
-            pb = self.problem
             lv = self.live
             track = self._track[-_TRACK_POINTS:]
             return {
@@ -437,10 +438,7 @@ class LabSession:
                            "error_m": [[_finite(np.linalg.norm(self.targets_m[i] - p["estimate"][i])) for p in lv.points]
                                        for i in range(len(self.robots))]},
                 "plan_ahead_m": lv.plan_ahead,
-                "maps": {"frequency_Hz": pb.maps[0].frequency.values.tolist(),
-                         "nominal_m_s": [m.values.tolist() for m in pb.maps],
-                         "nominal_sd_m_s": [_finite_list(read_speed_map(m).errors_m_s) for m in pb.maps],
-                         "learned": lv.maps, "measured": lv.measured},
+                "maps": {**self._nominal_maps, "learned": lv.maps, "measured": lv.measured},
             }
 
 
