@@ -69,6 +69,13 @@ def setup(tmp_path_factory):
     return req, coarse_problem(req, d / "cache"), d
 
 
+def api(lab) -> TestClient:
+    """The API as the tracker, the driver and the dashboard call it: this server's Host, JSON bodies,
+    the session token."""
+    return TestClient(lab.app, base_url="http://127.0.0.1:8050",
+                      headers={"Authorization": f"Bearer {lab.token}", "Content-Type": "application/json"})
+
+
 def _positions_rows(path: Path) -> list[tuple[str, str]]:
     with open(path, newline="") as fh:
         return [(r["time_s"], r["robot"]) for r in csv.DictReader(fh)]
@@ -182,7 +189,7 @@ def test_a_tracker_at_30_frames_per_second_over_the_api(setup, tmp_path):
     plant = SimulatedPlant(pb.robots, pb.starts_m, scatter=0.2, noise_m=2e-6, frame_rate_Hz=30.0, seed=5,
                            settings=COARSE)
     lab.start()
-    with TestClient(lab.app) as client:
+    with api(lab) as client:
         assert client.get("/command").json()["command"] == "hold"
         assert client.post("/control/pause").status_code == 409  # not started
         out = _drive(client, plant, pb.names, bad_every=97)
@@ -202,7 +209,7 @@ def test_a_token_guards_the_api_beyond_the_loopback(setup, tmp_path):
     req, pb, _ = setup
     lab = build_lab(req, tmp_path / "log", problem=pb, host="0.0.0.0", autostart=False)
     assert lab.token
-    with TestClient(lab.app) as client:
+    with TestClient(lab.app, base_url="http://127.0.0.1:8050") as client:
         assert client.get("/").status_code == 200  # the page itself (it reads the token from its URL)
         for path in ("/state", "/command", "/events"):
             r = client.get(path)
@@ -375,7 +382,7 @@ def test_a_session_on_faulty_tracks_converges_and_its_log_replays(setup, tmp_pat
 def test_an_aborted_session_stays_aborted_when_started_again(setup, tmp_path):
     req, pb, _ = setup
     lab = build_lab(req, tmp_path / "log", problem=pb, autostart=False)
-    with TestClient(lab.app) as client:
+    with api(lab) as client:
         assert client.post("/frames", content=b"nonsense").status_code == 400
         assert client.post("/control/abort").json()["status"] == "aborted"
         assert client.get("/command").json()["command"] == "stop"

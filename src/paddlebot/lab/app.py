@@ -9,14 +9,15 @@
 
 *Decision:* FastAPI (Starlette) on uvicorn, and server-sent events rather than a WebSocket: the
 updates flow one way, EventSource reconnects by itself, and nothing beyond the ASGI stack is
-needed. With a token (the server bound beyond the loopback) every endpoint but the page and its
-scripts needs ``Authorization: Bearer TOKEN`` or ``?token=TOKEN``.
+needed. Every request passes guard.Guard first (Host, Origin, JSON, the session token); bodies
+are capped (guard.Limits, 413) while they are read. The page carries the session token (a meta
+tag) when the request may read: so its buttons work, and only a page of this origin can read it.
 """
 
 from __future__ import annotations
 
 import asyncio
-import hmac
+import html
 import json
 from importlib import resources
 from pathlib import Path
@@ -30,7 +31,8 @@ from fastapi.responses import (
     StreamingResponse,
 )
 
-from .frames import FrameError
+from .frames import FrameError, parse_json, preview
+from .guard import LOOPBACK, Guard, HostRule, Limits, bearer_token, check_token
 from .session import LabSession
 
 __all__ = ["create_app", "EVENT_INTERVAL_S"]
@@ -38,6 +40,9 @@ __all__ = ["create_app", "EVENT_INTERVAL_S"]
 EVENT_INTERVAL_S = 0.2  # server-sent events: the state at most this often per client
 _HEARTBEAT_S = 10.0
 _STATIC = Path(str(resources.files("paddlebot.lab") / "static"))
+#: the page holds the token: not cached, not framed by another page (clickjacking), no Referer with ?token=
+_PAGE_HEADERS = {"Cache-Control": "no-store", "X-Frame-Options": "DENY", "Referrer-Policy": "no-referrer",
+                 "Content-Security-Policy": "frame-ancestors 'none'", "X-Content-Type-Options": "nosniff"}
 
 
 def _plotly_js() -> Path:
@@ -46,16 +51,30 @@ def _plotly_js() -> Path:
     return Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
 
 
-def create_app(session: LabSession, token: str | None = None, extra_state: Any = None) -> FastAPI:
-    """The app; ``token``: required on the API (None: none, the loopback default); ``extra_state()``:
-    more fields for GET /state (e.g. a simulation's true errors)."""
-    app = FastAPI(title="paddlebot lab session", docs_url=None, redoc_url=None)
+async def read_body(request: Request, limit: int) -> bytes:
+    """The request's body, or FrameError 413 once it passes ``limit`` bytes: refused on a Content-Length
+    beyond it before any byte is read, and while it streams in otherwise (chunked)."""
+    declared = request.headers.get("content-length", "")
+    if declared.isdigit() and int(declared) > limit:
+        raise FrameError(413, f"the body is {int(declared)} bytes: at most {limit} (paddlebot lab --max-body-mb)")
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > limit:
+            raise FrameError(413, f"the body passes {limit} bytes, the most a request may carry (paddlebot lab --max-body-mb)")
+    return bytes(body)
 
-    def authorized(request: Request) -> bool:
-        if token is None:
-            return True
-        given = request.query_params.get("token") or request.headers.get("authorization", "").removeprefix("Bearer ").strip()
-        return hmac.compare_digest(given.encode(), token.encode())
+
+def create_app(session: LabSession, token: str, extra_state: Any = None, *, bind_host: str = "127.0.0.1",
+               allow_hosts: tuple[str, ...] = (), limits: Limits = Limits()) -> FastAPI:
+    """The app; ``token``: the session token (every state-changing request; bound beyond the loopback
+    every request but the page's); ``extra_state()``: more fields for GET /state (e.g. a simulation's
+    true errors); ``bind_host``, ``allow_hosts``: the Host names accepted (guard.HostRule)."""
+    app = FastAPI(title="paddlebot lab session", docs_url=None, redoc_url=None, openapi_url=None)
+    open_reads = bind_host in LOOPBACK
+    app.add_middleware(Guard, token=token, hosts=HostRule(bind_host, allow_hosts), open_reads=open_reads,
+                       on_refuse=session.rejects.reject,
+                       on_error=session.rejects.internal_error)
 
     def refuse(status: int, reason: str) -> JSONResponse:
         return JSONResponse({"error": reason}, status_code=status)
@@ -66,15 +85,12 @@ def create_app(session: LabSession, token: str | None = None, extra_state: Any =
             st.update(extra_state())
         return st
 
-    @app.middleware("http")
-    async def _token(request: Request, call_next):
-        if request.url.path not in ("/", "/static/dashboard.js", "/static/plotly.min.js") and not authorized(request):
-            return refuse(401, "a token is required: Authorization: Bearer TOKEN or ?token=TOKEN (printed at the start)")
-        return await call_next(request)
-
     @app.get("/", response_class=HTMLResponse)
-    def page() -> FileResponse:
-        return FileResponse(_STATIC / "dashboard.html", media_type="text/html")
+    def page(request: Request) -> HTMLResponse:
+        text = (_STATIC / "dashboard.html").read_text(encoding="utf-8")
+        if open_reads or check_token(bearer_token(dict(request.scope["headers"]), request.scope["query_string"]), token):
+            text = text.replace("</head>", f'<meta name="paddlebot-token" content="{html.escape(token)}">\n</head>', 1)
+        return HTMLResponse(text, headers=_PAGE_HEADERS)
 
     @app.get("/static/dashboard.js")
     def script() -> FileResponse:
@@ -86,9 +102,13 @@ def create_app(session: LabSession, token: str | None = None, extra_state: Any =
 
     @app.post("/frames")
     async def frames(request: Request) -> JSONResponse:
-        body = await request.body()
         try:
-            return JSONResponse(await asyncio.to_thread(session.post_frames, body))
+            body = await read_body(request, limits.max_body_bytes)
+        except FrameError as err:
+            session.rejects.reject("POST /frames", err.status, err.reason)
+            return refuse(err.status, err.reason)
+        try:
+            return JSONResponse(await asyncio.to_thread(session.post_frames, body, limits.max_rows))
         except FrameError as err:
             return refuse(err.status, err.reason)
 
@@ -108,9 +128,18 @@ def create_app(session: LabSession, token: str | None = None, extra_state: Any =
         return d
 
     @app.post("/control/{action}")
-    def control(action: str) -> JSONResponse:
-        try:
-            return JSONResponse(session.control(action))
+    async def control(action: str, request: Request) -> JSONResponse:
+        where, body = f"POST /control/{action[:40]}", b""
+        try:  # a body is not needed: empty, or a JSON object (its keys are ignored)
+            body = await read_body(request, limits.max_body_bytes)
+            data = parse_json(body) if body.strip() else {}
+            if not isinstance(data, dict):
+                raise FrameError(422, f"the body is {preview(data)}: send an empty body or a JSON object")
+        except FrameError as err:
+            session.rejects.reject(where, err.status, err.reason, body)
+            return refuse(err.status, err.reason)
+        try:  # a 409 (not now) is the button pressed at the wrong time, not a bad request: not logged
+            return JSONResponse(await asyncio.to_thread(session.control, action))
         except FrameError as err:
             return refuse(err.status, err.reason)
 

@@ -21,10 +21,14 @@ import numpy as np
 
 from ..control.closedloop.plant import Observation
 
-__all__ = ["Frame", "FrameError", "FrameStore", "parse_frames", "TIME_EPS_S"]
+__all__ = ["Frame", "FrameError", "FrameStore", "parse_frames", "parse_json", "preview", "TIME_EPS_S", "MAX_ROWS"]
 
 #: Frames within this of a phase's end complete it; times closer than this count as one instant (s).
 TIME_EPS_S = 1e-6
+
+#: The most rows one POST /frames may carry (413 beyond; `paddlebot lab --max-rows`): 10 robots at 30 frames/s
+#: is 300 rows a second, so a tracker may batch half a minute of frames in one request.
+MAX_ROWS = 10_000
 
 _COORDS = ("x_m", "y_m", "z_m")
 
@@ -46,36 +50,61 @@ class Frame:
     position_m: np.ndarray
 
 
+def preview(v: object, n: int = 40) -> str:
+    """A short one-line JSON rendering of a value from a request, for a reason (never recursing into
+    a nested list or object, which may be nested beyond the interpreter's recursion limit)."""
+    if isinstance(v, list):
+        return f"a list of {len(v)}"
+    if isinstance(v, dict):
+        return f"an object of {len(v)} keys"
+    text = json.dumps(v)
+    return text if len(text) <= n else text[:n] + "..."
+
+
 def _number(row: dict, key: str, j: int) -> float | None:
     v = row.get(key)
     if v is None:
         return None
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise FrameError(422, f"row {j}: {key} = {json.dumps(v)[:40]} must be a number (m or s)")
-    v = float(v)
+        raise FrameError(422, f"row {j}: {key} = {preview(v)} must be a number (m or s)")
+    try:
+        v = float(v)
+    except OverflowError:  # an integer beyond the floats' range (hundreds of digits)
+        raise FrameError(422, f"row {j}: {key} = an integer of {len(str(v))} digits must be a finite number") from None
     if not math.isfinite(v):
         raise FrameError(422, f"row {j}: {key} = {v} must be a finite number")
     return v
 
 
-def parse_frames(body: bytes | str, robots: Sequence[str],
-                 box_m: tuple[np.ndarray, np.ndarray] | None = None) -> list[Frame]:
-    """The frames of one POST /frames body, in time order (see the module docstring). Raises
-    FrameError: 400 not JSON; 422 a malformed row, an unknown robot, a robot twice in a frame, NaN,
-    or a position outside the workspace box ``box_m`` ((low, high) corners, m)."""
+def parse_json(body: bytes | str) -> object:
+    """The JSON of a request body, or FrameError 400 (not JSON, or nested beyond the recursion limit)."""
     try:
-        data = json.loads(body)
+        return json.loads(body)
+    except RecursionError:
+        raise FrameError(400, "the body is JSON nested too deeply (a frame's rows are flat objects)") from None
     except (ValueError, UnicodeDecodeError) as err:
-        raise FrameError(400, f"the body is not JSON ({err})") from None
+        raise FrameError(400, f"the body is not JSON ({str(err)[:80]})") from None
+
+
+def parse_frames(body: bytes | str, robots: Sequence[str],
+                 box_m: tuple[np.ndarray, np.ndarray] | None = None, max_rows: int = MAX_ROWS) -> list[Frame]:
+    """The frames of one POST /frames body, in time order (see the module docstring). Raises
+    FrameError: 400 not JSON; 413 more than ``max_rows`` rows; 422 a malformed row, an unknown
+    robot, a robot twice in a frame, NaN, or a position outside the workspace box ``box_m``
+    ((low, high) corners, m)."""
+    data = parse_json(body)
     rows = data if isinstance(data, list) else [data]
     if not rows:
         raise FrameError(422, "no rows: post one row object or a list of them (time_s, robot, x_m, y_m, z_m)")
+    if len(rows) > max_rows:
+        raise FrameError(413, f"{len(rows)} rows in one request: at most {max_rows} (paddlebot lab --max-rows); "
+                              f"post the frames in several requests")
     index = {name: k for k, name in enumerate(robots)}
     frames: dict[float, np.ndarray] = {}
     seen: set[tuple[float, int]] = set()
     for j, row in enumerate(rows):
         if not isinstance(row, dict):
-            raise FrameError(422, f"row {j}: {json.dumps(row)[:40]} is not an object with time_s, robot, x_m, y_m, z_m")
+            raise FrameError(422, f"row {j}: {preview(row)} is not an object with time_s, robot, x_m, y_m, z_m")
         missing = [k for k in ("time_s", "robot") if k not in row]
         if missing:
             raise FrameError(422, f"row {j}: lacks {', '.join(missing)} (a row has time_s, robot, x_m, y_m, z_m)")
@@ -83,8 +112,8 @@ def parse_frames(body: bytes | str, robots: Sequence[str],
         if t is None:
             raise FrameError(422, f"row {j}: time_s = null must be a number (s)")
         name = row["robot"]
-        if name not in index:
-            raise FrameError(422, f"row {j}: unknown robot {json.dumps(name)[:40]} (the session's robots: {', '.join(robots)})")
+        if not isinstance(name, str) or name not in index:
+            raise FrameError(422, f"row {j}: unknown robot {preview(name)} (the session's robots: {', '.join(robots)})")
         xyz = [_number(row, c, j) for c in _COORDS]
         if any(v is None for v in xyz) and not all(v is None for v in xyz):
             raise FrameError(422, f"row {j}: give x_m, y_m and z_m all (a position) or all null (robot not seen)")

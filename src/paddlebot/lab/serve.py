@@ -4,6 +4,11 @@
 workspace box, as `paddlebot control` does), the :class:`~.session.LabSession` on ``log_dir``
 (resumed when it holds one), and with ``simulate`` the :class:`~.rig.SimulatedRig`; :func:`serve`
 starts the controller and the rig and runs the app on uvicorn until interrupted.
+
+*Decision:* a session always has a token (random, or ``--token``), on the loopback too: a web page
+the operator visits can send requests to 127.0.0.1, so the loopback is no boundary for a browser
+(docs/lab.md, Security). The terminal prints it for the tracker and the driver; the dashboard page
+is given it by the server.
 """
 
 from __future__ import annotations
@@ -29,12 +34,11 @@ from ..control.openloop.plan import Phase, Plan
 from ..control.openloop.request import load_plan_request
 from ..workflows.plan import request_speed_map_fn
 from .app import create_app
+from .guard import LOOPBACK, Limits
 from .rig import SimulatedRig
 from .session import LabSession
 
 __all__ = ["SimulationOptions", "Lab", "build_lab", "serve", "LOOPBACK"]
-
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
 @dataclass(frozen=True)
@@ -58,7 +62,7 @@ class SimulationOptions:
 class Lab:
     session: LabSession
     rig: SimulatedRig | None
-    token: str | None
+    token: str  # the session token: state-changing requests (beyond the loopback every request) need it
     app: Any
 
     def start(self) -> None:
@@ -82,10 +86,12 @@ def _coil_rows(problem: Problem) -> Callable[[Phase], dict] | None:
 
 def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: SimulationOptions | None = None,
               host: str = "127.0.0.1", autostart: bool | None = None, speed_map_fn: Any = None,
-              problem: Problem | None = None, workspace_margin_m: float = 10e-3, noise_m: float = 2e-6) -> Lab:
-    """The session, its rig (with ``simulate``), the token (None on the loopback) and the app. A
-    simulated session starts by itself (``autostart`` None: when simulating). ``noise_m``: the
-    tracker's noise the estimator assumes (sd per coordinate, m; simulating: the rig's)."""
+              problem: Problem | None = None, workspace_margin_m: float = 10e-3, noise_m: float = 2e-6,
+              token: str | None = None, allow_hosts: tuple[str, ...] = (), limits: Limits = Limits()) -> Lab:
+    """The session, its rig (with ``simulate``), the token (``token``, or a fresh random one) and the
+    app (guard.Guard: ``host``, ``allow_hosts``, ``limits``). A simulated session starts by itself
+    (``autostart`` None: when simulating). ``noise_m``: the tracker's noise the estimator assumes (sd
+    per coordinate, m; simulating: the rig's)."""
     if problem is None:
         req = load_plan_request(request_path)[0]
         problem = problem_from_request(request_path, speed_map_fn or request_speed_map_fn(req, "serial"),
@@ -112,8 +118,9 @@ def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: Simula
             return {"true_errors_m": dict(zip(session.robots, np.linalg.norm(true - session.targets_m, axis=1).tolist())),
                     "true_position_m": dict(zip(session.robots, true.tolist()))}
 
-    token = None if host in LOOPBACK else secrets.token_urlsafe(16)
-    return Lab(session, rig, token, create_app(session, token, extra))
+    token = token or secrets.token_urlsafe(16)  # 128 bits
+    return Lab(session, rig, token, create_app(session, token, extra, bind_host=host, allow_hosts=tuple(allow_hosts),
+                                               limits=limits))
 
 
 def serve(lab: Lab, host: str = "127.0.0.1", port: int = 8050, say: Callable[[str], None] = print,
@@ -126,17 +133,23 @@ def serve(lab: Lab, host: str = "127.0.0.1", port: int = 8050, say: Callable[[st
     server = uvicorn.Server(uvicorn.Config(lab.app, host=host, port=port, log_level="warning",
                                            timeout_graceful_shutdown=2))
     lab.start()
-    url = f"http://{'localhost' if host in LOOPBACK else host}:{port}/" + (f"?token={lab.token}" if lab.token else "")
-    say(f"dashboard: {url}")
-    if lab.token:
-        say(f"token: {lab.token} (Authorization: Bearer TOKEN, or ?token=TOKEN)")
-    if exit_when_done:
-        def watch() -> None:
-            lab.session.wait()
-            time.sleep(linger_s)
-            server.should_exit = True
+    if host in LOOPBACK:  # the page is given the token by the server
+        say(f"dashboard: http://localhost:{port}/")
+    else:
+        say(f"dashboard: http://{host}:{port}/?token={lab.token}")
+    say(f"token: {lab.token} (the tracker and the coil driver send Authorization: Bearer TOKEN)")
+    def watch() -> None:  # the terminal says when the session is over, not only the dashboard
+        lab.session.wait()
+        if not exit_when_done:
+            st = lab.session.state()
+            why = f" ({st['reason']})" if st["reason"] not in ("", st["status"]) else ""
+            say(f"session {st['status']}{why} after {st['program_end_s'] / 3600:.3g} h of drive, "
+                f"{st['phases_commanded']} phases; the dashboard stays up until Ctrl-C")
+            return
+        time.sleep(linger_s)
+        server.should_exit = True
 
-        threading.Thread(target=watch, name="paddlebot-lab-exit", daemon=True).start()
+    threading.Thread(target=watch, name="paddlebot-lab-watch", daemon=True).start()
     server.run()
     if not server.started:
         raise OSError(f"cannot serve on {host}:{port} (in use, or not an address of this machine)")

@@ -12,8 +12,8 @@ tracker's frames reach the phase's end (docs/lab.md):
 Nothing is lost: every accepted frame is appended to ``positions.csv`` (flushed before the tracker
 hears "accepted"), every commanded phase to ``phase_table.csv`` (rewritten atomically) before the
 driver can read it, every start / pause / resume / abort / end to ``events.jsonl``, every refused
-request to ``rejected.csv``. A session started again on the same log directory reads them back:
-the controller, being deterministic, makes the logged decisions again on the logged frames (each
+request to ``rejected.csv`` (bounded: rejects.RejectLog). A session started again on the same log
+directory reads them back: the controller, being deterministic, makes the logged decisions again on the logged frames (each
 checked against the log: ``ReplayMismatchError`` otherwise), so no phase is commanded twice, and
 carries on live from the phase that was in play.
 """
@@ -46,9 +46,11 @@ from ..control.closedloop.plant import (
 from ..control.openloop.export import write_phase_table
 from ..control.openloop.plan import Phase, Plan
 from ..speedmap_format import read_speed_map
-from .frames import TIME_EPS_S, Frame, FrameError, FrameStore, parse_frames
+from .frames import MAX_ROWS, TIME_EPS_S, Frame, FrameError, FrameStore, parse_frames
+from .rejects import REJECTED_LOG_ROWS, RejectLog
+from .rejects import wall_now as _now
 
-__all__ = ["LabSession", "SessionAborted", "LogMismatchError", "STATUSES", "AUTOSTART_FRAMES"]
+__all__ = ["LabSession", "SessionAborted", "LogMismatchError", "check_log_dir", "LOG_FILES", "STATUSES", "AUTOSTART_FRAMES"]
 
 #: running: playing; paused: holding at a phase boundary; converged: every robot within the tolerance;
 #: aborted: by a person; stopped: the safety check turned the field off; ended: the loop gave up
@@ -65,7 +67,35 @@ class SessionAborted(Exception):
 
 
 class LogMismatchError(ValueError):
-    """A log directory that holds another session (request, settings or simulation)."""
+    """A log directory that holds another session (request, settings or simulation), or is no session's log."""
+
+
+#: A session log's files: a directory holding any of the others without ``session.json`` is not one.
+LOG_FILES = ("session.json", "positions.csv", "phase_table.csv", "events.jsonl", "rejected.csv")
+
+
+def check_log_dir(log_dir: str | Path) -> dict | None:
+    """The logged session's ``session.json`` (None: no session logged there yet), or
+    :class:`LogMismatchError` in one line when ``log_dir`` is not a session log: its ``session.json``
+    is not one's, or it holds files of the log's names without one (a user's own files, which a
+    session would append to)."""
+    d = Path(log_dir)
+    meta = d / LOG_FILES[0]
+    new = "give a new --log directory to start a new session"
+    if meta.exists():
+        try:
+            old = json.loads(meta.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as err:
+            why = err.strerror if isinstance(err, OSError) else f"not JSON: {' '.join(str(err).split())}"
+            raise LogMismatchError(f"--log {d}: {meta.name} is not a session log's ({why}); {new}") from None
+        if not isinstance(old, dict) or not isinstance(old.get("key"), dict):
+            raise LogMismatchError(f"--log {d}: {meta.name} is not a session log's (no session key in it); {new}")
+        return old
+    found = [n for n in LOG_FILES[1:] if (d / n).exists()]
+    if found:
+        raise LogMismatchError(f"--log {d}: holds {', '.join(found)} but no {meta.name}, so it is not a session log; "
+                               f"{new} (or the directory of a logged session to resume it)")
+    return None
 
 
 @dataclass
@@ -91,7 +121,8 @@ class LabSession:
 
     def __init__(self, problem: Problem, log_dir: str | Path, *, key_extra: dict | None = None,
                  coil_rows: Callable[[Phase], dict] | None = None, autostart: bool = False,
-                 solver: Any = None, twin_field: Callable[[Phase], Any] | None = None) -> None:
+                 solver: Any = None, twin_field: Callable[[Phase], Any] | None = None,
+                 max_rejected_rows: int = REJECTED_LOG_ROWS) -> None:
         self.problem = problem
         self.robots = list(problem.names)
         self.targets_m = np.asarray(problem.targets_m, float)
@@ -113,7 +144,6 @@ class LabSession:
         self.current: tuple[int, Phase, float, float] | None = None  # (index, phase, start s, end s)
         self.t_end = 0.0  # the commanded program's end (s, drive clock)
         self.version = 0  # bumped on every change the dashboard shows
-        self.rejected = 0
         self.outside_rows = np.zeros(len(self.robots), dtype=int)
         self.live = _Live()
         self.result: Any = None
@@ -123,15 +153,16 @@ class LabSession:
         self._nominal_maps = {"frequency_Hz": problem.maps[0].frequency.values.tolist(),  # the dashboard's, fixed
                               "nominal_m_s": [m.values.tolist() for m in problem.maps],
                               "nominal_sd_m_s": [_finite_list(read_speed_map(m).errors_m_s) for m in problem.maps]}
+        self.rejects = RejectLog(self.dir, max_rejected_rows)  # every refused request (bounded log)
         self.resumed = self._open_log({"problem": problem_key(problem), "robots": self.robots, **(key_extra or {})})
 
     # ------------------------------------------------------------------ the log
     def _open_log(self, key: dict) -> bool:
         meta, pos, table, events = (self.dir / n for n in ("session.json", "positions.csv", "phase_table.csv", "events.jsonl"))
-        resumed = meta.exists()
+        old = check_log_dir(self.dir)
+        resumed = old is not None
         ended = None
-        if resumed:
-            old = json.loads(meta.read_text())
+        if old is not None:
             if old.get("key") != key:
                 diff = sorted(k for k in set(key) | set(old.get("key", {})) if key.get(k) != old.get("key", {}).get(k))
                 raise LogMismatchError(f"--log {self.dir}: holds a session of another {', '.join(diff)}; give a new "
@@ -156,9 +187,6 @@ class LabSession:
                         self.pause_wanted = ev["event"] == "pause"
                     elif ev.get("event") in ("abort", "stop"):  # a person's or the safety check's end stands
                         ended = ("aborted", "aborted by the operator") if ev["event"] == "abort" else ("stopped", ev["reason"])
-            if (self.dir / "rejected.csv").exists():
-                with open(self.dir / "rejected.csv", newline="") as fh:
-                    self.rejected = max(sum(1 for _ in csv.reader(fh)) - 1, 0)
         else:
             meta.write_text(json.dumps({"key": key, "created": _now()}, indent=1))
         new = not pos.exists() or pos.stat().st_size == 0
@@ -167,7 +195,6 @@ class LabSession:
             csv.writer(self._positions).writerow(POSITION_COLUMNS)
             self._positions.flush()
         self._events = open(events, "a")
-        self._rejects_path = self.dir / "rejected.csv"
         if resumed:
             self._event("resume-log", frames=len(self.store), phases=len(self.logged))
         if self.started:
@@ -180,15 +207,10 @@ class LabSession:
         self._events.write(json.dumps({"event": event, "wall": _now(), "time_s": self.t_end, **info}) + "\n")
         self._events.flush()
 
-    def _reject(self, where: str, err: FrameError, body: bytes | str) -> None:
-        self.rejected += 1
-        new = not self._rejects_path.exists()
-        text = body.decode("utf-8", "replace") if isinstance(body, bytes) else str(body)
-        with open(self._rejects_path, "a", newline="") as fh:
-            w = csv.writer(fh)
-            if new:
-                w.writerow(["wall", "endpoint", "status", "reason", "body"])
-            w.writerow([_now(), where, err.status, err.reason, text[:300]])
+    @property
+    def rejected(self) -> int:
+        """Refused requests (rejected.csv, and beyond its cap only counted)."""
+        return self.rejects.count
 
     def _remember(self, t: float, p: np.ndarray) -> None:
         self._track.append((t, p))
@@ -196,12 +218,13 @@ class LabSession:
             self._track = self._track[-_TRACK_POINTS:]
 
     # ------------------------------------------------------------------ the tracker
-    def post_frames(self, body: bytes | str) -> dict:
+    def post_frames(self, body: bytes | str, max_rows: int = MAX_ROWS) -> dict:
         """Accept one POST /frames body (frames.parse_frames) or raise FrameError (logged in rejected.csv;
         the session carries on). A frame at ``time_s <= 0`` precedes the first phase (robots at rest)
-        and is taken only before the start; later frames must lie within the commanded program."""
+        and is taken only while the session waits for its start; later frames must lie within the
+        commanded program."""
         try:
-            frames = parse_frames(body, self.robots, None)
+            frames = parse_frames(body, self.robots, None, max_rows)
             with self.cv:
                 for fr in frames:
                     self._check_time(fr)
@@ -217,14 +240,14 @@ class LabSession:
                 self.cv.notify_all()
             return {"accepted": len(frames), "last_time_s": frames[-1].time_s}
         except FrameError as err:
-            self._reject("POST /frames", err, body)
+            self.rejects.reject("POST /frames", err.status, err.reason, body)
             raise
 
     def _check_time(self, fr: Frame) -> None:
         self.store.check_next(fr.time_s)
-        if fr.time_s <= 0 and self.started:
-            raise FrameError(409, f"time_s = {fr.time_s!r} s: the session has started; frames at time_s <= 0 "
-                                  f"(robots at rest before the first phase) are taken only before the start")
+        if fr.time_s <= 0 and self.status != "waiting":
+            raise FrameError(409, f"time_s = {fr.time_s!r} s: the session is {self.status}; frames at time_s <= 0 "
+                                  f"(robots at rest before the first phase) are taken only while it waits for the start")
         if fr.time_s > 0 and fr.time_s > self.t_end + TIME_EPS_S:
             raise FrameError(409, f"time_s = {fr.time_s!r} s lies beyond the commanded program, which ends at "
                                   f"{self.t_end!r} s (time_s is the drive clock: seconds of field played)")
@@ -417,7 +440,8 @@ class LabSession:
             "targets_m": {n: t.tolist() for n, t in zip(self.robots, self.targets_m)},
             "time_s": max(self.store.last_time_s, 0.0) if len(self.store) else 0.0,
             "program_end_s": self.t_end, "phases_commanded": len(self.commanded), "frames": len(self.store),
-            "rejected": self.rejected, "current_phase": cur, "steps": max(len(pts) - 1, 0),
+            "rejected": self.rejected, "rejected_unlogged": self.rejects.unlogged, "current_phase": cur,
+            "steps": max(len(pts) - 1, 0),
             "plan_time_s": _finite(self.live.plan_time_s), "first_plan_time_s": _finite(self.live.first_plan_time_s),
             "resumed": self.resumed, "coils": coils, "plans_cut_by_time_limit": self.live.plans_cut,
             "estimate_time_s": pts[-1]["time_s"] if pts else 0.0,  # the drive clock the estimates are for
@@ -546,7 +570,3 @@ def _finite(v: float) -> float | None:
 
 def _finite_list(p: Any) -> list[float | None]:
     return [_finite(float(v)) for v in np.asarray(p, float)]
-
-
-def _now() -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + f".{int(time.time() * 1000) % 1000:03d}Z"
