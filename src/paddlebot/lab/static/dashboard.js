@@ -1,7 +1,8 @@
 // paddlebot lab dashboard: the session's state over server-sent events, the plots from GET /dashboard.
 "use strict";
 const params = new URLSearchParams(window.location.search);
-const token = params.get("token");
+// the session token: the server puts it in the page (a meta tag); beyond the loopback it is also in the URL
+const token = document.querySelector('meta[name="paddlebot-token"]')?.content || params.get("token");
 const q = (path) => token ? `${path}${path.includes("?") ? "&" : "?"}token=${encodeURIComponent(token)}` : path;
 const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
 const mm = (v) => v === null ? null : v * 1e3;
@@ -111,7 +112,8 @@ async function refresh(st) {
 }
 
 async function act(action) {
-  const r = await fetch(q(`control/${action}`), { method: "POST" });
+  const r = await fetch(`control/${action}`, { method: "POST", body: "{}",
+    headers: { "Content-Type": "application/json", Authorization: `Bearer ${token}` } });
   const body = await r.json();
   document.getElementById("message").textContent = r.ok ? "" : body.error;
   if (r.ok) showState(body);
