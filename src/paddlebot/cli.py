@@ -12,7 +12,7 @@ import math
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 from rich.console import Console
@@ -459,8 +459,15 @@ def lab(
     missing: float = typer.Option(0.0, "--missing", help="simulated tracker: fraction of robot-frames lost (bursts of 3)"),
     drift_um_s: float = typer.Option(0.0, "--drift-um-s", help="simulated fluid: a common drift of every robot (um/s; "
                                      "0.002 is slow)"),
-    host: str = typer.Option("127.0.0.1", "--host", help="bind address (beyond the loopback a token is required)"),
+    host: str = typer.Option("127.0.0.1", "--host", help="bind address (beyond the loopback every request needs the "
+                             "token)"),
     port: int = typer.Option(8050, "--port", help="TCP port"),
+    token: Optional[str] = typer.Option(None, "--token", envvar="PADDLEBOT_LAB_TOKEN", show_default=False,
+                                        help="the session token (default: a fresh random one, printed at the start)"),
+    allow_host: Optional[List[str]] = typer.Option(None, "--allow-host", help="another name of this server that "
+                                                   "requests may give as Host (repeatable)"),
+    max_body_mb: float = typer.Option(2.0, "--max-body-mb", help="the largest request body (MB; 413 beyond)"),
+    max_rows: int = typer.Option(10_000, "--max-rows", help="the most rows one POST /frames may carry (413 beyond)"),
     log: Path = typer.Option(Path("out/lab"), "--log", help="session log directory (an existing one is resumed)"),
     autostart: Optional[bool] = typer.Option(None, "--autostart/--no-autostart",
                                              help="start once every robot is seen at rest (default: with --simulate)"),
@@ -471,6 +478,7 @@ def lab(
     """A live closed-loop session: tracker and coil driver over HTTP, a browser dashboard, a resumable log."""
     from .control.closedloop.montecarlo import ControlRequestError
     from .control.openloop.planner import InfeasiblePlanError
+    from .lab.guard import Limits
     from .lab.serve import SimulationOptions, build_lab, serve
     from .lab.session import LogMismatchError
     from .studies.speedmap import SpeedMapError
@@ -487,6 +495,17 @@ def lab(
         _fail(f"--seed {seed}: must be >= 0")
     if not (0 < port < 65536):
         _fail(f"--port {port}: must lie in 1-65535")
+    import re
+
+    if token is not None and not re.fullmatch(r"[A-Za-z0-9._~-]{16,200}", token):
+        _fail("--token: 16-200 characters of A-Z, a-z, 0-9 and . _ ~ - (the value is not shown)")
+    for name in allow_host or []:
+        if not re.fullmatch(r"[A-Za-z0-9.-]{1,253}|\[[0-9A-Fa-f:.]+\]", name):
+            _fail(f"--allow-host {name!r}: a host name (letters, digits, '.', '-') or a bracketed IPv6 address")
+    if not (0.001 <= max_body_mb <= 1000):
+        _fail(f"--max-body-mb {max_body_mb:g}: must lie in [0.001, 1000] MB")
+    if not (1 <= max_rows <= 10_000_000):
+        _fail(f"--max-rows {max_rows}: must lie in 1-10000000")
     if not (0 <= margin_mm <= 1e3):
         _fail(f"--workspace-margin-mm {margin_mm:g}: must lie in [0, 1000] mm")
     from .control.openloop.request import load_plan_request
@@ -517,7 +536,9 @@ def lab(
         try:
             console.log("speed maps and the nominal plan")
             built = build_lab(request_toml, log, simulate=sim, host=host, autostart=autostart,
-                              workspace_margin_m=units.from_mm(margin_mm), noise_m=units.from_um(noise_um))
+                              workspace_margin_m=units.from_mm(margin_mm), noise_m=units.from_um(noise_um),
+                              token=token, allow_hosts=tuple(allow_host or ()),
+                              limits=Limits(max_body_bytes=int(max_body_mb * 1e6), max_rows=max_rows))
         except (ConfigError, ControlRequestError, InfeasiblePlanError, SpeedMapError, LogMismatchError) as e:
             _fail(str(e))
         if built.session.resumed:
