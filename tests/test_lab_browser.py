@@ -3,7 +3,9 @@ Debian's ``chromium`` when it is missing; Playwright's own browser download cann
 
 A simulated session (the small request of test_lab, coarse model, x1000 real time) is started from
 the page, paused and resumed there, and runs to convergence while the plots update; the errors the
-page shows at the end are the server's.
+page shows at the end are the server's. Every axis has a title with its units, no request of the page
+fails, the near-the-targets plot zooms onto the tolerance, and at 900 px the plots keep most of their
+panels (the legends sit above them, not beside).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import time
 from dataclasses import replace
 
 import httpx
+import numpy as np
 import pytest
 import uvicorn
 from test_lab import SIM, _free_port, setup  # noqa: F401 - setup is a fixture
@@ -51,12 +54,16 @@ def test_the_dashboard_starts_pauses_resumes_and_shows_the_servers_errors(server
     lab, url = server
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        page = browser.new_page()
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
         errors: list[str] = []
+        failed: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
+        page.on("response", lambda r: failed.append(f"{r.status} {r.url}") if r.status >= 400 else None)
+        page.on("requestfailed", lambda r: failed.append(f"failed {r.url}"))
         page.goto(url + "/")
         status = page.locator("#status")
         expect(status).to_have_text("waiting", timeout=20_000)
+        expect(page.locator("#summary tr", has_text="plan left")).to_contain_text("no plan yet")
         page.click("#start")
         expect(status).to_have_text("running", timeout=10_000)
         page.wait_for_function("Number(document.body.dataset.updates || 0) >= 2", timeout=20_000)
@@ -81,6 +88,63 @@ def test_the_dashboard_starts_pauses_resumes_and_shows_the_servers_errors(server
             assert err <= st["tolerance_m"]
         for plot in ("xy", "xz", "errors", "maps"):
             assert page.locator(f"#{plot} .main-svg").count() >= 1
+        _axis_titles_have_units(page)
+        _near_the_targets_zooms_onto_the_tolerance(page, st)
         page.screenshot(path=str(lab.session.dir / "dashboard.png"), full_page=True)
+        page.set_viewport_size({"width": 900, "height": 900})
+        _plots_keep_most_of_their_panels(page)
+        page.screenshot(path=str(lab.session.dir / "dashboard_900px.png"), full_page=True)
         assert errors == []
+        assert failed == []  # the favicon included
         browser.close()
+
+
+PLOTS = ("xy", "xz", "near", "errors", "maps")
+
+
+def _axis_titles_have_units(page) -> None:
+    """Every axis title is drawn (the plotly.js the page uses draws only ``{text: ...}`` titles) with its unit;
+    every plot has a title."""
+    titles = page.evaluate("""ids => Object.fromEntries(ids.map(id => [id,
+        [...document.querySelectorAll(`#${id} text.xtitle, #${id} text.x2title, #${id} text.ytitle, #${id} text.y2title`)]
+        .map(e => e.textContent)]))""", list(PLOTS))
+    assert titles == {
+        "xy": ["x (mm)", "y (mm)"], "xz": ["x (mm)", "z (mm)"],
+        "near": ["Δx (µm)", "Δx (µm)", "Δy (µm)", "Δz (µm)"],
+        "errors": ["drive clock (h)", "distance from target (µm)"], "maps": ["frequency (Hz)", "mean speed (µm/s)"],
+    }, titles
+    for plot in PLOTS:  # the plot titles are their panels' headings
+        assert page.locator(f".panel:has(#{plot}) h2").inner_text().strip(), plot
+
+
+def _near_the_targets_zooms_onto_the_tolerance(page, st: dict) -> None:
+    """Converged, the robots are within a tolerance of their targets: the plot spans 3 tolerances each side,
+    the circle is a third of it on screen, and each robot's latest estimate is drawn inside it."""
+    tol_um = st["tolerance_m"] * 1e6
+    near = page.evaluate("""() => { const gd = document.getElementById("near"), L = gd._fullLayout;
+        const circles = [...gd.querySelectorAll(".shapelayer path")].map(p => p.getBoundingClientRect());
+        return { ranges: ["xaxis", "yaxis", "xaxis2", "yaxis2"].map(a => L[a].range),
+                 lengths: ["xaxis", "yaxis", "xaxis2", "yaxis2"].map(a => L[a]._length),
+                 circles: circles.map(b => [b.width, b.height]),
+                 now: gd.data.filter(t => t.name.endsWith(" now")).map(t => [t.name, t.x[0], t.y[0]]) }; }""")
+    for lo, hi in near["ranges"]:
+        assert (lo, hi) == (pytest.approx(-3 * tol_um, rel=1e-9), pytest.approx(3 * tol_um, rel=1e-9)), near["ranges"]
+    assert len(near["circles"]) == 2
+    for (w, h), length in zip(near["circles"], near["lengths"][::2]):
+        assert w == pytest.approx(length / 3, rel=0.05) and h == pytest.approx(w, rel=0.05), (w, h, length)  # round
+    assert len(near["now"]) == 2 * len(st["robots"])
+    for name, x, y in near["now"]:
+        assert np.hypot(x, y) <= tol_um * (1 + 1e-9), (name, x, y)
+
+
+def _plots_keep_most_of_their_panels(page) -> None:
+    """At 900 px each plot area is most of its figure's width and larger than its legend."""
+    sizes = page.evaluate("""async ids => { await Promise.all(ids.map(id => Plotly.Plots.resize(id)));
+        return Object.fromEntries(ids.map(id => { const gd = document.getElementById(id), L = gd._fullLayout;
+            const lg = gd.querySelector(".legend").getBoundingClientRect();
+            return [id, { W: L.width, H: L.height, w: L._size.w, h: L._size.h, lw: lg.width, lh: lg.height }]; })); }""",
+                          list(PLOTS))
+    assert sizes["xy"]["W"] < 320, sizes  # three panels side by side in 900 px
+    for plot, s in sizes.items():
+        assert s["w"] >= 0.7 * s["W"], (plot, s)
+        assert s["w"] * s["h"] >= 2 * s["lw"] * s["lh"], (plot, s)
