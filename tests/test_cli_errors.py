@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -328,3 +329,196 @@ def test_met_verification_exits_0(tmp_path, monkeypatch):
     res = runner.invoke(app, ["plan", _request(tmp_path, REQUEST), "--out", str(tmp_path / "o")])
     assert res.exit_code == 0, res.output
     assert res.output.strip().splitlines()[-1] == "Every robot ends within the request's tolerance of 10 um."
+
+
+# ------------------------------------------------------------------------------------------
+# output folders, session logs, names, seeds, sizes and options: one line each, before any work
+# (an unwritable --out/--log, a log that is no session's, a name that cannot name a file, a seed
+# out of range, a sweep too large to run, an option's own name), and the command line's basics
+# ------------------------------------------------------------------------------------------
+DESIGN = (EX / "design" / "paper_targets.toml").read_text().replace(
+    'base = "../robots/', f'base = "{(EX / "robots").as_posix()}/')
+SYS_READ_ONLY = Path("/sys")  # an existing directory no one may create files in, root included (Linux)
+
+
+def _free_port() -> str:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return str(s.getsockname()[1])
+
+
+def _lab(t: Path, log: Path | str) -> list[str]:
+    return ["lab", _request(t, REQUEST), "--log", str(log), "--port", _free_port()]
+
+
+def _log_with(t: Path, files: dict[str, str]) -> Path:
+    d = t / "log"
+    d.mkdir()
+    for name, text in files.items():
+        (d / name).write_text(text)
+    return d
+
+
+def _unwritable_argv(command: str, t: Path, out: str) -> list[str]:
+    return {
+        "simulate": ["simulate", str(EX / "robots" / "default.toml"), "--out", out],
+        "coils": ["coils", str(EX / "coils" / "helmholtz_10cm.toml"), "--out", out],
+        "plan": ["plan", _request(t, REQUEST), "--out", out],
+        "sweep": ["sweep", _study(t), "--out", out],
+        "reproduce": ["reproduce", "--out", out],
+        "lab": _lab(t, out),
+    }[command]
+
+
+CASES_INPUT = [
+    ("session.json not JSON", lambda t: _lab(t, _log_with(t, {"session.json": "{not json"})),
+     r"^error: --log .*log: session\.json is not a session log's \(not JSON: .*\); give a new --log directory to "
+     r"start a new session$"),
+    ("session.json without a session key", lambda t: _lab(t, _log_with(t, {"session.json": "[1, 2]"})),
+     r"^error: --log .*log: session\.json is not a session log's \(no session key in it\); give a new --log"),
+    ("a user's own positions.csv", lambda t: _lab(t, _log_with(t, {"positions.csv": "t,x\n0,1\n"})),
+     r"^error: --log .*log: holds positions\.csv but no session\.json, so it is not a session log; give a new "
+     r"--log directory to start a new session \(or the directory of a logged session to resume it\)$"),
+    ("a user's own events.jsonl", lambda t: _lab(t, _log_with(t, {"events.jsonl": "{}\n", "notes.txt": "mine"})),
+     r"^error: --log .*log: holds events\.jsonl but no session\.json, so it is not a session log"),
+    ("robot name with a slash", lambda t: ["simulate", _write(t, "n.toml", DEFAULT.replace('name = "default"', 'name = "a/b"')),
+                                           "--out", str(t / "o")],
+     r"^error: .*n\.toml: robot\.name: 'a/b' must be a non-empty name without '/', '\\' or control characters "
+     r"\(NUL, newline, \.\.\.\): it names output files$"),
+    ("robot name with a NUL", lambda t: ["simulate", _write(t, "n.toml", DEFAULT.replace('name = "default"',
+                                                                                          'name = "a\\u0000b"')),
+                                         "--out", str(t / "o")],
+     r"^error: .*n\.toml: robot\.name: 'a\\x00b' must be a non-empty name without"),
+    ("request robot name with a slash", lambda t: ["plan", _request(t, REQUEST.replace('name = "robot1"', 'name = "../r1"')),
+                                                   "--out", str(t / "o")],
+     r"^error: .*req\.toml: robots\.0\.name: '\.\./r1' must be a non-empty name without '/'"),
+    ("design --seed beyond 2**32 - 1", lambda t: ["design", str(EX / "design" / "paper_targets.toml"),
+                                                  "--seed", "99999999999999999999999", "--out", str(t / "o")],
+     r"^error: --seed 99999999999999999999999: must lie in \[0, 4294967295\] \(2\*\*32 - 1\)$"),
+    ("design seed = 2**32 in the file", lambda t: ["design", _write(t, "d.toml", DESIGN.replace("\nseed = 0", "\nseed = 4294967296", 1)),
+                                                   "--out", str(t / "o")],
+     r"^error: .*d\.toml: design\.targets\.seed = 4294967296 is outside the allowed range \[0, 4294967295\]$"),
+    ("sweep num = 10000000", lambda t: ["sweep", _study(t, STUDY.replace("num = 11", "num = 10000000")), "--out", str(t / "o")],
+     r"^error: .*study\.toml: sweep 'fig5_disk_radius': axis 'robot\.disk\.radius_m': num = 10000000 is above the cap "
+     r"of 10000 values per axis \(each point is a simulation\)$"),
+    ("sweep grid of 10**6 points", lambda t: ["sweep", _study(t, STUDY.replace(
+        '"robot.disk.radius_m" = { start = 0.0, stop = 30e-6, num = 11, spacing = "linear" }',
+        '"robot.disk.radius_m" = { start = 0.0, stop = 30e-6, num = 1000 }\n'
+        '"field.frequency_Hz" = { start = 0.1, stop = 10.0, num = 1000 }')), "--out", str(t / "o")],
+     r"^error: .*study\.toml: sweep 'fig5_disk_radius': axes: the grid has 1000000 points \(1000 x 1000\), above the "
+     r"cap of 100000 points \(each point is a simulation\); split it into several sweeps$"),
+    ("--waveform triangle", lambda t: ["simulate", str(EX / "robots" / "default.toml"), "--waveform", "triangle",
+                                       "--out", str(t / "o")],
+     r"^error: --waveform 'triangle': allowed square, sine$"),
+    ("--segments 0", lambda t: ["simulate", str(EX / "robots" / "default.toml"), "--segments", "0", "--out", str(t / "o")],
+     r"^error: --segments = 0 is outside the allowed range \[4, 2000\] links$"),
+    ("--segments above max_segments", lambda t: ["simulate", str(EX / "robots" / "default.toml"), "--segments", "1000",
+                                                 "--out", str(t / "o")],
+     r"^error: --segments 1000: with solver\.accuracy = 'controlled' \(.*default\.toml\) the first mesh must not exceed "
+     r"solver\.max_segments = 384 links$"),
+    ("a BOM is read past", lambda t: ["simulate", _write(t, "bom.toml", "\ufeff" + DEFAULT.replace("radius_m = 15e-6", "radius_m = nan")),
+                                      "--out", str(t / "o")],
+     r"^error: .*bom\.toml: robot\.disk\.radius_m = nan must be a finite number"),
+    ("empty vary entry", lambda t: ["design", _write(t, "d.toml", DESIGN.replace('"cilium.length_m" = [40e-6, 200e-6]',
+                                                                                   '"cilium.length_m" = []')),
+                                    "--out", str(t / "o")],
+     r"^error: .*d\.toml: design\.vary\.cilium\.length_m = \[\]: too few values \(0 given, 2 needed\)$"),
+    ("vary entry of one value", lambda t: ["design", _write(t, "d.toml", DESIGN.replace('"cilium.length_m" = [40e-6, 200e-6]',
+                                                                                         '"cilium.length_m" = [40e-6]')),
+                                           "--out", str(t / "o")],
+     r"^error: .*d\.toml: design\.vary\.cilium\.length_m = \[4e-05\]: too few values \(1 given, 2 needed\)$"),
+]
+
+
+@pytest.mark.parametrize("argv, pattern", [c[1:] for c in CASES_INPUT], ids=[c[0] for c in CASES_INPUT])
+def test_bad_input_of_every_kind_is_one_line_before_any_work(tmp_path, argv, pattern, monkeypatch):
+    test_more_bad_input_ends_in_one_clear_line_before_any_work(tmp_path, argv, pattern, monkeypatch)
+
+
+UNWRITABLE_COMMANDS = ["simulate", "coils", "plan", "sweep", "reproduce", "lab"]
+
+
+@pytest.mark.skipif(not SYS_READ_ONLY.is_dir(), reason="needs Linux's /sys")
+@pytest.mark.parametrize("command", UNWRITABLE_COMMANDS)
+def test_an_existing_directory_no_one_can_write_is_one_line(tmp_path, monkeypatch, command):
+    """/sys exists and refuses new files even to root, so the check is the real one (by creating a file)."""
+    option = "--log" if command == "lab" else "--out"
+    pattern = (rf"^error: {option} /sys: cannot write files into the directory \((Permission denied|Read-only file "
+               rf"system)\); give a directory you can write$")
+    test_more_bad_input_ends_in_one_clear_line_before_any_work(
+        tmp_path, lambda t: _unwritable_argv(command, t, str(SYS_READ_ONLY)), pattern, monkeypatch)
+
+
+@pytest.mark.skipif(not SYS_READ_ONLY.is_dir(), reason="needs Linux's /sys")
+def test_a_directory_that_cannot_be_made_under_one_no_one_can_write_is_one_line(tmp_path, monkeypatch):
+    test_more_bad_input_ends_in_one_clear_line_before_any_work(
+        tmp_path, lambda t: _unwritable_argv("sweep", t, "/sys/paddlebot/out"),
+        r"^error: --out /sys/paddlebot/out: cannot create the directory \((Permission denied|Read-only file system) "
+        r"in /sys\)$", monkeypatch)
+
+
+@pytest.mark.skipif(getattr(os, "geteuid", lambda: 0)() == 0, reason="root ignores permission bits (see the /sys test)")
+@pytest.mark.parametrize("command", ["simulate", "lab"])
+def test_a_directory_without_write_permission_is_one_line(tmp_path, monkeypatch, command):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        option = "--log" if command == "lab" else "--out"
+        test_more_bad_input_ends_in_one_clear_line_before_any_work(
+            tmp_path, lambda t: _unwritable_argv(command, t, str(locked)),
+            rf"^error: {option} .*locked: cannot write files into the directory \(Permission denied\)", monkeypatch)
+    finally:
+        locked.chmod(0o700)
+
+
+def test_a_bom_is_skipped_by_the_one_toml_loader(tmp_path):
+    from paddlebot.configfiles import load_toml
+
+    plain = _write(tmp_path, "plain.toml", DEFAULT)
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + DEFAULT.encode())
+    assert load_toml(tmp_path / "bom.toml") == load_toml(plain)
+
+
+@pytest.mark.parametrize("command", ["sweep", "plan", "design", "control", "reproduce"])
+def test_an_unreachable_scheduler_leaves_no_output_folder(tmp_path, monkeypatch, command):
+    import socket
+
+    import paddlebot.cluster
+
+    monkeypatch.setattr(paddlebot.cluster, "CONNECT_TIMEOUT_S", 1)
+    with socket.socket() as s:  # a free port with nothing listening
+        s.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
+    out = tmp_path / "new" / "out"
+    first = {"sweep": [_study(tmp_path)], "plan": [_request(tmp_path, REQUEST)], "design": [str(EX / "design" / "paper_targets.toml")],
+             "control": [_request(tmp_path, REQUEST)], "reproduce": []}[command]
+    res = runner.invoke(app, [command, *first, "--scheduler", address, "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"error: --scheduler '{address}': no Dask scheduler answered"), res.output
+    assert not (tmp_path / "new").exists()
+
+
+def test_version():
+    from paddlebot._version import MODEL_REVISION, __version__
+
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0, res.output
+    assert res.output.strip() == f"paddlebot {__version__} (model revision {MODEL_REVISION})"
+
+
+def test_no_command_prints_the_help():
+    """As typer and click do for a group given no command: the help, exit 2 (a script's mistake)."""
+    res = runner.invoke(app, [])
+    assert res.exit_code == 2
+    assert "Missing command" not in res.output
+    assert "Usage: " in res.output and "Commands" in res.output and "simulate" in res.output
+
+
+def test_design_help_names_the_design_table():
+    res = runner.invoke(app, ["design", "--help"], terminal_width=200)
+    assert res.exit_code == 0
+    assert "design space (a TOML file with a [design] table)" in res.output, res.output

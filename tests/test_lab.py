@@ -276,7 +276,9 @@ def test_a_killed_server_resumes_from_its_log_exactly(setup, tmp_path):
         p.wait()
     killed_at = read_phase_table(tmp_path / "log" / "phase_table.csv")
     port = _free_port()
-    p = subprocess.Popen([*args, str(port)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    said = tmp_path / "terminal.txt"
+    with open(said, "w") as out:
+        p = subprocess.Popen([*args, str(port)], env=env, stdout=out, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
@@ -285,6 +287,10 @@ def test_a_killed_server_resumes_from_its_log_exactly(setup, tmp_path):
                 break
             time.sleep(0.1)
         assert st and st["status"] == "converged" and st["resumed"], st
+        while "session converged" not in said.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)  # the terminal says so too, with the server still up
+        assert f"session converged after {st['program_end_s'] / 3600:.3g} h of drive, {st['phases_commanded']} phases" \
+            in said.read_text(), said.read_text()
     finally:
         p.terminate()
         p.wait(10)

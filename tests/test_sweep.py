@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -368,3 +369,43 @@ def test_point_warnings_recorded():
     ds = run_sweep(spec, client="serial", point_fn=_warning_point, progress=False)
     assert ds.warnings.values.tolist() == ["RuntimeWarning: the cilium tip leaves (0, 180) deg", ""]
     assert (ds.status == "ok").all() and ds.displacement_per_cycle.isnull().all()  # synthetic: not provided
+
+
+# ------------------------------------------------------------------------------------------
+# points whose cilium tip would touch the body
+# ------------------------------------------------------------------------------------------
+
+
+def test_points_whose_tip_touches_the_body_are_marked(tmp_path):
+    """A magnetized-length sweep at 0.1 Hz (synthetic stroke: swing = 136.4 deg x (L_m / 2.5 um)^0.3, centred
+    on 90 deg): 10 and 20 um swing 207 and 254 deg, past 0 / 180 deg, where the cilium would touch the body.
+    They are computed ('ok') but flagged, in the dataset, the store's export and the command's table."""
+    from typer.testing import CliRunner
+
+    from paddlebot.cli import app
+
+    lengths = [2.5e-6, 5e-6, 10e-6, 20e-6]
+    expected = [False, False, True, True]
+    study = tmp_path / "lm.toml"
+    study.write_text(f'[sweep]\nname = "lm"\nbase = "{DEFAULT_TOML}"\n[sweep.axes]\n'
+                     f'"robot.cilium.magnetized_length_m" = {lengths}\n[field]\nfrequency_Hz = 0.1\n')
+    spec = SweepSpec.from_toml(study)
+    ds = run_sweep(spec, store=tmp_path / "out" / "lm.zarr", client="serial", point_fn=SyntheticPoint(), progress=False)
+    assert (ds.status == "ok").all() and ds.attrs["n_ok"] == 4
+    swing = ds.tip_swing_deg.values
+    assert np.allclose(swing, [136.4, 167.9, 206.7, 254.5], atol=0.2)  # the synthetic stroke, as the docstring says
+    assert ds.tip_contact.values.tolist() == expected
+    assert ds.attrs["n_tip_contact"] == 2
+    with xr.open_zarr(tmp_path / "out" / "lm.zarr") as on_disk:
+        assert on_disk.tip_contact.values.tolist() == expected and on_disk.attrs["n_tip_contact"] == 2
+    # every point is done: the command computes nothing and reports the stored flags
+    res = CliRunner().invoke(app, ["sweep", str(study), "--out", str(tmp_path / "out")], terminal_width=200)
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert any(re.match(r"^│ ok, tip touches body +│ 2 +│$", ln) for ln in lines), res.output  # the summary's count
+    status = {ln.split("│")[1].strip(): ln.split("│")[-2].strip() for ln in lines  # the results table (status may wrap)
+              if ln.startswith("│ ") and ln.split("│")[1].strip() in ("2.5e-06", "5e-06", "1e-05", "2e-05")}
+    assert status == {"2.5e-06": "ok", "5e-06": "ok", "1e-05": "ok, tip", "2e-05": "ok, tip"}, res.output
+    warned = [ln for ln in res.output.splitlines() if ln.startswith("warning: ")]
+    assert warned == ["warning: 2 of 4 ok points: the cilium tip leaves (0, 180) deg, so it would touch the body; "
+                      "contact is not modelled, their numbers are not physical (the store's 'tip_contact' variable)"]

@@ -22,12 +22,25 @@ from rich.text import Text
 from . import units
 from .errors import ConfigError
 
-app = typer.Typer(add_completion=False, help="Simulate magnetic paddle microrobots and plan their control.")
+# no_args_is_help: `paddlebot` alone prints the help (exit 2, as typer and click do for a missing command)
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Simulate magnetic paddle microrobots and plan their control.")
 console = Console()
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from ._version import MODEL_REVISION, __version__
+
+        console.print(f"paddlebot {__version__} (model revision {MODEL_REVISION})", highlight=False)
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="print the version and exit"),
+) -> None:
     """paddlebot: magnetic paddle microrobots."""
 
 
@@ -37,19 +50,41 @@ def _fail(msg: str) -> None:
     raise typer.Exit(2)
 
 
-def _out_dir(out: Path, option: str = "--out") -> Path:
-    """Create the output directory before any computing; a path that is (or lies under) a file,
-    or cannot be created, ends the command with one line."""
+def _writable_error(directory: Path) -> str | None:
+    """Why no file can be created in ``directory`` (the OS's reason), or None. Found by creating (and
+    removing) a file: permission bits alone do not tell (root ignores them; read-only mounts, ACLs)."""
+    import os
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(dir=directory, prefix=".paddlebot-write-check-")
+    except OSError as err:
+        return err.strerror or str(err)
+    os.close(fd)
+    os.unlink(name)
+    return None
+
+
+def _out_dir(out: Path, option: str = "--out", create: bool = True) -> Path:
+    """Check the output directory before any computing and create it (``create``; a command that
+    connects to a scheduler first checks, then creates it once connected): a path that is (or lies
+    under) a file, that cannot be created, or where no file can be written ends the command in one line."""
     for p in [out, *out.parents]:
         if p.exists():
             if not p.is_dir():
                 what = "is a file" if p == out else f"lies under {p}, which is a file"
                 _fail(f"{option} {out}: {what}; give a directory")
+            why = _writable_error(p)
+            if why and p == out:
+                _fail(f"{option} {out}: cannot write files into the directory ({why}); give a directory you can write")
+            if why:
+                _fail(f"{option} {out}: cannot create the directory ({why} in {p})")
             break
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        _fail(f"{option} {out}: cannot create the directory ({err.strerror})")
+    if create:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            _fail(f"{option} {out}: cannot create the directory ({err.strerror})")
     return out
 
 
@@ -73,6 +108,19 @@ def _cluster_errors() -> Iterator[None]:
         yield
     except ClusterError as err:
         _fail(f"--{err}")
+
+
+@contextlib.contextmanager
+def _scheduler_client(scheduler: Optional[str]) -> Iterator[object]:
+    """A client connected to --scheduler (None without one), so that a scheduler that does not answer
+    ends the command before any output folder is made; use inside :func:`_cluster_errors`."""
+    if scheduler is None:
+        yield None
+        return
+    from .cluster import dask_client
+
+    with dask_client(scheduler) as client:
+        yield client
 
 
 @contextlib.contextmanager
@@ -115,7 +163,9 @@ def simulate(
     out: Path = typer.Option(Path("out/simulate"), "--out", help="output directory"),
 ) -> None:
     """Simulate one robot to its periodic steady state; print the mean speed, write Fig 3 and Fig 4."""
-    from .params import Field
+    import typing
+
+    from .params import Field, SolverSettings
     from .simulation import SimulationError
     from .workflows.simulate import load_simulation, simulate_robot
 
@@ -123,11 +173,21 @@ def simulate(
         _in_range_of(Field, "amplitude_T", field_mt, 1e-3, "--field-mT", "mT")
     if frequency is not None:
         _in_range_of(Field, "frequency_Hz", frequency, 1.0, "--frequency", "Hz")
+    allowed = typing.get_args(Field.model_fields["waveform"].annotation)
+    if waveform is not None and waveform not in allowed:
+        _fail(f"--waveform {waveform!r}: allowed " + ", ".join(allowed))
+    if segments is not None:
+        _in_range_of(SolverSettings, "segments", segments, 1.0, "--segments", "links")
     _out_dir(out)
+    field_T = None if field_mt is None else units.from_mT(field_mt)
     try:
-        robot, field, solver, defaulted = load_simulation(robot_toml, frequency, None if field_mt is None else units.from_mT(field_mt),
-                                                          waveform, segments)
+        robot, field, solver, defaulted = load_simulation(robot_toml, frequency, field_T, waveform, segments)
     except ConfigError as e:
+        if segments is not None:  # the file alone may be fine: then --segments broke the solver's own check
+            with contextlib.suppress(ConfigError):
+                solver = load_simulation(robot_toml, frequency, field_T, waveform)[2]
+                _fail(f"--segments {segments}: with solver.accuracy = {solver.accuracy!r} ({robot_toml}) the first mesh "
+                      f"must not exceed solver.max_segments = {solver.max_segments} links")
         _fail(str(e))
     with console.status(f"simulating {robot.name} at {field.frequency_Hz:g} Hz to its periodic steady state..."):
         try:
@@ -175,11 +235,12 @@ def sweep(
         spec = SweepSpec.from_toml(study_toml)
     except ConfigError as e:
         _fail(str(e))
-    store = _out_dir(out or Path("out")) / f"{spec.name}.zarr"
-    with _cluster_errors(), _one_line_warnings():
+    out_dir = _out_dir(out or Path("out"), create=False)
+    with _cluster_errors(), _one_line_warnings(), _scheduler_client(scheduler) as client:
+        store = _out_dir(out_dir) / f"{spec.name}.zarr"
         try:
             t0 = time.perf_counter()
-            ds = run_sweep(spec, store=store, scheduler=scheduler, workers=workers, overwrite=overwrite,
+            ds = run_sweep(spec, store=store, client=client, workers=workers, overwrite=overwrite,
                            retry_failed=retry_failed)
             wall = time.perf_counter() - t0
         except (ConfigError, StoreError) as e:
@@ -190,6 +251,7 @@ def sweep(
         ("store", str(store)), ("mode", spec.mode),
         ("axes", ", ".join(f"{n} ({len(v)})" for n, v in spec.axes.items())),
         ("points", ds.attrs["n_points"]), ("ok", ds.attrs["n_ok"]), ("failed", ds.attrs["n_failed"]),
+        ("ok, tip touches body", ds.attrs["n_tip_contact"]),
         ("wall time", f"{wall:.1f} s"), ("paddlebot", ds.attrs["paddlebot_version"]),
     ]:
         summary.add_row(k, str(v))
@@ -206,9 +268,15 @@ def sweep(
             t.add_column(c)
         for j in range(n):
             p = flat.isel({dim: j})
+            status = str(p.status.item()) + (", tip touches body" if bool(p.tip_contact) else "")
             t.add_row(*[fmt(p[name].item()) for name in spec.axes], fmt(units.um(float(p.mean_speed))),
-                      fmt(float(p.tip_swing_deg)), str(int(p.periods)), str(p.status.item()))
+                      fmt(float(p.tip_swing_deg)), str(int(p.periods)), status)
         console.print(t)
+    if ds.attrs["n_tip_contact"]:
+        console.print(Text.assemble(("warning: ", "yellow"), f"{ds.attrs['n_tip_contact']} of {ds.attrs['n_ok']} ok points: "
+                                    "the cilium tip leaves (0, 180) deg, so it would touch the body; contact is not "
+                                    "modelled, their numbers are not physical (the store's 'tip_contact' variable)"),
+                      soft_wrap=True, highlight=False)
     failed = [flat.isel({dim: j}) for j in range(n) if flat.status.isel({dim: j}).item() == "failed"]
     for p in failed[:10]:
         coords = ", ".join(f"{name}={fmt(p[name].item())}" for name in spec.axes)
@@ -233,6 +301,10 @@ def reproduce(
     if not (0 <= control_trials <= 1000):
         _fail(f"--control-trials {control_trials}: must lie in [0, 1000]")
     _cluster_options(scheduler, workers)
+    _out_dir(out, create=False)
+    with _cluster_errors():
+        with _scheduler_client(scheduler):  # it answers before the folders are made (the run connects again)
+            pass
     _out_dir(out)
     with _cluster_errors(), _one_line_warnings():
         path = run(out, quick=quick, scheduler=scheduler, workers=workers, log=lambda m: console.log(m),
@@ -261,8 +333,9 @@ def plan(
         load_plan_request(request_toml)
     except ConfigError as e:
         _fail(str(e))
-    _out_dir(out)
+    _out_dir(out, create=False)
     with _cluster_errors(), _one_line_warnings(), dask_client(scheduler, workers) as client:
+        _out_dir(out)  # once the scheduler answered
         try:
             run = plan_and_verify(request_toml, out, client=client, verify=verify, progress=True,
                                   status=console.status, on_plan=lambda outcome: console.print(outcome["summary"]))
@@ -371,9 +444,10 @@ def control(
     if systematic:
         cases.append(Case("systematic factor 0.6-2", 0.0, units.from_um(noise_um), factor_range=(0.6, 2.0),
                           frame_rate_Hz=frame_rate, time_target=2.0))
-    _out_dir(out)
+    _out_dir(out, create=False)
     cluster = contextlib.nullcontext(None) if serial else dask_client(scheduler, workers)
     with _cluster_errors(), _one_line_warnings(), cluster as client:
+        _out_dir(out)  # once the scheduler answered
         try:
             res = run_control_request(request_toml, out, None,
                                       cases=cases, trials=trials, seed=seed, client=client, oracle_frequencies=oracle,
@@ -398,7 +472,7 @@ def control(
 
 @app.command()
 def design(
-    spec_toml: Path = typer.Argument(..., help="design space (TOML, [design] section)"),
+    spec_toml: Path = typer.Argument(..., help="design space (a TOML file with a \\[design] table)"),
     out: Path = typer.Option(Path("out/design"), "--out", help="output directory"),
     verify: bool = typer.Option(True, "--verify/--no-verify", help="simulate the chosen set's whole plan"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address"),
@@ -409,20 +483,22 @@ def design(
     """Design robots for independent control: fastest single design and a co-designed set (resumable)."""
     from .cluster import dask_client
     from .design.space import load_design_space
+    from .params import SEED_MAX
     from .studies.store import StoreError
     from .workflows.design import run_design
 
     _cluster_options(scheduler, workers)
-    if seed is not None and seed < 0:
-        _fail(f"--seed {seed}: must be >= 0")
+    if seed is not None and not 0 <= seed <= SEED_MAX:
+        _fail(f"--seed {seed}: must lie in [0, {SEED_MAX}] (2**32 - 1)")
     try:
         space = load_design_space(spec_toml)
     except ConfigError as e:
         _fail(str(e))
     if seed is not None:
         space = space.model_copy(update={"search": space.search.model_copy(update={"seed": seed})})
-    _out_dir(out)
+    _out_dir(out, create=False)
     with _cluster_errors(), _one_line_warnings(), dask_client(scheduler, workers) as client:
+        _out_dir(out)  # once the scheduler answered
         try:
             res = run_design(space, out, client=client, verify=verify, progress=True, log=lambda m: console.log(m))
         except (ConfigError, StoreError, ValueError, RuntimeError) as e:
@@ -480,7 +556,7 @@ def lab(
     from .control.openloop.planner import InfeasiblePlanError
     from .lab.guard import Limits
     from .lab.serve import SimulationOptions, build_lab, serve
-    from .lab.session import LogMismatchError
+    from .lab.session import LogMismatchError, check_log_dir
     from .studies.speedmap import SpeedMapError
 
     if not (0 <= scatter <= 2):
@@ -522,6 +598,10 @@ def lab(
     except OSError as e:
         _fail(f"--host {host} --port {port}: cannot serve there ({e.strerror or e})")
     _out_dir(log, "--log")
+    try:  # a log that is not a session's (before the speed maps are computed)
+        check_log_dir(log)
+    except LogMismatchError as e:
+        _fail(str(e))
     for name, v in (("--outliers", outliers), ("--missing", missing)):
         if not (0 <= v < 0.5):
             _fail(f"{name} {v:g}: a fraction of robot-frames in [0, 0.5)")

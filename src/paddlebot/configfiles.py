@@ -36,10 +36,11 @@ _TABLES = ("robot", "field", "solver")
 
 def load_toml(path: str | Path) -> dict:
     """Parse a TOML file; a missing, unreadable or malformed file raises :class:`ConfigError`
-    naming the file (and, for a syntax error, the line and column)."""
+    naming the file (and, for a syntax error, the line and column). A leading UTF-8 byte-order mark
+    (which some Windows editors write) is skipped."""
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            return tomllib.loads(fh.read().decode("utf-8").removeprefix("\ufeff"))
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such file") from None
     except IsADirectoryError:

@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     ValidationError,
@@ -44,7 +45,24 @@ __all__ = [
     "unknown_keys",
     "set_dotted",
     "get_dotted",
+    "Name",
+    "SEED_MAX",
 ]
+
+#: The largest seed (numpy's and scipy's generators take seeds in 0..2**32 - 1).
+SEED_MAX = 2**32 - 1
+
+
+def _file_safe(v: str) -> str:
+    """A name that can be part of a file name: not empty, no path separator, no control character."""
+    if not v or v in (".", "..") or any(c in "/\\" or ord(c) < 32 or ord(c) == 127 for c in v):
+        raise ValueError(f"{v!r} must be a non-empty name without '/', '\\' or control characters "
+                         f"(NUL, newline, ...): it names output files")
+    return v
+
+
+#: A robot's (or a set's) name: it becomes part of output file names.
+Name = Annotated[str, AfterValidator(_file_safe)]
 
 
 def _rng(lo: float, hi: float, unit: str, **kw: Any) -> Any:
@@ -154,7 +172,7 @@ class Body(_Model):
 class Robot(_Model):
     """A paddle robot: a body carrying ``n_paddles`` identical, symmetrically placed paddles."""
 
-    name: str = "default"
+    name: Name = "default"
     n_paddles: int = PField(default=40, ge=1, le=100000, description="number of paddles N")
     fluid: Fluid = Fluid()
     cilium: Cilium = Cilium()
@@ -289,29 +307,48 @@ class SolverSettings(_Model):
 
 
 
+def _short_array(e: Any) -> bool:
+    return e["type"] == "missing" and bool(e["loc"]) and isinstance(e["loc"][-1], int)
+
+
 def _format_error(err: ValidationError, model: type[BaseModel], prefix: str = "") -> str:
-    return "; ".join(describe_error(e, model, prefix) for e in err.errors())
+    errors = err.errors()
+    needed: dict[tuple, int] = {}  # a fixed-length array given short: pydantic reports each missing item
+    for e in filter(_short_array, errors):
+        needed[e["loc"][:-1]] = max(needed.get(e["loc"][:-1], 0), e["loc"][-1] + 1)
+    msgs = (describe_error(e, model, prefix, needed.get(e["loc"][:-1])) for e in errors)
+    return "; ".join(dict.fromkeys(msgs))
 
 
-def describe_error(e: Any, model: type[BaseModel], prefix: str = "") -> str:
+def _bound(v: float) -> str:
+    """A range's bound as text: short (``1e+06``), but exact where that would round it (a seed's 2**32 - 1)."""
+    text = f"{v:g}"
+    return text if float(text) == v else str(v)
+
+
+def describe_error(e: Any, model: type[BaseModel], prefix: str = "", needed: int | None = None) -> str:
     """One pydantic error (an item of ``ValidationError.errors()`` raised by ``model``) as the text
     :func:`validate` reports: the dotted key, the value (truncated; never a whole table) and what is
-    allowed (range and unit, type, or the model's own check)."""
+    allowed (range and unit, type, or the model's own check). ``needed``: for an array given too
+    short, how many values it takes (default: at least one more than the missing item's index)."""
     loc = ".".join(str(p) for p in e["loc"])
     where = f"{prefix}{loc}" if loc else prefix.rstrip(".")
     value = e.get("input")
     ctx = e.get("ctx") or {}
     if e["type"] == "extra_forbidden":
         return f"{where}: unknown key" + _suggest(model, e["loc"])
-    if e["type"] == "missing" and e["loc"] and isinstance(e["loc"][-1], int):  # a short array
-        return f"{where.rpartition('.')[0]}: too few values (item {e['loc'][-1]} missing)"
+    if _short_array(e):
+        n = len(value) if isinstance(value, (list, tuple)) else e["loc"][-1]
+        need = f"{needed} needed" if needed is not None else f"at least {e['loc'][-1] + 1} needed"
+        shown = _short(list(value) if isinstance(value, tuple) else value)  # as the TOML gave it
+        return f"{where.rpartition('.')[0]} = {shown}: too few values ({n} given, {need})"
     if e["type"] == "missing":
         return f"{where}: missing required key"
     if "ge" in ctx or "le" in ctx or e["type"] in ("greater_than_equal", "less_than_equal"):
         unit = _unit_of(model, e["loc"])
         lo, hi = range_of(model, e["loc"])
         lo, hi = (ctx.get("ge", lo) if math.isinf(lo) else lo), (ctx.get("le", hi) if math.isinf(hi) else hi)
-        return (f"{where} = {_short(value)} is outside the allowed range [{lo:g}, {hi:g}] {unit}".rstrip()
+        return (f"{where} = {_short(value)} is outside the allowed range [{_bound(lo)}, {_bound(hi)}] {unit}".rstrip()
                 + (" (wrong unit scale? values are SI)" if unit in ("m", "T", "s", "Pa") else ""))
     if e["type"] in _TYPE_ERRORS:
         unit = _unit_of(model, e["loc"])

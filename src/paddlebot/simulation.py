@@ -27,7 +27,15 @@ from .physics.packing import I_TIPW
 from .solver.accuracy import displacement_tolerance, solve_controlled
 from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit
 
-__all__ = ["simulate", "steady_state", "mean_speed", "SteadyState", "Result", "SimulationError", "FORWARD"]
+__all__ = ["simulate", "steady_state", "mean_speed", "SteadyState", "Result", "SimulationError", "FORWARD",
+           "tip_touches_body"]
+
+
+def tip_touches_body(tip_angle_min_deg: float, tip_angle_max_deg: float) -> bool:
+    """Whether a stroke whose cilium tip swings over [min, max] deg (the tangent angle, from the swim
+    axis) leaves (0, 180) deg, so that the cilium would touch the body: contact is not modelled, the
+    stroke's numbers are then not physical."""
+    return bool(tip_angle_min_deg <= 0.0 or tip_angle_max_deg >= 180.0)
 
 #: Forward axis of the robot in body coordinates (the swim direction of a positive speed).
 FORWARD = -1.0
@@ -138,7 +146,7 @@ def _summarize(sol: _Solved, rec: dict) -> SteadyState:
     f = system.field.frequency_Hz
     s = system.settings
     disp, err = _net_displacement(sol, displacement_tolerance(s, f, sol.displacement_m))
-    if tip.min() <= 0.0 or tip.max() >= 180.0:
+    if tip_touches_body(tip.min(), tip.max()):
         warnings.warn(
             f"robot {system.robot.name!r}: the cilium tip leaves (0, 180) deg "
             f"({tip.min():.1f} to {tip.max():.1f} deg), so it would touch the body; contact is not modelled",

@@ -55,6 +55,7 @@ from pydantic import Field as PField
 from ..configfiles import load_robot_tables, load_toml
 from ..speedmap_format import drive_columns
 from ..params import (
+    SEED_MAX,
     ConfigError,
     Field,
     Robot,
@@ -196,7 +197,7 @@ class Targets(_M):
     random_sets: int = PField(default=100, ge=0, le=100000)
     box_mm: float = PField(default=10.0, gt=0.0, le=1000.0)
     mode: Literal["forward", "box"] = "forward"  # forward: target in the box ahead of the start; box: anywhere
-    seed: int = PField(default=0, ge=0)
+    seed: int = PField(default=0, ge=0, le=SEED_MAX)
     exact: bool = True             # the search's constraint: every displacement of the box feasible (its vertices)
 
 
@@ -212,7 +213,7 @@ class Scatter(_M):
 
 class Search(_M):
     library_size: int = PField(default=64, ge=2, le=100000)
-    seed: int = PField(default=0, ge=0)
+    seed: int = PField(default=0, ge=0, le=SEED_MAX)
     single_popsize: int = PField(default=6, ge=1, le=1000)    # differential_evolution popsize (x n parameters)
     single_maxiter: int = PField(default=8, ge=0, le=10000)   # 0: the fastest library design
     # fastest design, restarted search (docs/design.md): designs evaluated in all (the last restart cut to it);

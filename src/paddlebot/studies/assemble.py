@@ -14,6 +14,7 @@ import xarray as xr
 from pydantic import BaseModel
 
 from paddlebot._version import VERSION_STAMP
+from paddlebot.simulation import tip_touches_body
 from paddlebot.studies.spec import MODELS, SweepSpec, canonical_json
 
 __all__ = ["OUTPUT_VARS", "assemble"]
@@ -96,6 +97,12 @@ def assemble(spec: SweepSpec, records: Mapping[int, dict[str, Any]], created: st
         if units:
             attrs["units"] = units
         data_vars[name] = (dims, arrays[name].reshape(shape), attrs)
+    # an 'ok' point whose stroke would push the cilium through the body: computed, but not physical
+    contact = np.array([status[i] == "ok" and tip_touches_body(arrays["tip_angle_min_deg"][i], arrays["tip_angle_max_deg"][i])
+                        for i in range(n)], dtype=bool)
+    data_vars["tip_contact"] = (dims, contact.reshape(shape), {
+        "long_name": "the cilium tip leaves (0, 180) deg, so it would touch the body: contact is not modelled, the "
+                     "point's numbers are not physical"})
     data_vars["status"] = (dims, status.reshape(shape), {"long_name": "point status: ok, failed or missing"})
     data_vars["error"] = (dims, error.reshape(shape), {"long_name": "error message of a failed point"})
     data_vars["warnings"] = (dims, warns.reshape(shape), {"long_name": "warnings raised by the point function"})
@@ -118,6 +125,7 @@ def assemble(spec: SweepSpec, records: Mapping[int, dict[str, Any]], created: st
         "n_points": n,
         "n_ok": n_ok,
         "n_failed": n_failed,
+        "n_tip_contact": int(contact.sum()),
         "n_missing": n - n_ok - n_failed,
     }
     if spec.description:

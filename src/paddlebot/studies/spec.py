@@ -30,7 +30,13 @@ from pydantic import Field as PField
 from ..configfiles import load_robot_tables, load_toml
 from ..params import ConfigError, Field, Robot, SolverSettings, describe_error, validate
 
-__all__ = ["SweepSpec", "SweepSpecError", "Scalar", "MODELS", "canonical_json", "json_sha256"]
+__all__ = ["SweepSpec", "SweepSpecError", "Scalar", "MODELS", "canonical_json", "json_sha256", "MAX_AXIS_VALUES",
+           "MAX_POINTS"]
+
+#: Caps on a sweep's size (every point is a simulation of seconds to minutes; a larger sweep is a
+#: typo, or a job for several sweeps): values of one axis, and points in all.
+MAX_AXIS_VALUES = 10_000
+MAX_POINTS = 100_000
 
 MODELS: dict[str, type[BaseModel]] = {"robot": Robot, "field": Field, "solver": SolverSettings}
 
@@ -84,6 +90,9 @@ def _expand_range(name: str, spec: Mapping) -> list[float]:
     spacing = spec.get("spacing", "linear")
     if not isinstance(num, int) or isinstance(num, bool) or num < 1:
         raise ValueError(f"axis {name!r}: num = {num!r} must be a positive integer")
+    if num > MAX_AXIS_VALUES:
+        raise ValueError(f"axis {name!r}: num = {num} is above the cap of {MAX_AXIS_VALUES} values per axis "
+                         f"(each point is a simulation)")
     for key, v in (("start", start), ("stop", stop)):  # strict, as the configs: no numbers as strings
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise ValueError(f"axis {name!r}: {key} = {v!r} must be a finite number (not a string or other "
@@ -225,9 +234,12 @@ class SweepSpec(BaseModel):
                 vals = vals.tolist()
             elif isinstance(vals, (str, bytes)) or not isinstance(vals, Sequence):
                 raise ValueError(f"axis {name!r}: values must be a list or {{start, stop, num, spacing}}, got {vals!r}")
-            vals = [x.item() if isinstance(x, np.generic) else x for x in vals]
             if not vals:
-                raise ValueError(f"axis {name!r}: empty list of values")
+                raise ValueError(f"axis {name!r}: empty list of values; give at least one")
+            if len(vals) > MAX_AXIS_VALUES:
+                raise ValueError(f"axis {name!r}: {len(vals)} values is above the cap of {MAX_AXIS_VALUES} values per "
+                                 f"axis (each point is a simulation)")
+            vals = [x.item() if isinstance(x, np.generic) else x for x in vals]
             for x in vals:
                 if not isinstance(x, (int, float, str, bool)):
                     raise ValueError(f"axis {name!r}: value {x!r} is not a number, string or boolean")
@@ -243,7 +255,11 @@ class SweepSpec(BaseModel):
             lens = {n: len(v) for n, v in self.axes.items()}
             if len(set(lens.values())) > 1:
                 raise ValueError(f"mode 'list' zips the axes, so they need equal lengths; got {lens}")
-        else:
+        elif self.n_points > MAX_POINTS:
+            sizes = " x ".join(str(len(v)) for v in self.axes.values())
+            raise ValueError(f"axes: the grid has {self.n_points} points ({sizes}), above the cap of {MAX_POINTS} "
+                             f"points (each point is a simulation); split it into several sweeps")
+        if self.mode == "grid":
             for n, vals in self.axes.items():
                 seen = set()
                 for x in vals:

@@ -29,6 +29,15 @@ def _plt():
     return plt
 
 
+#: How a figure marks a point whose cilium tip would touch the body (the sweep's ``tip_contact``).
+CONTACT_LABEL = "tip touches body (not modelled)"
+
+
+def _contact(ds: xr.Dataset) -> np.ndarray:
+    """The sweep's points (flat) whose tip would touch the body (none for a dataset without the flag)."""
+    return ds.tip_contact.values.ravel() if "tip_contact" in ds else np.zeros(ds.status.size, dtype=bool)
+
+
 def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
     """Fig 5, Fig 6 (2x2 panels each), Fig 7 and the Table 2 bar chart."""
     plt = _plt()
@@ -50,6 +59,11 @@ def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
             bad = ds.status.values != "ok"
             if bad.any():
                 ax.plot(x[bad], np.zeros(bad.sum()), "rx", label="failed")
+            touch = _contact(ds)
+            if touch.any():
+                ax.plot(x[touch], y[touch], "o", mfc="none", mec="tab:red", ms=10, label=CONTACT_LABEL)
+            if bad.any() or touch.any():
+                ax.legend(fontsize=8)
             ax.axhline(0, color="gray", lw=0.8)
             ax.set_xlabel(st.label)
             ax.set_ylabel("mean speed (um/s)")
@@ -69,7 +83,11 @@ def plot_studies(results: dict[str, xr.Dataset], out: Path) -> list[Path]:
     beta = -ds["robot.cilium.magnetization_angle_deg"].values
     fig, ax = plt.subplots(figsize=(5.5, 4))
     xs = np.arange(beta.size)
-    ax.bar(xs - 0.2, units.um(ds.mean_speed.values), 0.4, label="model (lag mode, tau_d = 0.2 s)")
+    bars = ax.bar(xs - 0.2, units.um(ds.mean_speed.values), 0.4, label="model (lag mode, tau_d = 0.2 s)")
+    for k, bar in enumerate(b for b, touch in zip(bars, _contact(ds)) if touch):
+        bar.set_hatch("//")
+        if k == 0:
+            bar.set_label(CONTACT_LABEL)  # one legend entry
     paper = [units.um(TABLE2_PAPER.get(float(b), UNALIGNED_PAPER if b == 55 else np.nan)) for b in beta]
     ax2 = ax.twinx()
     ax2.bar(xs + 0.2, paper, 0.4, color="tab:orange", label="paper (right axis)")
@@ -127,7 +145,9 @@ def report_sections(results: dict[str, xr.Dataset], maps: list[xr.DataArray]) ->
                   f"- paper: {st.paper}",
                   f"- model: {tr}; {units.um(np.nanmin(y)):.3g} to {units.um(np.nanmax(y)):.3g} um/s over "
                   f"{x.min():.3g}-{x.max():.3g}, maximum at {x[i]:.3g}"
-                  + (f"; {int((ds.status.values != 'ok').sum())} failed point(s)" if (ds.status.values != 'ok').any() else ""),
+                  + (f"; {int((ds.status.values != 'ok').sum())} failed point(s)" if (ds.status.values != 'ok').any() else "")
+                  + (f"; {int(_contact(ds).sum())} point(s) where the cilium tip would touch the body (contact is not "
+                     "modelled)" if _contact(ds).any() else ""),
                   f"- **{verdict}**, because {st.why(tr)}", ""]
     f = maps[0].frequency.values
     lines += ["## Fig 8: speed maps of robots 1-3", "",

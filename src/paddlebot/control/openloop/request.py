@@ -60,7 +60,7 @@ from pydantic import Field as PField
 from ... import units
 from ...coils.planning import load_request_coils
 from ...configfiles import load_robot, load_toml
-from ...params import ConfigError, Field, Robot, validate
+from ...params import ConfigError, Field, Name, Robot, validate
 from ...speedmap_format import DRIVE_RTOL, SpeedMapFn, as_speed_map, stack_drive_maps, write_speed_maps_csv
 from .coil_export import write_coil_phase_table, write_coil_program
 from .coil_plan import plan_with_coils
@@ -196,7 +196,7 @@ WORKSPACE_BOUND_MM = 100.0
 
 
 class RobotEntry(_M):
-    name: str = PField(min_length=1)
+    name: Name = PField(min_length=1)  # it names output files
     config: str = PField(min_length=1)
     start_mm: tuple[float, float, float]
     target_mm: tuple[float, float, float]
