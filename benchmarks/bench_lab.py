@@ -54,8 +54,9 @@ _SERVER = textwrap.dedent("""
                                              cache_dir=cache)
     pb = problem_from_request(req, fn, 10e-3, 0)
     pb.solver = coarse
-    serve(build_lab(req, log, problem=pb, autostart=False), port=port, say=lambda m: print(m, flush=True))
+    serve(build_lab(req, log, problem=pb, autostart=False, token="bench-lab-session-token"), port=port, say=lambda m: print(m, flush=True))
 """)
+_TOKEN = "bench-lab-session-token"  # the server's above: the tracker, the driver and the dashboards send it
 
 
 def _ten_robot_request(d: Path) -> Path:
@@ -108,7 +109,8 @@ def frames_under_load(seconds: float, dashboards: int = 3, rate: float = 30.0) -
     proc = subprocess.Popen([sys.executable, str(d / "server.py"), str(req), str(d / "cache"), str(d / "log"), str(port)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        client = httpx.Client(base_url=url, timeout=10.0)
+        auth = {"Authorization": f"Bearer {_TOKEN}"}
+        client = httpx.Client(base_url=url, timeout=10.0, headers=auth)
         deadline = time.monotonic() + 600
         while time.monotonic() < deadline:
             try:
@@ -123,13 +125,13 @@ def frames_under_load(seconds: float, dashboards: int = 3, rate: float = 30.0) -
                            for r, p in zip(robots, at)]
         for k in range(10):
             client.post("/frames", json=frame(-1.0 + k * 0.1))
-        client.post("/control/start")
+        client.post("/control/start", json={})
         cmd = _next_command(client, -1)
         stop = threading.Event()
         fetched = [0] * dashboards
 
         def dashboard(i: int) -> None:
-            c = httpx.Client(base_url=url, timeout=10.0)
+            c = httpx.Client(base_url=url, timeout=10.0, headers=auth)
             with c.stream("GET", "/events") as ev:
                 last = 0.0
                 for _ in ev.iter_lines():
