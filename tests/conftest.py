@@ -4,6 +4,21 @@ import pytest
 
 from paddlebot.params import Robot, set_dotted
 
+#: The test modules whose numbers or flags ride on the floating-point path (adaptive stops, mesh
+#: levels, orbit flags, convergence orders, analytic limits): marked ``numeric``, which `make test`
+#: runs a second time with numba compiling for a generic x86-64 CPU (docs/testing.md).
+NUMERIC_MODULES = frozenset({
+    "test_numbers_unchanged.py", "test_orbits.py", "test_accuracy.py", "test_convergence.py",
+    "test_rod_analytic.py", "test_ros34.py", "test_periodic.py", "test_fuzz.py",
+})
+
+
+@pytest.hookimpl(tryfirst=True)  # before `-m` selects
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in NUMERIC_MODULES:
+            item.add_marker(pytest.mark.numeric)
+
 
 def make_bare_rod(**cilium) -> Robot:
     """The default cilium alone: no disk, body held fixed (U = 0)."""

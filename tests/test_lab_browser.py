@@ -25,6 +25,8 @@ from test_lab import SIM, _free_port, setup  # noqa: F401 - setup is a fixture
 from paddlebot.lab.serve import build_lab
 
 CHROMIUM = os.environ.get("PADDLEBOT_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
+pytestmark = pytest.mark.skipif(not CHROMIUM, reason="no Chromium on PATH (chromium, chromium-browser): `make test` "
+                                "installs Debian's as root or with sudo; else set PADDLEBOT_CHROMIUM=/path/to/chromium")
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
         "--disable-component-update", "--disable-sync"]
 
@@ -48,7 +50,6 @@ def server(setup, tmp_path):  # noqa: F811 - the fixture imported above
 
 
 def test_the_dashboard_starts_pauses_resumes_and_shows_the_servers_errors(server):
-    assert CHROMIUM, "no system Chromium: `make install` installs Debian's chromium (apt-get install chromium)"
     from playwright.sync_api import expect, sync_playwright
 
     lab, url = server
