@@ -59,14 +59,14 @@ def test_a_host_that_does_not_name_the_server_is_refused_on_every_endpoint(lab):
     gets = ["/", "/static/dashboard.js", "/static/plotly.min.js", "/state", "/command", "/dashboard", "/events"]
     for path in gets:
         r = client.get(path)
-        assert r.status_code == 421 and "evil.example" in r.json()["error"], (path, r.status_code)
+        assert r.status_code == 403 and "evil.example" in r.json()["error"], (path, r.status_code)
         assert TOKEN not in r.text
     for path, body in (("/frames", rest_frame(lab)), ("/control/start", {}), ("/control/abort", {})):
         r = client.post(path, json=body)
-        assert r.status_code == 421, (path, r.status_code)
+        assert r.status_code == 403, (path, r.status_code)
     assert_untouched(lab)
     n = len(gets) + 3
-    assert lab.session.rejected == n and [r["status"] for r in rejected_rows(lab)] == ["421"] * n
+    assert lab.session.rejected == n and [r["status"] for r in rejected_rows(lab)] == ["403"] * n
     ok = TestClient(lab.app, base_url=BASE)
     for host in ("127.0.0.1:8050", "localhost:8050", "[::1]:8050", "LOCALHOST", "localhost.:9000"):
         assert ok.get("/state", headers={"Host": host}).status_code == 200, host

@@ -3,7 +3,7 @@
 - **Host**, on every request (GET too): it must name this server (the loopback names, the bound
   address, ``--allow-host`` names; bound beyond the loopback also an IP literal or this machine's
   name). A page on ``evil.example`` whose name the attacker re-points at 127.0.0.1 (DNS rebinding)
-  sends ``Host: evil.example``: 421.
+  sends ``Host: evil.example``: 403 (not 421, which browsers retry).
 - **State-changing requests** (every method but GET and HEAD): an ``Origin``, when sent, equal to
   the server's own (``http://`` + Host), and a ``Sec-Fetch-Site``, when sent, ``same-origin`` or
   ``none`` (403); ``Content-Type: application/json`` (415: a cross-origin page can post a form or a
@@ -123,7 +123,7 @@ class Guard:
         if not host:
             return 400, "no Host header"
         if not self.hosts.allows(host):
-            return 421, (f"Host {_shown(host)} does not name this server (its names: {', '.join(sorted(self.hosts.names))}; "
+            return 403, (f"Host {_shown(host)} does not name this server (its names: {', '.join(sorted(self.hosts.names))}; "
                          f"paddlebot lab --allow-host NAME adds one)")
         method, path = scope["method"], scope["path"]
         given = bearer_token(headers, scope.get("query_string", b""))
