@@ -522,3 +522,112 @@ def test_design_help_names_the_design_table():
     res = runner.invoke(app, ["design", "--help"], terminal_width=200)
     assert res.exit_code == 0
     assert "design space (a TOML file with a [design] table)" in res.output, res.output
+
+
+# ------------------------------------------------------------------------------------------
+# the plan request's [planner] drive keys (amplitudes_T, duties, max_amplitude_T, exclude): one
+# line naming the file, key, value and what is allowed, before any speed map is computed; the
+# closed loop (control, lab) refuses the drive-grid keys it cannot play yet
+# ------------------------------------------------------------------------------------------
+def _planner(t: Path, extra: str, text: str = REQUEST) -> str:
+    """REQUEST (or ``text``) with ``extra`` lines at the top of its [planner] table, written to req.toml."""
+    return _request(t, text.replace("[planner]\n", f"[planner]\n{extra}\n", 1))
+
+
+TWO_FREQUENCIES = REQUEST.replace("count = 200", "count = 2")  # log-spaced 0.3 and 25 Hz
+CLOSED_LOOP_REFUSAL = (r"the closed loop plays planner\.amplitude_T = 0\.007 T at 50 % duty on every grid frequency "
+                       r"and would ignore {}; `paddlebot plan` plays {}; remove {} to run the closed loop$")
+
+CASES_DRIVE = [
+    ("amplitudes_T empty", ["plan"], "amplitudes_T = []",
+     r"req\.toml: planner: amplitudes_T = \[\]: give 1 to 50 amplitudes \(T\); omit it for one amplitude, amplitude_T$"),
+    ("duties empty", ["plan"], "duties = []",
+     r"req\.toml: planner: duties = \[\]: give 1 to 50 duties \(the fraction of each period at \+B0\); omit it for "
+     r"50 % duty$"),
+    ("amplitudes_T a number", ["plan"], "amplitudes_T = 7e-3",
+     r"req\.toml: planner: amplitudes_T = 0\.007 must be a list of amplitudes \(T\), e\.g\. \[0\.007\]; omit it"),
+    ("exclude a string", ["plan"], 'exclude = "none"',
+     r"req\.toml: planner: exclude = 'none' must be a list of drive points \[frequency_Hz, amplitude_T, duty\], "
+     r"e\.g\. \[\[25\.0, 0\.02, 0\.3\]\]; omit it to use every point of the grid$"),
+    ("exclude entry of two numbers", ["plan"], "exclude = [[25.0, 7e-3]]",
+     r"req\.toml: planner: exclude\[0\] = \[25\.0, 0\.007\] must be a drive point \[frequency_Hz, amplitude_T, duty\]"),
+    ("51 amplitudes", ["plan"], "amplitudes_T = [" + ", ".join(f"{(i + 1) * 1e-4:.4g}" for i in range(51)) + "]",
+     r"req\.toml: planner: amplitudes_T: 51 values: give 1 to 50 amplitudes \(T\); omit it"),
+    ("max_amplitude_T below the amplitude", ["plan"], "max_amplitude_T = 5e-3",
+     r"req\.toml: planner: amplitude_T = 0\.007 exceeds max_amplitude_T = 0\.005 T \(the coil system's limit; in T: "
+     r"7 mT is 7e-3\): lower it or raise max_amplitude_T$"),
+    ("amplitude above the default limit", ["plan"], "amplitude_T = 50e-3",
+     r"req\.toml: planner: amplitude_T = 0\.05 exceeds max_amplitude_T = 0\.02 T \(the coil system's limit"),
+    ("exclude in mT", ["plan"], "exclude = [[5.0, 7.0, 0.5]]",
+     r"req\.toml: planner: exclude\[0\] = \[5, 7, 0\.5\] is not a drive point of the grid: frequency 5 Hz is not one "
+     r"of the 200 grid frequencies \(log-spaced 0\.3-25 Hz; nearest 4\.93535\d+, 5\.04626\d+\); amplitude 7 T is "
+     r"not one of \[0\.007\] T \(in T: 7 mT is 7e-3\)$"),
+    ("exclude negative frequency", ["plan"], "exclude = [[-25.0, 7e-3, 0.5]]",
+     r"req\.toml: planner: exclude\[0\] = \[-25, 0\.007, 0\.5\] is not a drive point of the grid: frequency -25 Hz "
+     r"is not one of the 200 grid frequencies \(log-spaced 0\.3-25 Hz; nearest 0\.3\)$"),
+    ("exclude off the duty grid", ["plan"], "exclude = [[25.0, 7e-3, 0.7]]",
+     r"req\.toml: planner: exclude\[0\] = \[25, 0\.007, 0\.7\] is not a drive point of the grid: duty 0\.7 is not "
+     r"one of \[0\.5\]$"),
+    ("exclude every drive point", ["plan"], "exclude = [[0.3, 7e-3, 0.5], [25.0, 7e-3, 0.5]]\n# TWO_FREQUENCIES",
+     r"req\.toml: planner: exclude covers all 2 drive points of the grid \(2 frequencies at amplitude_T = 0\.007 T, "
+     r"duty 0\.5\): nothing is left to plan with$"),
+    ("control with an amplitude grid", ["control"], "amplitudes_T = [3.5e-3, 7e-3]",
+     r"req\.toml: planner\.amplitudes_T: " + CLOSED_LOOP_REFUSAL.format("it", "it", "it")),
+    ("control with duties and exclude", ["control"], "duties = [0.3, 0.5]\nexclude = [[25.0, 7e-3, 0.3]]",
+     r"req\.toml: planner\.duties and planner\.exclude: " + CLOSED_LOOP_REFUSAL.format("them", "them", "them")),
+    ("lab with an amplitude grid", ["lab"], "amplitudes_T = [3.5e-3, 7e-3]\nduties = [0.3, 0.5]",
+     r"req\.toml: planner\.amplitudes_T and planner\.duties: " + CLOSED_LOOP_REFUSAL.format("them", "them", "them")),
+    ("lab with exclude", ["lab"], "exclude = [[25.0, 7e-3, 0.5]]",
+     r"req\.toml: planner\.exclude: " + CLOSED_LOOP_REFUSAL.format("it", "it", "it")),
+]
+
+
+@pytest.mark.parametrize("command, extra, pattern", [c[1:] for c in CASES_DRIVE], ids=[c[0] for c in CASES_DRIVE])
+def test_a_bad_drive_key_is_one_line_before_any_work(tmp_path, monkeypatch, command, extra, pattern):
+    text = TWO_FREQUENCIES if "# TWO_FREQUENCIES" in extra else REQUEST
+    out = ["--log", str(tmp_path / "log")] if command == ["lab"] else ["--out", str(tmp_path / "o")]
+    argv = lambda t: command + [_planner(t, extra, text)] + out  # noqa: E731
+    test_more_bad_input_ends_in_one_clear_line_before_any_work(tmp_path, argv, r"^error: .*" + pattern, monkeypatch)
+
+
+def test_design_refuses_a_bad_drive_grid_in_the_plan_requests_words(tmp_path):
+    """`design` and `plan` share one check of the drive: the same line for the same mistake."""
+    spec = (EX / "design" / "paper_targets.toml").read_text().replace(
+        'base = "../robots/', f'base = "{(EX / "robots").as_posix()}/')
+    bad = _write(tmp_path, "spec.toml", spec.replace("amplitudes_T = [7e-3, 20e-3]", "amplitudes_T = []"))
+    res = runner.invoke(app, ["design", bad, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in res.output, res.output
+    assert re.match(r"^error: .*spec\.toml: design\.drive: amplitudes_T = \[\]: give 1 to 20 amplitudes \(T\); omit it "
+                    r"for one amplitude, amplitude_T$", lines[0]), lines[0]
+
+
+def test_a_request_may_exclude_a_whole_amplitude_of_its_grid(tmp_path, monkeypatch):
+    """Every frequency of 5 mT excluded: the plan uses 10 mT only. At 10 mT robot A swims (2, 0) um/s
+    and robot B (0, 1) um/s at 1 and 2 Hz; A must go 2 mm and B 1 mm along x: 1000 s at each
+    frequency = 2000 s (5 mT, where both swim 1 um/s at 1 Hz, would save 500 s)."""
+    import numpy as np
+
+    import paddlebot.workflows.plan as wplan
+    from paddlebot.control.openloop.plan import Plan
+    from paddlebot.speedmap_format import make_speed_map
+
+    table = {("robot1", False): [1.0, 0.5], ("robot1", True): [2.0, 0.0],
+             ("robot2", False): [1.0, 0.5], ("robot2", True): [0.0, 1.0]}
+    monkeypatch.setattr(wplan, "speed_map", lambda robot, freqs, field=None, **kw: make_speed_map(
+        robot.name, freqs, np.array(table[(robot.name, field.amplitude_T > 7e-3)]) * 1e-6))
+    cfg = [(EX / "robots" / f"robot{i}.toml").as_posix() for i in (1, 2)]
+    req = _write(tmp_path, "grid.toml",
+                 f'[[robots]]\nname = "A"\nconfig = "{cfg[0]}"\nstart_mm = [0.0, 0.0, 0.0]\ntarget_mm = [2.0, 0.0, 0.0]\n'
+                 f'[[robots]]\nname = "B"\nconfig = "{cfg[1]}"\nstart_mm = [0.0, 1.0, 0.0]\ntarget_mm = [1.0, 1.0, 0.0]\n'
+                 '[planner]\nwhole_cycles = true\namplitudes_T = [5e-3, 10e-3]\n'
+                 'exclude = [[1.0, 5e-3, 0.5], [2.0, 5e-3, 0.5]]\n'
+                 '[planner.frequencies_Hz]\nmin = 1.0\nmax = 2.0\ncount = 2\nspacing = "linear"\n'
+                 '[export]\nsample_rate_Hz = 100.0\n')
+    res = runner.invoke(app, ["plan", req, "--out", str(tmp_path / "o"), "--no-verify", "--workers", "1"])
+    assert res.exit_code == 0 and "Traceback" not in res.output, res.output
+    plan = Plan.from_toml(tmp_path / "o" / "plan.toml")
+    assert plan.total_duration_s == pytest.approx(2000.0, rel=1e-6)  # whole cycles of 1 and 2 Hz: exact
+    assert {p.amplitude_T for p in plan.phases} == {10e-3}
+

@@ -42,7 +42,7 @@ def _request(path: Path, amplitude_T: float = 7e-3, count: int = 16, directions:
                         (3, [1.0, 3.0, 0.0], [1.0, 5.0, 10.0])))
     path.write_text(
         robots + f'[planner]\ndirections = "{directions}"\nwhole_cycles = true\nposition_tol_m = 10e-6\nmax_phases = 3\n'
-        f"amplitude_T = {amplitude_T!r}\n"
+        f"amplitude_T = {amplitude_T!r}\nmax_amplitude_T = {max(amplitude_T, 20e-3)!r}\n"
         f"[planner.frequencies_Hz]\nmin = 0.3\nmax = 25.0\ncount = {count}\n"
         '[export]\nsample_rate_Hz = 500.0\nwrite_samples = false\n'
         f'[coils]\nconfig = "{(EX / "coils" / "helmholtz_10cm.toml").as_posix()}"\n')

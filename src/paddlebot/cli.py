@@ -411,9 +411,8 @@ def control(
     import sys
 
     from .cluster import dask_client
-    from .control.closedloop.montecarlo import Case, ControlRequestError
+    from .control.closedloop.montecarlo import Case, ControlRequestError, load_closed_loop_request
     from .control.openloop.planner import InfeasiblePlanError
-    from .control.openloop.request import load_plan_request
     from .studies.speedmap import SpeedMapError
     from .workflows.closed_loop import run_control_request
 
@@ -437,8 +436,8 @@ def control(
         _fail(f"--seed {seed}: must be >= 0")
     _cluster_options(scheduler, workers)
     try:  # the request and every robot (and coil) file it names, before a cluster is started
-        load_plan_request(request_toml)
-    except ConfigError as e:
+        load_closed_loop_request(request_toml)
+    except (ConfigError, ControlRequestError) as e:
         _fail(str(e))
     cases = [Case(f"scatter {v:.0%}", v, units.from_um(noise_um), frame_rate_Hz=frame_rate) for v in levels]
     if systematic:
@@ -584,11 +583,11 @@ def lab(
         _fail(f"--max-rows {max_rows}: must lie in 1-10000000")
     if not (0 <= margin_mm <= 1e3):
         _fail(f"--workspace-margin-mm {margin_mm:g}: must lie in [0, 1000] mm")
-    from .control.openloop.request import load_plan_request
+    from .control.closedloop.montecarlo import load_closed_loop_request
 
     try:  # the request and every robot file it names, before any computing
-        load_plan_request(request_toml)
-    except ConfigError as e:
+        load_closed_loop_request(request_toml)
+    except (ConfigError, ControlRequestError) as e:
         _fail(str(e))
     import socket
 

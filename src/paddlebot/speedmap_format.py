@@ -30,7 +30,7 @@ import xarray as xr
 
 __all__ = ["make_speed_map", "read_speed_map", "speed_map_name", "SpeedMapData", "SpeedMapFn", "as_speed_map", "crossings",
            "make_speed_surface", "read_speed_surface", "stack_drive_maps", "SpeedSurface", "is_surface", "DRIVE_RTOL",
-           "drive_columns", "write_speed_maps_csv"]
+           "drive_columns", "write_speed_maps_csv", "DUTY_RANGE", "drive_grid_shape", "drive_problem"]
 
 NAME = "mean_speed"
 DIM = "frequency"
@@ -122,11 +122,11 @@ def crossings(f: np.ndarray, a: np.ndarray, b: np.ndarray) -> list[float]:
     return out
 
 
-def as_speed_map(da: Any, name: str, config: Path, freqs: np.ndarray) -> xr.DataArray:
+def as_speed_map(da: Any, name: str, config: Path, freqs: np.ndarray, allow_nan: bool = False) -> xr.DataArray:
     """``da`` (a speed map from ``speed_map_fn(config, ...)``) checked and relabelled as robot ``name``
-    with its ``config`` recorded."""
+    with its ``config`` recorded (``allow_nan``: a slice of a speed surface, which may be all NaN)."""
     try:
-        m = read_speed_map(da)
+        m = read_speed_map(da, allow_nan=allow_nan)
     except ValueError as err:
         raise ValueError(f"speed_map_fn({config}): {err}") from None
     attrs = {k: v for k, v in da.attrs.items() if k not in ("robot", "units", "long_name")}
@@ -206,8 +206,10 @@ def make_speed_surface(robot: str, frequencies_Hz: Sequence[float], amplitudes_T
 def stack_drive_maps(robot: str, amplitudes_T: Sequence[float], duties: Sequence[float],
                      maps: Sequence[Sequence[xr.DataArray]], **attrs: Any) -> xr.DataArray:
     """The surface of ``robot`` from frequency maps ``maps[d][a]`` (one per duty and amplitude, all on
-    one frequency grid)."""
-    data = [[read_speed_map(m, i) for i, m in enumerate(row)] for row in maps]
+    one frequency grid); a map may be all NaN (a drive the plan may not use), not all of them."""
+    data = [[read_speed_map(m, i, allow_nan=True) for i, m in enumerate(row)] for row in maps]
+    if not any(np.isfinite(m.speeds_m_s).any() for row in data for m in row):
+        raise ValueError(f"{robot}: speed surface is all NaN")
     f = data[0][0].frequencies_Hz
     for row in data:
         for m in row:
@@ -272,3 +274,58 @@ def write_speed_maps_csv(maps: Sequence[xr.DataArray], path: str | Path) -> Path
                                 repr(float(np.interp(f[k], d.frequencies_Hz, d.errors_m_s[di, ai])))]
                     w.writerow(row)
     return Path(path)
+
+
+# ---------------------------------------------------------------------------- the drive a file asks for
+#: Duties a drive grid may hold: a square wave's +B0 fraction of the period (params.Field allows
+#: 0.01-0.99; below 0.1 a 25 Hz stroke lasts < 4 ms, shorter than the drivers' rise times).
+DUTY_RANGE = (0.1, 0.9)
+
+_GRID_KEYS = {"amplitudes_T": ("amplitudes (T)", "[3.5e-3, 7e-3, 14e-3]", "omit it for one amplitude, amplitude_T"),
+              "duties": ("duties (the fraction of each period at +B0)", "[0.3, 0.5, 0.7]", "omit it for 50 % duty")}
+
+
+def drive_grid_shape(table: Any, max_items: int) -> Any:
+    """A ``pydantic`` before-check of a table's ``amplitudes_T`` and ``duties``: each a list of 1 to
+    ``max_items`` values (raises ValueError naming the key, its value and what is allowed); the
+    lists become tuples."""
+    if not isinstance(table, dict):
+        return table
+    table = dict(table)
+    for key, (what, example, omit) in _GRID_KEYS.items():
+        v = table.get(key)
+        if v is None:
+            continue
+        if not isinstance(v, (list, tuple)):
+            example = f"[{v!r}]" if isinstance(v, (int, float)) and not isinstance(v, bool) else example
+            raise ValueError(f"{key} = {v!r} must be a list of {what}, e.g. {example}; {omit}")
+        if not 1 <= len(v) <= max_items:
+            got = f"{key} = []" if not v else f"{key}: {len(v)} values"
+            raise ValueError(f"{got}: give 1 to {max_items} {what}; {omit}")
+        table[key] = tuple(v)
+    return table
+
+
+def drive_problem(waveform: str, amplitude_T: float, max_amplitude_T: float, amplitudes_T: Sequence[float] | None,
+                  duties: Sequence[float] | None) -> str | None:
+    """What is wrong with a drive (a plan request's ``[planner]``, a design space's ``[design.drive]``),
+    or None: every amplitude (``amplitude_T`` and each ``amplitudes_T`` entry) in (0, max_amplitude_T],
+    each duty in :data:`DUTY_RANGE`, none for a sine wave, the grid's values distinct."""
+    fmt = lambda g: "[" + ", ".join(f"{x:g}" for x in g) + "]"  # noqa: E731
+    grid = f"amplitudes_T = {fmt(amplitudes_T or ())}: entry"
+    for label, a in [("amplitude_T =", amplitude_T)] + [(grid, a) for a in amplitudes_T or ()]:
+        if not a > 0:
+            return f"{label} {a:g} must be > 0 (T)"
+        if a > max_amplitude_T:
+            return (f"{label} {a:g} exceeds max_amplitude_T = {max_amplitude_T:g} T (the coil system's limit; "
+                    f"in T: 7 mT is 7e-3): lower it or raise max_amplitude_T")
+    lo, hi = DUTY_RANGE
+    bad = [d for d in duties or () if not lo <= d <= hi]
+    if bad:
+        return f"duties = {fmt(duties or ())}: {bad[0]:g} is outside [{lo:g}, {hi:g}] (the fraction of each period at +B0)"
+    if waveform == "sine" and duties not in (None, (0.5,)):
+        return f"duties = {fmt(duties or ())}: a sine wave has no duty cycle (omit duties)"
+    for key, g in (("amplitudes_T", amplitudes_T), ("duties", duties)):
+        if g is not None and len(set(g)) != len(g):
+            return f"{key} = {fmt(g)}: values must be distinct"
+    return None

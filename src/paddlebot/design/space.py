@@ -53,7 +53,7 @@ from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 from pydantic import Field as PField
 
 from ..configfiles import load_robot_tables, load_toml
-from ..speedmap_format import drive_columns
+from ..speedmap_format import drive_columns, drive_grid_shape, drive_problem
 from ..params import (
     SEED_MAX,
     ConfigError,
@@ -123,6 +123,10 @@ class Limits(_M):
         return self
 
 
+#: The most values ``drive.amplitudes_T`` or ``drive.duties`` may hold (every design is simulated at each).
+MAX_GRID_VALUES = 20
+
+
 class Drive(_M):
     waveform: Literal["square", "sine"] = "square"
     amplitude_T: float = PField(default=7e-3, gt=0.0, le=1.0)
@@ -130,30 +134,24 @@ class Drive(_M):
     frequency_min_Hz: float = PField(default=1.0, ge=1e-3, le=1e4)
     frequency_max_Hz: float = PField(default=25.0, ge=1e-3, le=1e4)
     frequency_count: int = PField(default=24, ge=2, le=2000)
-    amplitudes_T: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=20)  # the plan's amplitude grid
-    duties: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=20)  # ... and duty grid
+    amplitudes_T: tuple[float, ...] | None = None  # the plan's amplitude grid, 1 to MAX_GRID_VALUES (drive_grid_shape)
+    duties: tuple[float, ...] | None = None  # ... and duty grid
 
-    @field_validator("amplitudes_T", "duties", mode="before")
+    @model_validator(mode="before")
     @classmethod
-    def _grid(cls, v: Any) -> Any:
-        return tuple(sorted(v)) if isinstance(v, (list, tuple)) else v
+    def _shapes(cls, data: Any) -> Any:
+        data = drive_grid_shape(data, MAX_GRID_VALUES)
+        for key in ("amplitudes_T", "duties"):  # ascending (numbers only: a string is the type check's to name)
+            g = data.get(key) if isinstance(data, dict) else None
+            if g is not None and all(isinstance(x, (int, float)) for x in g):
+                data[key] = tuple(sorted(g))
+        return data
 
     @model_validator(mode="after")
     def _check(self) -> "Drive":
-        for key, a in [("amplitude_T", self.amplitude_T)] + [("amplitudes_T entry", a) for a in self.amplitudes_T or ()]:
-            if not a > 0:
-                raise ValueError(f"{key} = {a:g} must be > 0 (T)")
-            if a > self.max_amplitude_T:
-                raise ValueError(f"{key} = {a:g} exceeds max_amplitude_T = {self.max_amplitude_T:g} T "
-                                 "(the coil system's limit)")
-        for d in self.duties or ():
-            if not 0.1 <= d <= 0.9:
-                raise ValueError(f"duties: {d:g} is outside [0.1, 0.9]")
-        if self.waveform == "sine" and self.duties not in (None, (0.5,)):
-            raise ValueError("duties: a sine wave has no duty cycle (omit duties)")
-        for key, g in (("amplitudes_T", self.amplitudes_T), ("duties", self.duties)):
-            if g is not None and len(set(g)) != len(g):
-                raise ValueError(f"{key} = {list(g)}: values must be distinct")
+        problem = drive_problem(self.waveform, self.amplitude_T, self.max_amplitude_T, self.amplitudes_T, self.duties)
+        if problem:
+            raise ValueError(problem)
         if not self.frequency_min_Hz < self.frequency_max_Hz:
             raise ValueError(f"frequency_min_Hz = {self.frequency_min_Hz:g} must be < frequency_max_Hz = "
                              f"{self.frequency_max_Hz:g}")

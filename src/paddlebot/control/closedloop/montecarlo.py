@@ -38,13 +38,13 @@ from ...speedmap_format import SpeedMapFn, make_speed_map, read_speed_map
 from ...studies.spec import json_sha256
 from ..openloop.figures import piecewise_linear_trajectories
 from ..openloop.planner import InfeasiblePlanError, PlannerWarning, plan_motion
-from ..openloop.request import load_plan_request, request_frequencies, request_robots
+from ..openloop.request import PlanRequest, load_plan_request, request_frequencies, request_robots
 from .coil_loop import LoopCoils
 from .controller import ControllerSettings, run_closed_loop
 from .plant import SimulatedPlant
 from .tracks import FaultyTracks, TrackFaults
 
-__all__ = ["Case", "Problem", "PAPER_CASES", "ControlRequestError", "problem_from_request", "run_trial",
+__all__ = ["Case", "Problem", "PAPER_CASES", "ControlRequestError", "load_closed_loop_request", "problem_from_request", "run_trial",
            "run_montecarlo", "TrialRecords", "problem_key", "summarize", "trial_seed", "trial_plant", "open_loop"]
 
 
@@ -105,6 +105,30 @@ class ControlRequestError(ValueError):
     """A plan request the closed loop cannot play."""
 
 
+def load_closed_loop_request(request_path: str | Path) -> tuple[PlanRequest, list[Path]]:
+    """:func:`load_plan_request` for the closed loop (`paddlebot control`, `paddlebot lab`): also raises
+    :class:`ControlRequestError` for a request it cannot play as written: directions = "any",
+    continuous phases, a sine wave with [coils], or the drive-grid keys (it plays
+    ``planner.amplitude_T`` at 50 % duty on frequency maps: it would drop them)."""
+    req, configs = load_plan_request(request_path)
+    P = req.planner
+    if P.directions == "any":
+        raise ControlRequestError(f"{request_path}: planner.directions = 'any': the closed loop plays coordinate axes only "
+                                  f"(use 'axes' or 'signed-axes')")
+    if not P.whole_cycles:
+        raise ControlRequestError(f"{request_path}: planner.whole_cycles = false: the closed loop plays whole cycles")
+    if req.coils is not None and P.waveform != "square":
+        raise ControlRequestError(f"{request_path}: planner.waveform = {P.waveform!r} with [coils]: a coil driver "
+                                  f"plays square waves only")
+    grid = [f"planner.{k}" for k in ("amplitudes_T", "duties", "exclude") if getattr(P, k)]
+    if grid:
+        it = "them" if len(grid) > 1 else "it"
+        raise ControlRequestError(f"{request_path}: {' and '.join(grid)}: the closed loop plays planner.amplitude_T = "
+                                  f"{P.amplitude_T:g} T at 50 % duty on every grid frequency and would ignore {it}; "
+                                  f"`paddlebot plan` plays {it}; remove {it} to run the closed loop")
+    return req, configs
+
+
 def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, workspace_margin_m: float | None = 10e-3,
                          oracle_frequencies: int = 50) -> Problem:
     """The closed-loop problem of a PLAN_REQUEST: its robots (request names), their speed maps on the
@@ -121,20 +145,11 @@ def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, wor
     Raises ConfigError for a bad request and :class:`ControlRequestError` for one the closed loop
     cannot play (directions = "any", or continuous phases, or no frequency every axis plays).
     """
-    req, configs = load_plan_request(request_path)
+    req, configs = load_closed_loop_request(request_path)
     P = req.planner
-    if P.directions == "any":
-        raise ControlRequestError(f"{request_path}: planner.directions = 'any': the closed loop plays coordinate axes only "
-                         f"(use 'axes' or 'signed-axes')")
-    if not P.whole_cycles:
-        raise ControlRequestError(f"{request_path}: planner.whole_cycles = false: the closed loop plays whole cycles")
     freqs = request_frequencies(req)
     coils, notes, drive = None, [], None
     if req.coils is not None:
-
-        if P.waveform != "square":
-            raise ControlRequestError(f"{request_path}: planner.waveform = {P.waveform!r} with [coils]: a coil driver "
-                                      f"plays square waves only")
         coils = LoopCoils(load_request_coils(Path(request_path), req.coils.config), req.coils.local_amplitude)
         ok = coils.playable(freqs, P.amplitude_T)
         if not ok.any():

@@ -19,8 +19,8 @@ Format (all keys optional except ``robots``; positions in mm, everything else SI
     amplitude_T = 7e-3
     amplitudes_T = [3.5e-3, 7e-3, 14e-3]   # optional: each phase picks its amplitude from this grid
     duties = [0.3, 0.5, 0.7]     # optional: ... and its square wave's duty (fraction of the period at +B0)
-    max_amplitude_T = 20e-3      # the coil system's limit: every amplitudes_T entry must respect it
-    exclude = [[25.0, 20e-3, 0.3]]   # optional: drive points [frequency_Hz, amplitude_T, duty] never to use
+    max_amplitude_T = 20e-3      # the coil system's limit: amplitude_T and every amplitudes_T entry respect it
+    exclude = [[25.0, 20e-3, 0.3]]   # optional: drive points [frequency_Hz, amplitude_T, duty] of the grid never to use
     time_limit_s = 5.0           # MILP budget
     max_speed_rel_error = 0.05   # drop frequencies whose speed error estimate exceeds 5 %; omit to keep all
     [planner.frequencies_Hz]
@@ -61,7 +61,15 @@ from ... import units
 from ...coils.planning import load_request_coils
 from ...configfiles import load_robot, load_toml
 from ...params import ConfigError, Field, Name, Robot, validate
-from ...speedmap_format import DRIVE_RTOL, SpeedMapFn, as_speed_map, stack_drive_maps, write_speed_maps_csv
+from ...speedmap_format import (
+    DRIVE_RTOL,
+    SpeedMapFn,
+    as_speed_map,
+    drive_grid_shape,
+    drive_problem,
+    stack_drive_maps,
+    write_speed_maps_csv,
+)
 from .coil_export import write_coil_phase_table, write_coil_program
 from .coil_plan import plan_with_coils
 from .export import (
@@ -80,11 +88,7 @@ from .plan import Plan
 from .planner import InfeasiblePlanError, PlanResult, plan_motion
 
 __all__ = ["PlanRequest", "load_plan_request", "run_plan_request", "request_frequencies", "request_field", "request_robots",
-           "request_speed_maps", "without_drive_points", "UNVERIFIED_LINE", "DUTY_RANGE"]
-
-#: Duties a request may plan with: a square wave's +B0 fraction of the period (params.Field allows
-#: 0.01-0.99; below 0.1 a 25 Hz stroke lasts < 4 ms, shorter than the drivers' rise times).
-DUTY_RANGE = (0.1, 0.9)
+           "request_speed_maps", "without_drive_points", "UNVERIFIED_LINE"]
 
 #: The line summary.md carries until the plan is verified by simulation (control.verify replaces it).
 UNVERIFIED_LINE = "Predicted from the speed maps only (not verified by simulation)."
@@ -116,6 +120,70 @@ class FrequencyGrid(_M):
         return np.linspace(self.min, self.max, self.count)
 
 
+#: The most values ``amplitudes_T`` or ``duties`` may hold (each multiplies the speed maps to compute).
+MAX_GRID_VALUES = 50
+
+
+def _exclude_shape(v: Any) -> Any:
+    """``planner.exclude`` as a tuple of (frequency_Hz, amplitude_T, duty) triples (their numbers are
+    checked by the field's type)."""
+    if not isinstance(v, (list, tuple)):
+        raise ValueError(f"exclude = {_brief(v)} must be a list of drive points [frequency_Hz, amplitude_T, duty], "
+                         f"e.g. [[25.0, 0.02, 0.3]]; omit it to use every point of the grid")
+    for i, x in enumerate(v):
+        if not (isinstance(x, (list, tuple)) and len(x) == 3):
+            raise ValueError(f"exclude[{i}] = {_brief(x)} must be a drive point [frequency_Hz, amplitude_T, duty] "
+                             f"(three numbers, SI: Hz, T, fraction)")
+    return tuple(tuple(x) for x in v)
+
+
+def _brief(v: Any, n: int = 60) -> str:
+    text = repr(list(v) if isinstance(v, tuple) else v)
+    return text if len(text) <= n else text[:n - 3] + "..."
+
+
+def _values(g: Any, n: int = 8) -> str:
+    """``g`` as ``[a, b, ...]`` (:g), the middle elided beyond ``n`` values."""
+    g = [float(x) for x in g]
+    items = [f"{x:g}" for x in g] if len(g) <= n else [f"{x:g}" for x in g[:n // 2]] + ["..."] + [f"{x:g}" for x in g[-2:]]
+    return "[" + ", ".join(items) + "]"
+
+
+def _exclude_problem(P: "PlannerSection") -> str | None:
+    """What is wrong with ``P.exclude``, or None: each entry a point of the drive grid (frequencies of
+    ``frequencies_Hz`` x amplitudes x duties, matched within DRIVE_RTOL), and some point left over."""
+    if not P.exclude:
+        return None
+    f = P.frequencies_Hz.values()
+    amps, duties = P.drive_grid or ((P.amplitude_T,), (0.5,))
+    hit = set()
+    for i, (fx, b, du) in enumerate(P.exclude):
+        k = [np.flatnonzero(np.isclose(g, x, rtol=DRIVE_RTOL, atol=0)) for g, x in ((f, fx), (amps, b), (duties, du))]
+        if all(j.size for j in k):
+            hit.add(tuple(int(j[0]) for j in k))
+            continue
+        why = []
+        if not k[0].size:
+            lo, hi = f[f < fx], f[f > fx]
+            near = ", ".join(repr(float(x)) for x in (lo[-1:].tolist() + hi[:1].tolist()))
+            spacing = {"log": "log-spaced", "linear": "evenly spaced"}[P.frequencies_Hz.spacing]
+            why.append(f"frequency {fx:g} Hz is not one of the {f.size} grid frequencies ({spacing} {f[0]:g}-{f[-1]:g} Hz; "
+                       f"nearest {near})")
+        if not k[1].size:
+            why.append(f"amplitude {b:g} T is not one of {_values(amps)} T"
+                       + (" (in T: 7 mT is 7e-3)" if b > P.max_amplitude_T else ""))
+        if not k[2].size:
+            why.append(f"duty {du:g} is not one of {_values(duties)}")
+        return f"exclude[{i}] = [{fx:g}, {b:g}, {du:g}] is not a drive point of the grid: " + "; ".join(why)
+    n = f.size * len(amps) * len(duties)
+    if len(hit) == n:
+        grid = (f"{f.size} frequencies x {len(amps)} amplitude{'s' * (len(amps) > 1)} x {len(duties)} "
+                f"dut{'ies' if len(duties) > 1 else 'y'}" if P.drive_grid else
+                f"{f.size} frequencies at amplitude_T = {P.amplitude_T:g} T, duty 0.5")
+        return f"exclude covers all {n} drive points of the grid ({grid}): nothing is left to plan with"
+    return None
+
+
 class PlannerSection(_M):
     directions: Literal["axes", "signed-axes", "any"] = "axes"
     whole_cycles: bool = True
@@ -125,41 +193,28 @@ class PlannerSection(_M):
     n_directions: int = PField(default=8, ge=0, le=2000)
     waveform: Literal["square", "sine"] = "square"
     amplitude_T: float = _rng(1e-6, 1.0, "T", default=7e-3)
-    amplitudes_T: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=50)
-    duties: tuple[float, ...] | None = PField(default=None, min_length=1, max_length=50)
+    amplitudes_T: tuple[float, ...] | None = None  # 1 to MAX_GRID_VALUES (drive_grid_shape)
+    duties: tuple[float, ...] | None = None
     max_amplitude_T: float = _rng(1e-6, 1.0, "T", default=20e-3)
     exclude: tuple[tuple[float, float, float], ...] = ()  # drive points (frequency Hz, amplitude T, duty) not to use
     time_limit_s: float = _rng(0.1, 3600.0, "s", default=5.0)
     max_speed_rel_error: float | None = _rng(1e-6, 10.0, "", default=None)
     frequencies_Hz: FrequencyGrid = FrequencyGrid()
 
-    @field_validator("amplitudes_T", "duties", mode="before")
+    @model_validator(mode="before")
     @classmethod
-    def _grid(cls, v: Any) -> Any:
-        return tuple(v) if isinstance(v, list) else v
-
-    @field_validator("exclude", mode="before")
-    @classmethod
-    def _points(cls, v: Any) -> Any:
-        if isinstance(v, list):
-            for x in v:
-                if not (isinstance(x, (list, tuple)) and len(x) == 3):
-                    raise ValueError(f"exclude: {x!r} must be [frequency_Hz, amplitude_T, duty]")
-            return tuple(tuple(x) for x in v)
-        return v
+    def _shapes(cls, data: Any) -> Any:
+        data = drive_grid_shape(data, MAX_GRID_VALUES)
+        if isinstance(data, dict) and "exclude" in data:
+            data["exclude"] = _exclude_shape(data["exclude"])
+        return data
 
     @model_validator(mode="after")
     def _drive_grid(self) -> "PlannerSection":
-        for key, values, lo, hi in (("amplitudes_T", self.amplitudes_T or (), 0.0, self.max_amplitude_T),
-                                    ("duties", self.duties or (), DUTY_RANGE[0], DUTY_RANGE[1])):
-            bad = [v for v in values if not (lo < v <= hi if key == "amplitudes_T" else lo <= v <= hi)]
-            if bad:
-                allowed = f"(0, max_amplitude_T = {hi:g}] T" if key == "amplitudes_T" else f"[{lo:g}, {hi:g}]"
-                raise ValueError(f"{key} = {list(values)}: {bad[0]:g} is outside {allowed}")
-            if len(set(values)) != len(values):
-                raise ValueError(f"{key} = {list(values)}: values must be distinct")
-        if self.waveform == "sine" and self.duties not in (None, (0.5,)):
-            raise ValueError(f"duties = {list(self.duties or ())}: a sine wave has no duty cycle (omit duties)")
+        problem = (drive_problem(self.waveform, self.amplitude_T, self.max_amplitude_T, self.amplitudes_T, self.duties)
+                   or _exclude_problem(self))
+        if problem:
+            raise ValueError(problem)
         return self
 
     @property
@@ -238,6 +293,9 @@ class PlanRequest(_M):
         if self.coils is not None and self.planner.drive_grid is not None:
             raise ValueError("planner.amplitudes_T / planner.duties with a [coils] section: not supported (a coil "
                              "plan uses each axis's realized wave at planner.amplitude_T); remove one of them")
+        if self.coils is not None and self.planner.exclude:
+            raise ValueError("planner.exclude with a [coils] section: not supported (a coil plan uses each axis's "
+                             "realized wave, not the request's drive points); remove one of them")
         fmax = self.planner.frequencies_Hz.max
         if self.export.sample_rate_Hz <= 2 * fmax:
             raise ValueError(f"export.sample_rate_Hz = {self.export.sample_rate_Hz:g} must exceed 2 x "
@@ -326,7 +384,7 @@ def request_speed_maps(req: PlanRequest, configs: list[Path], speed_map_fn: Spee
     out = []
     for r, cp in zip(req.robots, configs):
         rows = [[as_speed_map(speed_map_fn(cp, freqs, base.model_copy(update={"amplitude_T": a, "duty": d})), r.name,
-                              cp, freqs) for a in amps] for d in duties]
+                              cp, freqs, allow_nan=True) for a in amps] for d in duties]
         out.append(stack_drive_maps(r.name, amps, duties, rows, config=str(cp)))
     return out
 
