@@ -409,3 +409,41 @@ def test_points_whose_tip_touches_the_body_are_marked(tmp_path):
     warned = [ln for ln in res.output.splitlines() if ln.startswith("warning: ")]
     assert warned == ["warning: 2 of 4 ok points: the cilium tip leaves (0, 180) deg, so it would touch the body; "
                       "contact is not modelled, their numbers are not physical (the store's 'tip_contact' variable)"]
+
+
+def _wide_stroke(robot, field, settings):
+    """SyntheticPoint with a 1.6x wider tip swing (about 90 +- 130 deg at the longest magnetized lengths)."""
+    d = SyntheticPoint()(robot, field, settings)
+    w = 1.6 * d["tip_swing_deg"]
+    d.update(tip_swing_deg=w, tip_angle_min_deg=90.0 - w / 2, tip_angle_max_deg=90.0 + w / 2)
+    return d
+
+
+def test_the_paper_figures_and_report_mark_points_whose_tip_touches_the_body(tmp_path, monkeypatch):
+    import matplotlib.axes
+
+    from paddlebot.studies.paper import STUDIES, load_study
+    from paddlebot.testing import synthetic_speed_maps
+    from paddlebot.workflows.paper import CONTACT_LABEL, plot_studies, report_sections
+
+    results = {key: run_sweep(load_study(key, True), client="serial", point_fn=_wide_stroke, progress=False)
+               for key in ["table2"] + [s.key for s in STUDIES]}
+    touching = {k: int(ds.tip_contact.sum()) for k, ds in results.items() if ds.tip_contact.any()}
+    for k, ds in results.items():  # the flag is the stroke leaving (0, 180) deg, nothing else
+        assert ds.tip_contact.values.tolist() == ((ds.tip_angle_min_deg <= 0) | (ds.tip_angle_max_deg >= 180)).values.tolist()
+    assert touching and "table2" not in touching  # the quick grids: some studies touch, Table 2's does not
+    drawn = []
+    plot = matplotlib.axes.Axes.plot
+
+    def spy(self, *args, **kw):
+        if kw.get("label") == CONTACT_LABEL:
+            drawn.append(len(args[0]))
+        return plot(self, *args, **kw)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", spy)
+    plot_studies(results, tmp_path)
+    assert sorted(drawn) == sorted(touching.values())  # one marker series per touching study, one marker a point
+    report = report_sections(results, synthetic_speed_maps())
+    for key, n in touching.items():
+        section = report.split(f"## {key}:")[1].split("##")[0]
+        assert f"; {n} point(s) where the cilium tip would touch the body (contact is not modelled)" in section
