@@ -298,7 +298,8 @@ def drive_grid_shape(table: Any, max_items: int) -> Any:
             continue
         if not isinstance(v, (list, tuple)):
             example = f"[{v!r}]" if isinstance(v, (int, float)) and not isinstance(v, bool) else example
-            raise ValueError(f"{key} = {v!r} must be a list of {what}, e.g. {example}; {omit}")
+            got = "a table" if isinstance(v, dict) else repr(v)[:60]
+            raise ValueError(f"{key} = {got} must be a list of {what}, e.g. {example}; {omit}")
         if not 1 <= len(v) <= max_items:
             got = f"{key} = []" if not v else f"{key}: {len(v)} values"
             raise ValueError(f"{got}: give 1 to {max_items} {what}; {omit}")
