@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 
@@ -459,9 +458,24 @@ def test_a_directory_that_cannot_be_made_under_one_no_one_can_write_is_one_line(
         r"in /sys\)$", monkeypatch)
 
 
-@pytest.mark.skipif(getattr(os, "geteuid", lambda: 0)() == 0, reason="root ignores permission bits (see the /sys test)")
+def _permission_bits_apply(tmp: Path) -> bool:
+    """Whether a directory of mode 0o500 refuses a new file here (root, or CAP_DAC_OVERRIDE, ignores the bits)."""
+    d = tmp / "probe"
+    d.mkdir()
+    d.chmod(0o500)
+    try:
+        (d / "f").touch()
+    except PermissionError:
+        return True
+    finally:
+        d.chmod(0o700)
+    return False
+
+
 @pytest.mark.parametrize("command", ["simulate", "lab"])
 def test_a_directory_without_write_permission_is_one_line(tmp_path, monkeypatch, command):
+    if not _permission_bits_apply(tmp_path):
+        pytest.skip("permission bits are ignored here (root): the /sys test checks the real refusal")
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o500)
