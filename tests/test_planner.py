@@ -356,6 +356,20 @@ def test_speed_map_errors_bound_the_position_error_and_can_exclude_frequencies(c
         plan_motion(with_err, starts, targets, directions="signed-axes", max_speed_rel_error=1e-3)
 
 
+def test_the_summary_says_what_the_speed_map_error_bound_covers_and_warns_when_it_exceeds_the_tolerance(case3):
+    maps, starts, targets = case3
+    f = maps[0].frequency.values
+    for rel, exceeds in ((1e-7, False), (0.05, True)):  # gross travel ~ mm: bounds ~0.1 nm and ~50 um against 10 um
+        res = plan_motion([make_speed_map(m.attrs["robot"], f, m.values, np.abs(m.values) * rel) for m in maps],
+                          starts, targets)
+        assert bool(res.position_error_bound_m.max() > 10e-6) is exceeds
+        text = res.summary_markdown()
+        assert ("not the transients at phase switches, a real robot's scatter from its model or tracker noise"
+                in text)
+        warned = [ln for ln in text.splitlines() if ln.startswith("- warning: the speed maps' error bound")]
+        assert len(warned) == exceeds and ("**exceeds**" in text) is exceeds
+
+
 def test_lp_memo_returns_the_same_answer_as_a_fresh_solve_and_a_copy():
     """control.lp memoises HiGHS on its exact inputs: a repeat gives what a solve gives, as a copy
     (mutating one answer does not change the next), and other inputs are solved anew."""

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from paddlebot.cluster import dask_client
+from paddlebot.cluster import dask_client, refuse_reimported_main
 from paddlebot.params import Field, Robot, SolverSettings
 from paddlebot.studies.assemble import assemble
 from paddlebot.studies.spec import SweepSpec, canonical_json
@@ -287,6 +287,8 @@ def run_batch(
     ``retry_failed`` are as in :func:`paddlebot.studies.sweep.run_sweep`. Every store written
     is locked from opening to the export of its dataset.
     """
+    if client is None and not scheduler:
+        refuse_reimported_main()  # before a store's lock: the driver of an unguarded script holds it
     jobs: list[_Job] = []  # one per distinct store
     order: list[_Job] = []  # one per entry of ``sweeps``
     by_store: dict[Path, _Job] = {}

@@ -148,10 +148,19 @@ class PlanResult:
                 f"| {r} | {fmt(self.starts_m[i])} | {fmt(self.targets_m[i])} | {fmt(self.predicted_final_m[i])} "
                 f"| {units.um(self.error_norms_m[i]):.3g} | {b} | {units.mm(self.gross_travel_m[i]):.4g} |"
             )
+        exceeds = ""
         if tol is not None and np.all(np.isfinite(bound)) and bound.size:
             worst = float(bound.max())
             rows += ["", f"Speed-map error bound sum_k t_k err_k(f_k): at most {units.um(worst):.3g} um against the "
-                         f"tolerance of {units.um(tol):.3g} um ({'within' if worst <= tol else '**exceeds**'})."]
+                         f"tolerance of {units.um(tol):.3g} um ({'within' if worst <= tol else '**exceeds**'}). "
+                         "It covers only the speed maps' own numerical error (the solver's error estimate of each "
+                         "speed, times the phase's duration), not the transients at phase switches, a real robot's "
+                         "scatter from its model or tracker noise: a simulation of the "
+                         "plan (`paddlebot plan --verify`) shows the transients, a closed loop corrects all three."]
+            if worst > tol:
+                exceeds = (f"the speed maps' error bound ({units.um(worst):.3g} um) exceeds the tolerance "
+                           f"({units.um(tol):.3g} um): the maps are not accurate enough to promise it; tighten "
+                           "solver.accuracy_rtol in the robot configs or set planner.max_speed_rel_error")
         rows += [
             "",
             f"- mode: {m.get('directions')}, whole cycles: {m.get('whole_cycles')}, phases: {self.plan.n_phases}",
@@ -162,7 +171,7 @@ class PlanResult:
         if self.time_saved_s is not None:
             rows.append(f"- time saved vs {self.baseline_mode} plan ({self.baseline_time_s:.6g} s):"
                         f" {self.time_saved_s:.6g} s")
-        rows += [f"- warning: {w}" for w in self.warnings]
+        rows += [f"- warning: {w}" for w in self.warnings + ([exceeds] if exceeds else [])]
         return "\n".join(rows) + "\n"
 
 
