@@ -118,8 +118,8 @@ def test_steady_state_numbers_are_those_before_the_refactoring(point):
 
 def test_a_solve_repeats_bit_for_bit_in_one_process():
     """Same machine, same build, same inputs: the same numbers to the last bit (what a same-machine
-    refactoring check relies on); the point with the most adaptive decisions of the reference (the
-    finest mesh after a refinement, an observed step ratio)."""
+    refactoring check relies on); a point whose solve refined the mesh (48 links) and that differed
+    most across CPUs (docs/testing.md)."""
     point = next(p for p in GOLDEN["points"] if (p["robot"], p["frequency_Hz"]) == ("robot2", 8.0))
     first, _ = compute(point["robot"], _frequency(point))
     again, _ = compute(point["robot"], _frequency(point))
