@@ -118,22 +118,22 @@ class Guard:
 
     def refusal(self, scope: dict) -> tuple[int, str] | None:
         """(status, reason) when the request is refused, None when it may go on."""
-        headers = dict(scope["headers"])  # the last of repeated headers; h11 refuses two Host headers
+        headers = dict(scope["headers"])  # a repeated header: its last value (a browser sends each once)
         host = headers.get(b"host", b"").decode("latin-1")
         if not host:
             return 400, "no Host header"
         if not self.hosts.allows(host):
-            return 403, (f"Host {_shown(host)} does not name this server (its names: {', '.join(sorted(self.hosts.names))}; "
-                         f"paddlebot lab --allow-host NAME adds one)")
+            names = ", ".join(sorted(self.hosts.names))
+            return 403, f"Host {_shown(host)} does not name this server (its names: {names}; --allow-host NAME adds one)"
         method, path = scope["method"], scope["path"]
         given = bearer_token(headers, scope.get("query_string", b""))
         if method in _SAFE:
             if self.open_reads or _is_page(path) or check_token(given, self.token):
                 return None
             return 401, "a token is required: Authorization: Bearer TOKEN or ?token=TOKEN (printed at the start)"
-        origin = headers.get(b"origin")
-        if origin is not None and origin.decode("latin-1").lower() not in (f"http://{host}".lower(), f"https://{host}".lower()):
-            return 403, f"Origin {_shown(origin.decode('latin-1'))} is not this server's (http://{host}): cross-origin requests are refused"
+        origin = headers.get(b"origin", b"").decode("latin-1")
+        if origin and origin.lower() not in (f"http://{host}".lower(), f"https://{host}".lower()):
+            return 403, f"Origin {_shown(origin)} is not this server's (http://{host}): cross-origin requests are refused"
         site = headers.get(b"sec-fetch-site")
         if site is not None and site.decode("latin-1").lower() not in ("same-origin", "none"):
             return 403, f"Sec-Fetch-Site {_shown(site.decode('latin-1'))}: cross-site requests are refused"

@@ -3,7 +3,8 @@
 :class:`SimulatedRig` runs in a thread beside a :class:`~.session.LabSession`: it takes each phase the
 session commands, plays it on a plant (control.closedloop.plant.SimulatedPlant, possibly wrapped in
 track faults), and posts the plant's frames through :meth:`LabSession.post_frames`, the tracker's own
-door (the same checks and the same log), ``speedup`` times faster than real time (0: as fast as
+door (the same frame checks and the same log; in the server's process, so not through the HTTP
+guard), ``speedup`` times faster than real time (0: as fast as
 the simulation goes). With ``autostart`` it starts the session once its frames at rest are posted.
 Restarted on a resumed session, it plays the logged phases again (the plant
 is seeded, so its truth and frames are the same) and posts only the frames the log lacks.

@@ -153,8 +153,8 @@ class LabSession:
         self._nominal_maps = {"frequency_Hz": problem.maps[0].frequency.values.tolist(),  # the dashboard's, fixed
                               "nominal_m_s": [m.values.tolist() for m in problem.maps],
                               "nominal_sd_m_s": [_finite_list(read_speed_map(m).errors_m_s) for m in problem.maps]}
-        self.rejects = RejectLog(self.dir, max_rejected_rows)  # every refused request (bounded log)
         self.resumed = self._open_log({"problem": problem_key(problem), "robots": self.robots, **(key_extra or {})})
+        self.rejects = RejectLog(self.dir, max_rejected_rows)  # every refused request (bounded log)
 
     # ------------------------------------------------------------------ the log
     def _open_log(self, key: dict) -> bool:
