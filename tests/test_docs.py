@@ -35,6 +35,7 @@ DOCS = sorted((ROOT / "docs").glob("*.md"))
 BIN = Path(sys.executable).parent
 TOLERANCE_UNITS = 2  # a last shown digit may differ by this much (a rounding flip is 1)
 EXAMPLES = "paddlebot examples examples"
+COMMAND_TIMEOUT_S = 300  # a console command that serves (`paddlebot lab`) belongs in a sh block
 
 _FENCE = re.compile(r"^```(\w*)\s*$")
 _MARKER = re.compile(r"^<!--\s*doc-test:(.*?)-->\s*$")
@@ -179,7 +180,8 @@ def run_doc(doc: Path, workdir: Path, cache: Path) -> None:
             _check(b, b.expected, buf.getvalue())
             continue
         for cmd, shown in _commands(b):
-            p = subprocess.run(["bash", "-c", cmd], cwd=workdir, env=_env(cache), capture_output=True, text=True)
+            p = subprocess.run(["bash", "-c", cmd], cwd=workdir, env=_env(cache), capture_output=True, text=True,
+                               timeout=COMMAND_TIMEOUT_S)
             assert p.returncode == 0, f"{b.where}: `{cmd}` exited {p.returncode}:\n{p.stdout}\n{p.stderr}"
             _check(b, shown, p.stdout)
 
