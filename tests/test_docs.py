@@ -173,7 +173,7 @@ def run_doc(doc: Path, workdir: Path, cache: Path) -> None:
     namespace: dict = {"__name__": "__main__"}
     for b in blocks:
         if b.lang == "python":
-            code = compile("\n" * (b.line - 1) + b.code, str(b.doc.relative_to(ROOT)), "exec")
+            code = compile("\n" * (b.line - 1) + b.code, str(b.doc), "exec")  # tracebacks name the doc line
             buf = io.StringIO()
             with contextlib.redirect_stdout(buf):
                 exec(code, namespace)
