@@ -227,7 +227,7 @@ def test_cli_design_seed_overrides_the_spec_and_a_negative_one_is_one_line(tmp_p
     assert res.exit_code == 2 and "stopped after reading the space" in res.output
     res = runner.invoke(app, ["design", str(EXAMPLE), "--out", str(tmp_path / "o"), "--seed", "-1"])
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
-    assert res.exit_code == 2 and lines == ["error: --seed -1: must be >= 0"], res.output
+    assert res.exit_code == 2 and lines == ["error: --seed -1: must lie in [0, 4294967295] (2**32 - 1)"], res.output
 
 
 def test_design_section_reports_beside_the_paper_plan(tmp_path, monkeypatch):
