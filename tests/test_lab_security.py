@@ -314,3 +314,37 @@ def test_lab_security_options_end_in_one_line(setup, tmp_path):
         assert res.exit_code == 2 and words in res.output and len(res.output.strip().splitlines()) == 1, (args, res.output)
     res = CliRunner().invoke(app, ["lab", str(req), "--log", str(tmp_path / "log")], env={"PADDLEBOT_LAB_TOKEN": "tooshort"})
     assert res.exit_code == 2 and "--token: 16-200" in res.output and "tooshort" not in res.output
+
+
+def test_malformed_http_warns_on_stderr_a_bounded_number_of_times(setup, tmp_path, capfd):
+    """uvicorn warns once per malformed HTTP request: a looping client's are shown 20 times, then no more."""
+    import logging
+
+    from paddlebot.lab.serve import RepeatsBounded, serve
+
+    uv = logging.getLogger("uvicorn.error")
+    for f in [f for f in uv.filters if isinstance(f, RepeatsBounded)]:  # an earlier serve()'s count
+        uv.removeFilter(f)
+    req, pb, _ = setup
+    lab = build_lab(req, tmp_path / "log", problem=pb, autostart=False, token=TOKEN)
+    port = _free_port()
+    th = threading.Thread(target=serve, args=(lab, "127.0.0.1", port), daemon=True,
+                          kwargs={"say": lambda m: None, "exit_when_done": True, "linger_s": 0.0})
+    th.start()
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            time.sleep(0.05)
+    for _ in range(50):
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+            s.sendall(b"NOT HTTP AT ALL\r\n\r\n")
+            s.recv(4096)
+    lab.session.control("abort")
+    th.join(20)
+    err = capfd.readouterr().err
+    assert err.count("Invalid HTTP request received.") == 20 and "not shown again" in err, err[-500:]
+    assert "Traceback" not in err
+    lab.session.close()

@@ -13,6 +13,7 @@ is given it by the server.
 
 from __future__ import annotations
 
+import logging
 import secrets
 import threading
 import time
@@ -123,6 +124,23 @@ def build_lab(request_path: str | Path, log_dir: str | Path, *, simulate: Simula
                                                limits=limits))
 
 
+class RepeatsBounded(logging.Filter):
+    """Each message at most ``n`` times on stderr, then one line saying so: uvicorn warns once per
+    malformed HTTP request ("Invalid HTTP request received."), which a looping client repeats forever."""
+
+    def __init__(self, n: int = 20) -> None:
+        super().__init__()
+        self.n, self.seen = n, {}
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if len(self.seen) > 1000:  # keyed by the format string: uvicorn's are few
+            self.seen.clear()
+        k = self.seen[record.msg] = self.seen.get(record.msg, 0) + 1
+        if k == self.n:
+            record.msg, record.args = f"{record.getMessage()} (shown {self.n} times: not shown again)", ()
+        return k <= self.n
+
+
 def serve(lab: Lab, host: str = "127.0.0.1", port: int = 8050, say: Callable[[str], None] = print,
           exit_when_done: bool = False, linger_s: float = 3.0) -> str:
     """Start the controller (and the rig) and serve the app until interrupted (Ctrl-C keeps the log:
@@ -132,6 +150,9 @@ def serve(lab: Lab, host: str = "127.0.0.1", port: int = 8050, say: Callable[[st
 
     server = uvicorn.Server(uvicorn.Config(lab.app, host=host, port=port, log_level="warning",
                                            timeout_graceful_shutdown=2))
+    quiet = logging.getLogger("uvicorn.error")  # after the Config, which configures uvicorn's logging
+    if not any(isinstance(f, RepeatsBounded) for f in quiet.filters):
+        quiet.addFilter(RepeatsBounded())
     lab.start()
     if host in LOOPBACK:  # the page is given the token by the server
         say(f"dashboard: http://localhost:{port}/")
