@@ -20,7 +20,7 @@ from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 import pytest
 import uvicorn
 from test_lab import _free_port, setup  # noqa: F401 - setup is a fixture
-from test_lab_browser import ARGS, CHROMIUM
+from test_lab_browser import ARGS, CHROMIUM, pytestmark  # noqa: F401 - pytestmark: skipped without a Chromium
 
 from paddlebot.lab.serve import build_lab
 
@@ -99,7 +99,6 @@ def _refused(lab, n: int, timeout_s: float = 20.0) -> int:
 
 
 def test_a_page_of_another_origin_cannot_abort_the_session_or_post_a_frame(lab_server, attacker):
-    assert CHROMIUM, "no system Chromium: `make install` installs Debian's chromium (apt-get install chromium)"
     from playwright.sync_api import sync_playwright
 
     lab, port = lab_server
