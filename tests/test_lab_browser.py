@@ -96,7 +96,11 @@ def test_the_dashboard_starts_pauses_resumes_and_shows_the_servers_errors(server
         _plots_keep_most_of_their_panels(page)
         page.screenshot(path=str(lab.session.dir / "dashboard_900px.png"), full_page=True)
         assert errors == []
-        assert failed == []  # the favicon included
+        assert failed == []
+        # the icon is in the page, so a browser asks for no /favicon.ico (headless Chromium never asks)
+        icon = page.evaluate("""async () => { const href = document.querySelector('link[rel="icon"]').href;
+            const img = new Image(); img.src = href; await img.decode(); return [href.slice(0, 19), img.naturalWidth]; }""")
+        assert icon[0] == "data:image/svg+xml," and icon[1] > 0, icon
         browser.close()
 
 
