@@ -101,7 +101,7 @@ function near(d) {
     key("latest estimate", { mode: "markers", marker: { size: 9, color: GREY, line: { color: "#222", width: 1 } } }),
     key("tolerance", { mode: "lines", line: { color: "#555", dash: "dot", width: 1 } }));
   const span = Math.min(Math.max(1.15 * far, 3 * tol), 10 * tol), range = [-span, span], constrain = "domain";
-  document.getElementById("near-title").textContent = `Near the targets: each robot's offset Δ from its target, ±${fmt(span, 2)} µm (tolerance circles)`;
+  document.getElementById("near-title").textContent = `Near the targets: each robot's offset Δ from its target, ±${+span.toPrecision(2)} µm (tolerance circles)`;
   return { traces, layout: {
     xaxis: axis("Δx (µm)", { domain: [0, 0.45], range, constrain }), yaxis: axis("Δy (µm)", { range, scaleanchor: "x", constrain }),
     xaxis2: axis("Δx (µm)", { domain: [0.55, 1], range, constrain, anchor: "y2" }), yaxis2: axis("Δz (µm)", { range, scaleanchor: "x2", constrain, anchor: "x2" }),
