@@ -64,7 +64,7 @@ def test_paddlebot_imports_sit_at_module_top_except_in_the_cli() -> None:
     says why (a ``# lazy:`` comment), nowhere else: the others existed to dodge import cycles."""
     inner = []
     for module, tree, path in _modules():
-        if module == "paddlebot.cli":
+        if module == "paddlebot.cli" or module.startswith("paddlebot.cli."):
             continue
         lines = path.read_text().splitlines()
         for fn in ast.walk(tree):
@@ -80,5 +80,6 @@ def test_the_check_catches_a_private_import() -> None:
     """The private-name check is not vacuous: it flags a relative import of a private name."""
     tree = ast.parse("from .params import _hidden\n")
     node = tree.body[0]
-    assert _absolute("paddlebot.cli", PKG / "cli.py", node) == "paddlebot.params"
+    assert _absolute("paddlebot.cli.common", PKG / "cli" / "common.py", node) == "paddlebot.cli.params"
+    assert _absolute("paddlebot.units", PKG / "units.py", node) == "paddlebot.params"
     assert node.names[0].name.startswith("_")

@@ -47,7 +47,7 @@ def test_the_wheel_installs_into_a_fresh_venv_and_runs_from_anywhere(tmp_path):
     (wheel,) = dist.glob("paddlebot-*.whl")
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
-    assert "paddlebot/cli.py" in names and "paddlebot/examples/robots/default.toml" in names
+    assert "paddlebot/cli/__init__.py" in names and "paddlebot/examples/robots/default.toml" in names
     assert {"paddlebot/lab/static/dashboard.html", "paddlebot/lab/static/dashboard.js"} <= names  # the lab's page
 
     # a fresh venv; the wheel installed before the dependencies' path is added (pip sees no other paddlebot)
