@@ -3,8 +3,8 @@ Debian's ``chromium`` when it is missing; Playwright's own browser download cann
 
 A simulated session (the small request of test_lab, coarse model, x1000 real time) is started from
 the page, paused and resumed there, and runs to convergence while the plots update; the errors the
-page shows at the end are the server's. Every axis has a title with its units, no request of the page
-fails, the near-the-targets plot zooms onto the tolerance, and at 900 px the plots keep most of their
+page shows at the end are the server's, and its phases table shows each phase's drive (frequency,
+amplitude, duty) as logged. Every axis has a title with its units, no request of the page fails, the near-the-targets plot zooms onto the tolerance, and at 900 px the plots keep most of their
 panels (the legends sit above them, not beside).
 """
 
@@ -22,6 +22,7 @@ import pytest
 import uvicorn
 from test_lab import SIM, _free_port, setup  # noqa: F401 - setup is a fixture
 
+from paddlebot.control.closedloop.plant import read_phase_table
 from paddlebot.lab.serve import build_lab
 
 CHROMIUM = os.environ.get("PADDLEBOT_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
@@ -91,6 +92,8 @@ def test_the_dashboard_starts_pauses_resumes_and_shows_the_servers_errors(server
             assert page.locator(f"#{plot} .main-svg").count() >= 1
         _axis_titles_have_units(page)
         _near_the_targets_zooms_onto_the_tolerance(page, st)
+        _phases_show_their_drive(page, read_phase_table(lab.session.dir / "phase_table.csv"))
+        assert page.locator("#slice-pick").is_hidden()  # one drive slice: nothing to pick
         page.screenshot(path=str(lab.session.dir / "dashboard.png"), full_page=True)
         page.set_viewport_size({"width": 900, "height": 900})
         _plots_keep_most_of_their_panels(page)
@@ -140,6 +143,20 @@ def _near_the_targets_zooms_onto_the_tolerance(page, st: dict) -> None:
     assert len(near["now"]) == 2 * len(st["robots"])
     for name, x, y in near["now"]:
         assert np.hypot(x, y) <= tol_um * (1 + 1e-9), (name, x, y)
+
+
+def _phases_show_their_drive(page, logged: list) -> None:
+    """Each row of the phases table is a logged phase (by its index): its axis, frequency, amplitude in mT,
+    duty in % and cycles."""
+    head = page.locator("#phases thead th").all_inner_texts()
+    assert head[:6] == ["#", "axis", "f (Hz)", "B (mT)", "duty (%)", "cycles"], head
+    rows = page.eval_on_selector_all("#phases tbody tr", "rs => rs.map(r => [...r.cells].map(c => c.textContent))")
+    assert len(rows) >= 2, rows  # the page saw most phases in play: they last 0.1-1 s at x1000
+    for row in rows:
+        ph = logged[int(row[0])]
+        assert row[1] == ph.label and int(row[5]) == ph.n_cycles, (row, ph)
+        shown = [float(v) for v in row[2:5]]  # 3-4 significant digits
+        assert shown == pytest.approx([ph.frequency_Hz, ph.amplitude_T * 1e3, ph.duty * 100], rel=5e-3), (row, ph)
 
 
 def _plots_keep_most_of_their_panels(page) -> None:

@@ -8,8 +8,13 @@ const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"
 const mm = (v) => v === null ? null : v * 1e3;
 const um = (v) => v === null ? null : v * 1e6;
 let lastDrawnVersion = -1, drawing = false, lastDraw = 0, updates = 0;
+let lastData = null, slicePick = "play", playSlice = 0;  // the drive slice the speed-map plot shows
+const seen = new Map();  // phase index -> the phase (with its coil rows) as this page saw it in play
 
 function fmt(v, digits = 3) { return v === null || v === undefined ? "–" : Number(v).toPrecision(digits); }
+// plain digits without trailing zeros: 7 mT, 3.5 mT, 50 %
+function num(v, digits = 3) { return v === null || v === undefined ? "–" : String(+Number(v).toPrecision(digits)); }
+const drive = (p) => `${num(p.frequency_Hz, 4)} Hz, ${num(p.amplitude_T * 1e3)} mT, duty ${num(p.duty * 100)} %`;
 
 function showState(st) {
   const el = document.getElementById("status");
@@ -19,7 +24,7 @@ function showState(st) {
   const cur = st.current_phase;
   const rows = [
     ["drive clock", `${fmt(st.time_s / 3600, 4)} h`],
-    ["phase", cur ? `#${cur.index}: ${cur.axis}, ${fmt(cur.frequency_Hz, 4)} Hz, ${cur.cycles} cycles, ${fmt(cur.amplitude_T * 1e3, 3)} mT, duty ${fmt(cur.duty, 2)}` : "–"],
+    ["phase", cur ? `#${cur.index}: ${cur.axis}, ${drive(cur)}, ${cur.cycles} cycles` : "–"],
     ["phase ends at", cur ? `${fmt(cur.end_s / 3600, 4)} h` : "–"],
     ["coil", st.coils ? `${st.coils.axis}: ${fmt(st.coils.current_A, 3)} A, peak ${fmt(st.coils.peak_voltage_V, 3)} V` : "–"],
     ["phases commanded", st.phases_commanded], ["frames logged", st.frames], ["frames refused", st.rejected],
@@ -33,11 +38,27 @@ function showState(st) {
     const cls = e !== null && e <= st.tolerance_m ? "ok" : "far";
     return `<tr data-robot="${r}"><td>${r}</td><td class="${cls} err">${fmt(um(e), 4)}</td><td>${fmt(um(sdn), 2)}</td><td class="true">${fmt(um(t), 4)}</td></tr>`;
   }).join("");
+  if (cur) seen.set(cur.index, { ...cur, coils: st.coils });
+  showPhases(cur);
   const over = ["converged", "aborted", "stopped", "ended", "error"].includes(st.status);
   document.getElementById("start").disabled = st.status !== "waiting";
   document.getElementById("pause").disabled = st.status !== "running";
   document.getElementById("resume").disabled = st.status !== "paused";
   document.getElementById("abort").disabled = over;
+}
+
+// The phases table: the phase in play, then the earlier ones this page saw, each with its drive and,
+// with a [coils] section, the coil current and peak voltage the driver plays.
+function showPhases(cur) {
+  const rows = [...seen.values()].sort((a, b) => b.index - a.index).slice(0, 12);
+  const coils = rows.some((p) => p.coils);
+  const cols = ["#", "axis", "f (Hz)", "B (mT)", "duty (%)", "cycles"].concat(coils ? ["coil (A)", "peak (V)"] : []);
+  document.querySelector("#phases thead").innerHTML = `<tr>${cols.map((c) => `<th>${c}</th>`).join("")}</tr>`;
+  document.querySelector("#phases tbody").innerHTML = rows.length ? rows.map((p) => {
+    const c = p.coils ? [fmt(p.coils.current_A, 3), fmt(p.coils.peak_voltage_V, 3)] : ["–", "–"];
+    const cells = [p.index, p.axis, num(p.frequency_Hz, 4), num(p.amplitude_T * 1e3), num(p.duty * 100), p.cycles].concat(coils ? c : []);
+    return `<tr data-index="${p.index}"${cur && cur.index === p.index ? ' class="now"' : ""}>${cells.map((v) => `<td>${v}</td>`).join("")}</tr>`;
+  }).join("") : `<tr><td colspan="${cols.length}">no phase played yet</td></tr>`;
 }
 
 const GREY = "#888";
@@ -119,32 +140,82 @@ function draw(d) {
   et.push({ x: [0, Math.max(...hours, 1e-3)], y: [tol, tol], mode: "lines", line: { color: "#555", dash: "dot" }, name: "tolerance" });
   Plotly.react("errors", et, { xaxis: axis("drive clock (h)"),
     yaxis: axis("distance from target (µm)", { type: "log" }), margin: MARGIN, legend: LEGEND, uirevision: "e" }, { responsive: true });
-  const f = d.maps.frequency_Hz, mt = [];
+  drawMaps(d);
+  updates += 1;
+  document.body.dataset.updates = String(updates);
+  document.body.dataset.drawnVersion = String(d.state.version);
+  document.body.dataset.drawnStatus = d.state.status;
+}
+
+// The speed maps over the drive: one slice (amplitude, duty) of the grid at a time, over frequency. A
+// payload of frequency maps only (no "slices") is one slice.
+function slicesOf(m) {
+  if (m.slices) return m;
+  const one = (rows) => rows.map((r) => [r]);
+  return { frequency_Hz: m.frequency_Hz, slices: [{ amplitude_T: null, duty: null, label: "" }],
+    nominal_m_s: one(m.nominal_m_s), nominal_sd_m_s: one(m.nominal_sd_m_s),
+    learned: m.learned.map((L) => L && { mean: [L.mean], sd: [L.sd] }),
+    measured: m.measured.map((ms) => ms.map((o) => [o[0], o[1], o[2], 0])) };
+}
+
+const same = (a, b) => a === null || b === null || Math.abs(a - b) <= 1e-9 * Math.max(Math.abs(a), Math.abs(b));
+
+// The request's drive grid in words: "8 frequencies, 0.5-20 Hz x 2 amplitudes (7, 14 mT) x 2 duties (30, 50 %)"
+function gridText(m) {
+  const f = m.frequency_Hz, uniq = (k) => [...new Set(m.slices.map((s) => s[k]).filter((v) => v !== null && v !== undefined))];
+  const a = uniq("amplitude_T"), du = uniq("duty");
+  const list = (vs, scale, unit, one, many) => vs.length ? ` × ${vs.length} ${vs.length > 1 ? many : one} (${vs.map((v) => num(v * scale)).join(", ")} ${unit})` : "";
+  return `The request's drive: ${f.length} frequencies, ${num(Math.min(...f))}-${num(Math.max(...f))} Hz` +
+    list(a, 1e3, "mT", "amplitude", "amplitudes") + list(du, 100, "%", "duty", "duties") + ".";
+}
+
+function pickSlice(m, cur) {
+  if (cur) {
+    const k = m.slices.findIndex((s) => same(s.amplitude_T, cur.amplitude_T) && same(s.duty, cur.duty));
+    if (k >= 0) playSlice = k;
+  }
+  const sel = document.getElementById("slice");
+  const runs = m.slices.map((_, k) => m.measured.reduce((n, ms) => n + ms.filter((o) => o[3] === k).length, 0));
+  const texts = ["the slice in play"].concat(m.slices.map((s, k) => `${s.label}${k === playSlice ? " (in play)" : ""}: ${runs[k]} measured`));
+  if (sel.options.length !== texts.length) {
+    sel.innerHTML = texts.map((t, k) => `<option value="${k ? k - 1 : "play"}">${t}</option>`).join("");
+    sel.value = slicePick;
+  } else texts.forEach((t, k) => { if (sel.options[k].textContent !== t) sel.options[k].textContent = t; });
+  document.getElementById("slice-pick").hidden = m.slices.length < 2;
+  document.getElementById("grid").textContent = gridText(m);
+  const k = slicePick === "play" ? playSlice : Number(slicePick);
+  return k < m.slices.length ? k : 0;
+}
+
+function drawMaps(d) {
+  const m = slicesOf(d.maps), f = m.frequency_Hz, mt = [];
+  const s = pickSlice(m, d.state.current_phase), label = m.slices[s].label;
+  const at = (rows) => (rows && rows[s]) || [];
+  const plus = (a, b, k) => (a === null || b === null ? null : um(a + k * b));
   d.state.robots.forEach((r, i) => {
     const c = COLORS[i % COLORS.length];
     mt.push(key(r, { mode: "lines", line: { color: c, width: 3 }, legendgroup: r }));
-    mt.push({ x: f, y: d.maps.nominal_m_s[i].map(um), mode: "lines", line: { color: c, dash: "dash", width: 1 }, name: `${r} nominal`, legendgroup: r, showlegend: false });
-    const L = d.maps.learned[i];
+    mt.push({ x: f, y: at(m.nominal_m_s[i]).map(um), mode: "lines", line: { color: c, dash: "dash", width: 1 }, name: `${r} nominal`, legendgroup: r, showlegend: false });
+    const L = m.learned[i];
     if (L) {
-      const hi = L.mean.map((m, k) => um(m + 2 * L.sd[k])), lo = L.mean.map((m, k) => um(m - 2 * L.sd[k]));
-      mt.push({ x: f.concat([...f].reverse()), y: hi.concat([...lo].reverse()), mode: "lines", fill: "toself", fillcolor: c + "22", line: { width: 0 }, name: `${r} learned ±2 sd`, legendgroup: r, showlegend: false, hoverinfo: "skip" });
-      mt.push({ x: f, y: L.mean.map(um), mode: "lines", line: { color: c, width: 2 }, name: `${r} learned`, legendgroup: r, showlegend: false });
-      const ms = d.maps.measured[i] || [];
+      const mean = at(L.mean), sd = at(L.sd), ok = f.map((_, k) => k).filter((k) => mean[k] !== null && sd[k] !== null);
+      const band = ok.map((k) => plus(mean[k], sd[k], 2)).concat([...ok].reverse().map((k) => plus(mean[k], sd[k], -2)));
+      mt.push({ x: ok.map((k) => f[k]).concat([...ok].reverse().map((k) => f[k])), y: band, mode: "lines", fill: "toself", fillcolor: c + "22", line: { width: 0 }, name: `${r} learned ±2 sd`, legendgroup: r, showlegend: false, hoverinfo: "skip" });
+      mt.push({ x: f, y: mean.map(um), mode: "lines", line: { color: c, width: 2 }, name: `${r} learned`, legendgroup: r, showlegend: false });
+      const ms = (m.measured[i] || []).filter((o) => o[3] === s);
       mt.push({ x: ms.map((o) => o[0]), y: ms.map((o) => um(o[1])), error_y: { type: "data", array: ms.map((o) => 2 * um(o[2])), visible: true, color: c, thickness: 1 },
         mode: "markers", marker: { color: c, size: 7, symbol: "circle-open" }, name: `${r} measured (±2 sd)`, legendgroup: r, showlegend: false });
     }
   });
   mt.push(key("nominal", { mode: "lines", line: { color: GREY, dash: "dash", width: 1 } }),
     key("learned", { mode: "lines", line: { color: GREY, width: 2 } }),
-    key("learned ±2 sd", { mode: "lines", fill: "toself", fillcolor: GREY + "44", line: { width: 0 } }),
+    key("learned ±2 sd", { mode: "lines", fill: "toself", fillcolor: "#88888844", line: { width: 0 } }),
     key("measured (±2 sd)", { mode: "markers", marker: { color: GREY, size: 7, symbol: "circle-open" } }));
+  document.getElementById("maps-title").textContent = `Speed maps${label ? ` at ${label} duty` : ""}: learned (±2 sd band) beside nominal`;
   Plotly.react("maps", mt, {
     xaxis: axis("frequency (Hz)", { type: "log" }), yaxis: axis("mean speed (µm/s)"), margin: MARGIN,
-    legend: LEGEND, uirevision: "m" }, { responsive: true });
-  updates += 1;
-  document.body.dataset.updates = String(updates);
-  document.body.dataset.drawnVersion = String(d.state.version);
-  document.body.dataset.drawnStatus = d.state.status;
+    legend: LEGEND, uirevision: `m${s}` }, { responsive: true });
+  document.getElementById("maps").dataset.slice = String(s);
 }
 
 async function refresh(st) {
@@ -155,7 +226,7 @@ async function refresh(st) {
   drawing = true;
   try {
     const r = await fetch(q("dashboard"));
-    if (r.ok) { const d = await r.json(); lastDrawnVersion = d.state.version; lastDraw = Date.now(); showState(d.state); draw(d); }
+    if (r.ok) { const d = await r.json(); lastData = d; lastDrawnVersion = d.state.version; lastDraw = Date.now(); showState(d.state); draw(d); }
   } finally { drawing = false; }
 }
 
@@ -167,6 +238,7 @@ async function act(action) {
   if (r.ok) showState(body);
 }
 
+document.getElementById("slice").addEventListener("change", (ev) => { slicePick = ev.target.value; if (lastData) drawMaps(lastData); });
 for (const a of ["start", "pause", "resume", "abort"]) document.getElementById(a).addEventListener("click", () => act(a));
 const source = new EventSource(q("events"));
 source.onmessage = (ev) => { const st = JSON.parse(ev.data); showState(st); refresh(st); };
