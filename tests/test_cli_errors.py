@@ -541,7 +541,7 @@ def test_design_help_names_the_design_table():
 # ------------------------------------------------------------------------------------------
 # the plan request's [planner] drive keys (amplitudes_T, duties, max_amplitude_T, exclude): one
 # line naming the file, key, value and what is allowed, before any speed map is computed; the
-# closed loop (control, lab) refuses the drive-grid keys it cannot play yet
+# closed loop (control, lab) takes them too and refuses, in one line, what it still cannot play
 # ------------------------------------------------------------------------------------------
 def _planner(t: Path, extra: str, text: str = REQUEST) -> str:
     """REQUEST (or ``text``) with ``extra`` lines at the top of its [planner] table, written to req.toml."""
@@ -549,8 +549,8 @@ def _planner(t: Path, extra: str, text: str = REQUEST) -> str:
 
 
 TWO_FREQUENCIES = REQUEST.replace("count = 200", "count = 2")  # log-spaced 0.3 and 25 Hz
-CLOSED_LOOP_REFUSAL = (r"the closed loop plays planner\.amplitude_T = 0\.007 T at 50 % duty on every grid frequency "
-                       r"and would ignore {}; `paddlebot plan` plays {}; remove {} to run the closed loop$")
+CLOSED_LOOP_REFUSAL = (r"planner\.max_speed_rel_error = 0\.05: the closed loop plans on the speeds it learns, whose "
+                       r"error is its own, not the solver's; remove it to run the closed loop \(`paddlebot plan` uses it\)$")
 
 CASES_DRIVE = [
     ("amplitudes_T empty", ["plan"], "amplitudes_T = []",
@@ -585,14 +585,15 @@ CASES_DRIVE = [
     ("exclude every drive point", ["plan"], "exclude = [[0.3, 7e-3, 0.5], [25.0, 7e-3, 0.5]]\n# TWO_FREQUENCIES",
      r"req\.toml: planner: exclude covers all 2 drive points of the grid \(2 frequencies at amplitude_T = 0\.007 T, "
      r"duty 0\.5\): nothing is left to plan with$"),
-    ("control with an amplitude grid", ["control"], "amplitudes_T = [3.5e-3, 7e-3]",
-     r"req\.toml: planner\.amplitudes_T: " + CLOSED_LOOP_REFUSAL.format("it", "it", "it")),
-    ("control with duties and exclude", ["control"], "duties = [0.3, 0.5]\nexclude = [[25.0, 7e-3, 0.3]]",
-     r"req\.toml: planner\.duties and planner\.exclude: " + CLOSED_LOOP_REFUSAL.format("them", "them", "them")),
-    ("lab with an amplitude grid", ["lab"], "amplitudes_T = [3.5e-3, 7e-3]\nduties = [0.3, 0.5]",
-     r"req\.toml: planner\.amplitudes_T and planner\.duties: " + CLOSED_LOOP_REFUSAL.format("them", "them", "them")),
-    ("lab with exclude", ["lab"], "exclude = [[25.0, 7e-3, 0.5]]",
-     r"req\.toml: planner\.exclude: " + CLOSED_LOOP_REFUSAL.format("it", "it", "it")),
+    ("control with max_speed_rel_error", ["control"], "amplitudes_T = [3.5e-3, 7e-3]\nmax_speed_rel_error = 0.05",
+     r"req\.toml: " + CLOSED_LOOP_REFUSAL),
+    ("lab with max_speed_rel_error", ["lab"], "duties = [0.3, 0.5]\nmax_speed_rel_error = 0.05",
+     r"req\.toml: " + CLOSED_LOOP_REFUSAL),
+    ("control with exclude off the grid", ["control"], "duties = [0.3, 0.5]\nexclude = [[25.0, 7e-3, 0.7]]",
+     r"req\.toml: planner: exclude\[0\] = \[25, 0\.007, 0\.7\] is not a drive point of the grid: duty 0\.7 is not "
+     r"one of \[0\.3, 0\.5\]$"),
+    ("lab with an amplitude above the limit", ["lab"], "amplitudes_T = [7e-3, 30e-3]",
+     r"req\.toml: planner: amplitudes_T = \[0\.007, 0\.03\]: entry 0\.03 exceeds max_amplitude_T = 0\.02 T"),
 ]
 
 
@@ -602,6 +603,17 @@ def test_a_bad_drive_key_is_one_line_before_any_work(tmp_path, monkeypatch, comm
     out = ["--log", str(tmp_path / "log")] if command == ["lab"] else ["--out", str(tmp_path / "o")]
     argv = lambda t: command + [_planner(t, extra, text)] + out  # noqa: E731
     test_more_bad_input_ends_in_one_clear_line_before_any_work(tmp_path, argv, r"^error: .*" + pattern, monkeypatch)
+
+
+@pytest.mark.parametrize("extra", ["amplitudes_T = [3.5e-3, 7e-3]", "duties = [0.3, 0.5]\nexclude = [[25.0, 7e-3, 0.3]]",
+                                   "exclude = [[25.0, 7e-3, 0.5]]"], ids=["amplitudes", "duties and exclude", "exclude"])
+def test_the_closed_loop_takes_the_drive_grid_keys(tmp_path, extra):
+    """`control` and `lab` play the whole drive (amplitudes_T, duties, exclude) as `plan` does: the closed
+    loop's request check accepts them (tests/test_closed_loop_surface.py plays them)."""
+    from paddlebot.control.closedloop.problem import load_closed_loop_request
+
+    req, _ = load_closed_loop_request(_planner(tmp_path, extra))
+    assert req.planner.drive_grid is not None or req.planner.exclude
 
 
 def test_design_refuses_a_bad_drive_grid_in_the_plan_requests_words(tmp_path):

@@ -34,7 +34,7 @@ def control(
     import sys
 
     from ..cluster import dask_client
-    from ..control.closedloop.montecarlo import Case, ControlRequestError, load_closed_loop_request
+    from ..control.closedloop.problem import Case, ControlRequestError, load_closed_loop_request
     from ..control.openloop.planner import InfeasiblePlanError
     from ..studies.speedmap import SpeedMapError
     from ..workflows.closed_loop import run_control_request
@@ -124,7 +124,7 @@ def lab(
                                         "(exit 0 when it converged, 1 otherwise)"),
 ) -> None:
     """A live closed-loop session: tracker and coil driver over HTTP, a browser dashboard, a resumable log."""
-    from ..control.closedloop.montecarlo import ControlRequestError
+    from ..control.closedloop.problem import ControlRequestError
     from ..control.openloop.planner import InfeasiblePlanError
     from ..lab.guard import Limits
     from ..lab.serve import SimulationOptions, build_lab, serve
@@ -156,7 +156,7 @@ def lab(
         fail(f"--max-rows {max_rows}: must lie in 1-10000000")
     if not (0 <= margin_mm <= 1e3):
         fail(f"--workspace-margin-mm {margin_mm:g}: must lie in [0, 1000] mm")
-    from ..control.closedloop.montecarlo import load_closed_loop_request
+    from ..control.closedloop.problem import load_closed_loop_request
 
     try:  # the request and every robot file it names, before any computing
         load_closed_loop_request(request_toml)

@@ -23,7 +23,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..control.closedloop.montecarlo import (
+from ..control.closedloop.problem import (
     Case,
     Problem,
     problem_from_request,

@@ -34,7 +34,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..control.closedloop.controller import run_closed_loop
-from ..control.closedloop.montecarlo import Problem, problem_key
+from ..control.closedloop.problem import Problem, problem_key
 from ..control.closedloop.plant import (
     POSITION_COLUMNS,
     Observation,
@@ -45,7 +45,7 @@ from ..control.closedloop.plant import (
 )
 from ..control.openloop.export import write_phase_table
 from ..control.openloop.plan import Phase, Plan
-from ..speedmap_format import read_speed_map
+from ..speedmap_format import read_speed_surface
 from .frames import MAX_ROWS, TIME_EPS_S, Frame, FrameError, FrameStore, parse_frames
 from .rejects import REJECTED_LOG_ROWS, RejectLog
 from .rejects import wall_now as _now
@@ -104,8 +104,8 @@ class _Live:
 
     points: list[dict] = field(default_factory=list)  # per step: time_s, estimate, sd
     plan_ahead: list[list[list[float]]] = field(default_factory=list)  # per robot: positions along the plan
-    maps: list[dict] = field(default_factory=list)  # per robot: learned mean and sd on the nominal grid
-    measured: list[list[list[float]]] = field(default_factory=list)  # per robot: speed observations (f Hz, U m/s, sd m/s)
+    maps: list[dict] = field(default_factory=list)  # per robot: learned mean and sd, [slice][frequency] on the nominal grid
+    measured: list[list[list[float]]] = field(default_factory=list)  # per robot: (f Hz, U m/s, sd m/s, slice index)
     plan_time_s: float = math.nan
     first_plan_time_s: float = math.nan
     plans_cut: int = 0  # re-plans whose MILP stopped at its time limit (not repeatable on a resume)
@@ -114,7 +114,7 @@ class _Live:
 class LabSession:
     """One closed-loop session on a real or simulated rig (module docstring).
 
-    ``problem``: the closed loop's problem (control.closedloop.montecarlo.problem_from_request);
+    ``problem``: the closed loop's problem (control.closedloop.problem.problem_from_request);
     ``log_dir``: the session's files (resumed when they exist); ``key_extra``: whatever else must
     match for a resume (e.g. the simulation's options); ``coil_rows(phase)``: per-axis currents and
     voltages of a phase for the driver (None: no coil system)."""
@@ -150,9 +150,7 @@ class LabSession:
         self._track: list[tuple[float, np.ndarray]] = []
         self._thread: threading.Thread | None = None
         self._coils_of: tuple[int, dict | None] = (-1, None)  # the current phase's coil rows (index, rows)
-        self._nominal_maps = {"frequency_Hz": problem.maps[0].frequency.values.tolist(),  # the dashboard's, fixed
-                              "nominal_m_s": [m.values.tolist() for m in problem.maps],
-                              "nominal_sd_m_s": [_finite_list(read_speed_map(m).errors_m_s) for m in problem.maps]}
+        self._nominal_maps = _nominal_maps(problem)  # the dashboard's, fixed
         self.resumed = self._open_log({"problem": problem_key(problem), "robots": self.robots, **(key_extra or {})})
         self.rejects = RejectLog(self.dir, max_rejected_rows)  # every refused request (bounded log)
 
@@ -390,17 +388,14 @@ class LabSession:
                 lv.plan_time_s = float(info["plan"].total_time_s)
                 if math.isnan(lv.first_plan_time_s):
                     lv.first_plan_time_s = lv.plan_time_s
-                lv.plan_ahead = _plan_ahead(est, info["sequence"])
+                lv.plan_ahead = [[_finite_list(p) for p in path] for path in loop.path_ahead(info["sequence"])]
                 if not lv.points:
                     lv.points.append(_point(0.0, est))
             else:
                 lv.points.append(_point(loop.t, est))
-            maps = []
-            for m in est.speed:
-                mean, sd = m.posterior(m.f)
-                maps.append({"mean": mean.tolist(), "sd": sd.tolist()})
-            lv.maps = maps
-            lv.measured = [[[o[0], o[1], float(np.sqrt(o[2]))] for o in sorted(m.obs.values())] for m in est.speed]
+            beliefs = est.beliefs()
+            lv.maps = [{"mean": _finite_rows(b.mean_m_s), "sd": _finite_rows(b.sd_m_s)} for b in beliefs]
+            lv.measured = [[[f, u, sd, k] for f, u, sd, k in b.measured] for b in beliefs]
             self.version += 1
 
     def wait(self, timeout_s: float | None = None) -> bool:
@@ -552,16 +547,22 @@ def _point(t: float, est: Any) -> dict:
     return {"time_s": float(t), "estimate": est.positions_m, "sd": est.position_sd_m}
 
 
-def _plan_ahead(est: Any, seq: Sequence[Phase]) -> list[list[list[float]]]:
-    """Each robot's predicted positions (m) along a planned sequence, from its estimate (learned speeds)."""
-    pos = est.positions_m
-    out = [[_finite_list(p)] for p in pos]
-    for ph in seq:
-        for i, m in enumerate(est.speed):
-            u, _ = m.posterior(ph.frequency_Hz)
-            pos[i] = pos[i] + np.asarray(ph.axis_vector) * float(u[0]) * ph.duration_s
-            out[i].append(_finite_list(pos[i]))
-    return out
+def _nominal_maps(problem: Problem) -> dict:
+    """The dashboard's fixed part of the speed maps (docs/lab.md): the grid's frequencies, its slices
+    (amplitude, duty; a frequency map is one slice at the request's amplitude and 50 % duty) and the
+    nominal speeds and their error estimates per robot, [slice][frequency] (None where excluded)."""
+    data = [read_speed_surface(m, i, allow_nan=True) for i, m in enumerate(problem.maps)]
+    d0 = data[0]
+    amps = [float(a) if math.isfinite(a) else problem.controller.amplitude_T for a in d0.amplitudes_T]
+    duties = [float(d) if math.isfinite(d) else 0.5 for d in d0.duties]
+    slices = [{"amplitude_T": a, "duty": du, "label": f"{a * 1e3:.3g} mT, {du * 100:.3g} %"} for du in duties for a in amps]
+    rows = lambda v: _finite_rows(np.asarray(v).reshape(len(slices), -1))  # noqa: E731
+    return {"frequency_Hz": d0.frequencies_Hz.tolist(), "slices": slices,
+            "nominal_m_s": [rows(d.speeds_m_s) for d in data], "nominal_sd_m_s": [rows(d.errors_m_s) for d in data]}
+
+
+def _finite_rows(a: Any) -> list[list[float | None]]:
+    return [_finite_list(r) for r in np.asarray(a, float)]
 
 
 def _finite(v: float) -> float | None:

@@ -264,9 +264,16 @@ def run_control_request(request_path: str | Path, out: str | Path, speed_map_fn:
                                                     out / "error_vs_time.png", title)
     f = pb.maps[0].frequency.values
     sub = f[np.unique(np.linspace(0, f.size - 1, min(_LEARNED_MAP_POINTS, f.size)).round().astype(int))]
-    true = ex["plant"].true_speed_maps(sub, pb.controller.waveform, pb.controller.amplitude_T)
-    files["speed_maps_learned_png"] = plot_learned_maps(pb.maps, ex["learned_maps"], true,
-                                                        np.unique(ex["dataset"].frequency.values),
+    dset = ex["dataset"]
+    nominal, learned, amp, duty, played = pb.maps, ex["learned_maps"], pb.controller.amplitude_T, 0.5, dset.frequency.values
+    if pb.drive_grid is not None:  # a speed surface: the slice the loop played longest
+        drives = list(zip(dset.amplitude.values.tolist(), dset.duty.values.tolist()))
+        amp, duty = max(set(drives), key=lambda d: sum(t for t, x in zip(dset.duration.values, drives) if x == d))
+        nominal, learned = ([m.sel(amplitude=amp, duty=duty) for m in maps] for maps in (nominal, learned))
+        played = np.array([fk for fk, x in zip(played, drives) if x == (amp, duty)])
+        title += f" ({units.mT(amp):.3g} mT, duty {duty:.2g})"
+    true = ex["plant"].true_speed_maps(sub, pb.controller.waveform, amp, duty)
+    files["speed_maps_learned_png"] = plot_learned_maps(nominal, learned, true, np.unique(played),
                                                         out / "speed_maps_learned.png", title)
     traj = {str(r): ex["dataset"].true_position.sel(robot=r).values for r in ex["dataset"].robot.values}
     png, html = plot_trajectories_3d(traj, out / "trajectories.png", out / "trajectories.html",

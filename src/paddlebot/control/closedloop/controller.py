@@ -30,6 +30,7 @@ import numpy as np
 import xarray as xr
 
 from ... import units
+from ...speedmap_format import DRIVE_RTOL
 from ...params import Robot, SolverSettings
 from ..openloop.plan import Phase, Plan
 from ..openloop.planner import (
@@ -57,7 +58,8 @@ class ControllerSettings:
     directions: Literal["axes", "signed-axes"] = "signed-axes"
     max_phases: int | None = 3  # per axis, as in the request
     waveform: Literal["square", "sine"] = "square"  # the drive the speed maps are for
-    amplitude_T: float = 7e-3
+    amplitude_T: float = 7e-3  # a frequency map's drive (a speed surface's columns carry their own)
+    travel_penalty: float = 0.0  # s/m, as the request's (the planner's objective)
     noise_m: float = 2e-6  # the tracker's position noise, sd per coordinate
     probe_s: float = 900.0  # a probe chunk: long enough to measure a speed to ~1 % at 0.1 frames/s
     max_chunk_s: float = 7200.0  # longest chunk between re-plans
@@ -151,7 +153,8 @@ class _Loop:
         self.twin = NominalTwin(robots, _twin_settings(solver, s.twin_segments, s.twin_steps_per_stroke), maps,
                                 field_of=twin_field)
         self.t = 0.0
-        self.current: tuple | None = None  # (axis, frequency) being played
+        self.current: tuple | None = None  # (axis, frequency, amplitude, duty) being played
+        self.excluded: set[tuple[float, float, float]] = set()  # drive points where the twin never settled
         self.box = None if s.workspace_m is None else tuple(np.asarray(c, float) for c in s.workspace_m)
         self.budget = math.inf
         self.played: list[Phase] = []
@@ -163,13 +166,13 @@ class _Loop:
         tolerance (a short phase's speed matters little)."""
         s = self.s
         for m in self.est.speed:
-            u, sd = m.posterior(ph.frequency_Hz)
+            u, sd = m.posterior(ph.frequency_Hz, _drive(ph))
             if sd[0] > s.known_rel * (abs(u[0]) + m.floor) and sd[0] * ph.duration_s > s.probe_error_frac * s.tolerance_m:
                 return True
         return False
 
     def is_current(self, p: Phase) -> bool:
-        return (p.axis, p.frequency_Hz) == self.current
+        return (p.axis, p.frequency_Hz, *_drive(p)) == self.current
 
     def order(self, res: PlanResult, committed: bool) -> list[Phase]:
         """The order the plan's phases are to be played in: a committed plan in its own order (the phase
@@ -192,7 +195,7 @@ class _Loop:
         off = np.zeros((len(self.names), 3))
         for p, ph in enumerate(phases):
             for i in range(len(self.names)):
-                k, _ = self.est.transient_scale(i, ph.frequency_Hz)
+                k, _ = self.est.transient_scale(i, ph.frequency_Hz, drive=_drive(ph))
                 off[i] += ph.axis_vector * k * tr[p, i]
         return off
 
@@ -208,7 +211,7 @@ class _Loop:
         re-planned anyway) also at least ``far_frac`` of the largest displacement left, so that
         rounding the LP to whole cycles (milliseconds) does."""
         s = self.s
-        maps = [m.speed_map() for m in self.est.speed]
+        maps = [_without(m.speed_map(), self.excluded) for m in self.est.speed]
         if min_frequency_Hz > 0:
             maps = [m.sel(frequency=m.frequency >= min_frequency_Hz) for m in maps]
         targets = self.targets if offsets is None else self.targets - offsets
@@ -219,7 +222,7 @@ class _Loop:
             warnings.simplefilter("ignore", PlannerWarning)
             return plan_motion(maps, positions, targets, directions=s.directions, whole_cycles=True,
                                position_tol_m=tol, max_phases=s.max_phases, time_limit_s=s.plan_time_limit_s,
-                               waveform=s.waveform, amplitude_T=s.amplitude_T)
+                               waveform=s.waveform, amplitude_T=s.amplitude_T, travel_penalty=s.travel_penalty)
 
     def replan(self) -> tuple[PlanResult, list[Phase], bool]:
         """(plan, the order to play it in, committed). Far from the targets: a loose plan on the whole
@@ -263,6 +266,18 @@ class _Loop:
                 seq = self.order(res, True)
         return res, seq, True
 
+    def path_ahead(self, seq: Sequence[Phase]) -> np.ndarray:
+        """(n, len(seq) + 1, 3) each robot's predicted positions (m) along a sequence of phases from its
+        estimate: the learned speed at each phase's drive (what the controller plans with)."""
+        pos = self.est.positions_m
+        out = [pos.copy()]
+        for ph in seq:
+            for i, m in enumerate(self.est.speed):
+                u, _ = m.posterior(ph.frequency_Hz, _drive(ph))
+                pos[i] = pos[i] + ph.axis_vector * float(u[0]) * ph.duration_s
+            out.append(pos.copy())
+        return np.stack(out, axis=1)
+
     # ------------------------------------------------------------------ chunks
     def inside(self, ph: Phase, n: int, transient_m: np.ndarray, lead_s: float = 0.0) -> bool:
         """Every robot's predicted position after n cycles of ph (with ``transient_m``, the twin's
@@ -274,7 +289,7 @@ class _Loop:
         sign = float(np.sign(ph.axis_vector[c]))
         dm, dsd = self.est.drift_m(lead_s + n / ph.frequency_Hz, self.t) if self.s.adjust_drift else (np.zeros(3),) * 2
         for i in range(len(self.names)):
-            d, sdd = self.est.predict(i, ph.frequency_Hz, n / ph.frequency_Hz, transient_m[i])
+            d, sdd = self.est.predict(i, ph.frequency_Hz, n / ph.frequency_Hz, transient_m[i], drive=_drive(ph))
             d, sdd = d + sign * dm[c], math.hypot(sdd, dsd[c])
             x = pos[i, c] + sign * d
             spread = self.s.safety_sigmas * math.hypot(sd[i, c], sdd) + self.s.safety_margin_m
@@ -345,9 +360,13 @@ class _Loop:
         obs = self.plant.apply(ph)
         cycles = (obs.time_s - self.t) * ph.frequency_Hz
         at, total = self.twin.advance(ph, cycles)
-        self.est.update(ph.axis_vector, ph.frequency_Hz, self.t, ph.duration_s, obs.time_s, obs.position_m, at, total)
+        unsettled = self.twin.unsettled
+        self.est.update(ph.axis_vector, ph.frequency_Hz, self.t, ph.duration_s, obs.time_s, obs.position_m, at, total,
+                        drive=_drive(ph), unsettled=unsettled)
+        if unsettled.any():  # that drive point's speed depends on the history: the plans leave it out from now on
+            self.excluded.add((ph.frequency_Hz, *_drive(ph)))
         self.t += ph.duration_s
-        self.current = (ph.axis, ph.frequency_Hz)
+        self.current = (ph.axis, ph.frequency_Hz, *_drive(ph))
         self.played.append(ph)
 
 
@@ -405,6 +424,7 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
             break
         for ph, kind in picks:
             steps.append({"start_s": L.t, "duration_s": ph.duration_s, "frequency_Hz": ph.frequency_Hz,
+                          "amplitude_T": ph.amplitude_T, "duty": ph.duty,
                           "cycles": int(ph.n_cycles), "axis": ph.label, "kind": kind,
                           "plan_time_s": res.total_time_s, "plan_phases": len(res.plan.phases)})
             L.play(ph)
@@ -412,12 +432,38 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
             if observer:
                 observer("played", L, {"phase": ph, "kind": kind})
             if log:
-                log(f"t = {L.t / 3600:7.3f} h  {kind:5s} {ph.label} {ph.frequency_Hz:7.3f} Hz x {ph.n_cycles:8d}  "
+                log(f"t = {L.t / 3600:7.3f} h  {kind:5s} {ph.label} {ph.frequency_Hz:7.3f} Hz {units.mT(ph.amplitude_T):4.3g} mT "
+                    f"{ph.duty:4.2f} x {ph.n_cycles:8d}  "
                     f"est. errors (um) {np.round(units.um(np.linalg.norm(L.targets - L.est.positions_m, axis=1)), 1)}")
     executed = Plan(phases=L.played, robots=L.names,
                     meta={"controller": "paddlebot.control.closedloop.controller.run_closed_loop", "status": status})
     ds = _dataset(L, steps, points, status, first)
     return ClosedLoopResult(status, first, executed, ds, L.est, L.targets)
+
+
+def _drive(ph: Phase) -> tuple[float, float]:
+    """A phase's (amplitude T, duty): its slice of a speed surface."""
+    return (ph.amplitude_T, ph.duty)
+
+
+def _without(m: xr.DataArray, points: set[tuple[float, float, float]]) -> xr.DataArray:
+    """A learned map or surface with the drive points ``points`` (f Hz, amplitude T, duty) unknown (NaN:
+    the planner does not use them)."""
+    if not points:
+        return m
+    f = m.frequency.values
+    drop = xr.zeros_like(m, dtype=bool)
+    for fx, b, du in points:
+        sel = np.isclose(f, fx, rtol=DRIVE_RTOL, atol=0)
+        at = xr.DataArray(sel, dims=("frequency",), coords={"frequency": f})
+        if "amplitude" in m.dims:
+            at = at & xr.DataArray(np.isclose(m.amplitude.values, b, rtol=DRIVE_RTOL, atol=0), dims=("amplitude",),
+                                   coords={"amplitude": m.amplitude.values})
+        if "duty" in m.dims:
+            at = at & xr.DataArray(np.isclose(m.duty.values, du, rtol=DRIVE_RTOL, atol=0), dims=("duty",),
+                                   coords={"duty": m.duty.values})
+        drop = drop | at
+    return m.where(~drop)
 
 
 def _twin_settings(solver: SolverSettings | None, segments: int | None, steps: int | None) -> SolverSettings:
@@ -454,6 +500,8 @@ def _dataset(L: _Loop, steps: list[dict], points: list[dict], status: str, first
             "start": ("step", col("start_s"), {"units": "s"}),
             "duration": ("step", col("duration_s"), {"units": "s"}),
             "frequency": ("step", col("frequency_Hz"), {"units": "Hz"}),
+            "amplitude": ("step", col("amplitude_T"), {"units": "T"}),
+            "duty": ("step", col("duty"), {"long_name": "square wave: fraction of the period at +B0"}),
             "cycles": ("step", col("cycles", np.int64)),
             "axis": ("step", col("axis", object).astype(str)),
             "kind": ("step", col("kind", object).astype(str),

@@ -3,18 +3,16 @@
 Three linear-Gaussian models per robot, refitted from the tracked frames after every commanded chunk
 (docs/closed_loop.md):
 
-- :class:`SpeedModel`: the speed map ``U(f)`` as a Gaussian process around the nominal map:
-  ``U(f) = U_nom(f) (1 + sum_j a_j P_j(u)) + dU_nom/dln f (f) sum_j b_j P_j(u) + g(f)``, Legendre
-  polynomials ``P_j`` of ``u`` (ln f scaled to [-1, 1]), a multiplicative correction ``a`` and a
-  log-frequency shift ``b`` (Bayesian linear regression on these basis functions) plus a smooth local
-  residual ``g`` (squared-exponential in ln f, scaled by |U_nom|), so that measured frequencies are
-  honoured to their measurement error while the basis carries the correction to the others. The
-  shift term moves zero crossings, which a multiplicative correction cannot.
+- :class:`~.speedmodel.SpeedModel` (its own module): the speed over the drive, ``U(f)`` or ``U(f, B, D)``,
+  a Gaussian process around the nominal map or surface: corrections shared by every slice (a
+  multiplicative one, shifts along ln f and ln B on Legendre polynomials of the scaled ln f), per-slice
+  ones with a smaller prior, and a local residual within a slice; on one slice exactly the frequency
+  map's model ``U_nom (1 + a.P) + dU_nom/dln f b.P + g``.
 - :class:`TransientModel`: the displacement of a switch transient (the cilia settling into a new
   stroke, up to ~25 um) as ``(k0 + k1 (c(f) - 1))`` times the nominal model's own transient for that
   switch (from :class:`~paddlebot.control.closedloop.twin.NominalTwin`), ``c = U/U_nom`` the learned speed ratio
   at the new frequency; Bayesian linear regression for (k0, k1).
-- :class:`Tracker`: the position along each coordinate. Chunks at the same axis and frequency played
+- :class:`Tracker`: the position along each coordinate. Chunks at the same axis and drive played
   back to back form a *run*; a run's frames are fitted with ``xi_k = xi_0 + U tau_k + q e_k`` (xi along
   the phase axis, tau the time since the run started, e_k the nominal transient up to frame k, q its
   scale), with the position at the run's start as an informative prior. A run with enough settled
@@ -41,31 +39,29 @@ from typing import Sequence
 import numpy as np
 import xarray as xr
 
-from ...speedmap_format import make_speed_map, read_speed_map
 from .drift import DriftModel, common_slope
+from .speedmodel import Drive, SpeedBelief, SpeedModel, SpeedSettings
 
-__all__ = ["EstimatorSettings", "SpeedModel", "TransientModel", "Tracker", "Run", "fit_run", "gate_residuals"]
+__all__ = ["EstimatorSettings", "SpeedModel", "SpeedBelief", "TransientModel", "Tracker", "Run", "fit_run", "gate_residuals"]
 
 
 @dataclass(frozen=True)
-class EstimatorSettings:
-    """Priors and noise of the estimator (dimensionless unless a unit is given)."""
+class EstimatorSettings(SpeedSettings):
+    """Priors and noise of the estimator (dimensionless unless a unit is given). The speed model's
+    priors (:class:`~.speedmodel.SpeedSettings`): ``n_basis`` Legendre polynomials of the scaled ln f;
+    the multiplicative correction's constant ``scale_sd`` (0.5) and shape ``scale_shape_sd`` (0.25); the
+    ln f shift's ``shift_sd`` (0.3: a 30 % shift of the map) and ``shift_shape_sd`` (0.15); the ln B
+    shift's ``amp_shift_sd`` / ``amp_shift_shape_sd`` (two or more amplitudes); per-slice coefficients
+    at ``slice_sd_frac`` x the shared sds (two or more slices); the local residual ``local_sd``
+    (relative to |U_nom| + floor) and ``local_length`` (in ln f); ``floor_frac`` of the robot's largest
+    |U_nom|; ``speed_jitter_rel`` added to a measured speed's relative sd."""
 
-    n_basis: int = 3  # Legendre polynomials P_0..P_{n-1} of the scaled ln f
-    scale_sd: float = 0.5  # prior sd of the multiplicative correction's constant a_0
-    scale_shape_sd: float = 0.25  # ... of its higher terms a_j
-    shift_sd: float = 0.3  # prior sd of the ln f shift's constant b_0 (0.3: a 30 % shift of the map)
-    shift_shape_sd: float = 0.15  # ... of its higher terms b_j
-    local_sd: float = 0.1  # local residual g: sd relative to |U_nom| + floor
-    local_length: float = 0.15  # its correlation length in ln f
-    floor_frac: float = 0.05  # speed floor (fraction of the robot's largest |U_nom|) for relative scales
     k0_sd: float = 0.3  # transient scale k0 ~ N(1, k0_sd^2)
     k1_sd: float = 0.5  # its dependence on the speed ratio, k1 ~ N(0, k1_sd^2)
     transient_misfit_rel: float = 0.05  # the nominal transient's shape error, relative
     transient_misfit_m: float = 0.2e-6  # ... and absolute (m)
     min_fit_frames: int = 5  # settled frames a run needs to measure a speed
     settled_frac: float = 0.01  # a frame is settled once the nominal transient is within this of its end
-    speed_jitter_rel: float = 1e-4  # added relative sd of a measured speed (round-off, orbit resolution)
     outlier_sd: float = 6.0  # a robot-frame this many sd off its fit (any coordinate) is a mis-detection
     gate_iterations: int = 5  # drop-and-refit rounds per chunk at most
     robust_min_frames: int = 10  # a fit's robust residual scale (1.4826 MAD) is used from this many frames
@@ -79,113 +75,6 @@ class EstimatorSettings:
     # the drift models compared by marginal likelihood, (constant part, varying part) x their sds: none,
     # constant, slowly varying, varying (no drift is the default: it costs clean tracks nothing)
     drift_models: tuple[tuple[float, float], ...] = ((0.0, 0.0), (1.0, 0.0), (1.0, 0.1), (1.0, 1.0))
-
-
-def _legendre(u: np.ndarray, n: int) -> np.ndarray:
-    return np.polynomial.legendre.legvander(np.clip(u, -1.5, 1.5), n - 1)
-
-
-class SpeedModel:
-    """One robot's speed map U(f) (m/s): a Gaussian process around its nominal map (module docstring)."""
-
-    def __init__(self, nominal_map: xr.DataArray, settings: EstimatorSettings | None = None) -> None:
-        self.settings = s = settings or EstimatorSettings()
-        d = read_speed_map(nominal_map)
-        self.robot = d.robot
-        self.f = d.frequencies_Hz
-        self.ln_f = np.log(self.f)
-        self.u_nom = d.speeds_m_s
-        self.du_nom = np.gradient(self.u_nom, self.ln_f)
-        self._lo, self._hi = self.ln_f[0], self.ln_f[-1]
-        self.floor = s.floor_frac * float(np.nanmax(np.abs(self.u_nom)))
-        J = s.n_basis
-        self._prior_var = np.concatenate([[s.scale_sd**2], np.full(J - 1, s.scale_shape_sd**2),
-                                          [s.shift_sd**2], np.full(J - 1, s.shift_shape_sd**2)])
-        self.obs: dict[object, tuple[float, float, float]] = {}  # key -> (f Hz, U m/s, variance)
-        self._cache: tuple | None = None
-        self._at_f: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # posterior at one f, until the next observation
-        self._map: xr.DataArray | None = None  # speed_map(), until the next observation
-
-    # ------------------------------------------------------------------ prior
-    def _at(self, f_Hz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        lf = np.log(np.asarray(f_Hz, dtype=float))
-        return lf, np.interp(lf, self.ln_f, self.u_nom), np.interp(lf, self.ln_f, self.du_nom)
-
-    def nominal(self, f_Hz: float | np.ndarray) -> np.ndarray:
-        """U_nom at f (m/s), interpolated in ln f."""
-        return self._at(np.atleast_1d(f_Hz))[1]
-
-    def _features(self, lf: np.ndarray, u: np.ndarray, du: np.ndarray) -> np.ndarray:
-        P = _legendre(2.0 * (lf - self._lo) / (self._hi - self._lo) - 1.0, self.settings.n_basis)
-        return np.hstack([u[:, None] * P, du[:, None] * P])
-
-    def _kernel(self, a: tuple, b: tuple) -> np.ndarray:
-        s = self.settings
-        fa, fb = self._features(*a), self._features(*b)
-        sa, sb = np.abs(a[1]) + self.floor, np.abs(b[1]) + self.floor
-        d = (a[0][:, None] - b[0][None, :]) / s.local_length
-        return fa @ (self._prior_var[:, None] * fb.T) + (s.local_sd**2) * np.outer(sa, sb) * np.exp(-0.5 * d * d)
-
-    # ------------------------------------------------------------------ data
-    def set_observation(self, key: object, f_Hz: float, u_m_s: float, var: float) -> None:
-        """A measured speed (m/s, variance in (m/s)^2) at f; a later call with the same key replaces it."""
-        jitter = (self.settings.speed_jitter_rel * (abs(u_m_s) + self.floor)) ** 2
-        self.obs[key] = (float(f_Hz), float(u_m_s), float(var) + jitter)
-        self._cache = None
-        self._at_f = {}
-        self._map = None
-
-    def _solve(self) -> tuple:
-        if self._cache is None:
-            if not self.obs:
-                self._cache = (None, None, None)
-            else:
-                fo, uo, vo = (np.array(c) for c in zip(*self.obs.values()))
-                at_o = self._at(fo)
-                K = self._kernel(at_o, at_o) + np.diag(vo)
-                L = np.linalg.cholesky(K + 1e-12 * np.max(np.diag(K)) * np.eye(K.shape[0]))
-                alpha = np.linalg.solve(L.T, np.linalg.solve(L, uo - at_o[1]))
-                self._cache = (at_o, L, alpha)
-        return self._cache
-
-    def posterior(self, f_Hz: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Posterior mean and sd of U at f (m/s). At a single f kept until the next observation (the
-        controller asks for the same phases' speeds several times per step)."""
-        f = np.atleast_1d(np.asarray(f_Hz, dtype=float))
-        if f.shape != (1,):
-            return self._posterior(f)
-        hit = self._at_f.get(float(f[0]))
-        if hit is None:
-            hit = self._at_f[float(f[0])] = self._posterior(f)
-        return hit[0].copy(), hit[1].copy()
-
-    def _posterior(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        at = self._at(f)
-        prior_var = np.einsum("ij,ij->i", self._features(*at) * self._prior_var, self._features(*at))
-        prior_var = prior_var + self.settings.local_sd**2 * (np.abs(at[1]) + self.floor) ** 2
-        at_o, L, alpha = self._solve()
-        if at_o is None:
-            return at[1].copy(), np.sqrt(prior_var)
-        Ks = self._kernel(at, at_o)
-        mean = at[1] + Ks @ alpha
-        v = np.linalg.solve(L, Ks.T)
-        return mean, np.sqrt(np.maximum(prior_var - np.einsum("ij,ij->j", v, v), 0.0))
-
-    def ratio(self, f_Hz: float | np.ndarray) -> np.ndarray:
-        """Learned speed / nominal speed at f (1 where |U_nom| is below the floor; clipped to [0.25, 4])."""
-        m, _ = self.posterior(f_Hz)
-        u = self.nominal(f_Hz)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = np.where(np.abs(u) > self.floor, m / u, 1.0)
-        return np.clip(r, 0.25, 4.0)
-
-    def speed_map(self) -> xr.DataArray:
-        """The learned map on the nominal grid (posterior mean; ``mean_speed_error`` = posterior sd; a copy
-        of the one kept until the next observation)."""
-        if self._map is None:
-            m, sd = self.posterior(self.f)
-            self._map = make_speed_map(self.robot, self.f, m, sd, estimate="closed-loop posterior")
-        return self._map.copy(deep=True)
 
 
 class TransientModel:
@@ -202,6 +91,10 @@ class TransientModel:
         misfit = (s.transient_misfit_rel * nominal_m) ** 2 + s.transient_misfit_m**2
         self.obs[key] = (float(ratio), float(nominal_m), float(observed_m), float(var) + misfit)
         self._post = None
+
+    def remove_observation(self, key: object) -> None:
+        if self.obs.pop(key, None) is not None:
+            self._post = None
 
     def _posterior(self) -> tuple[np.ndarray, np.ndarray]:
         if self._post is None:
@@ -254,6 +147,8 @@ class Run:
     t0_s: float  # when the run started (s)
     xi0_m: float  # position along the phase axis at the start (prior mean, m)
     xi0_var: float  # its variance (m^2)
+    drive: Drive | None = None  # (amplitude T, duty) of its phases (None: the map's one drive)
+    unsettled: bool = False  # the nominal twin never settled in one of its chunks: evidence, not a speed
     tau_s: list[np.ndarray] = field(default_factory=list)  # frame times since t0 (s), per chunk
     xi_m: list[np.ndarray] = field(default_factory=list)  # frame positions along the phase axis (m; NaN: not seen)
     e_m: list[np.ndarray] = field(default_factory=list)  # nominal transient up to each frame (m)
@@ -376,17 +271,23 @@ class Estimator:
     def positions_m(self) -> np.ndarray:
         return self.tracker.mean.copy()
 
+    def beliefs(self) -> list[SpeedBelief]:
+        """What the estimator believes of every robot's speed over the drive (the public view: a
+        dashboard or a report reads this, not the models)."""
+        return [m.belief() for m in self.speed]
+
     @property
     def position_sd_m(self) -> np.ndarray:
         return self.tracker.position_sd()
 
-    def transient_scale(self, i: int, f_Hz: float, exclude: object = None) -> tuple[float, float]:
-        """Mean and sd of robot i's factor on the nominal transient of a switch to f."""
+    def transient_scale(self, i: int, f_Hz: float, exclude: object = None,
+                        drive: Drive | None = None) -> tuple[float, float]:
+        """Mean and sd of robot i's factor on the nominal transient of a switch to f (at ``drive``)."""
         model = self.transient[i]
         if exclude is not None and exclude in model.obs:
             model = TransientModel(self.settings)
             model.obs = {k: v for k, v in self.transient[i].obs.items() if k != exclude}
-        m, sd = model.scale(self.speed[i].ratio(f_Hz)[0])
+        m, sd = model.scale(self.speed[i].ratio(f_Hz, drive)[0])
         return float(m), float(sd)
 
     def drift_m(self, duration_s: float, start_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -402,11 +303,12 @@ class Estimator:
         return mean, sd
 
     def predict(self, i: int, f_Hz: float, duration_s: float, nominal_transient_m: float,
-                axis_vector: np.ndarray | None = None, start_s: float | None = None) -> tuple[float, float]:
-        """Robot i's forward displacement (m) in a phase and its sd: U T + scale x nominal transient,
-        plus, given the phase's ``axis_vector``, the predicted drift along it (from ``start_s``)."""
-        u, su = self.speed[i].posterior(f_Hz)
-        k, sk = self.transient_scale(i, f_Hz)
+                axis_vector: np.ndarray | None = None, start_s: float | None = None,
+                drive: Drive | None = None) -> tuple[float, float]:
+        """Robot i's forward displacement (m) in a phase (at ``drive``) and its sd: U T + scale x nominal
+        transient, plus, given the phase's ``axis_vector``, the predicted drift along it (from ``start_s``)."""
+        u, su = self.speed[i].posterior(f_Hz, drive)
+        k, sk = self.transient_scale(i, f_Hz, drive=drive)
         s = self.settings
         var = (duration_s * su[0]) ** 2 + (sk * nominal_transient_m) ** 2 \
             + (s.transient_misfit_rel * nominal_transient_m) ** 2 + s.transient_misfit_m**2
@@ -420,11 +322,14 @@ class Estimator:
 
     # ------------------------------------------------------------------ one chunk
     def update(self, phase_axis: np.ndarray, f_Hz: float, t0_s: float, duration_s: float, time_s: np.ndarray,
-               frames_m: np.ndarray, transient_m: np.ndarray, transient_total_m: np.ndarray) -> None:
+               frames_m: np.ndarray, transient_m: np.ndarray, transient_total_m: np.ndarray,
+               drive: Drive | None = None, unsettled: Sequence[bool] | None = None) -> None:
         """One chunk: ``phase_axis`` (a signed coordinate axis), f, its start (s) and duration (s), the
         frames taken during it (times (N,) s, positions (N, n, 3) m; a robot not seen in a frame: NaN)
         and the twin's transient at each frame ((n, N) m, forward, since the chunk started) and over
-        the chunk ((n,) m)."""
+        the chunk ((n,) m); ``drive`` (amplitude T, duty) and, per robot, whether the nominal twin
+        never settled onto a periodic stroke in the chunk (its run is then evidence of the position,
+        not of a speed or a transient)."""
         c = int(np.argmax(np.abs(phase_axis)))
         sign = float(np.sign(phase_axis[c]))
         if not np.isclose(abs(phase_axis[c]), 1.0):
@@ -440,11 +345,13 @@ class Estimator:
             rl = tr.runs[i]
             last = rl[-1] if rl else None
             if (last is None or last.axis != c or last.sign != sign or last.frequency_Hz != f_Hz
-                    or not math.isclose(last.t0_s + last.duration_s, t0_s, rel_tol=1e-12, abs_tol=1e-9)):
+                    or last.drive != drive or not math.isclose(last.t0_s + last.duration_s, t0_s, rel_tol=1e-12, abs_tol=1e-9)):
                 self._count += 1
                 last = Run(key=(i, self._count), axis=c, sign=sign, frequency_Hz=f_Hz, t0_s=t0_s,
-                           xi0_m=sign * tr.mean[i, c], xi0_var=tr.var[i, c])
+                           xi0_m=sign * tr.mean[i, c], xi0_var=tr.var[i, c], drive=drive)
                 rl.append(last)
+            if unsettled is not None and unsettled[i]:
+                last.unsettled = True
             offset = last.transient_m
             last.tau_s.append(t - last.t0_s)
             last.xi_m.append(sign * frames[:, i, c])
@@ -530,8 +437,8 @@ class Estimator:
             if measured:  # the frames measure the speed (slope) and the transient (intercept) by themselves
                 prior = (np.array([run.xi0_m, 0.0, 1.0]), np.array([run.xi0_var, inf, inf if has_tr else 1.0]))
             else:  # too few frames: the models' predictions (the drift along the axis included) are the priors
-                u, su = self.speed[i].posterior(run.frequency_Hz)
-                k, sk = self.transient_scale(i, run.frequency_Hz, exclude=run.key)
+                u, su = self.speed[i].posterior(run.frequency_Hz, run.drive)
+                k, sk = self.transient_scale(i, run.frequency_Hz, exclude=run.key, drive=run.drive)
                 prior = (np.array([run.xi0_m, u[0] + run.sign * vd, k]),
                          np.array([run.xi0_var, su[0] ** 2 + vd_var, sk**2 if has_tr else 1.0]))
             mean, cov = fit_run(tv, xv, ev, tr.noise_var, *prior)
@@ -554,9 +461,13 @@ class Estimator:
         run.used = fit.used
         dtr = run.transient_m
         has_tr = abs(dtr) > 1e-9
-        ratio = float(self.speed[i].ratio(run.frequency_Hz)[0])
+        ratio = float(self.speed[i].ratio(run.frequency_Hz, run.drive)[0])
         mean, cov = fit.mean, fit.cov
-        if fit.measured:
+        if run.unsettled:  # the robot's stroke is not the map's: its slope is no speed there, its offset no transient
+            run.apparent = None
+            self.speed[i].remove_observation(run.key)
+            self.transient[i].remove_observation(run.key)
+        elif fit.measured:
             run.apparent = (float(mean[1]), float(cov[1, 1]))
             self._set_speed(i, run)
             if has_tr:
@@ -576,7 +487,7 @@ class Estimator:
         if drift is None:
             drift = (self.drift.velocity(run.axis, run.t0_s, run.t0_s + run.duration_s, "slope")
                      if self.settings.learn_drift else (0.0, 0.0))
-        self.speed[i].set_observation(run.key, run.frequency_Hz, S - run.sign * drift[0], var)
+        self.speed[i].set_observation(run.key, run.frequency_Hz, S - run.sign * drift[0], var, run.drive)
 
     def _refresh_speeds(self) -> None:
         """Recompute the speed observations of the runs within the drift's window: runs along other axes

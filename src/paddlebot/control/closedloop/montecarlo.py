@@ -18,48 +18,33 @@ body lengths) and the time ratios, closed and open loop side by side.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
-import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import xarray as xr
 
 from ... import units
-from ..._version import VERSION_STAMP
-from ...coils.planning import load_request_coils
-from ...params import Robot, SolverSettings
-from ...speedmap_format import SpeedMapFn, make_speed_map, read_speed_map
 from ...studies.spec import json_sha256
-from ..openloop.figures import piecewise_linear_trajectories
-from ..openloop.planner import InfeasiblePlanError, PlannerWarning, plan_motion
-from ..openloop.request import PlanRequest, load_plan_request, request_frequencies, request_robots
-from .coil_loop import LoopCoils
-from .controller import ControllerSettings, run_closed_loop
+from ..openloop.planner import InfeasiblePlanError
+from .controller import run_closed_loop
 from .plant import SimulatedPlant
-from .tracks import FaultyTracks, TrackFaults
+from .problem import (  # the problem and its plant have their own module; re-exported for the Monte Carlo's users
+    Case,
+    ControlRequestError,
+    Problem,
+    load_closed_loop_request,
+    problem_from_request,
+    problem_key,
+    trial_plant,
+)
 
 __all__ = ["Case", "Problem", "PAPER_CASES", "ControlRequestError", "load_closed_loop_request", "problem_from_request", "run_trial",
            "run_montecarlo", "TrialRecords", "problem_key", "summarize", "trial_seed", "trial_plant", "open_loop"]
-
-
-@dataclass(frozen=True)
-class Case:
-    """One kind of plant (SI units; ``scatter``: coefficient(s) of variation, see :class:`SimulatedPlant`)."""
-
-    name: str
-    scatter: float | Mapping[str, float] = 0.0
-    noise_m: float = 2e-6
-    factor_range: tuple[float, float] | None = None
-    amplitude_factor: float = 1.0
-    frame_rate_Hz: float = 0.1
-    time_target: float = 1.3  # the closed loop should finish within this x the nominal plan's time
-    faults: TrackFaults | None = None  # a real tracker's outliers, lost frames and common drift (None: clean)
 
 
 #: The closed-loop evaluation: scatter 0 / 10 / 20 % with 2 um noise, and a systematic factor in [0.6, 2].
@@ -71,128 +56,9 @@ PAPER_CASES = (
 )
 
 
-@dataclass
-class Problem:
-    """What every trial shares: the model (nominal robots and speed maps), starts and targets (m),
-    the nominal (open-loop) plan and the controller settings."""
-
-    robots: list[Robot]
-    maps: list[xr.DataArray]
-    starts_m: np.ndarray
-    targets_m: np.ndarray
-    controller: ControllerSettings = field(default_factory=ControllerSettings)
-    oracle_frequencies_Hz: np.ndarray | None = None  # None: no oracle plans
-    solver: SolverSettings | None = None  # the simulator's settings (plant and twin)
-    nominal_plan: Any = None  # PlanResult; filled by run_montecarlo
-    coils: Any = None  # control.closedloop.coil_loop.LoopCoils: realized waves, local amplitudes, the envelope; None: ideal
-    notes: list[str] = field(default_factory=list)  # for control.md (e.g. the coil system and its envelope)
-
-    @property
-    def names(self) -> list[str]:
-        return [r.name for r in self.robots]
-
-    def plan(self, maps: Sequence[xr.DataArray]) -> Any:
-        """The whole-cycle plan from the starts on ``maps`` (the controller's directions, phase cap, tolerance)."""
-        c = self.controller
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", PlannerWarning)
-            return plan_motion(maps, self.starts_m, self.targets_m, directions=c.directions, whole_cycles=True,
-                               position_tol_m=c.tolerance_m, max_phases=c.max_phases,
-                               time_limit_s=c.plan_time_limit_s, waveform=c.waveform, amplitude_T=c.amplitude_T)
-
-
-class ControlRequestError(ValueError):
-    """A plan request the closed loop cannot play."""
-
-
-def load_closed_loop_request(request_path: str | Path) -> tuple[PlanRequest, list[Path]]:
-    """:func:`load_plan_request` for the closed loop (`paddlebot control`, `paddlebot lab`): also raises
-    :class:`ControlRequestError` for a request it cannot play as written: directions = "any",
-    continuous phases, a sine wave with [coils], or the drive-grid keys (it plays
-    ``planner.amplitude_T`` at 50 % duty on frequency maps: it would drop them)."""
-    req, configs = load_plan_request(request_path)
-    P = req.planner
-    if P.directions == "any":
-        raise ControlRequestError(f"{request_path}: planner.directions = 'any': the closed loop plays coordinate axes only "
-                                  f"(use 'axes' or 'signed-axes')")
-    if not P.whole_cycles:
-        raise ControlRequestError(f"{request_path}: planner.whole_cycles = false: the closed loop plays whole cycles")
-    if req.coils is not None and P.waveform != "square":
-        raise ControlRequestError(f"{request_path}: planner.waveform = {P.waveform!r} with [coils]: a coil driver "
-                                  f"plays square waves only")
-    grid = [f"planner.{k}" for k in ("amplitudes_T", "duties", "exclude") if getattr(P, k)]
-    if grid:
-        it = "them" if len(grid) > 1 else "it"
-        raise ControlRequestError(f"{request_path}: {' and '.join(grid)}: the closed loop plays planner.amplitude_T = "
-                                  f"{P.amplitude_T:g} T at 50 % duty on every grid frequency and would ignore {it}; "
-                                  f"`paddlebot plan` plays {it}; remove {it} to run the closed loop")
-    return req, configs
-
-
-def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, workspace_margin_m: float | None = 10e-3,
-                         oracle_frequencies: int = 50) -> Problem:
-    """The closed-loop problem of a PLAN_REQUEST: its robots (request names), their speed maps on the
-    request's grid from ``speed_map_fn`` (as ``run_plan_request``), starts, targets, tolerance,
-    directions, phase cap and drive; the nominal plan; a workspace box around the nominal plan's
-    path (piecewise linear) widened by ``workspace_margin_m`` (None: no box); the oracle on
-    ``oracle_frequencies`` log-spaced frequencies of the grid's range (0: none).
-
-    With a ``[coils]`` section (as ``paddlebot plan``): the grid is cut to the frequencies every
-    axis's driver plays at the amplitude (the envelope's intersection), the maps are the reference
-    axis's realized-wave maps (``speed_map_fn(config, frequencies, field)``), and the plants play the
-    realized waves at each robot's local amplitude (``coils.local_amplitude``; control.closedloop.coil_loop).
-
-    Raises ConfigError for a bad request and :class:`ControlRequestError` for one the closed loop
-    cannot play (directions = "any", or continuous phases, or no frequency every axis plays).
-    """
-    req, configs = load_closed_loop_request(request_path)
-    P = req.planner
-    freqs = request_frequencies(req)
-    coils, notes, drive = None, [], None
-    if req.coils is not None:
-        coils = LoopCoils(load_request_coils(Path(request_path), req.coils.config), req.coils.local_amplitude)
-        ok = coils.playable(freqs, P.amplitude_T)
-        if not ok.any():
-            raise ControlRequestError(f"{request_path}: planner.amplitude_T = {P.amplitude_T:g} T: no grid frequency is "
-                                      f"playable on every axis of {coils.system.name} (at {freqs[0]:.4g} Hz "
-                                      f"{coils.why_not(float(freqs[0]), P.amplitude_T)})")
-        notes.append(coils.describe(freqs, freqs[ok], P.amplitude_T))
-        freqs = freqs[ok]
-        drive = coils.reference_field(float(freqs[0]), P.amplitude_T)
-    maps = []
-    for r, cp in zip(req.robots, configs):
-        d = read_speed_map(speed_map_fn(cp, freqs) if drive is None else speed_map_fn(cp, freqs, drive))
-        maps.append(make_speed_map(r.name, d.frequencies_Hz, d.speeds_m_s,
-                                   d.errors_m_s if np.isfinite(d.errors_m_s).any() else None, config=str(cp)))
-    controller = ControllerSettings(tolerance_m=P.position_tol_m, directions=P.directions, max_phases=P.max_phases,
-                                    waveform=P.waveform, amplitude_T=P.amplitude_T)
-    oracle = np.geomspace(freqs.min(), freqs.max(), oracle_frequencies) if oracle_frequencies else None
-    if oracle is not None and coils is not None:
-        oracle = oracle[coils.playable(oracle, P.amplitude_T)]
-    pb = Problem(request_robots(req, configs), maps, req.starts_m(), req.targets_m(), controller,
-                 oracle_frequencies_Hz=oracle, coils=coils, notes=notes)
-    pb.nominal_plan = pb.plan(maps)
-    if workspace_margin_m is not None:
-        path = np.vstack(list(piecewise_linear_trajectories(pb.nominal_plan.plan, maps, pb.starts_m).values()))
-        box = (tuple(path.min(axis=0) - workspace_margin_m), tuple(path.max(axis=0) + workspace_margin_m))
-        pb.controller = replace(controller, workspace_m=box)
-    return pb
-
-
 def trial_seed(seed: int, case_index: int, trial: int) -> int:
     """The plant seed of one trial (independent streams per case and trial)."""
     return int(np.random.SeedSequence([seed, case_index, trial]).generate_state(1)[0])
-
-
-def trial_plant(problem: Problem, case: Case, seed: int) -> SimulatedPlant | FaultyTracks:
-    """The simulated plant of one trial (its true robots and noise follow from ``seed``; seen through
-    :class:`FaultyTracks` when the case has ``faults``, seeded from ``seed`` too)."""
-    plant = SimulatedPlant(problem.robots, problem.starts_m, scatter=case.scatter, noise_m=case.noise_m,
-                          frame_rate_Hz=case.frame_rate_Hz, amplitude_factor=case.amplitude_factor,
-                          factor_range=case.factor_range, seed=seed, settings=problem.solver,
-                          frequency_range_Hz=(float(problem.maps[0].frequency.min()),
-                                              float(problem.maps[0].frequency.max())), coils=problem.coils)
-    return plant if case.faults is None else FaultyTracks(plant, case.faults, seed)
 
 
 def open_loop(plant: SimulatedPlant, plan: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -229,34 +95,13 @@ def run_trial(problem: Problem, case: Case, seed: int, keep: bool = False) -> di
     }
     if problem.oracle_frequencies_Hz is not None:
         try:
-            truth = closed_plant.true_speed_maps(problem.oracle_frequencies_Hz, problem.controller.waveform,
-                                                 problem.controller.amplitude_T)
-            out["oracle_time"] = problem.plan(truth).total_time_s
+            out["oracle_time"] = problem.plan(problem.true_maps(closed_plant)).total_time_s
         except InfeasiblePlanError:
             out["oracle_time"] = math.inf
     if keep:
         out.update(dataset=cl.dataset, learned_maps=[m.speed_map() for m in cl.estimator.speed],
                    plant=closed_plant, open_time=t_open, open_track=track_open, result=cl)
     return out
-
-
-def problem_key(problem: Problem) -> str:
-    """SHA-256 of everything a trial's result depends on besides its case and seed: the model
-    revision, the robots, maps, starts, targets, nominal plan, controller and simulator settings."""
-    plan = problem.nominal_plan.plan
-    return json_sha256({
-        "version": VERSION_STAMP,
-        "robots": [r.model_dump(mode="json") for r in problem.robots],
-        "maps": [hashlib.sha256(np.ascontiguousarray(m.values, dtype=float).tobytes()
-                                + np.ascontiguousarray(m.frequency.values, dtype=float).tobytes()).hexdigest()
-                 for m in problem.maps],
-        "starts": problem.starts_m.tolist(), "targets": problem.targets_m.tolist(),
-        "plan": [[p.label, p.frequency_Hz, p.n_cycles] for p in plan.phases],
-        "controller": repr(problem.controller),
-        "oracle": None if problem.oracle_frequencies_Hz is None else np.asarray(problem.oracle_frequencies_Hz).tolist(),
-        "solver": None if problem.solver is None else problem.solver.model_dump(mode="json"),
-        **({} if problem.coils is None else {"coils": problem.coils.key()}),  # ideal problems keep their keys
-    })
 
 
 class TrialRecords:

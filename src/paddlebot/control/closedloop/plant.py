@@ -35,7 +35,7 @@ import xarray as xr
 
 from ...params import Field, Robot, SolverSettings, get_dotted, set_dotted
 from ...simulation import steady_state
-from ...speedmap_format import make_speed_map
+from ...speedmap_format import make_speed_map, stack_drive_maps
 from ..openloop.export import write_phase_table
 from ..openloop.plan import Phase, Plan
 from .twin import RobotSet
@@ -209,7 +209,7 @@ class SimulatedPlant:
         return self.factors[i](f_Hz) if self.factors is not None else np.ones_like(np.asarray(f_Hz, dtype=float))
 
     def true_speed_maps(self, frequencies_Hz: Sequence[float], waveform: str = "square",
-                        amplitude_T: float = 7e-3) -> list[xr.DataArray]:
+                        amplitude_T: float = 7e-3, duty: float = 0.5) -> list[xr.DataArray]:
         """The true robots' steady speeds (m/s, error-controlled, as the plant plays them) at
         ``frequencies_Hz`` under the commanded amplitude, systematic factor included (uncached:
         throwaway robots). Under coils: the reference axis's realized wave at the centre."""
@@ -217,7 +217,8 @@ class SimulatedPlant:
 
         def drive(fk: float) -> Field:
             if self.coils is None:
-                return Field(waveform=waveform, amplitude_T=amplitude_T * self.amplitude_factor, frequency_Hz=fk)
+                return Field(waveform=waveform, amplitude_T=amplitude_T * self.amplitude_factor, frequency_Hz=fk,
+                             **({"duty": duty} if waveform == "square" else {}))
             ph = Phase(axis=self.coils.axis, waveform="square", frequency_Hz=fk, amplitude_T=amplitude_T, n_cycles=1)
             return self.coils.true_field(ph, np.zeros(3), self.amplitude_factor)
 
@@ -228,6 +229,15 @@ class SimulatedPlant:
                 u = np.array([steady_state(r, drive(float(fk)), self.settings).mean_speed_m_s for fk in f])
             out.append(make_speed_map(r.name, f, u * self.factor(i, f), truth="simulated plant"))
         return out
+
+    def true_speed_surfaces(self, frequencies_Hz: Sequence[float], amplitudes_T: Sequence[float],
+                            duties: Sequence[float], waveform: str = "square") -> list[xr.DataArray]:
+        """:meth:`true_speed_maps` over a drive grid: one surface per robot (speedmap_format), each
+        (duty, amplitude) slice at its own commanded drive."""
+        rows = [[self.true_speed_maps(frequencies_Hz, waveform, float(b), float(d)) for b in amplitudes_T]
+                for d in duties]
+        return [stack_drive_maps(name, list(amplitudes_T), list(duties), [[row[i] for row in drow] for drow in rows],
+                                 truth="simulated plant") for i, name in enumerate(self.robots)]
 
     # -------------------------------------------------------------- the plant protocol
     def _frames(self, positions: np.ndarray) -> np.ndarray:

@@ -32,13 +32,20 @@ from ...solver.periodic import (
     SimulationError,
     solve_orbit,
 )
-from ...speedmap_format import read_speed_map
+from ...speedmap_format import read_speed_surface
 from ..openloop.execute import PhaseRun, advance, steady_correction
 from ..openloop.plan import Phase
+from ..openloop.verify import UNSETTLED_MIN_CYCLES
 
-__all__ = ["RobotSet", "NominalTwin", "transient_at"]
+__all__ = ["RobotSet", "NominalTwin", "transient_at", "never_settled"]
 
 _PAIR_CACHE_MAX = 20_000
+
+
+def never_settled(run: PhaseRun) -> bool:
+    """A run of at least UNSETTLED_MIN_CYCLES cycles that never reached a periodic stroke (every cycle
+    simulated; the verification's criterion): its speed is not the speed map's."""
+    return run.n_cycles >= UNSETTLED_MIN_CYCLES and run.cycles_simulated >= run.n_cycles and not run.extends
 
 
 def transient_at(run: PhaseRun, cycles: np.ndarray) -> np.ndarray:
@@ -182,8 +189,9 @@ class RobotSet:
 class NominalTwin(RobotSet):
     """The model's robots (nominal designs, commanded field) played through every commanded chunk.
 
-    With ``speed_maps`` (the nominal maps, same drive as the phases) the steady motion at a grid
-    frequency is the map's (the error-controlled speed the maps already hold, not solved again).
+    With ``speed_maps`` (the nominal maps or surfaces, same drive as the phases) the steady motion at a
+    grid drive point is the map's (the error-controlled speed the maps already hold, not solved again);
+    the transient is the nominal robot's at each phase's own drive (frequency, amplitude, duty).
     ``field_of``: the field the twin plays for a phase (under coils: the phase axis's realized wave
     at the centre, control.closedloop.coil_loop; default: the phase's ideal drive).
     """
@@ -192,11 +200,21 @@ class NominalTwin(RobotSet):
                  speed_maps: Sequence[xr.DataArray] | None = None,
                  field_of: Callable[[Phase], Field] | None = None) -> None:
         super().__init__(robots, settings, field_of)
-        self._maps = [dict(zip(d.frequencies_Hz.tolist(), d.speeds_m_s.tolist()))
-                      for d in (read_speed_map(m, k) for k, m in enumerate(speed_maps or []))]
+        self._maps = [self._table(read_speed_surface(m, k, allow_nan=True)) for k, m in enumerate(speed_maps or [])]
+        self.unsettled = np.zeros(len(self.robots), dtype=bool)  # per robot: the last played phase never settled
+
+    @staticmethod
+    def _table(d) -> dict:
+        """{(f, amplitude, duty): U}; a frequency map's unstated drive is None (any)."""
+        F, B, D, U, _ = d.columns()
+        key = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731
+        return {(float(f), key(b), key(du)): float(u) for f, b, du, u in zip(F, B, D, U)}
 
     def _correction(self, i: int, field: Field, orbit: PeriodicOrbit, settings: SolverSettings) -> float:
-        u = self._maps[i].get(field.frequency_Hz) if self._maps else None
+        u = None
+        if self._maps:
+            t = self._maps[i]
+            u = t.get((field.frequency_Hz, field.amplitude_T, field.duty), t.get((field.frequency_Hz, None, None)))
         if u is None or not np.isfinite(u):
             return super()._correction(i, field, orbit, settings)
         return FORWARD * u / field.frequency_Hz - orbit.displacement_m
@@ -205,6 +223,7 @@ class NominalTwin(RobotSet):
         """Play ``phase`` on the twin. Returns the transient (m, forward) at each frame ((n_robots, N),
         frames given as cycles since the phase started) and over the whole phase (n_robots,)."""
         runs = self.play(phase)
+        self.unsettled = np.array([never_settled(r) for r in runs])
         at = np.array([transient_at(r, frame_cycles) for r in runs]).reshape(len(runs), np.size(frame_cycles))
         total = np.array([transient_at(r, np.array([r.n_cycles]))[0] for r in runs])
         return at, total
