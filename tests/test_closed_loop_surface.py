@@ -178,3 +178,50 @@ def test_a_seeded_trial_on_a_surface_request_ends_within_the_tolerance(tmp_path)
     assert np.all(res.true_errors_m() <= pb.controller.tolerance_m), res.true_errors_m()
     drives = {(float(b), float(d)) for b, d in zip(res.dataset.amplitude.values, res.dataset.duty.values)}
     assert len(drives) > 1, drives
+
+
+# ----------------------------------------------------------------------------- the lab's payload
+def test_a_simulated_lab_session_on_a_surface_request_shows_the_drive(tmp_path):
+    """A simulated session of the surface request (seed 3, as the trial above) converges; its dashboard
+    payload follows the speed maps' contract: the grid's frequencies, one slice per (amplitude, duty),
+    nominal and learned speeds [robot][slice][frequency], measurements tagged with their slice; every
+    phase it commanded carries its amplitude and duty."""
+    from paddlebot.control.closedloop.plant import read_phase_table
+    from paddlebot.lab.serve import SimulationOptions
+
+    req = _request(tmp_path)
+    fn = lambda cp, f, field=None: speed_map(load_robot(cp), f, field=field, settings=COARSE,  # noqa: E731
+                                             client="serial", cache_dir=tmp_path / "cache")
+    pb = problem_from_request(req, fn, 10e-3, 0)
+    pb.solver = COARSE
+    lab = build_lab(req, tmp_path / "log", problem=pb,
+                    simulate=SimulationOptions(scatter=0.2, noise_m=2e-6, frame_rate_Hz=0.1, seed=3, speedup=0))
+    lab.start()
+    assert lab.session.wait(120), lab.session.state()
+    assert lab.session.state()["status"] == "converged"
+    maps = lab.session.dashboard()["maps"]
+    assert maps["frequency_Hz"] == pytest.approx(np.geomspace(1.0, 20.0, 4).tolist())
+    assert [(s["amplitude_T"], s["duty"], s["label"]) for s in maps["slices"]] == [
+        (7e-3, 0.3, "7 mT, 30 %"), (20e-3, 0.3, "20 mT, 30 %"), (7e-3, 0.5, "7 mT, 50 %"), (20e-3, 0.5, "20 mT, 50 %")]
+    for key in ("nominal_m_s", "nominal_sd_m_s"):
+        assert np.shape(maps[key]) == (2, 4, 4)
+    np.testing.assert_allclose(np.array(maps["nominal_m_s"], float)[1, 3], pb.maps[1].sel(amplitude=20e-3, duty=0.5).values)
+    assert len(maps["learned"]) == 2 and all(np.shape(m["mean"]) == np.shape(m["sd"]) == (4, 4) for m in maps["learned"])
+    played = read_phase_table(tmp_path / "log" / "phase_table.csv")
+    drives = [(p.amplitude_T, p.duty) for p in played]
+    for meas in maps["measured"]:
+        assert meas and all(len(row) == 4 and maps["slices"][row[3]]["amplitude_T"] in (7e-3, 20e-3) for row in meas)
+        assert {(maps["slices"][row[3]]["amplitude_T"], maps["slices"][row[3]]["duty"]) for row in meas} <= set(drives)
+    lab.session.close()
+
+
+def test_a_frequency_request_is_one_slice_on_the_dashboard():
+    """A frequency-only problem's payload: one slice at its amplitude and 50 % duty, [robot][1][frequency]."""
+    from paddlebot.control.closedloop.problem import Problem
+    from paddlebot.lab.session import _nominal_maps
+
+    maps = [make_speed_map(n, F, _surface()[1, 0] * k) for n, k in (("a", 1.0), ("b", -0.5))]
+    pb = Problem([], maps, np.zeros((2, 3)), np.zeros((2, 3)))
+    out = _nominal_maps(pb)
+    assert out["slices"] == [{"amplitude_T": 7e-3, "duty": 0.5, "label": "7 mT, 50 %"}]
+    assert np.shape(out["nominal_m_s"]) == (2, 1, F.size)
