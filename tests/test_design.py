@@ -192,6 +192,10 @@ CASES = [
      r"design\.n_robots = '3' must be a whole number"),
     ("base missing", lambda t: _write(t, EX.replace("default.toml", "nope.toml")), r"design\.base = .*no such file"),
     ("malformed TOML", lambda t: _write(t, "[design\n"), r"spec\.toml: invalid TOML: .*line \d+"),
+    ("unknown scatter objective", lambda t: _write(t, EX.replace('objective = "worst"', 'objective = "mean90"')),
+     r"spec\.toml: design\.scatter\.objective: Input should be 'worst' or 'feasibility' \(value 'mean90'\)"),
+    ("scatter weight not positive", lambda t: _write(t, EX.replace("weight = 1.0", "weight = 0.0")),
+     r"spec\.toml: design\.scatter\.weight: .*greater than 0"),
 ]
 
 
@@ -392,7 +396,7 @@ def test_scatter_aware_refinement_scores_the_margin_and_never_loses_it(tmp_path)
     from paddlebot.design.scatter import scatter_combos as _combos
     from paddlebot.design.space import Scatter
 
-    space = _space(scatter=Scatter(relative=0.3, parameters=("disk.time_constant_s",)),
+    space = _space(scatter=Scatter(relative=0.3, parameters=("disk.time_constant_s",), objective="feasibility"),
                    search=Search(library_size=12, refine_maxiter=2, refine_popsize=3, refine_scatter=True, search_sets=3))
     kw = dict(client="serial", cache_dir=tmp_path, point_fn=SyntheticPoint())
     lib = evaluate_designs(space, [space.decode(u) for u in np.random.default_rng(3).random((12, len(VARY)))], **kw)
@@ -513,3 +517,38 @@ def test_a_set_infeasible_on_the_final_maps_gives_way_to_the_next_feasible_subse
     assert second["final"].valid.all() and second["plan"]["feasible"]
     assert all(v["disk.radius_m"] != radius for v in second["values"])
     assert "is the first feasible there" in (tmp_path / "o2" / "design.md").read_text()
+
+
+def test_the_scatter_risk_prefers_a_set_that_separates_on_large_differences():
+    """scatter.objective = "worst": a set whose maps differ by 2 % (scaled to plan the paper's targets
+    faster at nominal) against one whose maps differ by O(1), each robot's map perturbed by +-10 % of
+    itself with a shape (as scatter in E, M, tau_d reshapes it). The nominal objective prefers the
+    first (13.0 h against 15.3 h); the worst combination takes it to 45 h (3.5x) and the second to
+    16 h (1.07x), so the nominal + worst objective prefers the second; "feasibility" adds nothing
+    (no combination is lost)."""
+    from paddlebot.design.coset import PAPER_STARTS_MM, PAPER_TARGETS_MM, TargetSet
+    from paddlebot.design.scatter import combo_risk, risk_objective, scatter_combos
+    from paddlebot.design.space import Scatter
+
+    f = np.linspace(0.0, 1.0, 6)
+    shape = np.cos(2 * np.pi * f)
+    small = 10e-6 * np.vstack([(1 + f) * (1 + 0.02 * np.sin(2 * np.pi * (f + k / 3))) for k in range(3)])
+    large = 1e-6 * np.array([[1, 0.1, 0.1, -0.3, 0.2, 0.5], [0.1, 1, 0.2, 0.4, -0.2, 0.3], [0.2, 0.1, 1, 0.1, 0.3, -0.4]])
+    sets = [TargetSet("paper Sec 2.5", PAPER_STARTS_MM * 1e-3, PAPER_TARGETS_MM * 1e-3, signed=True)]
+    combos = scatter_combos(2, 3, 0, 4)  # both corners for all robots, and 4 seeded mixes
+    scored = {}
+    for name, U in (("small", small), ("large", large)):
+        rows = np.stack([U * (1 - 0.1 * shape), U * (1 + 0.1 * shape)], axis=1)  # (K, corners, F)
+        lost, worst = combo_risk(rows, combos, sets, None)
+        nominal = float(set_times(U, sets)[0])
+        scored[name] = (nominal, lost, worst)
+    (n_s, l_s, w_s), (n_l, l_l, w_l) = scored["small"], scored["large"]
+    assert l_s == l_l == 0
+    assert n_s < 0.9 * n_l  # the nominal objective picks the small differences
+    assert w_s / n_s > 3.0 and w_l / n_l < 1.2  # scatter erases the small set's hour, not the large one's
+    worst = _space(scatter=Scatter(objective="worst", weight=1.0))
+    assert n_l + risk_objective(worst, l_l, w_l) < 0.6 * (n_s + risk_objective(worst, l_s, w_s))
+    feas = _space(scatter=Scatter(objective="feasibility"))
+    assert risk_objective(feas, l_s, w_s) == risk_objective(feas, l_l, w_l) == 0.0
+    assert risk_objective(feas, 2, w_s) == pytest.approx(2e7)  # a lost combination weighs above any plan time
+

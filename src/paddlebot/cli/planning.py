@@ -139,5 +139,9 @@ def design(
     else:
         console.print(f"co-designed set: the plan request is infeasible: {p.get('reason', '')}", soft_wrap=True,
                       markup=False)
+    if res["space"].targets.paper and len(res["robots"]) == 3:
+        from ..workflows.design_md import scatter_line
+
+        console.print("co-designed set: " + scatter_line(res["space"], res["scatter"]), soft_wrap=True, markup=False)
     console.print(f"wrote {res['files']['design_md']} (robot files, maps, plan request and figures beside it)",
                   soft_wrap=True)

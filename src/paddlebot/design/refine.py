@@ -12,11 +12,16 @@ from scipy.optimize import differential_evolution
 
 from .coset import INFEASIBLE_WEIGHT, TargetSet, set_objective, space_box
 from .evaluate import evaluate_designs
-from .scatter import SCATTER_WEIGHT, SEARCH_MIXES, combos_lost, corner_rows, scatter_combos
+from .scatter import SCATTER_WEIGHT, SEARCH_MIXES, combo_risk, corner_rows, risk_objective, scatter_combos
 from .single import BatchMap
 from .space import DesignSpace
 
 __all__ = ["refine_set"]
+
+#: With the worst combination's time in the objective nearly every candidate's nominal objective beats
+#: the best's total, so only this many of each generation (the best nominal ones) get their corners:
+#: on the error-controlled maps each candidate's 2^3 corners cost 8x its own simulation.
+_RISK_PER_GENERATION = 2
 
 
 def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray, sets: Sequence[TargetSet], *,
@@ -27,7 +32,8 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
     """Refine each member in turn: differential evolution in a box of half-width ``search.refine_box``
     (unit cube) around it, the others fixed, on the set objective (with the exact box constraint
     when ``targets.exact``; with ``search.refine_scatter``, plus 1e7 s per scatter combination, of
-    the 2^n corners for all robots and ``mixes`` seeded mixes, that loses a set or the box). Returns
+    the 2^n corners for all robots and ``mixes`` seeded mixes, that loses a set or the box, and with
+    ``scatter.objective = "worst"`` the weighted plan time at the worst of them: :func:`risk_objective`). Returns
     (values, U, objective); ``states`` (a list) receives each improved set as (values, U, objective),
     in order."""
     S = space.search
@@ -40,8 +46,13 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
     combos = scatter_combos(nc, len(values), S.seed, mixes)
     corners = corner_rows(space, values, **ev_kw) if robust else None
     bestJ = set_objective(U, sets, space.objective, box)[2]
+    base = space.drive.base_columns()
+
+    def risk(rows: np.ndarray) -> float:
+        return risk_objective(space, *combo_risk(rows, combos, sets, box, base, space.objective))
+
     if robust:
-        bestJ += SCATTER_WEIGHT * combos_lost(corners, combos, sets, box, space.drive.base_columns())
+        bestJ += risk(corners)
     if S.refine_maxiter == 0:
         return values, U, bestJ
     for rnd, i in itertools.product(range(S.refine_rounds), range(len(values))):  # rounds over the members
@@ -60,13 +71,15 @@ def refine_set(space: DesignSpace, values: list[dict[str, float]], U: np.ndarray
                 Ui[i] = ev.U[j]
                 J[j] = set_objective(Ui, sets, space.objective, box)[2]
             rows: dict[int, np.ndarray] = {}
-            if robust:  # the corners of the candidates that beat the best so far (the margin only adds)
+            if robust:  # the corners of the candidates that beat the best so far (the risk only adds)
                 better = [int(j) for j in np.flatnonzero(ev.valid & (J < found["J"]))]
+                if space.scatter.objective == "worst":  # the risk can reorder them: the best few by the nominal
+                    better = sorted(better, key=lambda j: J[j])[:_RISK_PER_GENERATION]
                 cor = corner_rows(space, [designs[j] for j in better], label=label + " (scatter)", **ev_kw)
                 for n, j in enumerate(better):
                     rows[j] = corners.copy()
                     rows[j][i] = cor[n]
-                    J[j] += SCATTER_WEIGHT * combos_lost(rows[j], combos, sets, box, space.drive.base_columns())
+                    J[j] += risk(rows[j])
                 J[ev.valid & ~np.isin(np.arange(len(us)), better)] += SCATTER_WEIGHT  # not checked: no better
             for j, u in enumerate(us):
                 if ev.valid[j]:

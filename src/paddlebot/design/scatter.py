@@ -2,8 +2,10 @@
 
 The corners (the same corner for every robot, and seeded random mixes) are simulated as one batch
 and every target set (and the box) is re-planned on them: how many (combination, set) pairs a set
-loses, and how long its plans get (:func:`scatter_check`); the same count is the refinement's
-scatter objective (:func:`combos_lost`, ``search.refine_scatter``).
+loses, and how long its plans get (:func:`scatter_check`); the same count, and with
+``scatter.objective = "worst"`` the plan time at the worst combination, is the search's scatter
+objective (:func:`combo_risk`, :func:`risk_objective`: the refinement's with ``search.refine_scatter``
+and on the final maps, the subset selection's).
 """
 
 from __future__ import annotations
@@ -18,12 +20,12 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..params import get_dotted
-from .coset import Box, BoxCheck, TargetSet, box_check, score, set_times, set_times_shortfall, space_box
+from .coset import Box, BoxCheck, TargetSet, box_check, score, set_times_shortfall, space_box
 from .evaluate import evaluate_designs
 from .space import DesignSpace
 
 __all__ = ["ScatterReport", "scatter_check", "scatter_corners", "scatter_combos", "corner_rows", "combos_lost",
-           "SEARCH_MIXES", "REPORT_MIXES", "SCATTER_WEIGHT"]
+           "combo_risk", "risk_objective", "SEARCH_MIXES", "REPORT_MIXES", "SCATTER_WEIGHT"]
 
 SEARCH_MIXES = 4  # seeded mixed corners of the search's scatter checks (beside the same-corner combinations)
 REPORT_MIXES = 16  # ... and of the final set's scatter report
@@ -48,6 +50,8 @@ class ScatterReport:
     box_nominal: BoxCheck | None = None
     box_lost: int = 0                  # combinations at which a displacement of the box becomes infeasible
     box_worst_s: float = math.nan      # worst-case time over the box, worst over the combinations that keep it
+    combos: list[list[int]] = field(default_factory=list)  # each combination: robot i at corner combos[c][i]
+    first_times_s: list[float] = field(default_factory=list)  # the first set's time at each combination (inf: lost)
 
     @property
     def holds(self) -> bool:
@@ -88,19 +92,45 @@ def corner_rows(space: DesignSpace, values: list[dict[str, float]], label: str =
 def combos_lost(rows: np.ndarray, combos: list[list[int]], sets: Sequence[TargetSet], box: Box | None,
                  base: np.ndarray | None = None) -> int:
     """Scatter combinations (rows: (K, corners, F) speed maps) at which a target set or the box is
-    infeasible: the margin as a count (the search's scatter objective, ``search.refine_scatter``).
-    ``base``: the columns every corner must solve (Drive.base_columns; default all)."""
+    infeasible: the margin as a count (:func:`combo_risk`'s first half)."""
+    return combo_risk(rows, combos, sets, box, base)[0]
+
+
+def combo_risk(rows: np.ndarray, combos: list[list[int]], sets: Sequence[TargetSet], box: Box | None,
+               base: np.ndarray | None = None, objective: str = "first") -> tuple[int, float]:
+    """(combinations lost, worst time): the scatter combinations (rows: (K, corners, F) speed maps)
+    at which a target set or the box is infeasible, and over the others the worst of the set
+    objective's time (:func:`~paddlebot.design.coset.score`: ``"first"``, the paper's targets; 0
+    when every combination is lost). ``base``: the columns every corner must solve
+    (Drive.base_columns; default all)."""
     base = np.ones(rows.shape[-1], dtype=bool) if base is None else base
-    lost = 0
+    lost, worst = 0, 0.0
     for combo in combos:
         Uc = np.vstack([rows[i, c] for i, c in enumerate(combo)])
         if not np.isfinite(Uc[:, base]).all():  # a corner that fails on the base band (off it: unusable points)
             lost += 1
-        elif box is not None and not box_check(Uc, box, complete=False).feasible:
+            continue
+        bc = box_check(Uc, box, complete=False) if box is not None else None
+        if bc is not None and not bc.feasible:
             lost += 1
-        elif not np.all(np.isfinite(set_times(Uc, sets))):
+            continue
+        t, sh = set_times_shortfall(Uc, sets)
+        if not np.all(np.isfinite(t)):
             lost += 1
-    return lost
+            continue
+        worst = max(worst, score(t, objective, sh, bc)[1])
+    return lost, worst
+
+
+def risk_objective(space: DesignSpace, lost: int, worst_s: float) -> float:
+    """What the scatter combinations add to the search's objective (s): ``SCATTER_WEIGHT`` per lost
+    combination (above any plan time: the margin first) and, with ``scatter.objective = "worst"``,
+    ``scatter.weight`` x the plan time at the worst combination that keeps every set (the risk
+    measure: docs/design.md, *Sets whose hour survives scatter*)."""
+    add = SCATTER_WEIGHT * lost
+    if space.scatter.objective == "worst" and math.isfinite(worst_s):
+        add += space.scatter.weight * worst_s
+    return add
 
 
 def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequence[TargetSet], *, client: Any = None,
@@ -125,6 +155,7 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
     nomJ = score(t_nom, space.objective, sh_nom)[1]
     combos = scatter_combos(nc, len(values), space.search.seed, n_random)
     n_inf, worst, first, box_lost, box_worst = 0, 0.0, 0.0, 0, 0.0
+    firsts: list[float] = []
     sub = [ts for ts, ok in zip(sets, feasible) if ok]
     check_box = box_nom is not None and box_nom.feasible
     for combo in combos:
@@ -132,6 +163,7 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
         if not np.isfinite(Uc[:, space.drive.base_columns()]).all():
             n_inf += len(sub)
             box_lost += int(check_box)
+            firsts.append(math.inf)
             continue
         if check_box:
             bc = box_check(Uc, box, complete=False)
@@ -143,7 +175,9 @@ def scatter_check(space: DesignSpace, values: list[dict[str, float]], sets: Sequ
         n_inf += ni
         worst = max(worst, agg)
         first = max(first, float(t[0]) if t.size else math.nan)
+        firsts.append(float(t[0]) if t.size else math.nan)
     return ScatterReport(space.scatter.relative, list(space.scatter.parameters), len(combos), n_inf, len(sub),
                          nomJ, worst, invalid, first_nominal_s=float(t_nom[0]) if feasible[0] else math.inf,
                          first_worst_s=first if feasible[0] else math.inf, box=box, box_nominal=box_nom,
-                         box_lost=box_lost, box_worst_s=box_worst if check_box else math.nan)
+                         box_lost=box_lost, box_worst_s=box_worst if check_box else math.nan,
+                         combos=[[int(c) for c in cb] for cb in combos], first_times_s=firsts)

@@ -29,7 +29,8 @@ Format (SI units, as everywhere; defaults and their sources in ``docs/design.md`
     duties = [0.3, 0.5, 0.7]             # optional: ... and duty grid; every design is simulated at each
 
     [design.targets]   paper = true, random_sets = 100, box_mm = 10.0, mode = "forward", seed = 0, exact = true
-    [design.scatter]   relative = 0.1, parameters = [E, M, tau_d dotted names]
+    [design.scatter]   relative = 0.1, parameters = [E, M, tau_d dotted names], objective = "worst" | "feasibility",
+                       weight = 1.0 (the worst combination's plan time in the search's objective)
     [design.search]    library_size, seed, single_popsize, single_maxiter, refine_popsize, ...
     [design.planner]   position_tol_m = 10e-6, max_phases = 3, directions = "axes" | "signed-axes"
 
@@ -202,6 +203,10 @@ class Targets(_M):
 class Scatter(_M):
     relative: float = PField(default=0.1, ge=0.0, lt=1.0)
     parameters: tuple[str, ...] = ("cilium.youngs_modulus_Pa", "cilium.magnetization_A_per_m", "disk.time_constant_s")
+    # what the scatter combinations the search checks add to its objective: "worst", the plan time at the
+    # worst combination (x weight) besides the count of those lost; "feasibility", only that count
+    objective: Literal["worst", "feasibility"] = "worst"
+    weight: float = PField(default=1.0, gt=0.0, le=1000.0)  # s of objective per s of the worst combination's time
 
     @field_validator("parameters", mode="before")
     @classmethod

@@ -17,20 +17,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-from ..params import get_dotted
-from ..resources import EXAMPLES
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
 from scipy.stats import qmc  # noqa: E402
 
 from .. import units
 from ..configfiles import load_robot, toml_table
 from ..control.openloop.execute import execute
-from ..control.openloop.figures import plot_speed_maps
 from ..control.openloop.planner import InfeasiblePlanError, plan_motion
 from ..control.openloop.verify import Verification
 from ..design.coset import (
@@ -38,7 +30,6 @@ from ..design.coset import (
     PAPER_TARGETS_MM,
     box_check,
     choose_subset,
-    separability,
     set_objective,
     set_times,
     space_box,
@@ -50,8 +41,11 @@ from ..design.bound import ideal_set_time, speed_envelope  # noqa: E402
 from ..design.evaluate import Evaluated, evaluate_designs  # noqa: E402
 from ..design.single import fastest_design, final_space  # noqa: E402
 from ..design.space import DesignSpace, load_design_space  # noqa: E402
-from ..params import Field, Robot
+from ..params import Field, Robot, get_dotted
+from ..resources import EXAMPLES
 from ..speedmap_format import write_speed_maps_csv  # noqa: E402
+from .design_figures import plot_history, plot_library, plot_maps, plot_tradeoff, write_scatter_csv, write_tradeoff_csv
+from .design_figures import read_tradeoff_csv
 from .design_md import design_markdown, directions_label, section_markdown
 from .plan import plan_and_verify  # noqa: E402
 
@@ -215,11 +209,15 @@ def run_design(space: DesignSpace | str | Path, out: str | Path, *, client: Any 
     t = time.perf_counter()
     scatter = scatter_check(fs, values, all_sets, **{**kw, "point_fn": final_point_fn})  # on the final maps
     lap("scatter", t)
-    png = _plot_maps(maps, out / "speed_maps.png", plan_info.get("plan"))
+    png = plot_maps(maps, out / "speed_maps.png", plan_info.get("plan"))
     if png is not None:
         files["speed_maps_png"] = png
-    files["history_png"] = _plot_history(history, out / "history.png")
-    files["library_png"] = _plot_library(pool, chosen, out / "library.png")
+    files["history_png"] = plot_history(history, out / "history.png")
+    files["library_png"] = plot_library(pool, chosen, out / "library.png")
+    files["scatter_csv"] = write_scatter_csv(scatter, out / "scatter.csv")
+    files["tradeoff_csv"] = write_tradeoff_csv(margin.get("tradeoff", []), out / "tradeoff.csv", {
+        "level": _margin_level(scatter), "nominal_s": scatter.nominal_objective_s, "worst_s": scatter.worst_objective_s})
+    files["tradeoff_png"] = plot_tradeoff({space.name: read_tradeoff_csv(files["tradeoff_csv"])}, out / "tradeoff.png")
     explored = Evaluated.concat([lib, final] + ([single.evaluated] if single.evaluated is not None else []))
     env = speed_envelope(explored)
     result = {
@@ -323,24 +321,35 @@ def _with_margin(space: DesignSpace, pool: Evaluated, ranked: list, sets: list, 
     """The best planned subset that keeps every search set, and the whole box of displacements
     (``targets.exact``), feasible with each robot at the corners of the scatter box (perturbed
     designs that break a limit are reported, not refused); if none does, the best that keeps the
-    search sets (the box feasible at nominal only); the best subset if none does that either."""
-    tried, fallback = 0, None
+    search sets (the box feasible at nominal only); the best subset if none does that either.
+    "Best": the first in the ranking, or with ``scatter.objective = "worst"`` the least objective
+    plus the weighted time at the worst combination, over every subset tried (``tradeoff``: each
+    one's nominal and worst time, the trade-off curve)."""
+    risk = space.scatter.objective == "worst"
+    tried, found, tradeoff = 0, {}, []
     for J, S in ranked[: space.search.scatter_candidates]:
         if J >= 1e9:  # infeasible already at nominal
             break
         tried += 1
-        level = _margin_level(scatter_check(space, [pool.values[i] for i in S], sets, n_random=SEARCH_MIXES, **kw))
-        if level == 2:
-            log(f"co-design: subset {tried} of the ranking keeps its targets (and the box) feasible under scatter")
-            return list(S), {"tried": tried, "held": True, "level": 2, "rank": tried}
-        if level == 1 and fallback is None:
-            fallback = (list(S), tried)
-    if fallback is not None:
-        log(f"co-design: none of the best {tried} subsets keeps the whole box under scatter; subset {fallback[1]} "
-            "keeps the search's target sets")
-        return fallback[0], {"tried": tried, "held": True, "level": 1, "rank": fallback[1]}
+        sc = scatter_check(space, [pool.values[i] for i in S], sets, n_random=SEARCH_MIXES, **kw)
+        level = _margin_level(sc)
+        tradeoff.append({"rank": tried, "level": level, "nominal_s": sc.nominal_objective_s,
+                         "worst_s": sc.worst_objective_s if level else math.inf})
+        total = J + (space.scatter.weight * sc.worst_objective_s if risk else 0.0)
+        if level and (level not in found or total < found[level][0]):
+            found[level] = (total, list(S), tried)
+        if level == 2 and not risk:
+            break
+    info: dict[str, Any] = {"tried": tried, "tradeoff": tradeoff}
+    for level, what in ((2, "keeps its targets (and the box) feasible under scatter"),
+                        (1, "keeps the search's target sets under scatter (not the whole box)")):
+        if level in found:
+            total, S, rank = found[level]
+            log(f"co-design: subset {rank} of the {tried} tried {what}"
+                + (f"; the least objective with the worst combination's time, {total / 3600:.3g} h" if risk else ""))
+            return S, {**info, "held": True, "level": level, "rank": rank}
     log(f"co-design: none of the best {tried} subsets keeps its targets under scatter; kept the best")
-    return chosen, {"tried": tried, "held": False, "level": 0, "rank": 1}
+    return chosen, {**info, "held": False, "level": 0, "rank": 1}
 
 
 def _best_field(space: DesignSpace, ev: Evaluated, i: int) -> Field:
@@ -440,58 +449,6 @@ def _corrected_plan(res: Any, ver: Any, rob: list[Robot], final: Evaluated, robo
     v2.write(out, res.starts_m)
     return {"feasible": True, "time_s": float(res2.total_time_s), "phases": len(res2.plan.phases), "verification": v2,
             "simulated_error_m": v2.errors_m, "all_met": v2.all_met, "offset_m": offset}
-
-
-def _plot_maps(maps: list, path: Path, plan: Any) -> Path | None:
-    """The chosen set's final maps (a map without any error-controlled speed is left out; none: no figure)."""
-
-    shown = [m for m in maps if np.isfinite(m.values).any()]
-    if not shown:
-        return None
-    return plot_speed_maps(shown, path, plan if len(shown) == len(maps) else None,
-                           title="co-designed set: speed maps (error-controlled)")
-
-
-def _plot_history(history: list[dict[str, Any]], path: Path) -> Path:
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-    sp = [h["speed_um_s"] for h in history if h["stage"] == "single"]
-    if sp:
-        y = np.array(sp, float)
-        a1.plot(np.arange(y.size), y, ".", ms=3, color="0.6", label="evaluated (valid)")
-        a1.plot(np.arange(y.size), np.fmax.accumulate(np.nan_to_num(y, nan=-np.inf)), "C0-", label="best so far")
-        a1.legend()
-    a1.set(xlabel="evaluation", ylabel="best speed on the band (um/s)", title="fastest single design")
-    co = [h for h in history if h["stage"] != "single"]
-    if co:
-        J = np.array([h["objective_s"] for h in co], float)
-        feas = J < 1e9
-        x = np.arange(J.size)
-        a2.semilogy(x[feas], J[feas] / 3600, ".", ms=3, color="0.6", label="feasible subsets / candidates")
-        best = np.minimum.accumulate(J)
-        a2.semilogy(x[best < 1e9], best[best < 1e9] / 3600, "C1-", label="best so far (before the scatter-margin filter)")
-        a2.legend()
-    a2.set(xlabel="evaluation (subset search, then refinement)", ylabel="planned time (h)", title="robot-set co-design")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def _plot_library(pool: Evaluated, chosen: list[int], path: Path) -> Path:
-    """Speed against separability: each valid design's best speed and the median heterogeneity
-    index of its pairs with the other valid designs (how differently shaped its map is)."""
-    fig, ax = plt.subplots(figsize=(6, 4.5), constrained_layout=True)
-    V = np.flatnonzero(pool.valid)
-    if V.size >= 2:
-        sep = np.array([np.median([separability(pool.U[[i, j]]) for j in V if j != i]) for i in V])
-        ax.scatter(units.um(pool.best_speed_m_s[V]), sep, s=12, c="0.5", label="library (within the limits)")
-        sel = [k for k, i in enumerate(V) if i in chosen]
-        ax.scatter(units.um(pool.best_speed_m_s[V][sel]), sep[sel], s=60, c="C3", marker="*", label="chosen set")
-        ax.legend()
-    ax.set(xlabel="best forward speed on the band (um/s)", ylabel="separability (median pairwise heterogeneity)",
-           title="design library: speed against separability")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
 
 
 def _um(v: float) -> str:

@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import units
 
-__all__ = ["design_markdown", "section_markdown", "directions_label"]
+__all__ = ["design_markdown", "section_markdown", "directions_label", "scatter_line"]
 
 #: The paper robots' Sec 2.5 plan (signed axes, whole cycles, 200 frequencies at 7 mT): 226032 s at
 #: MODEL_REVISION m9 (`paddlebot plan examples/plans/paper_sec25_signed.toml`).
@@ -177,7 +177,7 @@ def design_markdown(r: dict[str, Any]) -> str:
                                                       if math.isfinite(sc.box_worst_s) and sc.box_worst_s > 0 else "") + "."
              if sc.box_nominal is not None and sc.box_nominal.feasible else "")
           + (f" Perturbed designs breaking a limit: {'; '.join(sc.invalid_designs[:4])}." if sc.invalid_designs else ""),
-          "", "## Trade-offs", "",
+          ""] + scatter_table(r) + ["## Trade-offs", "",
           "- Speed against the tip margin: the fastest cilia are long, soft and strongly magnetized, and their tip swings "
           "past 180 deg at the low end of the band (it would hit the body); the margin at the band's lowest frequency is "
           "what bounds the speed, so a coil system that need not go below ~1 Hz allows faster robots.",
@@ -189,8 +189,38 @@ def design_markdown(r: dict[str, Any]) -> str:
           "- Search accuracy: the search uses one coarse resolution (~10-20 % speed error); the chosen designs are "
           "re-simulated with the error-controlled solver, and the plan and its verification use those maps.", "",
           "## Files", ""] + [f"- {k}: {v.name}" for k, v in r["files"].items()] + [
-          "", "![speed maps](speed_maps.png) ![history](history.png) ![library](library.png)", ""]
+          "", "![speed maps](speed_maps.png) ![history](history.png) ![library](library.png) ![trade-off](tradeoff.png)", ""]
     return "\n".join(L)
+
+
+def scatter_line(sp: Any, sc: Any) -> str:
+    """One line: the first set's (the paper's) time nominal and at the worst scatter combination."""
+    return (f"+-{sc.relative:.0%} scatter: the paper's targets {_h(sc.first_nominal_s)} nominal, "
+            f"{_h(sc.first_worst_s)} at the worst of {sc.combinations} combinations (continuous LP, final maps; "
+            f"the search's scatter objective: {sp.scatter.objective}"
+            + (f", weight {sp.scatter.weight:g}" if sp.scatter.objective == "worst" else "") + ")")
+
+
+def scatter_table(r: dict[str, Any]) -> list[str]:
+    """Nominal and scattered times side by side (final maps), and the trade-off the search saw."""
+    sp, sc = r["space"], r["scatter"]
+    K = len(r["robots"])
+    L = ["| on the final maps (continuous LP) | nominal | worst scatter combination | ratio |", "|---|---|---|---|"]
+    if sp.targets.paper and K == 3:
+        ratio = sc.first_worst_s / sc.first_nominal_s if math.isfinite(sc.first_worst_s) and sc.first_nominal_s > 0 else math.nan
+        L.append(f"| the paper's targets | {_h(sc.first_nominal_s)} | {_h(sc.first_worst_s)} | {ratio:.3g} |")
+    L.append(f"| {sp.objective} time over the {sc.sets} sets | {_h(sc.nominal_objective_s)} | {_h(sc.worst_objective_s)} | "
+             f"{sc.worst_objective_s / sc.nominal_objective_s if sc.nominal_objective_s > 0 else math.nan:.3g} |")
+    if sc.box_nominal is not None and sc.box_nominal.feasible:
+        L.append(f"| the box's worst case | {_h(sc.box_nominal.worst_s)} | {_h(sc.box_worst_s)} | "
+                 f"{sc.box_worst_s / sc.box_nominal.worst_s if sc.box_nominal.worst_s > 0 else math.nan:.3g} |")
+    tr = r.get("margin", {}).get("tradeoff", [])
+    L += ["", f"Each combination's time: scatter.csv. The search's objective: {sp.scatter.objective}"
+          + (f" (the objective's time plus {sp.scatter.weight:g} x its time at the worst combination checked)"
+             if sp.scatter.objective == "worst" else " (the combinations lost counted, not their time)")
+          + (f"; the {len(tr)} candidate subsets it re-planned under scatter (search maps): tradeoff.csv and tradeoff.png."
+             if tr else "."), ""]
+    return L
 
 
 def box_line(r: dict[str, Any]) -> str:
