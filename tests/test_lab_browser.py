@@ -20,7 +20,7 @@ import httpx
 import numpy as np
 import pytest
 import uvicorn
-from test_lab import SIM, _free_port, setup  # noqa: F401 - setup is a fixture
+from test_lab import REQUEST, SIM, _free_port, coarse_problem, setup  # noqa: F401 - setup is a fixture
 
 from paddlebot.control.closedloop.plant import read_phase_table
 from paddlebot.lab.serve import build_lab
@@ -36,6 +36,11 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--
 def server(setup, tmp_path):  # noqa: F811 - the fixture imported above
     req, pb, _ = setup
     lab = build_lab(req, tmp_path / "log", simulate=replace(SIM, speedup=1000.0), problem=pb, autostart=False)
+    yield from _serve(lab)
+
+
+def _serve(lab):
+    """Serve a lab on a free port of 127.0.0.1 and start it; yields (lab, its URL)."""
     port = _free_port()
     srv = uvicorn.Server(uvicorn.Config(lab.app, host="127.0.0.1", port=port, log_level="warning"))
     th = threading.Thread(target=srv.run, daemon=True)
@@ -105,6 +110,85 @@ def test_the_dashboard_starts_pauses_resumes_and_shows_the_servers_errors(server
             const img = new Image(); img.src = href; await img.decode(); return [href.slice(0, 19), img.naturalWidth]; }""")
         assert icon[0] == "data:image/svg+xml," and icon[1] > 0, icon
         browser.close()
+
+
+SURFACE = (  # two robots of the small request on a drive grid: 2 amplitudes x 2 duties x 4 frequencies
+    REQUEST.split("[[robots]]\nname = \"C\"")[0]
+    + '[planner]\ndirections = "signed-axes"\nwhole_cycles = true\nposition_tol_m = 10e-6\n'
+      'amplitudes_T = [7e-3, 14e-3]\nduties = [0.3, 0.5]\n[planner.frequencies_Hz]\nmin = 0.5\nmax = 20.0\ncount = 4\n'
+)
+
+
+@pytest.fixture
+def surface_server(tmp_path):
+    req = tmp_path / "surface.toml"
+    req.write_text(SURFACE)
+    pb = coarse_problem(req, tmp_path / "cache")
+    lab = build_lab(req, tmp_path / "log", simulate=replace(SIM, speedup=1000.0), problem=pb)
+    yield from _serve(lab)
+
+
+def test_the_dashboard_shows_a_surface_sessions_drive_slice_by_slice(surface_server):
+    """A request over amplitudes and duties: the selector lists the grid's slices, each pick redraws the
+    speed maps with that slice's nominal, learned and measured speeds (read back from the plot), and the
+    phases table gives each phase's amplitude in mT and duty in %."""
+    from playwright.sync_api import expect, sync_playwright
+
+    lab, url = surface_server
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(url + "/")
+        assert lab.session.wait(90), lab.session.state()
+        st = httpx.get(url + "/state").json()
+        page.wait_for_function(f"document.body.dataset.drawnStatus === {st['status']!r}", timeout=20_000)
+        expect(page.locator("#status")).to_have_text(st["status"])
+        maps = httpx.get(url + "/dashboard").json()["maps"]
+        slices = maps["slices"]
+        assert sorted((round(s["amplitude_T"] * 1e3, 9), round(s["duty"] * 100, 9)) for s in slices) == [
+            (7, 30), (7, 50), (14, 30), (14, 50)], slices
+        expect(page.locator("#slice-pick")).to_be_visible()
+        options = page.eval_on_selector_all("#slice option", "os => os.map(o => [o.value, o.textContent])")
+        assert [v for v, _ in options] == ["play"] + [str(k) for k in range(len(slices))], options
+        for (_, text), s in zip(options[1:], slices):
+            assert text.startswith(s["label"]), (text, s)
+        assert len({tuple(maps["nominal_m_s"][0][k]) for k in range(len(slices))}) == len(slices)  # tell-apart
+        shown = int(page.evaluate("document.getElementById('maps').dataset.slice"))  # the slice last in play
+        for k in [k for k in range(len(slices)) if k != shown] + [shown]:  # each pick another slice
+            page.select_option("#slice", str(k))
+            page.wait_for_function(f"document.getElementById('maps').dataset.slice === '{k}'", timeout=5_000)
+            _the_plot_shows_the_slice(page, lab.session.robots, maps, k)
+            assert slices[k]["label"] in page.locator("#maps-title").inner_text()
+        logged = read_phase_table(lab.session.dir / "phase_table.csv")
+        _phases_show_their_drive(page, logged)
+        grid = {(s["amplitude_T"], s["duty"]) for s in slices}
+        assert {(p.amplitude_T, p.duty) for p in logged} <= grid, logged
+        assert errors == []
+        page.screenshot(path=str(lab.session.dir / "dashboard_surface.png"), full_page=True)
+        browser.close()
+
+
+def _the_plot_shows_the_slice(page, robots: list[str], maps: dict, k: int) -> None:
+    """Each robot's nominal and learned speeds (um/s) on the grid, and its measured points, are slice k's."""
+    data = page.evaluate("""() => Object.fromEntries(document.getElementById("maps").data
+        .filter(t => t.x.length && t.x[0] !== null).map(t => [t.name, [t.x, t.y]]))""")
+    um = lambda v: [None if u is None else u * 1e6 for u in v]  # noqa: E731
+    for i, r in enumerate(robots):
+        assert data[f"{r} nominal"][0] == maps["frequency_Hz"], r
+        _same(data[f"{r} nominal"][1], um(maps["nominal_m_s"][i][k]), f"{r} nominal")
+        _same(data[f"{r} learned"][1], um(maps["learned"][i]["mean"][k]), f"{r} learned")
+        ms = [o for o in maps["measured"][i] if o[3] == k]
+        got = data.get(f"{r} measured (±2 sd)", [[], []])
+        _same(got[0], [o[0] for o in ms], f"{r} measured f")
+        _same(got[1], um([o[1] for o in ms]), f"{r} measured U")
+
+
+def _same(shown: list, served: list, what: str) -> None:
+    """The plot's numbers are the server's (to the last bits a scaling by 1e6 may change); None where None."""
+    assert len(shown) == len(served) and all((a is None) == (b is None) for a, b in zip(shown, served)), (what, shown, served)
+    assert [a for a in shown if a is not None] == pytest.approx([b for b in served if b is not None], rel=1e-12), what
 
 
 PLOTS = ("xy", "xz", "near", "errors", "maps")

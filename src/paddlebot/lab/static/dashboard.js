@@ -147,26 +147,19 @@ function draw(d) {
   document.body.dataset.drawnStatus = d.state.status;
 }
 
-// The speed maps over the drive: one slice (amplitude, duty) of the grid at a time, over frequency. A
-// payload of frequency maps only (no "slices") is one slice.
-function slicesOf(m) {
-  if (m.slices) return m;
-  const one = (rows) => rows.map((r) => [r]);
-  return { frequency_Hz: m.frequency_Hz, slices: [{ amplitude_T: null, duty: null, label: "" }],
-    nominal_m_s: one(m.nominal_m_s), nominal_sd_m_s: one(m.nominal_sd_m_s),
-    learned: m.learned.map((L) => L && { mean: [L.mean], sd: [L.sd] }),
-    measured: m.measured.map((ms) => ms.map((o) => [o[0], o[1], o[2], 0])) };
-}
+// The speed maps over the drive: one slice (amplitude, duty) of the request's grid at a time, over
+// frequency (a frequency-only request is one slice).
+const same = (a, b) => Math.abs(a - b) <= 1e-9 * Math.max(Math.abs(a), Math.abs(b));
 
-const same = (a, b) => a === null || b === null || Math.abs(a - b) <= 1e-9 * Math.max(Math.abs(a), Math.abs(b));
-
-// The request's drive grid in words: "8 frequencies, 0.5-20 Hz x 2 amplitudes (7, 14 mT) x 2 duties (30, 50 %)"
+// The request's drive grid in words: "8 frequencies, 0.5-20 Hz × 2 amplitudes (7, 14 mT) × 2 duties (30, 50 %)";
+// one amplitude or duty: "8 frequencies, 0.5-20 Hz at 7 mT and 50 % duty"
 function gridText(m) {
-  const f = m.frequency_Hz, uniq = (k) => [...new Set(m.slices.map((s) => s[k]).filter((v) => v !== null && v !== undefined))];
-  const a = uniq("amplitude_T"), du = uniq("duty");
-  const list = (vs, scale, unit, one, many) => vs.length ? ` × ${vs.length} ${vs.length > 1 ? many : one} (${vs.map((v) => num(v * scale)).join(", ")} ${unit})` : "";
-  return `The request's drive: ${f.length} frequencies, ${num(Math.min(...f))}-${num(Math.max(...f))} Hz` +
-    list(a, 1e3, "mT", "amplitude", "amplitudes") + list(du, 100, "%", "duty", "duties") + ".";
+  const f = m.frequency_Hz, uniq = (k) => [...new Set(m.slices.map((s) => s[k]))];
+  const dims = [[uniq("amplitude_T"), 1e3, "mT", "amplitudes", ""], [uniq("duty"), 100, "%", "duties", " duty"]];
+  const many = dims.filter(([vs]) => vs.length > 1).map(([vs, x, unit, what]) => ` × ${vs.length} ${what} (${vs.map((v) => num(v * x)).join(", ")} ${unit})`);
+  const one = dims.filter(([vs]) => vs.length === 1).map(([vs, x, unit, , what]) => `${num(vs[0] * x)} ${unit}${what}`);
+  return `The request's drive: ${f.length} frequencies, ${num(Math.min(...f))}-${num(Math.max(...f))} Hz${many.join("")}` +
+    (one.length ? ` at ${one.join(" and ")}` : "") + ".";
 }
 
 function pickSlice(m, cur) {
@@ -188,7 +181,7 @@ function pickSlice(m, cur) {
 }
 
 function drawMaps(d) {
-  const m = slicesOf(d.maps), f = m.frequency_Hz, mt = [];
+  const m = d.maps, f = m.frequency_Hz, mt = [];
   const s = pickSlice(m, d.state.current_phase), label = m.slices[s].label;
   const at = (rows) => (rows && rows[s]) || [];
   const plus = (a, b, k) => (a === null || b === null ? null : um(a + k * b));
