@@ -165,8 +165,8 @@ def test_control_and_lab_play_the_plan_that_plan_makes(tmp_path, extra):
 # ----------------------------------------------------------------------------- a trial
 def test_a_seeded_trial_on_a_surface_request_ends_within_the_tolerance(tmp_path):
     """Robots 20 % off their model (seeded), 2 um tracker noise: the closed loop on the speed surfaces
-    ends with every robot within the 10 um tolerance (true errors), playing more than one drive. (Seeds 1-3
-    measured: 2 and 3 converge, seed 1 runs into its time budget 20 um off: docs/closed_loop.md, Not done.)"""
+    ends with every robot within the 10 um tolerance (true errors), playing more than one drive (seeds 1-3
+    all converge: docs/closed_loop.md, Surface requests; seed 3 is the quickest, ~10 s)."""
     req = _request(tmp_path)
     fn = lambda cp, f, field=None: speed_map(load_robot(cp), f, field=field, settings=COARSE,  # noqa: E731
                                              client="serial", cache_dir=tmp_path / "cache")

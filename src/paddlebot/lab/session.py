@@ -500,7 +500,8 @@ class _LabPlant:
             s.commanded.append(phase)
             if not replaying:
                 _write_atomic_table(s.commanded, s.robots, s.dir / "phase_table.csv")
-                s._event("phase", index=k, axis=phase.label, frequency_Hz=phase.frequency_Hz, cycles=phase.n_cycles)
+                s._event("phase", index=k, axis=phase.label, frequency_Hz=phase.frequency_Hz,
+                         amplitude_T=phase.amplitude_T, duty=phase.duty, cycles=phase.n_cycles)
             start = s.t_end
             s.t_end += phase.duration_s
             end = s.t_end

@@ -30,7 +30,7 @@ import numpy as np
 import xarray as xr
 
 from ... import units
-from ...speedmap_format import DRIVE_RTOL
+from ...speedmap_format import DRIVE_RTOL, is_surface
 from ...params import Robot, SolverSettings
 from ..openloop.plan import Phase, Plan
 from ..openloop.planner import (
@@ -65,6 +65,10 @@ class ControllerSettings:
     max_chunk_s: float = 7200.0  # longest chunk between re-plans
     end_game_m: float = 200e-6  # within this of the targets (per coordinate): the end game
     end_game_min_Hz: float = 3.0  # the end game's lowest frequency (switch transients above it: < 3 um)
+    # the end game plans on the drive points whose speeds are known (known_rel) when it can; None: on speed
+    # surfaces only (docs/closed_loop.md: their many unmeasured points would each be probed for the end
+    # game's short phases, too short to measure a speed)
+    end_game_known_only: bool | None = None
     far_frac: float = 0.05  # far from the targets the planner band is at least this x the distance left
     known_rel: float = 0.05  # a speed is known once its sd is below this x (|U| + floor) ...
     probe_error_frac: float = 0.3  # ... or its error over the phase is below this x the tolerance
@@ -158,6 +162,7 @@ class _Loop:
         self.box = None if s.workspace_m is None else tuple(np.asarray(c, float) for c in s.workspace_m)
         self.budget = math.inf
         self.played: list[Phase] = []
+        self.known_only = s.end_game_known_only if s.end_game_known_only is not None else is_surface(maps[0])
 
     # ------------------------------------------------------------------ knowledge
     def unknown(self, ph: Phase) -> bool:
@@ -204,14 +209,30 @@ class _Loop:
         d, _ = self.est.drift_m(sum(ph.duration_s for ph in phases), self.t)
         return np.broadcast_to(d, (len(self.names), 3)).copy()
 
+    def known_maps(self) -> list[xr.DataArray]:
+        """The learned maps with every drive point where some robot's speed is not yet known (sd above
+        ``known_rel`` x (|U| + floor)) unknown (NaN)."""
+        known = None
+        for m in self.est.speed:
+            mean, sd = m.grid()
+            k = sd <= self.s.known_rel * (np.abs(mean) + m.floor)
+            known = k if known is None else known & k
+        out = []
+        for m in self.est.speed:
+            lm = m.speed_map()
+            out.append(lm.copy(data=np.where(known.reshape(lm.shape), lm.values, np.nan)))
+        return out
+
     def plan(self, positions: np.ndarray, offsets: np.ndarray | None = None, tight: bool = True,
-             min_frequency_Hz: float = 0.0, tolerance_m: float | None = None) -> PlanResult:
-        """plan_motion on the learned maps (from ``min_frequency_Hz`` up). Tight: the planner band is
-        ``plan_tolerance_frac`` of the tolerance (or ``tolerance_m``); else (far from the targets, to be
-        re-planned anyway) also at least ``far_frac`` of the largest displacement left, so that
-        rounding the LP to whole cycles (milliseconds) does."""
+             min_frequency_Hz: float = 0.0, tolerance_m: float | None = None, known_only: bool = False) -> PlanResult:
+        """plan_motion on the learned maps (from ``min_frequency_Hz`` up; ``known_only``: on the drive
+        points whose speeds are known). Tight: the planner band is ``plan_tolerance_frac`` of the
+        tolerance (or ``tolerance_m``); else (far from the targets, to be re-planned anyway) also at
+        least ``far_frac`` of the largest displacement left, so that rounding the LP to whole cycles
+        (milliseconds) does."""
         s = self.s
-        maps = [_without(m.speed_map(), self.excluded) for m in self.est.speed]
+        maps = [_without(m, self.excluded) for m in (self.known_maps() if known_only else
+                                                       [m.speed_map() for m in self.est.speed])]
         if min_frequency_Hz > 0:
             maps = [m.sel(frequency=m.frequency >= min_frequency_Hz) for m in maps]
         targets = self.targets if offsets is None else self.targets - offsets
@@ -244,12 +265,16 @@ class _Loop:
                     offsets = new
                     res = self.plan(pos, offsets, tight=False)
             return res, self.order(res, False), False
-        fmin = s.end_game_min_Hz
-        try:
-            res = self.plan(pos, min_frequency_Hz=fmin)
-        except InfeasiblePlanError:
-            fmin = 0.0  # not reachable with the high frequencies alone: the whole grid
-            res = self.plan(pos)
+        # the high frequencies (small transients) first, known speeds first where asked; else the whole grid
+        tries = [(s.end_game_min_Hz, True), (s.end_game_min_Hz, False), (0.0, True), (0.0, False)]
+        tries = [t for t in tries if self.known_only or not t[1]]
+        for k, (fmin, known) in enumerate(tries):
+            try:
+                res = self.plan(pos, min_frequency_Hz=fmin, known_only=known)
+                break
+            except (InfeasiblePlanError, ValueError):  # ValueError: no drive point left to plan with
+                if k == len(tries) - 1:
+                    raise
         unknown = [p for p in res.plan.phases if self.unknown(p)]
         if unknown:  # probe those; the others wait (played uncommitted, nothing would aim past their transients)
             return res, sorted(unknown, key=lambda p: not self.is_current(p)), False
@@ -262,7 +287,7 @@ class _Loop:
                 if np.max(np.abs(new - offsets)) <= _OFFSET_CONVERGED_M:
                     break
                 offsets = new
-                res = self.plan(pos, offsets, min_frequency_Hz=fmin)
+                res = self.plan(pos, offsets, min_frequency_Hz=fmin, known_only=known)
                 seq = self.order(res, True)
         return res, seq, True
 
