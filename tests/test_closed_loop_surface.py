@@ -225,3 +225,27 @@ def test_a_frequency_request_is_one_slice_on_the_dashboard():
     out = _nominal_maps(pb)
     assert out["slices"] == [{"amplitude_T": 7e-3, "duty": 0.5, "label": "7 mT, 50 %"}]
     assert np.shape(out["nominal_m_s"]) == (2, 1, F.size)
+
+
+def test_paddlebot_control_runs_a_surface_request(tmp_path, monkeypatch):
+    """`paddlebot control`'s run (the Monte Carlo, the oracle on the true surfaces, the figures and
+    control.md) on the surface request: one trial at 20 % scatter, every robot within the tolerance and
+    the oracle's time finite."""
+    import paddlebot.workflows.closed_loop as wcl
+
+    make = wcl.problem_from_request
+
+    def coarse(*a, **k):
+        pb = make(*a, **k)
+        pb.solver = COARSE
+        return pb
+
+    monkeypatch.setattr(wcl, "problem_from_request", coarse)
+    fn = lambda cp, f, field=None: speed_map(load_robot(cp), f, field=field, settings=COARSE,  # noqa: E731
+                                             client="serial", cache_dir=tmp_path / "cache")
+    res = wcl.run_control_request(_request(tmp_path), tmp_path / "out", fn, cases=[Case("scatter 20 %", 0.2)], trials=1,
+                                  seed=2, oracle_frequencies=50)
+    ds = res["dataset"]
+    assert np.all(ds.closed_error.values <= 10e-6), ds.closed_error.values
+    assert np.isfinite(ds.oracle_time.values).all() and ds.oracle_time.values[0, 0] > 0
+    assert (tmp_path / "out" / "speed_maps_learned.png").is_file() and (tmp_path / "out" / "control.md").is_file()

@@ -165,6 +165,9 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
     tol = ds.attrs["tolerance_m"]
     T0 = ds.attrs["nominal_time_s"]
     bl = float(ds.body_length.max())
+    grid = problem.drive_grid
+    drive = "" if grid is None else (f" x {grid[0].size} amplitude{'s' * (grid[0].size > 1)} x {grid[1].size} "
+                                     f"dut{'ies' if grid[1].size > 1 else 'y'}")
     c = problem.controller
     n_trials = ds.sizes["trial"]
     lines = [f"# Closed-loop control of {request} (paddlebot {VERSION_STAMP})", "",
@@ -174,7 +177,7 @@ def control_markdown(ds: xr.Dataset, problem: Problem, cases: Sequence[Case], re
              f"({tol / bl:.3g} body lengths of {units.um(bl):.0f} um); {n_trials} seeded trial{'s' * (n_trials != 1)} per case "
              f"(base seed {ds.attrs['base_seed']}). Each trial draws true robots, plays the closed loop on them and "
              f"the nominal plan on the same robots (open loop). The *oracle* is the plan made on the true robots' own "
-             f"speed maps ({ds.attrs['oracle_frequencies']} frequencies): what a controller that knew them exactly "
+             f"speed maps ({ds.attrs['oracle_frequencies']} frequencies{drive}): what a controller that knew them exactly "
              f"would need, transients aside.", "",
              "| case | scatter (cv) | noise (um) | systematic factor | frames/s | time target |", "|---|---|---|---|---|---|"]
     for cs in cases:

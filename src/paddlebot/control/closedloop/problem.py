@@ -101,7 +101,11 @@ class Problem:
         c, grid = self.controller, self.drive_grid
         if grid is None:
             return plant.true_speed_maps(self.oracle_frequencies_Hz, c.waveform, c.amplitude_T)
-        return plant.true_speed_surfaces(self.oracle_frequencies_Hz, *grid, c.waveform)
+        true = plant.true_speed_surfaces(self.oracle_frequencies_Hz, *grid, c.waveform)
+        f = self.maps[0].frequency.values
+        if np.array_equal(np.asarray(self.oracle_frequencies_Hz, float), f):  # the request's grid: its exclude too
+            true = [t.where(np.isfinite(m.values)) for t, m in zip(true, self.maps)]
+        return true
 
 
 class ControlRequestError(ValueError):
@@ -134,8 +138,9 @@ def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, wor
                          oracle_frequencies: int = 50) -> Problem:
     """The closed-loop problem of a PLAN_REQUEST (module docstring): a workspace box around the nominal
     plan's path (piecewise linear) widened by ``workspace_margin_m`` (None: no box); the oracle on
-    ``oracle_frequencies`` log-spaced frequencies of the grid's range (0: none; over the same amplitudes
-    and duties).
+    ``oracle_frequencies`` log-spaced frequencies of the grid's range (0: none); on a drive grid over its
+    amplitudes and duties, on the request's own frequencies (and without its ``exclude`` points) when
+    they are no more (each frequency costs one steady state per slice and robot).
 
     With a ``[coils]`` section (as ``paddlebot plan``): the grid is cut to the frequencies every
     axis's driver plays at the amplitude (the envelope's intersection), the maps are the reference
@@ -169,6 +174,8 @@ def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, wor
     controller = ControllerSettings(tolerance_m=P.position_tol_m, directions=P.directions, max_phases=P.max_phases,
                                     waveform=P.waveform, amplitude_T=P.amplitude_T, travel_penalty=P.travel_penalty)
     oracle = np.geomspace(freqs.min(), freqs.max(), oracle_frequencies) if oracle_frequencies else None
+    if oracle is not None and req.planner.drive_grid is not None and freqs.size <= oracle_frequencies:
+        oracle = freqs  # a surface: the request's own columns (x its slices), not more frequencies than the plan had
     if oracle is not None and coils is not None:
         oracle = oracle[coils.playable(oracle, P.amplitude_T)]
     pb = Problem(request_robots(req, configs), maps, req.starts_m(), req.targets_m(), controller,
