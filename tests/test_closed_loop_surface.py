@@ -249,3 +249,39 @@ def test_paddlebot_control_runs_a_surface_request(tmp_path, monkeypatch):
     assert np.all(ds.closed_error.values <= 10e-6), ds.closed_error.values
     assert np.isfinite(ds.oracle_time.values).all() and ds.oracle_time.values[0, 0] > 0
     assert (tmp_path / "out" / "speed_maps_learned.png").is_file() and (tmp_path / "out" / "control.md").is_file()
+
+
+# ----------------------------------------------------------------------------- the unsettled-drive rule
+def test_a_run_whose_robot_never_settles_is_evidence_not_a_speed():
+    """A chunk in which the nominal twin never settled (for robot 0): its frames still place the robot,
+    but give no speed observation; the other robot's chunk measures its speed. A run of >= 1000 cycles
+    that simulated every cycle without reaching an orbit is what the twin calls unsettled."""
+    from paddlebot.control.closedloop.estimator import Estimator
+    from paddlebot.control.closedloop.twin import never_settled
+    from paddlebot.control.openloop.execute import PhaseRun
+
+    maps = [make_speed_map(n, F, _surface()[1, 0] * k) for n, k in (("a", 1.0), ("b", 1.5))]
+    est = Estimator(maps, 1e-6)
+    est.initial(np.zeros((10, 2, 3)))
+    t = np.arange(1, 31) * 30.0
+    u = np.array([1e-6, 1.5e-6])
+    frames = np.zeros((t.size, 2, 3))
+    frames[:, :, 0] = t[:, None] * u[None, :]
+    zero = np.zeros((2, t.size))
+    est.update(np.array([1.0, 0.0, 0.0]), 5.0, 0.0, 900.0, t, frames, zero, np.zeros(2), drive=(7e-3, 0.5),
+               unsettled=[True, False])
+    assert not est.speed[0].obs and len(est.speed[1].obs) == 1
+    np.testing.assert_allclose(est.positions_m[:, 0], 900.0 * u, atol=1e-6)
+    run = lambda n, sim, orbit: PhaseRun(y=np.zeros(3), displacement_m=0.0, cycles_simulated=sim, n_cycles=n,  # noqa: E731
+                                         cycle_m=np.zeros(sim), orbit_m=0.0, on_orbit=orbit)
+    assert never_settled(run(2000, 2000, False))
+    assert not never_settled(run(2000, 300, True)) and not never_settled(run(500, 500, False))
+
+
+def test_a_drive_point_the_loop_leaves_out_is_unknown_on_the_learned_surface():
+    from paddlebot.control.closedloop.controller import _without
+
+    m = make_speed_surface("r", F, AMPS, DUTIES, _surface())
+    out = _without(m, {(float(F[3]), 12e-3, 0.3)})
+    assert np.isnan(out.sel(amplitude=12e-3, duty=0.3).values[3])
+    assert np.count_nonzero(np.isnan(out.values)) == 1
