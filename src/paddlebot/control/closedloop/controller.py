@@ -41,6 +41,7 @@ from ..openloop.planner import (
 )
 from .estimator import Estimator, EstimatorSettings
 from .plant import Plant
+from .result import ClosedLoopResult, loop_dataset
 from .twin import NominalTwin
 
 __all__ = ["ControllerSettings", "ClosedLoopResult", "run_closed_loop"]
@@ -108,37 +109,6 @@ class ControllerSettings:
             if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
                 raise ValueError(f"workspace_m = {self.workspace_m!r} must be ((x, y, z) low, (x, y, z) high) "
                                  f"corners with low < high (m)")
-
-
-@dataclass
-class ClosedLoopResult:
-    """A closed-loop run: ``status`` (``"converged"``, ``"time budget"``, ``"max steps"``,
-    ``"workspace"``, ``"infeasible: ..."``), the first plan (the nominal maps from the first position
-    estimates, to the tolerance: the open-loop plan), the chunks commanded, and ``dataset`` (per
-    step and per observation point)."""
-
-    status: str
-    first_plan: PlanResult
-    executed: Plan
-    dataset: xr.Dataset
-    estimator: Estimator
-    targets_m: np.ndarray
-
-    @property
-    def converged(self) -> bool:
-        return self.status == "converged"
-
-    @property
-    def total_time_s(self) -> float:
-        return self.executed.total_duration_s
-
-    @property
-    def estimated_final_m(self) -> np.ndarray:
-        return self.dataset.estimate.isel(point=-1).values
-
-    def true_errors_m(self) -> np.ndarray:
-        """Each robot's true distance from its target at the end (m; NaN when the plant hides the truth)."""
-        return self.dataset.true_error.isel(point=-1).values
 
 
 class _Loop:
@@ -462,7 +432,7 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
                     f"est. errors (um) {np.round(units.um(np.linalg.norm(L.targets - L.est.positions_m, axis=1)), 1)}")
     executed = Plan(phases=L.played, robots=L.names,
                     meta={"controller": "paddlebot.control.closedloop.controller.run_closed_loop", "status": status})
-    ds = _dataset(L, steps, points, status, first)
+    ds = loop_dataset(L.names, L.targets, steps, points, status, first, s.tolerance_m, L.t, L.budget)
     return ClosedLoopResult(status, first, executed, ds, L.est, L.targets)
 
 
@@ -506,35 +476,3 @@ def _point(L: _Loop, plant: Plant) -> dict:
     truth = getattr(plant, "true_positions_m", None)
     return {"time_s": L.t, "estimate": L.est.positions_m, "sd": L.est.position_sd_m,
             "true": np.full((len(L.names), 3), np.nan) if truth is None else np.asarray(truth, float)}
-
-
-def _dataset(L: _Loop, steps: list[dict], points: list[dict], status: str, first: PlanResult) -> xr.Dataset:
-    est = np.array([p["estimate"] for p in points])
-    true = np.array([p["true"] for p in points])
-    col = lambda k, dt=float: np.array([st[k] for st in steps], dtype=dt)  # noqa: E731
-    return xr.Dataset(
-        {
-            "estimate": (("point", "robot", "xyz"), est, {"units": "m", "long_name": "estimated position"}),
-            "estimate_sd": (("point", "robot", "xyz"), np.array([p["sd"] for p in points]),
-                            {"units": "m", "long_name": "sd of the estimated position"}),
-            "true_position": (("point", "robot", "xyz"), true, {"units": "m", "long_name": "true position (evaluation only)"}),
-            "estimated_error": (("point", "robot"), np.linalg.norm(est - L.targets[None], axis=2),
-                                {"units": "m", "long_name": "estimated distance from the target"}),
-            "true_error": (("point", "robot"), np.linalg.norm(true - L.targets[None], axis=2),
-                           {"units": "m", "long_name": "true distance from the target"}),
-            "start": ("step", col("start_s"), {"units": "s"}),
-            "duration": ("step", col("duration_s"), {"units": "s"}),
-            "frequency": ("step", col("frequency_Hz"), {"units": "Hz"}),
-            "amplitude": ("step", col("amplitude_T"), {"units": "T"}),
-            "duty": ("step", col("duty"), {"long_name": "square wave: fraction of the period at +B0"}),
-            "cycles": ("step", col("cycles", np.int64)),
-            "axis": ("step", col("axis", object).astype(str)),
-            "kind": ("step", col("kind", object).astype(str),
-                     {"long_name": "probe | chunk | phase (the rest of one) | final (a committed end-game plan)"}),
-            "plan_time": ("step", col("plan_time_s"), {"units": "s", "long_name": "remaining plan's time when chosen"}),
-        },
-        coords={"time": ("point", np.array([p["time_s"] for p in points]), {"units": "s"}),
-                "robot": L.names, "xyz": ["x", "y", "z"], "target": (("robot", "xyz"), L.targets, {"units": "m"})},
-        attrs={"status": status, "tolerance_m": L.s.tolerance_m, "first_plan_time_s": first.total_time_s,
-               "total_time_s": L.t, "budget_s": L.budget},
-    )
