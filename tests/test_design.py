@@ -552,3 +552,19 @@ def test_the_scatter_risk_prefers_a_set_that_separates_on_large_differences():
     assert risk_objective(feas, l_s, w_s) == risk_objective(feas, l_l, w_l) == 0.0
     assert risk_objective(feas, 2, w_s) == pytest.approx(2e7)  # a lost combination weighs above any plan time
 
+
+
+def test_the_shipped_codesigned_plan_request_loads_with_its_robots_from_any_directory(tmp_path, monkeypatch):
+    """examples/plans/codesigned_sec25.toml (the example design's seed-0 set): its robot files exist
+    (examples/robots/codesigned_sec25_design*.toml) exist, load, and the request validates from another
+    working directory (its robot paths are relative to the request file)."""
+    from paddlebot.control.openloop.request import load_plan_request
+
+    req = ROOT / "examples" / "plans" / "codesigned_sec25.toml"
+    monkeypatch.chdir(tmp_path)
+    rq, configs = load_plan_request(req)  # validates the request and loads every robot file it names
+    assert len(rq.robots) == len(configs) == 3
+    for cp in configs:
+        assert cp.is_file() and cp.parent == (ROOT / "examples" / "robots").resolve()
+        assert cp.name.startswith("codesigned_sec25_design")
+    assert rq.planner.directions == "signed-axes" and rq.planner.amplitudes_T is not None

@@ -209,8 +209,10 @@ def scatter_table(r: dict[str, Any]) -> list[str]:
     if sp.targets.paper and K == 3:
         ratio = sc.first_worst_s / sc.first_nominal_s if math.isfinite(sc.first_worst_s) and sc.first_nominal_s > 0 else math.nan
         L.append(f"| the paper's targets | {_h(sc.first_nominal_s)} | {_h(sc.first_worst_s)} | {ratio:.3g} |")
-    L.append(f"| {sp.objective} time over the {sc.sets} sets | {_h(sc.nominal_objective_s)} | {_h(sc.worst_objective_s)} | "
-             f"{sc.worst_objective_s / sc.nominal_objective_s if sc.nominal_objective_s > 0 else math.nan:.3g} |")
+    if sp.objective != "first" or len(L) == 2:  # "first" is the paper's targets' row
+        L.append(f"| {sp.objective} time over the {sc.sets} sets | {_h(sc.nominal_objective_s)} | "
+                 f"{_h(sc.worst_objective_s)} | "
+                 f"{sc.worst_objective_s / sc.nominal_objective_s if sc.nominal_objective_s > 0 else math.nan:.3g} |")
     if sc.box_nominal is not None and sc.box_nominal.feasible:
         L.append(f"| the box's worst case | {_h(sc.box_nominal.worst_s)} | {_h(sc.box_worst_s)} | "
                  f"{sc.box_worst_s / sc.box_nominal.worst_s if sc.box_nominal.worst_s > 0 else math.nan:.3g} |")
