@@ -135,9 +135,14 @@ def test_design_run_writes_usable_files_and_resumes_after_an_interruption(tmp_pa
     assert res["final"].valid.all()
     for i in (1, 2):
         assert load_robot(tmp_path / "out1" / f"design{i}.toml").name == f"design{i}"
-    for name in ("design.md", "speed_maps.png", "history.png", "library.png", "plan_request.toml", "speed_maps.csv"):
+    for name in ("design.md", "speed_maps.png", "history.png", "library.png", "plan_request.toml", "speed_maps.csv",
+                 "scatter.csv", "tradeoff.csv", "tradeoff.png"):
         assert (tmp_path / "out1" / name).is_file(), name
     md = (tmp_path / "out1" / "design.md").read_text()
+    assert "| on the final maps (continuous LP) | nominal | worst scatter combination | ratio |" in md
+    sc = res["scatter"]  # scatter.csv: one row per combination, its time beside the nominal
+    rows = (tmp_path / "out1" / "scatter.csv").read_text().splitlines()
+    assert len(rows) == 1 + sc.combinations == 1 + len(sc.first_times_s)
     assert "search seed 0 (" in md  # which seed made it
     assert "the best found, not a bound" in md  # the fastest design is an optimiser's result
     # interrupted, then resumed: the resumed run computes only what the first did not store

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -120,17 +121,23 @@ def plot_tradeoff(series: dict[str, list[dict[str, Any]]], path: Path, title: st
     for k, (name, rows) in enumerate(series.items()):
         cand = [r for r in rows if r["maps"] == "search" and math.isfinite(r["worst_combination_h"])]
         fin = [r for r in rows if r["maps"] == "final"]
-        ax.scatter([r["nominal_h"] for r in cand], [r["worst_combination_h"] for r in cand], s=14, color=f"C{k}",
-                   alpha=0.6, label=f"{name}: candidate sets (search maps)")
+        if cand:
+            ax.scatter([r["nominal_h"] for r in cand], [r["worst_combination_h"] for r in cand], s=14, color=f"C{k}",
+                       alpha=0.6, label=f"{name}: candidate sets (search maps)")
         if fin:
             ax.scatter([r["nominal_h"] for r in fin], [r["worst_combination_h"] for r in fin], s=160, marker="*",
                        color=f"C{k}", edgecolor="k", label=f"{name}: chosen set (final maps)")
     ax.axvline(1.0, color="0.5", ls="--", lw=1)
     ax.axhline(2.0, color="0.5", ls="--", lw=1)
-    ax.plot([0.1, 1000], [0.1, 1000], color="0.8", lw=1)
+    lo, hi = ax.get_xlim()
+    ax.plot([lo, hi], [lo, hi], color="0.8", lw=1, label="worst = nominal")
+    ax.set_xlim(lo, hi)
     ax.set(xscale="log", yscale="log", xlabel="nominal plan time (h)",
            ylabel="plan time at the worst +-10 % combination (h)",
            title=title or "nominal against scattered plan time")
+    for axis in (ax.xaxis, ax.yaxis):  # a decade or two: label the minor ticks too
+        axis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        axis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
     ax.legend(fontsize=7)
     fig.savefig(path, dpi=120)
     plt.close(fig)
