@@ -9,7 +9,7 @@ plays one chunk of it, and updates the estimates from the frames taken meanwhile
   not yet known and matters first, then the longest phase (or the one being played: no switch),
   at most ``max_chunk_s``;
 - the end game (within ``end_game_m``): frequencies >= ``end_game_min_Hz`` only (small switch
-  transients), the tolerance's band, the targets shifted by the transients the nominal twin
+  transients; on speed surfaces the whole grid, the drive points whose speeds are known first), the tolerance's band, the targets shifted by the transients the nominal twin
   predicts for the plan's own sequence and by the common drift the estimator predicts over it (far
   from the targets: over the whole remaining plan), and the plan played whole before looking again;
 - every chunk shortened so that no robot's predicted position (``safety_sigmas`` sd and
@@ -47,6 +47,7 @@ from .twin import NominalTwin
 __all__ = ["ControllerSettings", "ClosedLoopResult", "run_closed_loop"]
 
 _OFFSET_CONVERGED_M = 0.1e-6  # transient-adjusted re-plans agree to this: done iterating
+_END_GAME_MIN_HZ = 3.0  # a frequency map's end game: 3 Hz and above (0.3 -> 3 Hz is ~20 um, 9 -> 20 Hz 0.3 um)
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,10 @@ class ControllerSettings:
     probe_s: float = 900.0  # a probe chunk: long enough to measure a speed to ~1 % at 0.1 frames/s
     max_chunk_s: float = 7200.0  # longest chunk between re-plans
     end_game_m: float = 200e-6  # within this of the targets (per coordinate): the end game
-    end_game_min_Hz: float = 3.0  # the end game's lowest frequency (switch transients above it: < 3 um)
+    # the end game's lowest frequency (switch transients above it: < 3 um on frequency maps at 7 mT); None:
+    # 3 Hz on frequency maps, the whole grid on speed surfaces, whose amplitude and duty switches bring
+    # transients of tens of um at any frequency (docs/closed_loop.md, Surface requests)
+    end_game_min_Hz: float | None = None
     # the end game plans on the drive points whose speeds are known (known_rel) when it can; None: on speed
     # surfaces only (docs/closed_loop.md: their many unmeasured points would each be probed for the end
     # game's short phases, too short to measure a speed)
@@ -133,6 +137,8 @@ class _Loop:
         self.budget = math.inf
         self.played: list[Phase] = []
         self.known_only = s.end_game_known_only if s.end_game_known_only is not None else is_surface(maps[0])
+        self.end_game_min_Hz = s.end_game_min_Hz if s.end_game_min_Hz is not None else (
+            0.0 if is_surface(maps[0]) else _END_GAME_MIN_HZ)
 
     # ------------------------------------------------------------------ knowledge
     def unknown(self, ph: Phase) -> bool:
@@ -236,7 +242,8 @@ class _Loop:
                     res = self.plan(pos, offsets, tight=False)
             return res, self.order(res, False), False
         # the high frequencies (small transients) first, known speeds first where asked; else the whole grid
-        tries = [(s.end_game_min_Hz, True), (s.end_game_min_Hz, False), (0.0, True), (0.0, False)]
+        fmin = self.end_game_min_Hz
+        tries = list(dict.fromkeys([(fmin, True), (fmin, False), (0.0, True), (0.0, False)]))
         tries = [t for t in tries if self.known_only or not t[1]]
         for k, (fmin, known) in enumerate(tries):
             try:
