@@ -256,6 +256,7 @@ class _Loop:
         if unknown:  # probe those; the others wait (played uncommitted, nothing would aim past their transients)
             return res, sorted(unknown, key=lambda p: not self.is_current(p)), False
         seq = self.order(res, True)
+        best = (res, seq) if seq else None
         if s.adjust_transients or s.adjust_drift:
             offsets = np.zeros_like(pos)
             for _ in range(s.transient_iterations):
@@ -266,6 +267,12 @@ class _Loop:
                 offsets = new
                 res = self.plan(pos, offsets, min_frequency_Hz=fmin, known_only=known)
                 seq = self.order(res, True)
+                if seq:
+                    best = (res, seq)
+            if not seq and best is not None and np.any(np.linalg.norm(self.targets - pos, axis=1) > s.tolerance_m):
+                # the offsets that emptied the plan were its predecessor's transients (an empty plan has none):
+                # the iteration swung between the two; play the plan with phases
+                res, seq = best
         return res, seq, True
 
     def path_ahead(self, seq: Sequence[Phase]) -> np.ndarray:

@@ -173,6 +173,8 @@ def problem_from_request(request_path: str | Path, speed_map_fn: SpeedMapFn, wor
                                        d.errors_m_s if np.isfinite(d.errors_m_s).any() else None, config=str(cp)))
     controller = ControllerSettings(tolerance_m=P.position_tol_m, directions=P.directions, max_phases=P.max_phases,
                                     waveform=P.waveform, amplitude_T=P.amplitude_T, travel_penalty=P.travel_penalty)
+    if P.drive_grid is not None:  # the twin's coarser mesh is validated on frequency maps only (docs/closed_loop.md)
+        controller = replace(controller, twin_segments=None, twin_steps_per_stroke=None)
     oracle = np.geomspace(freqs.min(), freqs.max(), oracle_frequencies) if oracle_frequencies else None
     if oracle is not None and req.planner.drive_grid is not None and freqs.size <= oracle_frequencies:
         oracle = freqs  # a surface: the request's own columns (x its slices), not more frequencies than the plan had
