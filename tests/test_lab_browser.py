@@ -36,10 +36,10 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--
 def server(setup, tmp_path):  # noqa: F811 - the fixture imported above
     req, pb, _ = setup
     lab = build_lab(req, tmp_path / "log", simulate=replace(SIM, speedup=1000.0), problem=pb, autostart=False)
-    yield from _serve(lab)
+    yield from serve_lab(lab)
 
 
-def _serve(lab):
+def serve_lab(lab):
     """Serve a lab on a free port of 127.0.0.1 and start it; yields (lab, its URL)."""
     port = _free_port()
     srv = uvicorn.Server(uvicorn.Config(lab.app, host="127.0.0.1", port=port, log_level="warning"))
@@ -125,7 +125,7 @@ def surface_server(tmp_path):
     req.write_text(SURFACE)
     pb = coarse_problem(req, tmp_path / "cache")
     lab = build_lab(req, tmp_path / "log", simulate=replace(SIM, speedup=1000.0), problem=pb)
-    yield from _serve(lab)
+    yield from serve_lab(lab)
 
 
 def test_the_dashboard_shows_a_surface_sessions_drive_slice_by_slice(surface_server):

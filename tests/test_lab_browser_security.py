@@ -18,9 +18,8 @@ from functools import partial
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
-import uvicorn
-from test_lab import _free_port, setup  # noqa: F401 - setup is a fixture
-from test_lab_browser import ARGS, CHROMIUM, pytestmark  # noqa: F401 - pytestmark: skipped without a Chromium
+from test_lab import setup  # noqa: F401 - setup is a fixture
+from test_lab_browser import ARGS, CHROMIUM, pytestmark, serve_lab  # noqa: F401 - pytestmark: skipped without a Chromium
 
 from paddlebot.lab.serve import build_lab
 
@@ -55,18 +54,10 @@ def lab_server(setup, tmp_path):  # noqa: F811 - the fixture imported above
     """A real session (no simulated rig) waiting for its start, served on 127.0.0.1."""
     req, pb, _ = setup
     lab = build_lab(req, tmp_path / "log", problem=pb, autostart=False)
-    port = _free_port()
-    srv = uvicorn.Server(uvicorn.Config(lab.app, host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=srv.run, daemon=True)
-    th.start()
-    lab.start()
-    deadline = time.monotonic() + 20
-    while not srv.started and time.monotonic() < deadline:
-        time.sleep(0.05)
-    yield lab, port
-    srv.should_exit = True
-    th.join(10)
-    lab.session.close()
+    served = serve_lab(lab)
+    lab, url = next(served)
+    yield lab, int(url.rsplit(":", 1)[1])
+    next(served, None)  # stops the server, closes the session
 
 
 @pytest.fixture
