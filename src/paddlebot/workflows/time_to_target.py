@@ -120,6 +120,7 @@ def time_to_target_section(out: Path, client: Any, design: dict[str, Any] | None
     L += ["", f"The amplitude grid's plan, verified by simulation: {ver.verdict()} (`plan_amplitude/`). The duty and "
           "both-grid plans are predictions here: `paddlebot plan examples/plans/paper_sec25_drive.toml` verifies the "
           "both-grid plan, re-planning without a drive point where a robot never settles (4.6 h, docs/control.md). "
-          "The closed loop runs on frequency maps only (its estimator learns U(f)); on speed surfaces it is not built "
-          "yet.", ""]
+          "The closed loop (`paddlebot control`, `paddlebot lab`) plays these drive grids too, learning each robot's "
+          "speed surface (docs/closed_loop.md, Speed over the drive); on the shipped co-designed set "
+          "`examples/plans/codesigned_sec25.toml` it ends within the tolerance at 0 and 10 % scatter.", ""]
     return "\n".join(L)
