@@ -20,6 +20,7 @@ from pydantic import BaseModel
 from .params import (
     ConfigError,
     Field,
+    Hydrodynamics,
     Robot,
     SolverSettings,
     robot_from_dict,
@@ -31,7 +32,7 @@ __all__ = ["load_toml", "REQUIRED_ROBOT_KEYS", "required_robot_keys", "check_rob
            "load_robot_tables", "load_robot", "load_config", "toml_value", "toml_table"]
 
 #: The tables a robot file may hold.
-_TABLES = ("robot", "field", "solver")
+_TABLES = ("robot", "field", "solver", "hydrodynamics")
 
 
 def load_toml(path: str | Path) -> dict:
@@ -114,7 +115,7 @@ def defaults_used(table: dict) -> list[str]:
     skip = {k for m, k in _MODE_KEYS.items() if m != disk_mode}
     out = []
     for k in _leaves(Robot):
-        if k in skip or _has(table, k):
+        if k in skip or _has(table, k) or k.startswith("hydrodynamics."):  # the model is printed on its own
             continue
         v: Any = default
         for part in k.split("."):
@@ -124,11 +125,13 @@ def defaults_used(table: dict) -> list[str]:
 
 def load_robot_tables(path: str | Path) -> dict[str, dict]:
     """The ``robot``, ``field`` and ``solver`` tables of a robot file, checked for unknown tables
-    and missing physical keys (:data:`REQUIRED_ROBOT_KEYS`); ``field``/``solver`` may be absent."""
+    and missing physical keys (:data:`REQUIRED_ROBOT_KEYS`); ``field``/``solver`` may be absent. The
+    file's top-level ``[hydrodynamics]`` (optional) becomes the robot table's ``hydrodynamics``
+    (:class:`paddlebot.params.Hydrodynamics`, ``Robot.hydrodynamics``)."""
     data = load_toml(path)
     unknown = set(data) - set(_TABLES)
     if unknown:
-        raise ConfigError(f"{path}: unknown top-level key(s) {sorted(unknown)}; allowed: robot, field, solver")
+        raise ConfigError(f"{path}: unknown top-level key(s) {sorted(unknown)}; allowed: {', '.join(_TABLES)}")
     for k in _TABLES:
         if k in data and not isinstance(data[k], dict):
             raise ConfigError(f"{path}: {k} must be a table ([{k}]), got {data[k]!r}")
@@ -136,8 +139,14 @@ def load_robot_tables(path: str | Path) -> dict[str, dict]:
         raise ConfigError(f"{path}: no [robot] table (a robot file gives every physical parameter, in SI units; "
                           "see examples/robots/default.toml)")
     robot = dict(data["robot"])
+    if "hydrodynamics" in robot:
+        raise ConfigError(f"{path}: robot.hydrodynamics: the model choice is a top-level table "
+                          "[hydrodynamics] (model, wall_height_m), not [robot.hydrodynamics]")
     check_robot_table(robot, str(path))
     robot.setdefault("name", Path(path).stem)
+    if "hydrodynamics" in data:  # validated on its own first: its errors name the file's own table
+        validate(Hydrodynamics, data["hydrodynamics"], f"{path}: hydrodynamics.")
+        robot["hydrodynamics"] = dict(data["hydrodynamics"])
     return {"robot": robot, "field": data.get("field", {}), "solver": data.get("solver", {})}
 
 def load_robot(path: str | Path) -> Robot:

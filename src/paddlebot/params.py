@@ -32,6 +32,8 @@ __all__ = [
     "Cilium",
     "Disk",
     "Body",
+    "Hydrodynamics",
+    "HYDRO_MODELS",
     "Robot",
     "Field",
     "CoilDriver",
@@ -169,8 +171,44 @@ class Body(_Model):
     )
 
 
+#: The hydrodynamic models (docs/model.md, *Which hydrodynamic model to trust when*).
+HYDRO_MODELS = ("rft", "calibrated", "stokeslet")
+
+
+class Hydrodynamics(_Model):
+    """How the fluid's resistance is computed (a robot file's top-level ``[hydrodynamics]`` table).
+
+    ``rft``: resistive-force theory along the cilium, an isolated disk and body, no interaction;
+    ``stokeslet``: the whole robot in regularized Stokeslets (the reference; slow);
+    ``calibrated``: RFT with corrections fitted to the reference. ``wall_height_m``: a no-slip
+    plane wall parallel to the swim axis at this distance from the body's centre (None: unbounded
+    fluid); the RFT model has no wall.
+    """
+
+    model: Literal["rft", "calibrated", "stokeslet"] = PField(
+        default="rft", description="rft: resistive-force theory; calibrated: RFT fitted to the reference; "
+                                   "stokeslet: the full regularized-Stokeslet reference")
+    wall_height_m: float | None = _rng(
+        1e-7, 1e-1, "m", default=None,
+        description="distance from the body's centre to a no-slip wall parallel to the swim axis (None: no wall)",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> "Hydrodynamics":
+        if self.model == "rft" and self.wall_height_m is not None:
+            raise ValueError(f"wall_height_m = {self.wall_height_m:g} m needs model = 'calibrated' or "
+                             "'stokeslet' (resistive-force theory has no wall)")
+        return self
+
+    def label(self) -> str:
+        """The model as printed beside a result: ``rft``, ``calibrated (wall at 200 um)``."""
+        wall = "" if self.wall_height_m is None else f" (wall at {self.wall_height_m * 1e6:.4g} um)"
+        return f"{self.model}{wall}"
+
+
 class Robot(_Model):
-    """A paddle robot: a body carrying ``n_paddles`` identical, symmetrically placed paddles."""
+    """A paddle robot: a body carrying ``n_paddles`` identical, symmetrically placed paddles, in
+    the fluid as ``hydrodynamics`` says."""
 
     name: Name = "default"
     n_paddles: int = PField(default=40, ge=1, le=100000, description="number of paddles N")
@@ -178,6 +216,26 @@ class Robot(_Model):
     cilium: Cilium = Cilium()
     disk: Disk = Disk()
     body: Body = Body()
+    hydrodynamics: Hydrodynamics = Hydrodynamics()
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> Any:
+        # the default model dumps as before the choice existed: cache keys and store hashes unchanged,
+        # and any other model changes them
+        d = handler(self)
+        if isinstance(d, dict) and d.get("hydrodynamics") in (Hydrodynamics().model_dump(), None):
+            d.pop("hydrodynamics", None)
+        return d
+
+    @model_validator(mode="after")
+    def _check_wall(self) -> "Robot":
+        h = self.hydrodynamics.wall_height_m
+        reach = self.body.radius_m + self.cilium.length_m + self.disk.radius_m
+        if h is not None and h <= reach:
+            raise ValueError(
+                f"hydrodynamics.wall_height_m = {h:g} m must exceed the robot's reach body.radius_m + "
+                f"cilium.length_m + disk.radius_m = {reach:g} m (a paddle would cross the wall)")
+        return self
 
 
 class DriverLimits(_Model):

@@ -59,8 +59,11 @@ def write_robot_toml(robot: Robot, path: Path, comment: str = "", field: Field |
     usable by simulate/plan."""
     d = robot.model_dump(mode="json")
     d["cilium"] = {k: v for k, v in d["cilium"].items() if v is not None}
+    hydro = d.pop("hydrodynamics", None)  # a top-level table of the file; absent for the default model
     lines = [f"# {line}" for line in comment.splitlines()] + [""] if comment else []
     toml_table(lines, "robot", d)
+    if hydro is not None:
+        toml_table(lines, "hydrodynamics", {k: v for k, v in hydro.items() if v is not None})
     if field is not None:
         toml_table(lines, "field", field.model_dump(mode="json"))
     path.write_text("\n".join(lines) + "\n")
