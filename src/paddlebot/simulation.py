@@ -25,10 +25,11 @@ from .physics.drag import disk_tensor
 from .physics.forces import rates
 from .physics.packing import I_TIPW
 from .solver.accuracy import displacement_tolerance, solve_controlled
+from .solver.batch import process_map
 from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit
 
-__all__ = ["simulate", "steady_state", "mean_speed", "SteadyState", "Result", "SimulationError", "FORWARD",
-           "tip_touches_body"]
+__all__ = ["simulate", "steady_state", "solve_batch", "mean_speed", "SteadyState", "Result", "SimulationError",
+           "FORWARD", "tip_touches_body"]
 
 
 def tip_touches_body(tip_angle_min_deg: float, tip_angle_max_deg: float) -> bool:
@@ -183,6 +184,27 @@ def steady_state(robot: Robot, field: Field, settings: SolverSettings | None = N
     """
     sol = _solve(robot, field, settings or SolverSettings())
     return _summarize(sol, sol.system.record(sol.orbit.y0))
+
+
+def _steady_point(point: tuple[Robot, Field, SolverSettings]) -> SteadyState | SimulationError:
+    """One point of :func:`solve_batch` (in a worker): its steady state, or the SimulationError."""
+    try:
+        return steady_state(*point)
+    except SimulationError as err:
+        return err
+
+
+def solve_batch(points: Sequence[tuple[Robot, Field] | tuple[Robot, Field, SolverSettings]],
+                settings: SolverSettings | None = None,
+                workers: int | None = None) -> list[SteadyState | SimulationError]:
+    """The steady states of many (robot, field) points on ``workers`` processes (default: one per
+    core; 1: in this process), in the order given: each is :func:`steady_state` of its point, bit for
+    bit as one by one. A point may carry its own settings (robot, field, settings), else
+    ``settings`` (default SolverSettings()). A point that cannot be solved gives its SimulationError
+    in its place (the others go on); warnings are not carried back from workers."""
+    s = settings or SolverSettings()
+    pts = [(p[0], p[1], p[2] if len(p) > 2 else s) for p in points]
+    return process_map(_steady_point, pts, workers)
 
 
 def mean_speed(robot: Robot, frequency_Hz: float, field: Field | None = None,

@@ -1,0 +1,34 @@
+"""Batches on every core: ``simulation.solve_batch`` gives, in order, the numbers of one-by-one solves."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from paddlebot.params import Field, Robot, SolverSettings, set_dotted, validate
+from paddlebot.simulation import SimulationError, solve_batch, steady_state
+from paddlebot.solver.batch import chunks
+
+
+def test_a_batch_on_two_workers_equals_one_by_one_solves_bit_for_bit():
+    """Two robots at two frequencies (one point with its own settings, one that cannot be solved)
+    on two worker processes: every SteadyState field equal to the in-process solve's (exact: the same
+    compiled code), the failure returned in its place as the same SimulationError."""
+    fixed = SolverSettings(accuracy="fixed", segments=12, steps_per_stroke=16)
+    long = set_dotted(Robot(), {"cilium.length_m": 150e-6})
+    points = [(r, validate(Field, {"frequency_Hz": f})) for r in (Robot(), long) for f in (0.5, 3.0)]
+    points[1] = (*points[1], fixed)
+    points.append((Robot(), Field(amplitude_T=1.0), SolverSettings(accuracy="fixed", steps_per_stroke=8)))
+    out = solve_batch(points, workers=2)
+    assert len(out) == len(points)
+    for p, got in zip(points[:-1], out[:-1]):
+        want = steady_state(*p)
+        assert repr(dataclasses.asdict(got)) == repr(dataclasses.asdict(want))  # (repr: NaN equals NaN)
+    assert out[1].segments == 12 and out[1].steps_per_stroke == 16
+    assert isinstance(out[-1], SimulationError) and "reduce field.amplitude_T" in str(out[-1])
+    assert solve_batch([], workers=2) == []
+
+
+def test_chunks_keep_the_order_and_every_item():
+    items = list(range(37))
+    cut = chunks(items, workers=2)
+    assert [x for c in cut for x in c] == items and len(cut) == 8
