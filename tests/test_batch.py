@@ -18,10 +18,10 @@ def test_a_batch_on_two_workers_equals_one_by_one_solves_bit_for_bit():
     points = [(r, validate(Field, {"frequency_Hz": f})) for r in (Robot(), long) for f in (0.5, 3.0)]
     points[1] = (*points[1], fixed)
     points.append((Robot(), Field(amplitude_T=1.0), SolverSettings(accuracy="fixed", steps_per_stroke=8)))
+    wants = [steady_state(*p) for p in points[:-1]]  # first: forked workers inherit the compiled kernels
     out = solve_batch(points, workers=2)
     assert len(out) == len(points)
-    for p, got in zip(points[:-1], out[:-1]):
-        want = steady_state(*p)
+    for want, got in zip(wants, out[:-1]):
         assert repr(dataclasses.asdict(got)) == repr(dataclasses.asdict(want))  # (repr: NaN equals NaN)
     assert out[1].segments == 12 and out[1].steps_per_stroke == 16
     assert isinstance(out[-1], SimulationError) and "reduce field.amplitude_T" in str(out[-1])
