@@ -32,3 +32,16 @@ def test_chunks_keep_the_order_and_every_item():
     items = list(range(37))
     cut = chunks(items, workers=2)
     assert [x for c in cut for x in c] == items and len(cut) == 8
+
+
+def test_a_speed_map_on_the_process_pool_equals_the_serial_one(tmp_path):
+    """speed_map without a dask client runs on the solver's process pool: the same speeds and error
+    estimates as the in-process run (exactly), and the pool's map is cached like any other."""
+    from paddlebot.studies.speedmap import speed_map
+
+    fixed = SolverSettings(accuracy="fixed", segments=12, steps_per_stroke=16)
+    freqs = [0.4, 1.0, 2.5, 6.0]
+    serial = speed_map(Robot(), freqs, settings=fixed, client="serial", cache_dir=tmp_path / "s")
+    pooled = speed_map(Robot(), freqs, settings=fixed, workers=2, cache_dir=tmp_path / "p")
+    assert serial.values.tolist() == pooled.values.tolist()
+    assert pooled.attrs["cache_key"] == serial.attrs["cache_key"]

@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from paddlebot.cluster import dask_client, refuse_reimported_main
+from paddlebot.cluster import check_workers, dask_client, refuse_reimported_main
 from paddlebot.params import Field, Robot, SolverSettings
+from paddlebot.solver.batch import default_workers, submit_chunk
 from paddlebot.studies.assemble import assemble
 from paddlebot.studies.spec import SweepSpec, canonical_json
 from paddlebot.studies.store import StoreMismatchError, SweepStore, utc_now
@@ -119,16 +120,37 @@ def _open_job(spec: SweepSpec, store: str | Path | None, overwrite: bool, retry_
 @contextlib.contextmanager
 def _executor(client: Any, scheduler: str | None, workers: int | None) -> Iterator[Any]:
     """Yield a dask Client: ``client`` itself, or one from :func:`paddlebot.cluster.dask_client`
-    (``scheduler`` or a local cluster); None for ``client="serial"`` (in-process)."""
+    (``scheduler`` or a local cluster); None for ``client="serial"`` (in-process); for
+    ``client="processes"`` the solver's process pool (:class:`_LocalPool`; one worker: in-process)."""
     if isinstance(client, str):
-        if client != "serial":
-            raise ValueError(f"client must be a dask.distributed.Client, 'serial' or None, got {client!r}")
-        yield None
+        if client not in ("serial", "processes"):
+            raise ValueError(f"client must be a dask.distributed.Client, 'serial', 'processes' or None, got {client!r}")
+        w = check_workers(workers) or default_workers()
+        yield _LocalPool(w) if client == "processes" and w > 1 else None
     elif client is not None:
         yield client
     else:
         with dask_client(scheduler, workers) as c:
             yield c
+
+
+class _LocalPool:
+    """The solver's persistent process pool (:mod:`paddlebot.solver.batch`) behind the few Client
+    methods :func:`_run_jobs` uses: no cluster to start, so a speed map's points on every core cost
+    about what they cost on one divided by the cores."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+
+    def scheduler_info(self) -> dict[str, Any]:
+        return {"workers": dict.fromkeys(range(self.workers))}
+
+    def submit(self, fn: Callable[..., Any], *args: Any, key: str = "", pure: bool = False) -> Any:
+        return submit_chunk(fn, *args, workers=self.workers)
+
+    def cancel(self, futures: Sequence[Any]) -> None:
+        for fut in futures:
+            fut.cancel()
 
 
 class _Progress:
@@ -220,7 +242,10 @@ def _run_jobs(
                     accept(job, rec)
                     bar.advance(rec["status"] != "ok")
             return
-        from dask.distributed import as_completed
+        if isinstance(ex, _LocalPool):
+            from concurrent.futures import as_completed
+        else:
+            from dask.distributed import as_completed
 
         token = uuid.uuid4().hex[:8]
         futures: dict[Any, list[tuple[_Job, int]]] = {}
@@ -253,7 +278,7 @@ def _run_jobs(
                 for (job, _), rec in zip(members, recs):
                     accept(job, rec)
                     bar.advance(rec["status"] != "ok")
-                fut.release()
+                getattr(fut, "release", lambda: None)()  # (a dask future; the local pool's need not)
         finally:
             if futures:
                 with contextlib.suppress(Exception):

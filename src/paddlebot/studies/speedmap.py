@@ -5,7 +5,8 @@ A speed map is a one-axis sweep over ``field.frequency_Hz`` run by the sweep eng
 SHA-256 of the canonical JSON of (robot, field without its frequency, solver settings, package
 version, frequency grid). A complete cached map is returned without computing anything; a partial one
 (an interrupted run) resumes, computing only its missing points. :func:`speed_maps` runs the
-points of several robots as one parallel batch.
+points of several robots as one parallel batch: on a given dask client or scheduler, else on the
+solver's process pool (one worker per core, ``workers``; :mod:`paddlebot.solver.batch`).
 
 Cache directory: ``cache_dir`` argument, else ``$PADDLEBOT_CACHE_DIR``, else ``~/.cache/paddlebot``;
 maps live in ``<cache>/speedmaps/<key>.zarr``. The DataArray format is
@@ -118,6 +119,8 @@ def speed_maps(
         )
         sweeps.append((spec, root / "speedmaps" / f"{key}.zarr"))
         keys.append(key)
+    if client is None and not scheduler:
+        client = "processes"  # the solver's process pool: a local dask cluster's start costs more than a map
     datasets = run_batch(sweeps, client=client, scheduler=scheduler, workers=workers, point_fn=point_fn,
                          progress=progress, label="speed maps", retry_failed=retry_failed)
 
