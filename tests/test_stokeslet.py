@@ -131,6 +131,89 @@ def test_wall_kernel_no_slip_divergence_free_reciprocal_and_blake_limit() -> Non
     assert np.allclose(np.diag(g), [-3 / (4 * h), -3 / (4 * h), -3 / (2 * h)], rtol=1e-6)
 
 
+def reg_blakelet(x: np.ndarray, y: np.ndarray, eps: float) -> np.ndarray:
+    """8 pi mu G_ij (3, 3) of the regularized Blakelet, velocity i at x per unit force j at y: a port
+    of D. J. Smith's RegBlakelet.m (the public NearestStokeslets code; Ainley et al. 2008 with the
+    sign correction of Smith, Proc. R. Soc. A 465:3605, 2009), term by term as written there, and
+    independent of the package's own derivation of the image terms."""
+    h, e2, eye, m = y[2], eps * eps, np.eye(3), np.diag([1.0, 1.0, -1.0])
+    d, X = x - y, x - y * np.array([1.0, 1.0, -1.0])
+    r2, R2 = d @ d, X @ X
+    s = R2 + e2
+    XXm = np.outer(X, X) @ m  # X_i X_j M_jj
+    z = eye[2]
+    g = (eye * (r2 + 2 * e2) + np.outer(d, d)) / (r2 + e2) ** 1.5  # the regularized Stokeslet
+    g -= (eye * (R2 + 2 * e2) + np.outer(X, X)) / s**1.5  # its image
+    g -= 2 * h * h * m * 3 * e2 / s**2.5  # the blob term
+    g += 2 * h * h * (m / s**1.5 - 3 * XXm / s**2.5)  # the potential source dipole
+    g += 2 * h * (np.outer(z, X @ m) * (R2 + 4 * e2) / s**2.5 - m * X[2] / s**1.5
+                  + np.outer(X, z) / s**1.5 + 3 * X[2] * XXm / s**2.5)  # the Stokes dipole
+    g -= 6 * h * e2 / s**2.5 * (np.outer(z, X) - eye * X[2])  # the rotlet difference
+    return g
+
+
+@pytest.mark.parametrize("eps_over_h", [0.01, 0.1, 1.0, 3.0])
+def test_wall_kernel_equals_smiths_regularized_blakelet(eps_over_h: float) -> None:
+    """20 random source/field pairs above the wall, all nine components: the package's kernel is
+    Smith's regularized Blakelet to round-off (1e-14 of the pair's largest term, the direct
+    regularized Stokeslet, which the image nearly cancels next to the wall)."""
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        y = np.r_[rng.uniform(-1, 1, 2), rng.uniform(0.1, 2)] * A
+        x = np.r_[rng.uniform(-1, 1, 2), rng.uniform(0, 2)] * A
+        eps = eps_over_h * y[2]
+        g = st.wall_stokeslet(x, y, eps)[0, :, 0, :]
+        scale = np.abs(st.regularized_stokeslet(x - y, eps)).max()
+        assert np.abs(g - reg_blakelet(x, y, eps)).max() <= 1e-14 * scale
+
+
+def test_regularized_blakelet_tends_to_blake_at_second_order() -> None:
+    """eps -> 0: the kernel (and the port) differ from Blake's 1971 system by C eps^2, the order
+    from eps = 1e-2 and 1e-3 of the distance within 2 +- 0.01."""
+    y, x = np.array([0.1, 0.2, 1.0]) * A, np.array([0.5, -0.3, 0.7]) * A
+    gb = blake(x, y)
+    err = [np.abs(st.wall_stokeslet(x, y, e * A)[0, :, 0, :] - gb).max() for e in (1e-2, 1e-3)]
+    assert abs(math.log10(err[0] / err[1]) - 2.0) < 0.01
+    assert np.abs(reg_blakelet(x, y, 1e-3 * A) - gb).max() == pytest.approx(err[1], rel=1e-6)
+
+
+def oneill_parallel_factor(h_over_a: float, n_terms: int = 200) -> float:
+    """O'Neill's (1964) exact drag factor F / (6 pi mu a U) of a sphere (centre height h) translating
+    parallel to a no-slip wall: his tridiagonal system for A_n in bispherical coordinates
+    (cosh alpha = h/a), truncated at n_terms (converged to 1e-12 by 200 at h/a >= 1.005)."""
+    al = math.acosh(h_over_a)
+    n = np.arange(n_terms + 2, dtype=float)
+    k = (n + 0.5) / np.tanh((n + 0.5) * al) - 1 / math.tanh(al)
+    i = np.arange(1, n_terms + 1, dtype=float)
+    ca = (2 * i - 1) * k[:-2] - (2 * i - 3) * k[1:-1]
+    cb = (2 * i + 5) * k[1:-1] - (2 * i + 3) * k[2:]
+    mat = np.diag(-ca * i / (2 * i + 1) - cb * (i + 1) / (2 * i + 1))
+    mat += np.diag((ca * (i - 1) / (2 * i - 1))[1:], -1) + np.diag((cb * (i + 2) / (2 * i + 3))[:-1], 1)
+    coth = lambda v: 1 / np.tanh(v)  # noqa: E731
+    rhs = math.sqrt(2) * (2 * coth((i + 0.5) * al) - coth((i - 0.5) * al) - coth((i + 1.5) * al))
+    a = np.r_[0.0, np.linalg.solve(mat, rhs), 0.0, 0.0]  # a[m] = A_m, A_0 = 0 and A_{N+1} = 0
+    m = n[:-2].astype(int)
+    am1, a0, ap1 = a[np.maximum(m - 1, 0)], a[m], a[m + 1]
+    q = np.exp(-(2 * m + 1) * al)
+    e = 4 * math.sqrt(2) * q / (1 - q) + k[m] * (np.where(m >= 2, (m - 1) * m / (2 * m - 1) * am1, 0.0)
+                                                 - (m + 1) * (m + 2) / (2 * m + 3) * ap1)
+    c = np.where(m >= 1, -2 * k[m] * (np.where(m >= 2, (m - 1) / (2 * m - 1) * am1, 0.0) - a0
+                                      + (m + 2) / (2 * m + 3) * ap1), 0.0)
+    return math.sqrt(2) / 6 * math.sinh(al) * float(np.sum(e + m * (m + 1) * c))
+
+
+def test_oneill_parallel_factor_matches_the_tabulated_exact_values() -> None:
+    """O'Neill's values as Goldman, Cox & Brenner (1967) tabulate them (alpha = 1, 0.3, 0.1), and
+    the method-of-reflections series (Faxen) 1.23 % above the exact value at h/a = 1.5 (1.6153
+    against 1.5957), 0.24 % at h/a = 2, converging to it far away."""
+    for alpha, value in ((1.0, 1.5675), (0.3, 2.6475), (0.1, 3.7863)):
+        assert oneill_parallel_factor(math.cosh(alpha)) == pytest.approx(value, abs=1e-4)
+    assert oneill_parallel_factor(1.5) == pytest.approx(1.5957, abs=1e-4)
+    assert st.reflections_parallel_factor(1.5) / oneill_parallel_factor(1.5) - 1 == pytest.approx(0.0123, abs=2e-4)
+    assert st.reflections_parallel_factor(2.0) / oneill_parallel_factor(2.0) - 1 == pytest.approx(0.0024, abs=2e-4)
+    assert st.reflections_parallel_factor(10.0) == pytest.approx(oneill_parallel_factor(10.0), rel=1e-5)
+
+
 def test_brenner_series_matches_table_and_far_field() -> None:
     # Brenner (1961) Table 1: alpha = 0.5 -> 9.2518, alpha = 1.0 -> 3.0361
     assert st.brenner_normal_factor(math.cosh(0.5)) == pytest.approx(9.2518, abs=2e-4)
@@ -159,12 +242,12 @@ def test_sphere_translation_and_rotation_drag() -> None:
 
 @pytest.mark.parametrize("h_over_a", [1.5, 3.0])
 def test_sphere_near_wall_normal_and_parallel(h_over_a: float) -> None:
-    """Normal: Brenner's (1961) exact series; parallel: the method-of-reflections series (Goldman,
-    Cox & Brenner 1967 far field, itself good to ~1 % at h/a = 1.5): both within 2 %."""
+    """Normal: Brenner's (1961) exact series, within 2 %; parallel: O'Neill's (1964) exact value,
+    within 0.5 % (measured -0.22 % at h/a = 1.5, -0.16 % at 3)."""
     hr = math.sqrt(1000 / 500)
     stokes = 6 * math.pi * MU * A
     exact = np.array(
-        [st.brenner_normal_factor(h_over_a), st.reflections_parallel_factor(h_over_a)]
+        [st.brenner_normal_factor(h_over_a), oneill_parallel_factor(h_over_a)]
     )
     e = {
         n: np.array([sphere_R(n, h_over_a)[2, 2], sphere_R(n, h_over_a)[0, 0]]) / (stokes * exact)
@@ -172,7 +255,7 @@ def test_sphere_near_wall_normal_and_parallel(h_over_a: float) -> None:
         for n in (500, 1000)
     }
     ext = st.richardson_first_order(e[500] + 1, e[1000] + 1, hr) - 1
-    assert np.all(np.abs(ext) < 0.02)
+    assert abs(ext[0]) < 0.02 and abs(ext[1]) < 0.005
     assert abs(e[1000][0]) < abs(e[500][0]) < 0.05  # normal: raw 2.1 % (h/a 1.5), 1.5 % (3)
     assert np.all(np.abs(e[1000]) < 0.03)
     R = sphere_R(1000, h_over_a)
