@@ -49,7 +49,11 @@ def _start_method() -> str:
     return _METHOD[0]
 
 
+_IN_WORKER = "PADDLEBOT_POOL_WORKER"
+
+
 def _init_worker() -> None:
+    os.environ[_IN_WORKER] = "1"
     # one core per worker: the kernels are single-threaded, and BLAS threads would oversubscribe
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
         os.environ[var] = "1"
@@ -98,7 +102,8 @@ def process_map(fn: Callable[[T], R], items: Iterable[T], workers: int | None = 
     ``fn`` raises is raised here (so ``fn`` should return the failures it expects)."""
     items = list(items)
     w = min(workers or default_workers(), len(items))
-    if w <= 1:
+    if w <= 1 or os.environ.get(_IN_WORKER) or multiprocessing.current_process().daemon:
+        # (in a pool's or a dask worker: no processes of its own, the caller's pool has the cores)
         return [fn(item) for item in items]
     pool = local_pool(w)
     try:

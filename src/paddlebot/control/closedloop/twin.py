@@ -25,6 +25,7 @@ import xarray as xr
 
 from ...params import Field, Robot, SolverSettings
 from ...simulation import FORWARD
+from ...solver.batch import process_map
 from ...solver.periodic import (
     REFINEMENTS,
     DivergenceError,
@@ -58,6 +59,16 @@ def transient_at(run: PhaseRun, cycles: np.ndarray) -> np.ndarray:
     ex_lo = run.displacement_after(lo) - lo * FORWARD * run.orbit_m
     ex_hi = run.displacement_after(hi) - hi * FORWARD * run.orbit_m
     return (1.0 - w) * ex_lo + w * ex_hi
+
+
+def _orbit_point(point: tuple[Robot, Field, SolverSettings, bool]) -> tuple | SimulationError:
+    """One robot's (system, orbit, steady correction or None) under a field, for RobotSet._prefetch."""
+    robot, field, settings, correction = point
+    try:
+        system, orbit = solve_orbit(robot, field, settings)
+        return system, orbit, steady_correction(robot, field, settings, orbit) if correction else None
+    except SimulationError as err:
+        return err
 
 
 class RobotSet:
@@ -97,6 +108,20 @@ class RobotSet:
 
     def _correction(self, i: int, field: Field, orbit: PeriodicOrbit, settings: SolverSettings) -> float:
         return steady_correction(self.robots[i], field, settings, orbit)
+
+    def _prefetch(self, field: Field) -> None:
+        """Solve the orbits (and the plant's steady corrections) of every robot not yet solved under
+        ``field`` as one batch on the process pool (solver.batch); the same numbers as :meth:`solved`."""
+        keys = [(i, *self._key(field), self.settings.steps_per_stroke) for i in range(len(self.robots))]
+        missing = [i for i, k in enumerate(keys) if k not in self._orbits]
+        if len(missing) < 2:
+            return
+        plant = type(self)._correction is RobotSet._correction
+        out = process_map(_orbit_point, [(self.robots[i], field, self.settings, plant) for i in missing])
+        for i, res in zip(missing, out):
+            if isinstance(res, tuple):  # a failure is raised (or retried) by solved() when it is asked for
+                system, orbit, corr = res
+                self._orbits[keys[i]] = (system, orbit, corr if plant else self._correction(i, field, orbit, self.settings))
 
     def _advance(self, i: int, field: Field, y: np.ndarray | None, n: int) -> PhaseRun:
         """execute.advance; a transient whose integration diverges is redone with more steps per stroke."""
@@ -165,6 +190,7 @@ class RobotSet:
     def play(self, phase: Phase) -> list[PhaseRun]:
         """Every robot through ``phase`` (committed): one run each."""
         field = self.field_of(phase)
+        self._prefetch(field)
         runs = []
         for i in range(len(self.robots)):
             run = self.trial(i, field, int(phase.n_cycles))
