@@ -9,6 +9,7 @@ ranges), and measures its margin on the levels the solve actually checked (:func
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import pytest
 
 import paddlebot.solver.accuracy as accuracy
 from paddlebot.configfiles import load_config
-from paddlebot.params import Field, Robot, set_dotted, validate
+from paddlebot.params import Field, Robot, SolverSettings, set_dotted, validate
 from paddlebot.simulation import steady_state
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,3 +132,50 @@ def test_the_example_robots_are_on_one_orbit(monkeypatch, name, frequency_Hz):
     (c,) = checks
     assert c["far"] <= accuracy.ORBIT_TOL_DEG / 2, c["dist"]
     assert st.orbit_consistent and st.orbit_note == "" and not msgs
+
+
+def test_levels_on_another_orbit_than_the_march_from_rest_are_solved_again_from_it(monkeypatch):
+    """The orbit rule, constructed: the default robot's levels report their tip ranges 130 deg lower
+    (a contact orbit, tip ~ -40..-28 deg, the case a coarse level's Newton fell onto on another CPU),
+    the finest mesh marched from rest and the levels started from its orbit their own. The solve
+    marches from rest, sees another orbit (130 deg > ORBIT_TOL_DEG away), solves again from it and
+    returns that solve: the same speed as the plain solve within 1e-3 of its estimate (the same
+    orbit, other starts), flagged ``resolved_from_rest``, with both solves' periods counted."""
+    robot, field, _ = load_config(ROOT / "examples" / "robots" / "default.toml")
+    settings = SolverSettings()
+    plain = accuracy.solve_controlled(robot, field, settings)
+    real_range, real_solve = accuracy.tip_range_deg, accuracy._Levels._solve
+    cold: set[int] = set()
+
+    def solve(self, k, s):
+        system, orbit = real_solve(self, k, s)
+        if self.seed is None:
+            cold.add(id(system))
+        return system, orbit
+
+    def tip_range(system, orbit):
+        lo, hi = real_range(system, orbit)
+        return (lo - 130.0, hi - 130.0) if id(system) in cold else (lo, hi)
+
+    monkeypatch.setattr(accuracy._Levels, "_solve", solve)
+    monkeypatch.setattr(accuracy, "tip_range_deg", tip_range)
+    c = accuracy.solve_controlled(robot, field, settings)
+    assert c.resolved_from_rest and c.orbit_consistent and c.orbit_note == ""
+    assert id(c.system) not in cold
+    assert abs(c.displacement_m - plain.displacement_m) <= 1e-3 * plain.error_m
+    assert c.periods > plain.periods and c.link_steps > plain.link_steps
+    assert not plain.resolved_from_rest
+
+
+def test_the_march_from_rest_reaches_the_orbit_the_solve_returns_on_the_two_orbit_design():
+    """TWO_ORBITS' finest level (28 links at 64 steps on this machine) against its mesh marched from
+    rest (_Levels.from_rest): the same orbit, tip ranges within 0.01 deg (one orbit, the march's end
+    shot to it), 1000x inside ORBIT_TOL_DEG."""
+    robot = set_dotted(Robot(), TWO_ORBITS)
+    field = validate(Field, {"amplitude_T": 20e-3, "frequency_Hz": 0.57})
+    c = accuracy.solve_controlled(robot, field, SolverSettings())
+    lv = accuracy._Levels(robot, field, SolverSettings())
+    k = round(math.log2(c.segments / lv.segments(0)))
+    rest = lv.from_rest(k, c.steps_per_stroke)
+    a, b = accuracy.tip_range_deg(c.system, c.orbit), accuracy.tip_range_deg(*rest)
+    assert max(abs(a[0] - b[0]), abs(a[1] - b[1])) <= 0.01, (a, b)

@@ -24,19 +24,13 @@ from .physics import geometry
 from .physics.drag import disk_tensor
 from .physics.forces import rates
 from .physics.packing import I_TIPW
-from .solver.accuracy import displacement_tolerance, solve_controlled
+from .solver.accuracy import displacement_tolerance, solve_controlled, tip_touches_body
 from .solver.batch import process_map
 from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit
 
 __all__ = ["simulate", "steady_state", "solve_batch", "mean_speed", "SteadyState", "Result", "SimulationError",
            "FORWARD", "tip_touches_body"]
 
-
-def tip_touches_body(tip_angle_min_deg: float, tip_angle_max_deg: float) -> bool:
-    """Whether a stroke whose cilium tip swings over [min, max] deg (the tangent angle, from the swim
-    axis) leaves (0, 180) deg, so that the cilium would touch the body: contact is not modelled, the
-    stroke's numbers are then not physical."""
-    return bool(tip_angle_min_deg <= 0.0 or tip_angle_max_deg >= 180.0)
 
 #: Forward axis of the robot in body coordinates (the swim direction of a positive speed).
 FORWARD = -1.0

@@ -63,6 +63,7 @@ class ControlledOrbit:
     link_steps: int = 0  # links x time steps integrated over every level: a machine-independent cost
     orbit_consistent: bool = True  # the levels of the estimate share one orbit (:func:`orbit_check`)
     orbit_note: str = ""  # where they do not: the two tip ranges that differ, and which orbit is returned
+    resolved_from_rest: bool = False  # solved again from the orbit a march from rest reaches (orbit rule)
 
     @property
     def segments(self) -> int:
@@ -170,8 +171,11 @@ class _Levels:
     segments / 4 links (rounded).
     """
 
-    def __init__(self, robot: Robot, field: Field, settings: SolverSettings) -> None:
+    def __init__(self, robot: Robot, field: Field, settings: SolverSettings,
+                 seed: tuple[PaddleSystem, PeriodicOrbit] | None = None) -> None:
         self.robot, self.field, self.settings = robot, field, settings
+        self.seed = seed  # the orbit reached from rest that every mesh starts from (orbit rule)
+        self.extra: list[PaddleSystem] = []  # systems solved outside the levels (from rest), for the cost
         n0 = max(2, round(settings.accuracy_segments / 4))
         if settings.mesh == "zoned":
             self.b0, self.m0 = packing.resolved_zones(robot, field.frequency_Hz, field.amplitude_T, n0)
@@ -210,6 +214,8 @@ class _Levels:
     def _solve(self, k: int, s: SolverSettings) -> tuple[PaddleSystem, PeriodicOrbit]:
         """Level k with settings s, warm from the nearest solved level (cold if that diverges)."""
         src = self._nearest(k, s.steps_per_stroke)
+        if self.seed is not None and not any(kk == k for kk, _ in self.solved):
+            src = self.seed  # (a re-solve by the orbit rule: each mesh starts on the orbit reached from rest)
         system = self._system(k, s)
         if src is not None:
             try:
@@ -259,14 +265,37 @@ class _Levels:
             return False
         return True
 
+    def from_rest(self, k: int, steps: int) -> tuple[PaddleSystem, PeriodicOrbit]:
+        """Mesh k at ``steps`` per stroke marched from rest (the pre-bent start) until its state
+        repeats to REST_MARCH_TOL of the tip swing, then shot to its orbit: the orbit a march from rest
+        reaches (Newton from farther can jump to another orbit; docs/model.md, *More than one orbit*)."""
+        s = self.settings.model_copy(update={"accuracy": "fixed", "segments": self.segments(k),
+                                             "steps_per_stroke": steps})
+        system = self._system(k, s)
+        self.extra.append(system)
+        y = system.prebend(system.initial_state())
+        swing = None
+        while system.periods_integrated < s.max_periods:
+            rec = system.record(y)
+            system.periods_integrated += 1
+            y1 = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
+            tip = geometry_end_angles(system.P, rec["theta"])
+            swing = max(float(tip.max() - tip.min()), 1e-3)
+            done = np.max(np.abs(y1 - y)) <= REST_MARCH_TOL * swing
+            y = y1
+            if done:
+                break
+        return system, periodic_orbit(system, y)
+
     @property
     def periods(self) -> int:
-        return sum(sys_.periods_integrated for sys_, _ in self.solved.values())
+        return (sum(sys_.periods_integrated for sys_, _ in self.solved.values())
+                + sum(sys_.periods_integrated for sys_ in self.extra))
 
     @property
     def link_steps(self) -> int:
-        return sum(sys_.periods_integrated * sys_.n * 2 * sys_.settings.steps_per_stroke
-                   for sys_, _ in self.solved.values())
+        systems = [sys_ for sys_, _ in self.solved.values()] + self.extra
+        return sum(sys_.periods_integrated * sys_.n * 2 * sys_.settings.steps_per_stroke for sys_ in systems)
 
 
 #: The relative speed tolerance of ``solver.accuracy = "screening"``: the speed a ranking search needs.
@@ -302,6 +331,27 @@ def displacement_tolerance(settings: SolverSettings, frequency_Hz: float, displa
 #: 0.3-25 Hz, every level solved) and 8.8 deg (40 random short-cilium designs, coarse steps
 #: included); different orbits were 40-146 deg apart (docs/model.md, *More than one orbit*).
 ORBIT_TOL_DEG = 20.0
+#: The march from rest of the orbit rule goes on until one period moves the state by less than this
+#: fraction of the tip swing; the shooting then converges to the orbit the march was heading for.
+REST_MARCH_TOL = 1e-2
+
+
+def tip_touches_body(tip_angle_min_deg: float, tip_angle_max_deg: float) -> bool:
+    """Whether a stroke whose cilium tip swings over [min, max] deg (the tangent angle, from the swim
+    axis) leaves (0, 180) deg, so that the cilium would touch the body: contact is not modelled, the
+    stroke's numbers are then not physical."""
+    return bool(tip_angle_min_deg <= 0.0 or tip_angle_max_deg >= 180.0)
+
+
+class _FromRest(Exception):
+    """The orbit reached from rest is not the levels' orbit: solve again from it."""
+
+    def __init__(self, rest: tuple[PaddleSystem, PeriodicOrbit], lv: _Levels) -> None:
+        self.rest, self.lv = rest, lv
+
+
+def _same_orbit(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    return max(abs(a[0] - b[0]), abs(a[1] - b[1])) <= ORBIT_TOL_DEG
 
 
 def tip_range_deg(system: PaddleSystem, orbit: PeriodicOrbit) -> tuple[float, float]:
@@ -346,11 +396,34 @@ def _accepted(lv: _Levels, top: int, steps: int, r_fine: float, e_space: float, 
     system, orbit = lv.get(top, steps)
     levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
     consistent, note = orbit_check(lv, keys, (top, steps))
+    if isinstance(system, PaddleSystem):  # (test doubles of _Levels._solve have no period to record)
+        note = _orbit_rule(lv, top, steps, consistent, note)
     if not consistent:
         warnings.warn(f"robot {lv.robot.name!r} at {lv.field.frequency_Hz:g} Hz, {lv.field.amplitude_T:g} T: {note}",
                       RuntimeWarning, stacklevel=3)
     return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels,
                            lv.link_steps, consistent, note)
+
+
+def _orbit_rule(lv: _Levels, top: int, steps: int, consistent: bool, note: str) -> str:
+    """The orbit rule (docs/model.md, *More than one orbit*): where the levels disagree, or the finest
+    one's tip touches the body (the orbit a coarse level's Newton can fall onto, seen on one CPU and
+    not another), the finest mesh is marched from rest (:meth:`_Levels.from_rest`). On that orbit:
+    kept, the note says so. On another: :class:`_FromRest` (the solve starts again from it). In a
+    re-solve (``lv.seed`` set) the finest level is compared with the seed only."""
+    finest = tip_range_deg(*lv.get(top, steps))
+    if lv.seed is not None:
+        if _same_orbit(finest, tip_range_deg(*lv.seed)):
+            return note
+        return (note + "; " if note else "") + ("the meshes started from the orbit a march from rest reaches "
+                                                "settle on another one")
+    if consistent and not tip_touches_body(*finest):
+        return note
+    rest = lv.from_rest(top, steps)
+    if not _same_orbit(finest, tip_range_deg(*rest)):
+        raise _FromRest(rest, lv)
+    return (note + "; " if note else "") + (f"the {lv.segments(top)}-link mesh marched from rest reaches the "
+                                            f"orbit returned") if not consistent else note
 
 
 def _displacements(lv: _Levels, ks: list[int], top: int, steps: int,
@@ -386,15 +459,36 @@ def _unmet(where: str, lv: _Levels, s: SolverSettings, top: int, steps: int, f: 
     )
 
 
+def _with_orbit_rule(solve, robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
+    """``solve(robot, field, settings, seed)`` from rest; where the orbit rule finds the finest mesh
+    marched from rest on another orbit (:func:`_orbit_rule`), again with every mesh started from that
+    orbit (its cost added)."""
+    try:
+        return solve(robot, field, settings, None)
+    except _FromRest as first:
+        c = solve(robot, field, settings, first.rest)
+        c.periods += first.lv.periods
+        c.link_steps += first.lv.link_steps
+        c.resolved_from_rest = True
+        return c
+
+
 def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
     """The steady state of ``robot`` under ``field`` with its displacement per period extrapolated to
-    within :func:`displacement_tolerance` by its own estimate (see the module doc);
+    within :func:`displacement_tolerance` by its own estimate (see the module doc), on the orbit a
+    march from rest reaches where that is in doubt (:func:`_orbit_rule`);
     raises SimulationError when ``max_segments`` / ``max_steps_per_stroke`` do not suffice.
     ``settings.accuracy = "screening"``: :func:`solve_screening`."""
     if settings.accuracy == "screening":
         return solve_screening(robot, field, settings)
+    return _with_orbit_rule(_solve_controlled, robot, field, settings)
+
+
+def _solve_controlled(robot: Robot, field: Field, settings: SolverSettings,
+                      seed: tuple[PaddleSystem, PeriodicOrbit] | None) -> ControlledOrbit:
+    """:func:`solve_controlled` with every mesh started from ``seed`` (None: from rest)."""
     s = settings
-    lv = _Levels(robot, field, s)
+    lv = _Levels(robot, field, s, seed)
     f = field.frequency_Hz
     where = f"robot {robot.name!r} at {f:g} Hz, {field.amplitude_T:g} T"
     steps, top = s.steps_per_stroke, 2
@@ -453,6 +547,13 @@ def _screening_step_error(d_by_steps: dict[int, float], steps: int) -> float:
 
 
 def solve_screening(robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
+    """The steady state at the screening accuracy (``solver.accuracy = "screening"``; docs/model.md,
+    *Screening*), on the orbit of the orbit rule as :func:`solve_controlled`: :func:`_solve_screening`."""
+    return _with_orbit_rule(_solve_screening, robot, field, settings)
+
+
+def _solve_screening(robot: Robot, field: Field, settings: SolverSettings,
+                     seed: tuple[PaddleSystem, PeriodicOrbit] | None) -> ControlledOrbit:
     """The steady state at the screening accuracy (``solver.accuracy = "screening"``): the
     displacement per period within max(atol / f, rtol |d|), rtol = max(accuracy_rtol, SCREENING_RTOL),
     by its own estimate, for searches that only rank designs (docs/model.md, *Screening*).
@@ -473,7 +574,7 @@ def solve_screening(robot: Robot, field: Field, settings: SolverSettings) -> Con
         "state_tol": min(settings.state_tol * grow, 0.1),
         "speed_rtol": min(settings.speed_rtol * grow, 0.1),
     })
-    lv = _Levels(robot, field, s)
+    lv = _Levels(robot, field, s, seed)
     f = field.frequency_Hz
     where = f"robot {robot.name!r} at {f:g} Hz, {field.amplitude_T:g} T (screening)"
     steps, top, n_meshes = max(s.steps_per_stroke // 2, 2), 1, 2
