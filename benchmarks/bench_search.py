@@ -20,6 +20,7 @@ alone.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import tempfile
@@ -33,6 +34,7 @@ from rich.table import Table
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "examples" / "design" / "paper_targets.toml"
+CHECKPOINTS = (100, 200, 300, 400, 600, 800, 1000, 1200, 1500, 2000, 2500, 3000, 4000, 5000, 6000, 8000)
 
 
 def run_seed(spec: Path, seed: int, args: argparse.Namespace, client: Any, cache: Path) -> dict[str, Any]:
@@ -50,6 +52,10 @@ def run_seed(spec: Path, seed: int, args: argparse.Namespace, client: Any, cache
         upd["single_finalists"] = args.finalists
     if args.stall is not None:
         upd["single_stall"] = args.stall
+    if args.optimiser is not None:
+        upd["single_optimiser"] = args.optimiser
+    if args.popsize is not None:
+        upd["single_popsize"] = args.popsize
     space = space.model_copy(update={"search": space.search.model_copy(update=upd)})
     kw: dict[str, Any] = {"client": client, "cache_dir": cache}
     t0 = time.perf_counter()
@@ -57,6 +63,11 @@ def run_seed(spec: Path, seed: int, args: argparse.Namespace, client: Any, cache
     t1 = time.perf_counter()
     s = fastest_design(space, library=lib, log=print if args.verbose else (lambda m: None), **kw)
     t2 = time.perf_counter()
+    best, curve = float("nan"), []
+    for h in s.history:  # the best valid search-map speed after each design evaluated
+        if h["valid"] and not best >= h["speed_um_s"]:
+            best = h["speed_um_s"]
+        curve.append(best)
     won = next((i + 1 for i, c in enumerate(s.finalists) if c["values"] == s.values), 0)
     return {"seed": seed, "speed_um_s": s.speed_m_s * 1e6, "error_um_s": s.speed_error_m_s * 1e6,
             "frequency_Hz": s.frequency_Hz, "search_speed_um_s": s.search_speed_m_s * 1e6, "valid_final": s.valid_final,
@@ -64,7 +75,8 @@ def run_seed(spec: Path, seed: int, args: argparse.Namespace, client: Any, cache
                                              "frequency_Hz": c["frequency_Hz"], "valid_final": c["valid_final"]}
                                             for c in s.finalists],
             "evaluations": s.evaluations, "restarts": s.restarts, "values": s.values, "active_bounds": s.active_bounds,
-            "library_s": t1 - t0, "search_s": t2 - t1}
+            "library_s": t1 - t0, "search_s": t2 - t1,
+            "best_by_designs": {n: curve[n - 1] for n in CHECKPOINTS if n <= len(curve)}}
 
 
 def main() -> None:
@@ -74,7 +86,9 @@ def main() -> None:
     ap.add_argument("--maxiter", type=int, default=1000, help="search.single_maxiter: generations per restart at most")
     ap.add_argument("--finalists", type=int, default=None, help="search.single_finalists (default: the spec's)")
     ap.add_argument("--stall", type=int, default=None, help="search.single_stall (default: the spec's)")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--optimiser", choices=["de", "cma"], default=None, help="search.single_optimiser (default: the spec's)")
+    ap.add_argument("--popsize", type=int, default=None, help="search.single_popsize (default: the spec's)")
+    ap.add_argument("--workers", type=int, default=2, help="local Dask workers; 0: serial, in this process")
     ap.add_argument("--spec", type=Path, default=SPEC)
     ap.add_argument("--cache", type=Path, default=None)
     ap.add_argument("--no-library", action="store_true")
@@ -90,7 +104,7 @@ def main() -> None:
     os.environ["PADDLEBOT_CACHE_DIR"] = str(cache)
     rows = []
     t0 = time.perf_counter()
-    with dask_client(None, args.workers) as client:
+    with (dask_client(None, args.workers) if args.workers > 0 else contextlib.nullcontext("serial")) as client:
         for seed in args.seeds:
             rows.append(run_seed(args.spec, seed, args, client, cache))
             r = rows[-1]
@@ -113,11 +127,19 @@ def main() -> None:
                   f"{r['search_s']:.0f}")
     con = Console(width=200)
     con.print(t)
+    c = Table(title="best search-map speed (um/s) after n designs, and its spread over the seeds (max/min - 1)")
+    for col in ["designs"] + [f"seed {r['seed']}" for r in rows] + ["spread"]:
+        c.add_column(col, justify="right")
+    for n in CHECKPOINTS:
+        b = [r["best_by_designs"].get(n, float("nan")) for r in rows]
+        if all(x == x for x in b):
+            c.add_row(str(n), *[f"{x:.4g}" for x in b], f"{max(b) / min(b) - 1:.3f}" if min(b) > 0 else "inf")
+    con.print(c)
     con.print(f"spread over seeds {args.seeds}: max/min - 1 = {spread:.3f} ({min(v):.4g} - {max(v):.4g} um/s); "
               f"wall {wall:.0f} s")
     if args.json:
         args.json.write_text(json.dumps({"spec": str(args.spec), "budget": args.budget, "maxiter": args.maxiter,
-                                         "stall": args.stall,
+                                         "stall": args.stall, "optimiser": args.optimiser, "popsize": args.popsize,
                                          "workers": args.workers, "library": not args.no_library, "rows": rows,
                                          "spread": spread, "wall_s": wall}, indent=1, default=float))
         con.print(f"wrote {args.json}")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -237,3 +238,59 @@ def test_without_a_budget_the_search_is_the_single_run_of_before():
             assert best.speed_m_s == pytest.approx(speed, rel=1e-12)
             assert math.fsum(np.nan_to_num([h["speed_um_s"] for h in best.history])) == pytest.approx(history_sum, rel=1e-12)
             assert sum(h["valid"] for h in best.history) == n_valid
+
+
+def _one_well(u: np.ndarray) -> float:
+    """The global well of :func:`rastrigin_speed` alone: 10 um/s / (1 + 9 |u - PEAK_U|^2)."""
+    return PEAK_M_S / (1.0 + float(np.sum((SCALE * (np.asarray(u, float) - PEAK_U)) ** 2)))
+
+
+def test_restarted_cma_es_keeps_the_budget_and_converges_on_one_well(in_memory, monkeypatch):
+    """search.single_optimiser = "cma" (IPOP-CMA-ES, the cma package): the same budget accounting
+    and growing populations as the differential evolution, each generation one batch; on a
+    landscape of one well the first run ends (stalled: no 0.1 % gain in 10 generations) within
+    0.01 of its peak in every unit-cube coordinate. (On the 27-well landscape above CMA-ES at these
+    populations ends in side wells: docs/design.md, the optimiser's choice.)"""
+    monkeypatch.setattr(sys.modules[__name__], "rastrigin_speed", _one_well)
+    space = _space(seed=0, single_budget=200, single_optimiser="cma")
+    best = _run(space)
+    assert best.evaluations == 200 == sum(r["designs"] for r in best.restarts)
+    assert [r["population"] for r in best.restarts] == [6 * 2 ** k for k in range(len(best.restarts))]
+    assert len(best.restarts) >= 2 and best.restarts[0]["ended"] in ("stalled", "converged (tolx)")
+    assert best.restarts[-1]["ended"] == "budget"
+    assert np.max(np.abs(space.encode(best.values) - PEAK_U)) < 0.01
+    assert best.speed_m_s == pytest.approx(PEAK_M_S, rel=1e-3)
+
+
+def test_the_search_explores_at_screening_accuracy_and_re_checks_the_finalists_controlled(in_memory):
+    """The design space's default solver is the screening accuracy; the finalists (and the best
+    one's disk-less twin) are simulated again with the error-controlled settings, nothing else."""
+    seen: list[tuple[str, float]] = []
+
+    class Recording(RastriginPoint):
+        def __call__(self, robot: Any, field: Any, settings: Any) -> dict[str, Any]:
+            seen.append((settings.accuracy, float(robot.disk.radius_m)))
+            return super().__call__(robot, field, settings)
+
+    space = _space(seed=0, single_budget=120, single_optimiser="cma")
+    assert space.solver.accuracy == "screening" and DesignSpace().solver.accuracy == "screening"
+    p = Recording(space)
+    best = fastest_design(space, point_fn=p, final_point_fn=p)
+    n_f = space.drive.frequencies().size
+    search = [a for a, _ in seen[: 120 * n_f]]
+    final = seen[120 * n_f:]
+    assert set(search) == {"screening"}
+    assert {a for a, _ in final} == {"controlled"} and len(final) == (len(best.finalists) + 1) * n_f
+    assert sum(r == 0.0 for _, r in final) == n_f  # the disk-less twin of the first finalist
+
+
+@pytest.mark.parametrize("value, ok", [("cma", True), ("de", True), ("nelder-mead", False), (3, False)])
+def test_the_optimiser_key_is_validated(value, ok):
+    """search.single_optimiser: "de" or "cma"; anything else is refused with the allowed values."""
+    import pydantic
+
+    if ok:
+        assert Search(single_optimiser=value).single_optimiser == value
+    else:
+        with pytest.raises(pydantic.ValidationError, match=r"single_optimiser\n  Input should be 'de' or 'cma'"):
+            Search(single_optimiser=value)

@@ -46,6 +46,8 @@ __all__ = ["BatchMap", "SingleDesign", "column_of", "fastest_design", "final_spa
 _INVALID = 1e3  # objective of an invalid design (+ its tip excess in deg); valid designs score -speed in um/s
 _UNTRIED = 1e12  # objective of the members of a generation cut off by the budget (never accepted)
 _DISTINCT = 0.05  # finalists differ by at least this much in one unit-cube coordinate
+_CMA_SIGMA0 = 0.25  # CMA-ES's first step (unit cube): a quarter of each coordinate's range
+_CMA_TOLX = 1e-3  # CMA-ES ends a run when its steps are below this (unit cube): far below the finalists' _DISTINCT
 
 
 class BatchMap:
@@ -61,6 +63,22 @@ class BatchMap:
 
 class _EndRun(Exception):
     """Raised by the batch map to end one differential-evolution run (budget spent or stalled)."""
+
+
+def _cma_run(batch: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, npop: int, seed: int,
+             maxiter: int) -> str:
+    """One CMA-ES run on the unit cube from ``x0`` (step ``_CMA_SIGMA0``), ``npop`` members a
+    generation, each generation one ``batch``; returns why it stopped (the ``cma`` package's test)."""
+    import cma  # imported here: only this optimiser needs it
+
+    opts = {"popsize": npop, "bounds": [0.0, 1.0], "seed": seed % (2 ** 31 - 2) + 1, "maxiter": maxiter,
+            "verbose": -9, "verb_log": 0, "verb_disp": 0, "tolx": _CMA_TOLX, "tolfun": 1e-9, "tolflatfitness": 3}
+    es = cma.CMAEvolutionStrategy(np.clip(np.asarray(x0, float), 0.0, 1.0).tolist(), _CMA_SIGMA0, opts)
+    while not es.stop():
+        X = es.ask()
+        es.tell(X, batch([np.clip(np.asarray(x, float), 0.0, 1.0) for x in X]))
+    stop = es.stop()
+    return "maxiter" if "maxiter" in stop else "converged (" + ", ".join(stop) + ")"
 
 
 def final_space(space: DesignSpace) -> DesignSpace:
@@ -215,6 +233,13 @@ def fastest_design(space: DesignSpace, *, client: Any = None, cache_dir: str | P
         used0 = len(history)
         if S.single_maxiter == 0:
             batch(list(init))
+        elif S.single_optimiser == "cma":
+            # restart 0 from the fastest valid library design (the DE population's first seed), later ones
+            # from their Latin hypercube's first point
+            try:
+                run["why"] = _cma_run(batch, init[0], npop, seed, S.single_maxiter)
+            except _EndRun:
+                pass
         else:
             try:
                 differential_evolution(lambda u: 0.0, [(0.0, 1.0)] * d, workers=BatchMap(batch), updating="deferred",

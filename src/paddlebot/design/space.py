@@ -34,8 +34,9 @@ Format (SI units, as everywhere; defaults and their sources in ``docs/design.md`
     [design.search]    library_size, seed, single_popsize, single_maxiter, refine_popsize, ...
     [design.planner]   position_tol_m = 10e-6, max_phases = 3, directions = "axes" | "signed-axes"
 
-An optional top-level ``[solver]`` table sets the solver settings of the search (default: one
-fixed resolution, 24 links and 24 steps per stroke, ~7 ms a point, speeds within ~10-20 %); the
+An optional top-level ``[solver]`` table sets the solver settings of the search (default:
+``accuracy = "screening"``, speeds within ~1e-2 with their own estimate, ~3x the cost of the
+24-link, 24-step fixed resolution used before, whose ~10-20 % ranked the fast designs wrongly); the
 chosen designs are then simulated again with the default, error-controlled settings (those of
 ``paddlebot plan``) and their constraints re-checked on those maps.
 
@@ -227,6 +228,8 @@ class Search(_M):
     single_stall_tol: float = PField(default=1e-3, ge=0.0, le=1.0)   # relative gain of the restart's best
     single_finalists: int = PField(default=3, ge=1, le=100)  # distinct best designs re-ranked on the final maps
     single_restart_with_best: bool = False  # restarts also start from the best design so far (traps them there)
+    # the restarted optimiser: "de" (scipy's differential evolution) or "cma" (IPOP-CMA-ES, the cma package)
+    single_optimiser: Literal["de", "cma"] = "de"
     refine_popsize: int = PField(default=3, ge=1, le=1000)
     refine_maxiter: int = PField(default=2, ge=0, le=10000)   # 0: no local refinement
     refine_box: float = PField(default=0.1, gt=0.0, le=1.0)   # half-width of the refinement box (unit cube)
@@ -250,7 +253,7 @@ class DesignSpace(_M):
 
     name: str = PField(default="design", pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$", max_length=80)
     robot: Robot = Robot()
-    solver: SolverSettings = SolverSettings(accuracy="fixed", segments=24, steps_per_stroke=24)  # search settings
+    solver: SolverSettings = SolverSettings(accuracy="screening")  # search settings: ranking accuracy (~1e-2)
     n_robots: int = PField(default=3, ge=1, le=20)
     objective: Literal["worst", "mean", "first"] = "worst"  # first: the paper's targets' time, every set feasible
     vary: dict[str, tuple[float, float]] = PField(default_factory=lambda: dict(DEFAULT_VARY))
