@@ -57,9 +57,12 @@ def control(
         fail(f"--oracle-frequencies {oracle}: 0 (no oracle) or 2-1000")
     if seed < 0:
         fail(f"--seed {seed}: must be >= 0")
+    from ..workflows import hydro
+
     cluster_options(scheduler, workers)
     try:  # the request and every robot (and coil) file it names, before a cluster is started
         load_closed_loop_request(request_toml)
+        robots = hydro.request_robots_checked(request_toml, "control")
     except (ConfigError, ControlRequestError) as e:
         fail(str(e))
     cases = [Case(f"scatter {v:.0%}", v, units.from_um(noise_um), frame_rate_Hz=frame_rate) for v in levels]
@@ -70,6 +73,7 @@ def control(
     cluster = contextlib.nullcontext(None) if serial else dask_client(scheduler, workers)
     with cluster_errors(), one_line_warnings(), cluster as client:
         checked_dir(out)  # once the scheduler answered
+        console.print(hydro.describe(robots), soft_wrap=True, markup=False)
         try:
             res = run_control_request(request_toml, out, None,
                                       cases=cases, trials=trials, seed=seed, client=client, oracle_frequencies=oracle,
@@ -157,9 +161,11 @@ def lab(
     if not (0 <= margin_mm <= 1e3):
         fail(f"--workspace-margin-mm {margin_mm:g}: must lie in [0, 1000] mm")
     from ..control.closedloop.problem import load_closed_loop_request
+    from ..workflows import hydro
 
     try:  # the request and every robot file it names, before any computing
         load_closed_loop_request(request_toml)
+        robots = hydro.request_robots_checked(request_toml, "lab")
     except (ConfigError, ControlRequestError) as e:
         fail(str(e))
     import socket
@@ -184,6 +190,7 @@ def lab(
     faults = TrackFaults(outlier_frac=outliers, missing_frac=missing, drift_m_s=units.from_um(drift_um_s))
     sim = (SimulationOptions(scatter, units.from_um(noise_um), frame_rate, seed, speedup, None if faults.none else faults)
            if simulate else None)
+    console.print(hydro.describe(robots), soft_wrap=True, markup=False)
     with one_line_warnings():
         try:
             console.log("speed maps and the nominal plan")

@@ -28,16 +28,19 @@ def plan(
     from ..control.openloop.planner import InfeasiblePlanError
     from ..control.openloop.request import load_plan_request
     from ..studies.speedmap import SpeedMapError
+    from ..workflows import hydro
     from ..workflows.plan import plan_and_verify
 
     cluster_options(scheduler, workers)
     try:
         load_plan_request(request_toml)
+        robots = hydro.request_robots_checked(request_toml, "plan")
     except ConfigError as e:
         fail(str(e))
     checked_dir(out, create=False)
     with cluster_errors(), one_line_warnings(), dask_client(scheduler, workers) as client:
         checked_dir(out)  # once the scheduler answered
+        console.print(hydro.describe(robots), soft_wrap=True, markup=False)
         try:
             run = plan_and_verify(request_toml, out, client=client, verify=verify, progress=True,
                                   status=console.status, on_plan=lambda outcome: console.print(outcome["summary"]))
@@ -108,6 +111,7 @@ def design(
     from ..design.space import load_design_space
     from ..params import SEED_MAX
     from ..studies.store import StoreError
+    from ..workflows import hydro
     from ..workflows.design import run_design
 
     cluster_options(scheduler, workers)
@@ -115,6 +119,7 @@ def design(
         fail(f"--seed {seed}: must lie in [0, {SEED_MAX}] (2**32 - 1)")
     try:
         space = load_design_space(spec_toml)
+        hydro.check([(space.robot, str(spec_toml))], "design", hydro.design_points(space))
     except ConfigError as e:
         fail(str(e))
     if seed is not None:
@@ -122,6 +127,7 @@ def design(
     checked_dir(out, create=False)
     with cluster_errors(), one_line_warnings(), dask_client(scheduler, workers) as client:
         checked_dir(out)  # once the scheduler answered
+        console.print(hydro.describe([space.robot]), soft_wrap=True, markup=False)
         try:
             res = run_design(space, out, client=client, verify=verify, progress=True, log=lambda m: console.log(m))
         except (ConfigError, StoreError, ValueError, RuntimeError) as e:

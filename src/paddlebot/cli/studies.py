@@ -31,6 +31,7 @@ def simulate(
 
     from ..params import Field, SolverSettings
     from ..simulation import SimulationError
+    from ..workflows import hydro
     from ..workflows.simulate import load_simulation, simulate_robot
 
     if field_mt is not None:
@@ -53,6 +54,10 @@ def simulate(
                 fail(f"--segments {segments}: with solver.accuracy = {solver.accuracy!r} ({robot_toml}) the first mesh "
                       f"must not exceed solver.max_segments = {solver.max_segments} links")
         fail(str(e))
+    try:
+        hydro.check([(robot, str(robot_toml))], "simulate")
+    except ConfigError as e:
+        fail(str(e))
     with console.status(f"simulating {robot.name} at {field.frequency_Hz:g} Hz to its periodic steady state..."):
         try:
             run = simulate_robot(robot, field, solver, out)
@@ -66,6 +71,7 @@ def simulate(
            else f"+- {units.um(st.mean_speed_error_m_s):.2g} um/s (estimated error)")
     t.add_row("mean speed", f"{units.um(st.mean_speed_m_s):.5g} um/s ({st.direction}) {err}")
     t.add_row("resolution", f"{st.segments} segments, {st.steps_per_stroke} steps per stroke")
+    t.add_row("hydrodynamics", robot.hydrodynamics.label())
     t.add_row("tip angle", f"{st.tip_angle_min_deg:.1f} <-> {st.tip_angle_max_deg:.1f} deg (swing {st.tip_swing_deg:.1f})")
     t.add_row("disk angle", f"{st.disk_angle_min_deg:.1f} <-> {st.disk_angle_max_deg:.1f} deg")
     t.add_row("steady state", f"{st.method}, {st.periods} periods, residual {st.residual:.2g}, speed change {st.speed_change:.2g}")
@@ -90,6 +96,7 @@ def sweep(
     from ..studies.spec import SweepSpec
     from ..studies.store import StoreError
     from ..studies.sweep import run_sweep
+    from ..workflows import hydro
 
     def fmt(v: object) -> str:
         return f"{v:.4g}" if isinstance(v, float) else str(v)
@@ -97,11 +104,14 @@ def sweep(
     cluster_options(scheduler, workers)
     try:
         spec = SweepSpec.from_toml(study_toml)
+        models = hydro.sweep_robots(spec)
+        hydro.check([(r, str(study_toml)) for r in models], "sweep")
     except ConfigError as e:
         fail(str(e))
     out_dir = checked_dir(out or Path("out"), create=False)
     with cluster_errors(), one_line_warnings(), scheduler_client(scheduler) as client:
         store = checked_dir(out_dir) / f"{spec.name}.zarr"
+        console.print(hydro.describe(models), soft_wrap=True, markup=False)
         try:
             t0 = time.perf_counter()
             ds = run_sweep(spec, store=store, client=client, workers=workers, overwrite=overwrite,
@@ -115,6 +125,7 @@ def sweep(
         ("store", str(store)), ("mode", spec.mode),
         ("axes", ", ".join(f"{n} ({len(v)})" for n, v in spec.axes.items())),
         ("points", ds.attrs["n_points"]), ("ok", ds.attrs["n_ok"]), ("failed", ds.attrs["n_failed"]),
+        ("hydrodynamics", hydro.describe(models).removeprefix("hydrodynamics: ")),
         ("ok, tip touches body", ds.attrs["n_tip_contact"]),
         ("wall time", f"{wall:.1f} s"), ("paddlebot", ds.attrs["paddlebot_version"]),
     ]:
@@ -157,6 +168,8 @@ def reproduce(
     workers: Optional[int] = typer.Option(None, "--workers", help="local worker processes"),
     control_trials: int = typer.Option(1, "--control-trials",
                                        help="closed-loop trials per case (0: skip; the full study is `paddlebot control`)"),
+    reference: bool = typer.Option(False, "--reference", help="the hydrodynamic-models section also solves the "
+                                   "full-Stokes reference (minutes per point)"),
 ) -> None:
     """Reproduce the paper: Figs 3-8, Table 2, the Sec 2.5 plan, a co-designed robot set, the closed loop and
     real coils; writes figures and report.md."""
@@ -172,7 +185,7 @@ def reproduce(
     checked_dir(out)
     with cluster_errors(), one_line_warnings():
         path = run(out, quick=quick, scheduler=scheduler, workers=workers, log=lambda m: console.log(m),
-                   control_trials=control_trials)
+                   control_trials=control_trials, reference=reference)
     console.print(f"[green]done:[/green] {path} (figures beside it)")
 
 

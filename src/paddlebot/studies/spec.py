@@ -272,8 +272,12 @@ class SweepSpec(BaseModel):
     # -- points --------------------------------------------------------------------------
     def base_tables(self) -> dict[str, dict]:
         """The base configuration as JSON-able tables ``{"robot": ..., "field": ..., "solver": ...}``."""
+        robot = self.robot.model_dump(mode="json")
+        if "hydrodynamics" not in robot and any(n.startswith("robot.hydrodynamics.") for n in self.axes):
+            # the default model is left out of a robot's dump (unchanged keys); an axis needs its table
+            robot["hydrodynamics"] = dict(self.robot.hydrodynamics)
         return {
-            "robot": self.robot.model_dump(mode="json"),
+            "robot": robot,
             "field": self.field.model_dump(mode="json"),
             "solver": self.solver.model_dump(mode="json"),
         }

@@ -2,7 +2,7 @@
 
 Steps: (1) the default robot's steady cycle (Figs 3-4) and N = 1 vs 40; (2) Table 2 and the
 Fig 5-7 sweeps; (3) the Fig 8 speed maps; (4) the Sec 2.5 control plan from those maps, verified
-by simulating the whole plan. Sweeps and maps run in parallel on a Dask cluster (local processes
+by simulating the whole plan; ... (9) the hydrodynamic models (workflows.hydro_report). Sweeps and maps run in parallel on a Dask cluster (local processes
 by default) and are stored/cached, so a re-run (or an interrupted run) only computes what is missing.
 """
 
@@ -28,6 +28,7 @@ from .coils import coils_section
 from .design import design_section
 from .time_to_target import time_to_target_section
 from .figures import plot_cycle, plot_shapes
+from .hydro_report import hydro_section
 from .paper import plot_fig8, plot_studies, report_sections
 from .plan import plan_and_verify, quick_request, request_speed_map_fn
 
@@ -151,49 +152,53 @@ def _any_direction_line(req_path: Path, client: Any, result: Any) -> list[str]:
 
 
 def reproduce(out: Path, quick: bool = False, scheduler: str | None = None, workers: int | None = None,
-              progress: bool = True, log=print, control_trials: int = 1) -> Path:
+              progress: bool = True, log=print, control_trials: int = 1, reference: bool = False) -> Path:
     """Run everything and write ``out/report.md``; returns its path.
 
     ``control_trials``: seeded closed-loop trials per case in the closed-loop section (0 skips it;
     default 1: ``make demo`` then takes ~4-4.5 min on 2 cores after the install, README; 2 per
     case added about 40 s at m7; the full evaluation of docs/closed_loop.md is
-    ``paddlebot control ... --trials 20``)."""
+    ``paddlebot control ... --trials 20``). ``reference``: the hydrodynamic-models section also
+    solves the full-Stokes reference (minutes per point)."""
     out.mkdir(parents=True, exist_ok=True)
     warnings.filterwarnings("ignore", category=RuntimeWarning, message=".*leaves.*")
-    log("1/8 default robot: steady cycle (Figs 3-4)")
+    log("1/9 default robot: steady cycle (Figs 3-4)")
     single_md, _ = single_robot(out)
     with dask_client(scheduler, workers) as client:
-        log("2/8 Table 2 and Figs 5-7 sweeps" + (" (quick grids)" if quick else ""))
+        log("2/9 Table 2 and Figs 5-7 sweeps" + (" (quick grids)" if quick else ""))
         results = paper.run_studies(out, quick=quick, client=client, progress=progress)
         plot_studies(results, out)
-        log("3/8 Fig 8 speed maps")
+        log("3/9 Fig 8 speed maps")
         maps = paper.fig8_maps(quick=quick, client=client, progress=progress)
         plot_fig8(maps, out)
-        log("4/8 Sec 2.5 control plan, verified by simulation")
+        log("4/9 Sec 2.5 control plan, verified by simulation")
         plan_md, plan_info = plan_section(out, client, quick)
         # the co-design is always the quick one (96 library designs, no optimiser generations):
         # the full one is `paddlebot design examples/design/paper_targets.toml` (minutes)
-        log("5/8 robot-set co-design for the Sec 2.5 targets (quick library)")
+        log("5/9 robot-set co-design for the Sec 2.5 targets (quick library)")
         design_md, design_res = design_section(out, client, quick=True)
-        log("6/8 time to target: the paper robots over amplitude and duty grids, beside the co-designed set")
+        log("6/9 time to target: the paper robots over amplitude and duty grids, beside the co-designed set")
         # 32 frequencies (the request has 64; benchmarks/bench_drive_grid.py): ~45 s cold instead of ~95 s
         ttt_md = time_to_target_section(out, client, design_res, plan_info, count=24 if quick else 32)
         control_md = ""
         if control_trials > 0:
-            log(f"7/8 closed-loop control: {control_trials} trial(s) per case")
+            log(f"7/9 closed-loop control: {control_trials} trial(s) per case")
             control_md, _ = closed_loop_section(out, client, quick, trials=control_trials)
         # the coil case is always the quick one (10 plan frequencies, 6 map frequencies): its full
         # version, 200 realized-wave frequencies per axis, is minutes from a cold cache
         # (`paddlebot plan examples/plans/paper_sec25_coils10.toml`, benchmarks/bench_coils.py)
-        log("8/8 real coils: the 10 cm and 5 cm triads, the Sec 2.5 plan on the 10 cm one")
+        log("8/9 real coils: the 10 cm and 5 cm triads, the Sec 2.5 plan on the 10 cm one")
         coils_md, _ = coils_section(out, client, quick=True)
+        log("9/9 hydrodynamic models: robots in bulk and at a wall, the sets re-planned on each model's maps"
+            + (" (with the full-Stokes reference)" if reference else ""))
+        hydro_md, _ = hydro_section(out, client, quick, reference=reference)
     text = "\n".join([
         f"# paddlebot {VERSION_STAMP}: the paper's results, reproduced", "",
         "Each section puts the paper's value or trend beside the model's and says whether they match and why. "
         "Model decisions: ../shared/design.md and docs/model.md. " + ("**Quick run (coarse grids).**" if quick else ""), "",
         single_md, report_sections(results, maps), "",
         "![Table 2](table2.png) ![Fig 5](fig5.png) ![Fig 6](fig6.png) ![Fig 7](fig7.png) ![Fig 8](fig8.png)", "",
-        plan_md, "", design_md, "", ttt_md, "", control_md, "", coils_md,
+        plan_md, "", design_md, "", ttt_md, "", control_md, "", coils_md, "", hydro_md,
     ])
     path = out / "report.md"
     path.write_text(text)

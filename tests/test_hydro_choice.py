@@ -1,0 +1,194 @@
+"""The hydrodynamic model of a robot file's [hydrodynamics] reaches every command: each command
+refuses what it cannot run in one line, prints the model it runs, and keys its caches on it.
+
+The commands' heavy jobs are replaced by a stub that records what it was given and stops the
+command (the physics of each model is tested on its own); the caches' keys are computed by the
+functions the commands use.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+from typer.testing import CliRunner
+
+from paddlebot import simulation
+from paddlebot.cli import app
+from paddlebot.errors import ConfigError
+from paddlebot.params import Hydrodynamics, Robot, set_dotted
+
+EX = Path(__file__).resolve().parents[1] / "examples"
+runner = CliRunner()
+CAL = '\n[hydrodynamics]\nmodel = "calibrated"\n'
+WALL = '\n[hydrodynamics]\nmodel = "calibrated"\nwall_height_m = 250e-6\n'
+REF = '\n[hydrodynamics]\nmodel = "stokeslet"\n'
+
+
+class Stop(ConfigError, simulation.SimulationError):
+    """Raised by the stubbed job: the command ends in its one-line error after printing the model."""
+
+
+@pytest.fixture
+def files(tmp_path: Path) -> dict[str, Path]:
+    """Robot files (rft / calibrated / calibrated at a wall / stokeslet), a plan request, a study and a
+    design space on each."""
+    out = {}
+    for tag, extra in (("rft", ""), ("cal", CAL), ("wall", WALL), ("ref", REF)):
+        d = tmp_path / tag
+        (d / "robots").mkdir(parents=True)
+        for name in ("robot1", "robot2", "robot3"):
+            (d / "robots" / f"{name}.toml").write_text((EX / "robots" / f"{name}.toml").read_text() + extra)
+        (d / "robots" / "default.toml").write_text((EX / "robots" / "default.toml").read_text() + extra)
+        (d / "plans").mkdir()
+        (d / "plans" / "p.toml").write_text((EX / "plans" / "paper_sec25.toml").read_text())
+        (d / "s.toml").write_text(f'[sweep]\nname = "s"\nbase = "robots/default.toml"\n'
+                                  '[sweep.axes]\n"field.frequency_Hz" = [1.0, 2.0]\n')
+        text = (EX / "design" / "paper_targets.toml").read_text()
+        (d / "plans" / "d.toml").write_text(text.replace("../robots/default.toml", "../robots/default.toml"))
+        out[tag] = d
+    return out
+
+
+@pytest.fixture
+def available(monkeypatch: pytest.MonkeyPatch) -> None:
+    """This build's solver as if it ran every model (the commands' side only)."""
+    monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft", "calibrated", "stokeslet"), raising=False)
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _stub(seen: list, command: str):
+    def job(*args, **kwargs):
+        seen.append((args, kwargs))
+        if command == "simulate":  # it prints the model in its result's table: a result of the robot's
+            st = simulation.SteadyState(1e-6, 1e-9, 8, 8, 60.0, 30.0, 90.0, 5.0, 85.0, 0.0, 0.0, 2, "shooting", 1e-6)
+            return SimpleNamespace(robot=args[0], result=SimpleNamespace(steady=st), files=[])
+        raise Stop("stub: stopped before computing")
+    return job
+
+
+#: command -> (the module attribute its job is, the CLI arguments for a case directory d)
+COMMANDS = {
+    "simulate": ("paddlebot.workflows.simulate.simulate_robot", lambda d: ["simulate", str(d / "robots" / "default.toml"),
+                                                                        "--out", str(d / "o")]),
+    "sweep": ("paddlebot.studies.sweep.run_sweep", lambda d: ["sweep", str(d / "s.toml"), "--out", str(d / "o")]),
+    "plan": ("paddlebot.workflows.plan.plan_and_verify", lambda d: ["plan", str(d / "plans" / "p.toml"),
+                                                                    "--out", str(d / "o")]),
+    "control": ("paddlebot.workflows.closed_loop.run_control_request",
+                lambda d: ["control", str(d / "plans" / "p.toml"), "--serial", "--out", str(d / "o")]),
+    "lab": ("paddlebot.lab.serve.build_lab", lambda d: ["lab", str(d / "plans" / "p.toml"), "--log", str(d / "lab"),
+                                                       "--port", str(_free_port())]),
+    "design": ("paddlebot.workflows.design.run_design", lambda d: ["design", str(d / "plans" / "d.toml"),
+                                                                   "--out", str(d / "o")]),
+}
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_each_command_runs_prints_and_refuses_the_files_model(command, files, monkeypatch):
+    target, args = COMMANDS[command]
+    seen: list = []
+    monkeypatch.setattr("paddlebot.cluster.dask_client", lambda *a, **k: contextlib.nullcontext())  # no cluster
+    monkeypatch.setattr(target, _stub(seen, command))
+    # not implemented in this build (before the solver dispatches on it): refused in one line, nothing run
+    monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft",), raising=False)
+    res = runner.invoke(app, args(files["cal"]))
+    assert res.exit_code == 2 and not seen, res.output
+    line = res.output.strip()
+    assert "\n" not in line and "model = 'calibrated'" in line and "does not implement it yet" in line
+    # runnable: the model the command prints follows the file's
+    monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft", "calibrated", "stokeslet"), raising=False)
+    for tag, label in (("rft", "hydrodynamics: rft"), ("cal", "hydrodynamics: calibrated"),
+                       ("wall", "hydrodynamics: calibrated (wall at 250 um)")):
+        res = runner.invoke(app, args(files[tag]))
+        if command == "simulate":
+            row = [ln for ln in res.output.splitlines() if "hydrodynamics" in ln]
+            assert res.exit_code == 0 and len(row) == 1 and label.removeprefix("hydrodynamics: ") + " " in row[0]
+            continue
+        assert res.exit_code == 2 and "stub: stopped before computing" in res.output, res.output
+        assert label + "\n" in res.output, res.output
+    assert len(seen) == 3
+    # the reference: runnable for one point, refused where a command needs many, with its cost
+    res = runner.invoke(app, args(files["ref"]))
+    if command == "sweep":
+        assert "hydrodynamics: stokeslet" in res.output and len(seen) == 4
+    else:
+        line = res.output.strip()
+        assert res.exit_code == 2 and "\n" not in line and "model = 'stokeslet'" in line and len(seen) == 3
+        assert ("of CPU each" in line and " in all" in line) if command != "simulate" else "time series" in line
+
+
+def _robot(tag: str) -> Robot:
+    h = {"rft": Hydrodynamics(), "cal": Hydrodynamics(model="calibrated"),
+         "wall": Hydrodynamics(model="calibrated", wall_height_m=250e-6),
+         "ref": Hydrodynamics(model="stokeslet")}[tag]
+    return Robot(hydrodynamics=h)
+
+
+def test_the_default_model_leaves_every_key_as_it_was():
+    """rft in unbounded fluid dumps as a robot did before the choice existed (every stored key and
+    cache stays valid); any other choice is in the dump and loads back."""
+    assert "hydrodynamics" not in Robot().model_dump() and "hydrodynamics" not in Robot().model_dump(mode="json")
+    for tag in ("cal", "wall", "ref"):
+        r = _robot(tag)
+        assert r.model_dump(mode="json")["hydrodynamics"]["model"] == r.hydrodynamics.model
+        assert Robot.model_validate(r.model_dump()) == r
+    assert set_dotted(_robot("wall"), "cilium.length_m", 50e-6).hydrodynamics == _robot("wall").hydrodynamics
+
+
+def test_speed_map_keys_follow_the_model():
+    """plan, control, lab, design and reproduce read speed maps through this key."""
+    from paddlebot.studies.speedmap import speed_map_key
+
+    keys = {tag: speed_map_key(_robot(tag), [1.0, 2.0]) for tag in ("rft", "cal", "wall", "ref")}
+    assert len(set(keys.values())) == 4
+
+
+def test_sweep_and_design_store_keys_follow_the_model():
+    """sweep's store identity (and the design search's library stores, built on it)."""
+    from paddlebot.design.evaluate import batch_key
+    from paddlebot.studies.spec import SweepSpec
+
+    specs = {tag: SweepSpec(name="s", mode="grid", robot=_robot(tag), axes={"field.frequency_Hz": [1.0, 2.0]})
+             for tag in ("rft", "cal", "wall", "ref")}
+    assert len({s.config_hash() for s in specs.values()}) == 4
+    assert len({batch_key(s) for s in specs.values()}) == 4
+    rebuilt = SweepSpec.from_config(specs["wall"].config_dict())
+    assert rebuilt.robot.hydrodynamics == _robot("wall").hydrodynamics
+
+
+def test_a_sweep_over_the_model_itself():
+    from paddlebot.studies.spec import SweepSpec
+
+    spec = SweepSpec(name="m", mode="grid", robot=Robot(),
+                     axes={"robot.hydrodynamics.model": ["rft", "calibrated"], "field.frequency_Hz": [1.0]})
+    models = [Robot.model_validate(spec.point_config(i)["robot"]).hydrodynamics.model for i in range(2)]
+    assert models == ["rft", "calibrated"]
+
+
+def test_hydrodynamics_table_errors_are_one_line(tmp_path):
+    from paddlebot.configfiles import load_robot
+
+    base = (EX / "robots" / "default.toml").read_text()
+    cases = {
+        '\n[hydrodynamics]\nmodel = "bem"\n': "hydrodynamics.model: Input should be 'rft', 'calibrated' or 'stokeslet'",
+        '\n[hydrodynamics]\nmodle = "rft"\n': "hydrodynamics.modle: unknown key; did you mean model?",
+        '\n[hydrodynamics]\nmodel = "calibrated"\nwall_height_m = 250\n':
+            "hydrodynamics.wall_height_m = 250 is outside the allowed range [1e-07, 0.1] m",
+        '\n[hydrodynamics]\nwall_height_m = 250e-6\n': "needs model = 'calibrated' or 'stokeslet'",
+        '\n[hydrodynamics]\nmodel = "stokeslet"\nwall_height_m = 150e-6\n': "must exceed the robot's reach",
+        '\n[robot.hydrodynamics]\nmodel = "calibrated"\n': "is a top-level table [hydrodynamics]",
+    }
+    for extra, message in cases.items():
+        p = tmp_path / "r.toml"
+        p.write_text(base + extra)
+        with pytest.raises(ConfigError, match=None) as err:
+            load_robot(p)
+        assert message in str(err.value) and "\n" not in str(err.value) and str(err.value).startswith(str(p))
