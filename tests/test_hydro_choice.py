@@ -192,3 +192,21 @@ def test_hydrodynamics_table_errors_are_one_line(tmp_path):
         with pytest.raises(ConfigError, match=None) as err:
             load_robot(p)
         assert message in str(err.value) and "\n" not in str(err.value) and str(err.value).startswith(str(p))
+
+
+def test_calibrated_keys_carry_the_calibration_data(monkeypatch):
+    """A new calibration file is a new cache for the calibrated model only."""
+    from paddlebot.physics import calibrated
+    from paddlebot.studies.spec import SweepSpec
+    from paddlebot.studies.speedmap import speed_map_key
+
+    def keys() -> dict:
+        return {tag: (speed_map_key(_robot(tag), [1.0]),
+                      SweepSpec(name="s", mode="grid", robot=_robot(tag), axes={"field.frequency_Hz": [1.0]}).config_hash())
+                for tag in ("rft", "cal", "wall", "ref")}
+
+    before = keys()
+    monkeypatch.setattr(calibrated, "CALIBRATION_ID", "another-fit")
+    after = keys()
+    assert [before[t] == after[t] for t in ("rft", "cal", "wall", "ref")] == [True, False, False, True]
+    assert all(a != b for a, b in zip(before["cal"], after["cal"]))

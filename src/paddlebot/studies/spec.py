@@ -13,7 +13,7 @@ import copy
 import hashlib
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -30,8 +30,8 @@ from pydantic import Field as PField
 from ..configfiles import load_robot_tables, load_toml
 from ..params import ConfigError, Field, Robot, SolverSettings, describe_error, validate
 
-__all__ = ["SweepSpec", "SweepSpecError", "Scalar", "MODELS", "canonical_json", "json_sha256", "MAX_AXIS_VALUES",
-           "MAX_POINTS"]
+__all__ = ["SweepSpec", "SweepSpecError", "Scalar", "MODELS", "canonical_json", "json_sha256", "hydro_data_key",
+           "MAX_AXIS_VALUES", "MAX_POINTS"]
 
 #: Caps on a sweep's size (every point is a simulation of seconds to minutes; a larger sweep is a
 #: typo, or a job for several sweeps): values of one axis, and points in all.
@@ -50,6 +50,16 @@ class SweepSpecError(ConfigError):
 def canonical_json(obj: Any) -> str:
     """Deterministic JSON (sorted keys, no whitespace, exact float repr) used for hashes."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=True)
+
+
+def hydro_data_key(models: Iterable[str]) -> dict[str, str]:
+    """What identifies a hydrodynamic model's numbers beyond a robot's dump, for the cache keys: the
+    calibrated model's data file (``physics.calibrated.CALIBRATION_ID``); empty for the others."""
+    if "calibrated" not in set(models):
+        return {}
+    from ..physics.calibrated import CALIBRATION_ID
+
+    return {"calibration": CALIBRATION_ID}
 
 
 def json_sha256(obj: Any) -> str:
@@ -334,7 +344,8 @@ class SweepSpec(BaseModel):
     # -- identity ------------------------------------------------------------------------
     def config_dict(self) -> dict[str, Any]:
         """What identifies the sweep's results (compared on resume; no description/base path)."""
-        return {"name": self.name, "mode": self.mode, "axes": self.axes, **self.base_tables()}
+        models = [self.robot.hydrodynamics.model, *self.axes.get("robot.hydrodynamics.model", ())]
+        return {"name": self.name, "mode": self.mode, "axes": self.axes, **self.base_tables(), **hydro_data_key(models)}
 
     def config_hash(self) -> str:
         """SHA-256 of the canonical JSON of :meth:`config_dict`."""

@@ -28,7 +28,7 @@ from paddlebot._version import VERSION_STAMP
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted
 from paddlebot.speedmap_format import make_speed_map
 from paddlebot.studies.engine import run_batch
-from paddlebot.studies.spec import SweepSpec, json_sha256
+from paddlebot.studies.spec import SweepSpec, hydro_data_key, json_sha256
 
 __all__ = ["speed_map", "speed_maps", "speed_map_key", "default_cache_dir", "SpeedMapError"]
 
@@ -75,6 +75,7 @@ def speed_map_key(robot: Robot, frequencies: Sequence[float], field: Field | Non
         "solver": settings.model_dump(mode="json"),
         "paddlebot_version": VERSION_STAMP,
         "frequencies_Hz": _frequencies(frequencies),
+        **hydro_data_key([robot.hydrodynamics.model]),
     }
     return json_sha256(doc)
 
