@@ -210,3 +210,21 @@ def test_calibrated_keys_carry_the_calibration_data(monkeypatch):
     after = keys()
     assert [before[t] == after[t] for t in ("rft", "cal", "wall", "ref")] == [True, False, False, True]
     assert all(a != b for a, b in zip(before["cal"], after["cal"]))
+
+
+def test_reproduce_runs_the_models_this_build_runs(monkeypatch):
+    """The report's wall is valid for every example robot (one body radius of gap, or clear of the
+    reach), and its columns are the models the build runs (the reference only on request)."""
+    from paddlebot.configfiles import load_robot
+    from paddlebot.workflows import hydro_report as hr
+
+    for name in hr.ROBOTS:
+        robot = load_robot(EX / "robots" / f"{name}.toml")
+        h = hr.wall_height_m(robot)
+        assert h >= 2 * robot.body.radius_m
+        assert hr._with(robot, "calibrated", True).hydrodynamics.wall_height_m == h
+    monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft",), raising=False)
+    assert hr._cases(reference=True) == [("rft", False)]
+    monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft", "calibrated", "stokeslet"), raising=False)
+    assert hr._cases(reference=False) == [("rft", False), ("calibrated", False), ("calibrated", True)]
+    assert hr._cases(reference=True)[-2:] == [("stokeslet", False), ("stokeslet", True)]
