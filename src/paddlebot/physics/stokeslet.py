@@ -374,10 +374,10 @@ def brenner_normal_factor(h_over_a: float, n_terms: int | None = None) -> float:
 
 
 def reflections_parallel_factor(h_over_a: float) -> float:
-    """Method-of-reflections drag factor F / (6 pi mu a U) of a sphere translating parallel to a
-    no-slip wall (Goldman, Cox & Brenner 1967 far field), x = a/h:
-    [1 - 9/16 x + 1/8 x^3 - 45/256 x^4 - 1/16 x^5]^-1, for h/a >= 1.5 (a truncated series: at
-    h/a = 1.5 the extrapolated regularized solution lies 1.4 % below it, at h/a = 3 0.2 %)."""
+    """Faxen's method-of-reflections drag factor F / (6 pi mu a U) of a sphere translating parallel
+    to a no-slip wall, x = a/h: [1 - 9/16 x + 1/8 x^3 - 45/256 x^4 - 1/16 x^5]^-1. A truncated
+    far-field series, not exact: 1.23 % above O'Neill's (1964) exact value at h/a = 1.5 (1.6153
+    against 1.5957), 0.24 % at h/a = 2 (tests/test_stokeslet.py holds the exact values)."""
     x = 1.0 / h_over_a
     return 1.0 / (1 - 9 / 16 * x + x**3 / 8 - 45 / 256 * x**4 - x**5 / 16)
 

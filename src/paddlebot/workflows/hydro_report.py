@@ -41,7 +41,7 @@ def wall_height_m(robot: Robot) -> float:
 
 def _with(robot: Robot, model: str, wall: bool) -> Robot:
     h = Hydrodynamics(model=model, wall_height_m=wall_height_m(robot) if wall else None)
-    return robot.model_copy(update={"hydrodynamics": h})
+    return Robot.model_validate({**robot.model_dump(), "hydrodynamics": h.model_dump()})  # the wall checked
 
 
 def _cases(reference: bool) -> list[tuple[str, bool]]:
