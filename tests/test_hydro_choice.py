@@ -118,7 +118,7 @@ def test_each_command_runs_prints_and_refuses_the_files_model(command, files, mo
     # the reference: runnable for one point, refused where a command needs many, with its cost
     res = runner.invoke(app, args(files["ref"]))
     if command == "sweep":
-        assert "hydrodynamics: stokeslet" in res.output and len(seen) == 4
+        assert "hydrodynamics: stokeslet" in res.output and "of CPU per point" in res.output and len(seen) == 4
     else:
         line = res.output.strip()
         assert res.exit_code == 2 and "\n" not in line and "model = 'stokeslet'" in line and len(seen) == 3

@@ -112,6 +112,9 @@ def sweep(
     with cluster_errors(), one_line_warnings(), scheduler_client(scheduler) as client:
         store = checked_dir(out_dir) / f"{spec.name}.zarr"
         console.print(hydro.describe(models), soft_wrap=True, markup=False)
+        note = hydro.cost_note(models, spec.n_points)
+        if note:
+            console.print(note, soft_wrap=True, markup=False)
         try:
             t0 = time.perf_counter()
             ds = run_sweep(spec, store=store, client=client, workers=workers, overwrite=overwrite,

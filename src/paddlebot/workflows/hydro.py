@@ -144,3 +144,13 @@ def request_robots_checked(request_toml: "str | Path", command: str) -> list[Rob
 def design_points(space: "DesignSpace") -> int:  # noqa: F821 (design.space.DesignSpace)
     """A lower bound on a design search's steady solves: its library at every drive column."""
     return int(space.search.library_size * len(space.drive.columns()[0]))
+
+
+def cost_note(robots: Sequence[Robot], points: int) -> str | None:
+    """For a sweep with the reference: ``the reference costs ~X of CPU per point: ~Y for N points``."""
+    ref = [r for r in robots if r.hydrodynamics.model == "stokeslet"]
+    if not ref:
+        return None
+    per = max(reference_cost_s(r) for r in ref)
+    return (f"the full-Stokes reference costs {_duration(per)} of CPU per point: {_duration(per * points)} "
+            f"for {points} points (at most)")
