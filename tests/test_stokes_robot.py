@@ -135,3 +135,21 @@ def test_coupled_periodic_solve_without_correction_is_rft():
     robot, field = Robot(), Field()
     u = ss.corrected_rft_speed(robot, field, np.ones(5), s)
     assert u == pytest.approx(steady_state(robot, field, s).mean_speed_m_s, rel=1e-5)
+
+
+def test_clustered_image_sum_matches_the_exact_one():
+    """From 8 paddles on, the wall's N^2 image sum runs on clustered points (~15x faster at N = 40):
+    at N = 8 and h = 2 r_m, where the wall changes the resistance by ~30 %, the clustered unit's
+    (R_eff, a) are within 0.2 % of the exact sum's (measured 0.03 %)."""
+    from dataclasses import replace
+
+    robot = Robot(n_paddles=8)
+    P = packing.pack(robot, 8)
+    disc = sr.discretize(robot, sr.Resolution(body_spacing=0.3, disk_rings=3, cilium_spacing=1 / 40),
+                         wall_height_m=2 * robot.body.radius_m)
+    assert disc.clusters is not None and len(np.unique(disc.clusters)) < 0.6 * disc.points
+    th, phi = _bent(8), 1.2
+    Rc, ac = sr.paddle_resistance(P, disc, th, phi)
+    Re, ae = sr.paddle_resistance(P, replace(disc, clusters=None), th, phi)
+    assert np.abs(Rc - Re).max() <= 2e-3 * np.abs(Re).max()
+    assert np.abs(ac - ae).max() <= 2e-3 * np.abs(ae).max()

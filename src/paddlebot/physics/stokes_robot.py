@@ -87,6 +87,7 @@ class Discretization:
     body_radius_m: float
     mu: float
     wall_height_m: float  # 0: no wall
+    clusters: np.ndarray | None = None  # each point's representative for the image sum (None: exact)
 
     @property
     def points(self) -> int:
@@ -137,9 +138,36 @@ def discretize(robot: Robot, resolution: Resolution | None = None, layout: Layou
     L = robot.cilium.length_m
     nc = max(4, round(1.0 / res.cilium_spacing))
     s = (np.arange(nc) + 0.5) * L / nc
+    clusters = _clusters(len(body), disk, nc) if wall_height_m and n >= IMAGE_CLUSTER_MIN_N else None
     return Discretization(body, 0.5 * bsp, disk, 0.5 * dsp, s,
                           ROD_BLOB_PER_RADIUS * 0.5 * robot.cilium.diameter_m, _group(n, feather), rb,
-                          robot.fluid.viscosity_Pa_s, float(wall_height_m or 0.0))
+                          robot.fluid.viscosity_Pa_s, float(wall_height_m or 0.0), clusters)
+
+
+#: From this many paddles on, the wall's image sum (N^2 unit pairs) runs on clustered points.
+IMAGE_CLUSTER_MIN_N = 8
+#: Cilium points per image cluster; the disk's clusters are the points of a 2-ring disk.
+IMAGE_CLUSTER_CILIUM = 4
+
+
+def _clusters(n_body: int, disk: np.ndarray, n_cil: int) -> np.ndarray:
+    """Each point's representative (a point index) for the image sum: body points their own, the
+    cilium's in runs of IMAGE_CLUSTER_CILIUM (the run's middle point), the disk's the nearest point
+    of a 2-ring disk's template (its nearest own point). The image kernel is smooth on the scale of
+    a cluster (the images lie >= 2 x the wall gap away), so this costs ~1 % of the image part
+    (tests/test_stokes_robot.py) and ~15x less time."""
+    rep = list(range(n_body))
+    for i in range(n_cil):
+        g = i // IMAGE_CLUSTER_CILIUM
+        lo = g * IMAGE_CLUSTER_CILIUM
+        hi = min(lo + IMAGE_CLUSTER_CILIUM, n_cil)
+        rep.append(n_body + (lo + hi - 1) // 2)
+    if len(disk):
+        coarse, _ = disk_points(2, float(np.max(np.linalg.norm(disk, axis=1))))
+        own = [int(np.argmin(np.linalg.norm(disk - c, axis=1))) for c in coarse]
+        near = np.argmin(np.linalg.norm(disk[:, None, :] - disk[own][None, :, :], axis=2), axis=1)
+        rep += [n_body + n_cil + own[k] for k in near]
+    return np.array(rep, dtype=np.int64)
 
 
 def unit_points(P: np.ndarray, disc: Discretization, th: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -288,7 +316,13 @@ def reduced_mobility(X: np.ndarray, eps: np.ndarray, disc: Discretization) -> np
     X = np.ascontiguousarray(X)
     M = _free_sum(X, eps, disc.group, scale)
     if disc.wall_height_m > 0.0:
-        M += _image_sum(X, eps, disc.group, disc.wall_height_m, scale)
+        if disc.clusters is None:
+            M += _image_sum(X, eps, disc.group, disc.wall_height_m, scale)
+        else:
+            reps, inv = np.unique(disc.clusters, return_inverse=True)
+            Mc = _image_sum(np.ascontiguousarray(X[reps]), eps[reps], disc.group, disc.wall_height_m, scale)
+            Mc = Mc.reshape(len(reps), 3, len(reps), 3)
+            M += Mc[inv][:, :, inv].reshape(M.shape)
     return M
 
 
