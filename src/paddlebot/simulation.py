@@ -116,7 +116,15 @@ class _Solved:
     orbit_note: str = ""
 
 
+#: The hydrodynamic models (``robot.hydrodynamics.model``) the steady solve implements in this build;
+#: ``workflows.hydro`` lets a command run a model only once it is here.
+HYDRO_MODELS = ("rft",)
+
+
 def _solve(robot: Robot, field: Field, settings: SolverSettings) -> _Solved:
+    if robot.hydrodynamics.model != "rft":  # never RFT's numbers under another model's name (and cache key)
+        raise SimulationError(f"robot {robot.name!r}: hydrodynamics.model = {robot.hydrodynamics.model!r} is not "
+                              f"implemented by this solve (implemented: {', '.join(HYDRO_MODELS)})")
     if settings.accuracy == "fixed":
         system, orbit = solve_orbit(robot, field, settings)
         return _Solved(system, orbit, orbit.displacement_m, math.nan, orbit.periods)
