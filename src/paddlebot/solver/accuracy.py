@@ -265,26 +265,34 @@ class _Levels:
             return False
         return True
 
-    def from_rest(self, k: int, steps: int) -> tuple[PaddleSystem, PeriodicOrbit]:
-        """Mesh k at ``steps`` per stroke marched from rest (the pre-bent start) until its state
-        repeats to REST_MARCH_TOL of the tip swing, then shot to its orbit: the orbit a march from rest
-        reaches (Newton from farther can jump to another orbit; docs/model.md, *More than one orbit*)."""
+    def march_from_rest(self, k: int, steps: int) -> tuple[PaddleSystem, np.ndarray, tuple[float, float]]:
+        """Mesh k at ``steps`` per stroke marched from rest (the pre-bent start) until one period moves
+        its state by less than REST_MARCH_TOL of the tip swing, or for REST_MARCH_MAX periods: the
+        system, the state reached and the tip's (min, max) over the last period (deg)."""
         s = self.settings.model_copy(update={"accuracy": "fixed", "segments": self.segments(k),
-                                             "steps_per_stroke": steps})
+                                             "steps_per_stroke": steps,
+                                             "max_periods": min(self.settings.max_periods,
+                                                                REST_MARCH_MAX + COARSE_MAX_PERIODS)})
         system = self._system(k, s)
         self.extra.append(system)
         y = system.prebend(system.initial_state())
-        swing = None
-        while system.periods_integrated < s.max_periods:
-            rec = system.record(y)
+        tip = np.zeros(1)
+        for _ in range(REST_MARCH_MAX):
+            rec = system.record(y, system.segs)
             system.periods_integrated += 1
             y1 = np.concatenate([rec["theta"][-1], [rec["phi"][-1]]])
-            tip = geometry_end_angles(system.P, rec["theta"])
-            swing = max(float(tip.max() - tip.min()), 1e-3)
-            done = np.max(np.abs(y1 - y)) <= REST_MARCH_TOL * swing
+            tip = np.degrees(geometry_end_angles(system.P, rec["theta"]))
+            done = np.max(np.abs(y1 - y)) <= REST_MARCH_TOL * max(np.radians(tip.max() - tip.min()), 1e-3)
             y = y1
             if done:
                 break
+        return system, y, (float(tip.min()), float(tip.max()))
+
+    def from_rest(self, k: int, steps: int) -> tuple[PaddleSystem, PeriodicOrbit]:
+        """The orbit a march from rest reaches on mesh k at ``steps`` per stroke: :meth:`march_from_rest`,
+        then shot to its orbit within COARSE_MAX_PERIODS more (Newton from farther can jump to another
+        orbit; docs/model.md, *More than one orbit*). SimulationError if none."""
+        system, y, _ = self.march_from_rest(k, steps)
         return system, periodic_orbit(system, y)
 
     @property
@@ -334,6 +342,9 @@ ORBIT_TOL_DEG = 20.0
 #: The march from rest of the orbit rule goes on until one period moves the state by less than this
 #: fraction of the tip swing; the shooting then converges to the orbit the march was heading for.
 REST_MARCH_TOL = 1e-2
+#: ... or for at most this many periods (a slow mode can take thousands; by then the march has chosen
+#: its orbit's basin, and the shooting finishes it).
+REST_MARCH_MAX = 50
 
 
 def tip_touches_body(tip_angle_min_deg: float, tip_angle_max_deg: float) -> bool:
@@ -419,11 +430,19 @@ def _orbit_rule(lv: _Levels, top: int, steps: int, consistent: bool, note: str) 
                                                 "settle on another one")
     if consistent and not tip_touches_body(*finest):
         return note
-    rest = lv.from_rest(top, steps)
+    confirmed = (f"the {lv.segments(top)}-link mesh marched from rest reaches the orbit returned"
+                 if not consistent else "")
+    system, y, marched = lv.march_from_rest(top, steps)
+    if _same_orbit(finest, marched):  # the march is on the returned orbit: no need to shoot it
+        return "; ".join(x for x in (note, confirmed) if x)
+    try:
+        rest = (system, periodic_orbit(system, y))
+    except SimulationError:  # no orbit from rest within the periods allowed: the levels' orbit is kept
+        return (note + "; " if note else "") + (f"the {lv.segments(top)}-link mesh marched from rest reaches no "
+                                                f"periodic orbit within {REST_MARCH_MAX + COARSE_MAX_PERIODS} periods")
     if not _same_orbit(finest, tip_range_deg(*rest)):
         raise _FromRest(rest, lv)
-    return (note + "; " if note else "") + (f"the {lv.segments(top)}-link mesh marched from rest reaches the "
-                                            f"orbit returned") if not consistent else note
+    return "; ".join(x for x in (note, confirmed) if x)
 
 
 def _displacements(lv: _Levels, ks: list[int], top: int, steps: int,
