@@ -265,10 +265,11 @@ class _Levels:
             return False
         return True
 
-    def march_from_rest(self, k: int, steps: int) -> tuple[PaddleSystem, np.ndarray, tuple[float, float]]:
+    def march_from_rest(self, k: int, steps: int) -> tuple[PaddleSystem, np.ndarray, tuple[float, float], bool]:
         """Mesh k at ``steps`` per stroke marched from rest (the pre-bent start) until one period moves
         its state by less than REST_MARCH_TOL of the tip swing, or for REST_MARCH_MAX periods: the
-        system, the state reached and the tip's (min, max) over the last period (deg)."""
+        system, the state reached, the tip's (min, max) over the last period (deg) and whether the
+        march settled (the former)."""
         s = self.settings.model_copy(update={"accuracy": "fixed", "segments": self.segments(k),
                                              "steps_per_stroke": steps,
                                              "max_periods": min(self.settings.max_periods,
@@ -277,6 +278,7 @@ class _Levels:
         self.extra.append(system)
         y = system.prebend(system.initial_state())
         tip = np.zeros(1)
+        done = False
         for _ in range(REST_MARCH_MAX):
             rec = system.record(y, system.segs)
             system.periods_integrated += 1
@@ -286,13 +288,13 @@ class _Levels:
             y = y1
             if done:
                 break
-        return system, y, (float(tip.min()), float(tip.max()))
+        return system, y, (float(tip.min()), float(tip.max())), bool(done)
 
     def from_rest(self, k: int, steps: int) -> tuple[PaddleSystem, PeriodicOrbit]:
         """The orbit a march from rest reaches on mesh k at ``steps`` per stroke: :meth:`march_from_rest`,
         then shot to its orbit within COARSE_MAX_PERIODS more (Newton from farther can jump to another
         orbit; docs/model.md, *More than one orbit*). SimulationError if none."""
-        system, y, _ = self.march_from_rest(k, steps)
+        system, y, _, _ = self.march_from_rest(k, steps)
         return system, periodic_orbit(system, y)
 
     @property
@@ -432,14 +434,18 @@ def _orbit_rule(lv: _Levels, top: int, steps: int, consistent: bool, note: str) 
         return note
     confirmed = (f"the {lv.segments(top)}-link mesh marched from rest reaches the orbit returned"
                  if not consistent else "")
-    system, y, marched = lv.march_from_rest(top, steps)
+    system, y, marched, settled = lv.march_from_rest(top, steps)
     if _same_orbit(finest, marched):  # the march is on the returned orbit: no need to shoot it
         return "; ".join(x for x in (note, confirmed) if x)
+    unsettled = (f"the {lv.segments(top)}-link mesh marched from rest does not settle within "
+                 f"{REST_MARCH_MAX} periods (tip {marched[0]:.1f} <-> {marched[1]:.1f} deg at the last), so "
+                 f"which orbit rest leads to is not known")
+    if not settled:  # a Newton from far away is what the rule distrusts: the levels' orbit is kept
+        return "; ".join(x for x in (note, unsettled) if x)
     try:
         rest = (system, periodic_orbit(system, y))
-    except SimulationError:  # no orbit from rest within the periods allowed: the levels' orbit is kept
-        return (note + "; " if note else "") + (f"the {lv.segments(top)}-link mesh marched from rest reaches no "
-                                                f"periodic orbit within {REST_MARCH_MAX + COARSE_MAX_PERIODS} periods")
+    except SimulationError:  # no orbit from the march's end within the periods allowed
+        return "; ".join(x for x in (note, unsettled) if x)
     if not _same_orbit(finest, tip_range_deg(*rest)):
         raise _FromRest(rest, lv)
     return "; ".join(x for x in (note, confirmed) if x)
