@@ -228,3 +228,27 @@ def test_reproduce_runs_the_models_this_build_runs(monkeypatch):
     monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft", "calibrated", "stokeslet"), raising=False)
     assert hr._cases(reference=False) == [("rft", False), ("calibrated", False), ("calibrated", True)]
     assert hr._cases(reference=True)[-2:] == [("stokeslet", False), ("stokeslet", True)]
+
+
+def test_the_reference_is_a_steady_state_of_its_own(monkeypatch):
+    """steady_state of a robot with model = "stokeslet" is the reference's solve (its speed and
+    error, no stroke summary), never RFT's; a model this build does not implement is refused."""
+    import math
+
+    from paddlebot.params import Field
+    from paddlebot.solver import stokes_robot
+
+    calls = []
+
+    def fake(robot, field, *a, **k):
+        calls.append((robot.hydrodynamics, field.frequency_Hz))
+        return SimpleNamespace(mean_speed_m_s=4.9e-7, mean_speed_error_m_s=2e-9)
+
+    monkeypatch.setattr(stokes_robot, "stokeslet_steady", fake)
+    st = simulation.steady_state(_robot("ref"), Field(frequency_Hz=2.0))
+    assert calls == [(_robot("ref").hydrodynamics, 2.0)]
+    assert (st.mean_speed_m_s, st.mean_speed_error_m_s, st.method) == (4.9e-7, 2e-9, "stokeslet")
+    assert math.isnan(st.tip_swing_deg) and st.displacement_per_cycle_m == pytest.approx(4.9e-7 * 0.5)
+    if "calibrated" not in simulation.HYDRO_MODELS:
+        with pytest.raises(simulation.SimulationError, match="'calibrated' is not implemented"):
+            simulation.steady_state(_robot("cal"), Field())

@@ -118,7 +118,7 @@ class _Solved:
 
 #: The hydrodynamic models (``robot.hydrodynamics.model``) the steady solve implements in this build;
 #: ``workflows.hydro`` lets a command run a model only once it is here.
-HYDRO_MODELS = ("rft",)
+HYDRO_MODELS = ("rft", "stokeslet")
 
 
 def _solve(robot: Robot, field: Field, settings: SolverSettings) -> _Solved:
@@ -183,9 +183,29 @@ def steady_state(robot: Robot, field: Field, settings: SolverSettings | None = N
 
     Raises SimulationError (and no other error) when it cannot be found or the tolerance cannot be
     met within the resolution limits; a diverging integration is first retried with more steps.
+
+    ``robot.hydrodynamics.model = "stokeslet"``: the full-Stokes reference
+    (:func:`paddlebot.solver.stokes_robot.stokeslet_steady`, on its own mesh, ``settings`` unused):
+    the mean speed and its discretization error; the stroke summary is not computed (NaN).
     """
+    if robot.hydrodynamics.model == "stokeslet":
+        return _reference_steady(robot, field)
     sol = _solve(robot, field, settings or SolverSettings())
     return _summarize(sol, sol.system.record(sol.orbit.y0))
+
+
+def _reference_steady(robot: Robot, field: Field) -> SteadyState:
+    """The ``stokeslet`` model's steady state as a :class:`SteadyState` (no stroke summary: NaN)."""
+    from .solver.stokes_robot import REFERENCE_SETTINGS, stokeslet_steady
+
+    try:
+        ref = stokeslet_steady(robot, field)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:  # one error type, as for RFT
+        raise SimulationError(f"robot {robot.name!r} at {field.frequency_Hz:g} Hz (stokeslet): {err}") from err
+    nan = math.nan
+    return SteadyState(ref.mean_speed_m_s, ref.mean_speed_error_m_s, REFERENCE_SETTINGS.segments,
+                       REFERENCE_SETTINGS.steps_per_stroke, nan, nan, nan, nan, nan, nan, nan, 0, "stokeslet",
+                       ref.mean_speed_m_s * field.period_s)
 
 
 def _steady_point(point: tuple[Robot, Field, SolverSettings]) -> SteadyState | SimulationError:
