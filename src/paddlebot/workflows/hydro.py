@@ -153,4 +153,4 @@ def cost_note(robots: Sequence[Robot], points: int) -> str | None:
         return None
     per = max(reference_cost_s(r) for r in ref)
     return (f"the full-Stokes reference costs {_duration(per)} of CPU per point: {_duration(per * points)} "
-            f"for {points} points (at most)")
+            f"for {points} point{'s' * (points != 1)} (at most)")
