@@ -123,37 +123,38 @@ def cmd_refs(args: argparse.Namespace) -> None:
 
 
 def load_refs(files: list[str]) -> list[dict]:
-    recs = []
+    """The reference records of the files, once per point."""
+    recs: dict[str, dict] = {}
     for f in files:
         for line in Path(f).read_text().splitlines():
             if line.strip():
-                recs.append(json.loads(line))
-    return recs
+                r = json.loads(line)
+                recs.setdefault(r["key"], r)
+    return list(recs.values())
 
 
 def design_factors(rec: dict) -> np.ndarray:
-    """(log c_p, log c_b) of one reference: c_p the least-squares factor on RFT's paddle terms that
-    matches the reference's resistance in the link rates (each entry scaled by its diagonal), c_b
-    the body factor that then matches its x-x entry, along the stroke."""
+    """(log c_p, log c_b) of one reference, along its stroke: c_p the ratio of the traces of the
+    link-rate resistance (reference over RFT's paddle terms; the trace weighs the links by their
+    drag, i.e. the outer cilium and the disk), c_b the body factor that then matches the x-x entry.
+    (A least-squares fit of every entry, each scaled by its diagonal, ran from 0.08 to 0.37 between
+    two frequencies of one robot: the nearly-static base links steered it.)"""
     from paddlebot.physics.calibrated import rft_generalized
 
     P = np.asarray(rec["P"])
     n = int(P[0])
-    num = den = 0.0
+    tr_ref = tr_pad = 0.0
     uu_ref, uu_pad, uu_body = [], [], []
     for y, G in zip(rec["states"], rec["generalized"]):
         y, G = np.asarray(y), np.asarray(G)
         parts = rft_generalized(P, y[:-1], float(y[-1]), "split")
         pad = parts[:4].sum(axis=0)
-        d = np.sqrt(np.abs(np.diag(G)))
-        w = 1.0 / np.outer(d, d)
-        A, B = (pad * w)[:n, :n], (0.5 * (G + G.T) * w)[:n, :n]
-        num += float(np.sum(A * B))
-        den += float(np.sum(A * A))
+        tr_ref += float(np.trace(G[:n, :n]))
+        tr_pad += float(np.trace(pad[:n, :n]))
         uu_ref.append(G[n, n])
         uu_pad.append(pad[n, n])
         uu_body.append(parts[4][n, n])
-    cp = min(max(num / den, 0.05), 20.0)
+    cp = min(max(tr_ref / tr_pad, 0.05), 20.0)
     body = float(np.mean(uu_body))
     cb = 1.0 if body <= 0 else min(max((np.mean(uu_ref) - cp * np.mean(uu_pad)) / body, 0.05), 20.0)
     return np.log([cp, cb])
@@ -166,10 +167,17 @@ def _features(rec: dict) -> np.ndarray:
 
 
 def _ridge(X: np.ndarray, y: np.ndarray, lam: float, cols: list[int]) -> np.ndarray:
+    """Ridge regression of y on X's columns ``cols`` (cols[0] the intercept, not penalized), the
+    others standardized first; returns the weights on the raw features."""
     w = np.zeros(X.shape[1])
-    Xs = X[:, cols]
-    reg = np.diag([0.0] + [1.0] * (len(cols) - 1)) * lam * len(y)
-    w[cols] = np.linalg.solve(Xs.T @ Xs + reg, Xs.T @ y)
+    F = X[:, cols[1:]]
+    mu, sd = F.mean(axis=0), F.std(axis=0)
+    sd[sd == 0] = 1.0
+    Z = np.column_stack([np.ones(len(y)), (F - mu) / sd])
+    reg = np.diag([0.0] + [1.0] * len(cols[1:])) * lam * len(y)
+    b = np.linalg.solve(Z.T @ Z + reg, Z.T @ y)
+    w[cols[1:]] = b[1:] / sd
+    w[cols[0]] = b[0] - np.sum(b[1:] * mu / sd)
     return w
 
 
@@ -185,13 +193,18 @@ def cmd_fit(args: argparse.Namespace) -> None:
     recs = [r for r in load_refs(args.files) if r["speed_m_s"] and r["rft_dense_m_s"]]
     fit = recs if args.all else [r for r in recs if is_fit_point(r)]
     X = np.array([_features(r) for r in fit])
-    Y = np.array([design_factors(r) for r in fit])
+    Y = np.array([design_factors(r) for r in fit]) if args.factors == "fit" else np.zeros((len(fit), 2))
     has_wall = bool(np.any(X[:, 4] > 0))
     cols = [0, 1, 2, 3] + ([4] if has_wall else [])
-    W = np.array([_ridge(X, Y[:, i], args.ridge, cols) for i in range(2)])
+    W = np.array([_ridge(X, Y[:, i], max(args.ridge, 0.1), cols) for i in range(2)])
+    if args.factors == "none":
+        W[:] = 0.0
     # the speed factor: the reference over RFT with the two factors, on the reference's mesh
     corr = {}
     for r in recs:
+        if args.factors == "none":  # c_p = c_b = 1: the corrected RFT speed is RFT's on the same mesh
+            corr[r["key"]] = r["rft_dense_m_s"]
+            continue
         robot = Robot.model_validate(r["robot"])
         cp, cb = np.exp(W @ _features(r))
         try:
@@ -203,19 +216,45 @@ def cmd_fit(args: argparse.Namespace) -> None:
     ratio = np.array([r["speed_m_s"] / corr[r["key"]] for r in fit])
     ok = ratio > 0
     scols = cols + [5, 6]
+    lam = args.ridge
+    if lam < 0:  # choose the ridge by the leave-one-out error
+        def loo_rms(lv: float) -> float:
+            errs = []
+            for i in np.flatnonzero(ok):
+                keep = ok & (np.arange(len(fit)) != i)
+                if keep.sum() >= 2:
+                    w_i = _ridge(X[keep], np.log(ratio[keep]), lv, scols)
+                    errs.append(float(np.exp(w_i @ X[i])) / ratio[i] - 1.0)
+            return float(np.sqrt(np.mean(np.square(errs)))) if errs else math.inf
+
+        lam = min((0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 100.0), key=loo_rms)
+        print(f"ridge chosen by leave-one-out: {lam:g}")
+    args.ridge = lam
     ws = _ridge(X[ok], np.log(ratio[ok]), args.ridge, scols)
+    # leave-one-out: each fit point predicted by the fit without it (the stored residual; honest
+    # where the fit has few points); check points by the full fit
+    fit_keys = [r["key"] for r in fit]
+    loo = {}
+    for i, k in enumerate(fit_keys):
+        keep = ok & (np.arange(len(fit)) != i)
+        if keep.sum() >= 2:
+            loo[k] = _ridge(X[keep], np.log(ratio[keep]), args.ridge, scols)
     resid = {"bulk": [], "wall": []}
     rows = []
     for r in recs:
         u = corr[r["key"]] * float(np.exp(ws @ _features(r)))
-        e = (u - r["speed_m_s"]) / abs(r["speed_m_s"])
+        u_loo = corr[r["key"]] * float(np.exp(loo.get(r["key"], ws) @ _features(r)))
+        e = (u_loo - r["speed_m_s"]) / abs(r["speed_m_s"])
         if math.isfinite(e):
             resid["bulk" if r["wall_height_m"] is None else "wall"].append(e)
         rows.append((r["name"], r["robot"]["n_paddles"], r["frequency_Hz"], r["wall_height_m"], r["speed_m_s"],
                      r["rft_dense_m_s"], u, e, r in fit))
     data = {"about": "calibrated model (physics/calibrated.py): [log c_p, log c_b] = weights @ features, "
                      "log c_U = speed_weights @ features; fitted by benchmarks/calibrate_hydro.py fit to the "
-                     "stokeslet references in points (fitted: used in the fit; the others are checks)",
+                     "stokeslet references in points (calibrated_m_s: the shipped fit's speed on the "
+                     "reference's mesh; relative_error: leave-one-out for fitted points, the shipped fit's "
+                     "for the others; residuals: those relative errors)",
+            "ridge": args.ridge, "resistance_factors": args.factors,
             "terms": [t for t, _ in calibrated.TERMS], "features": list(calibrated.FEATURES),
             "weights": W.tolist(), "speed_weights": ws.tolist(), "residuals": resid,
             "points": [{"name": a, "n_paddles": b, "frequency_Hz": c, "wall_height_m": d, "reference_m_s": e,
@@ -223,7 +262,8 @@ def cmd_fit(args: argparse.Namespace) -> None:
                        for a, b, c, d, e, f, g, h, i in rows]}
     if not args.dry:
         DATA.write_text(json.dumps(data, indent=1) + "\n")
-    print(f"{'point':>10} {'N':>3} {'f Hz':>5} {'wall um':>7} {'ref um/s':>9} {'rft':>9} {'calib':>9} {'err %':>6} fit")
+    print(f"{'point':>10} {'N':>3} {'f Hz':>5} {'wall um':>7} {'ref um/s':>9} {'rft':>9} {'calib':>9} {'err %':>6} "
+          "fit (err: leave-one-out)")
     for a, b, c, d, e, f, g, h, i in rows:
         print(f"{a:>10} {b:3d} {c:5.2f} {(d or 0) * 1e6:7.0f} {e * 1e6:9.4f} {f * 1e6:9.4f} {g * 1e6:9.4f} "
               f"{100 * h:6.1f} {'*' if i else ''}")
@@ -247,9 +287,12 @@ def main() -> None:
     r.add_argument("--limit", type=int, default=0)
     f = sub.add_parser("fit")
     f.add_argument("files", nargs="+")
-    f.add_argument("--ridge", type=float, default=1e-3)
+    f.add_argument("--ridge", type=float, default=-1.0, help="ridge weight (< 0: chosen by leave-one-out)")
     f.add_argument("--dry", action="store_true")
     f.add_argument("--all", action="store_true", help="fit on every point (default: the fit set's)")
+    f.add_argument("--factors", choices=("fit", "none"), default="none",
+                   help="fit the resistance factors c_p, c_b per point (fit) or keep them 1 (none, the default: "
+                        "the crowded references' resistance is not converged at the disks, docs/stokes.md)")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     {"refs": cmd_refs, "fit": cmd_fit}[args.cmd](args)

@@ -328,10 +328,16 @@ def default_resolution(robot: Robot) -> Resolution:
 
 
 def estimated_cost_s(robot: Robot, wall_height_m: float | None = None) -> float:
-    """Rough CPU seconds of one :func:`stokeslet_steady` (two levels, ~3 passes of 24 samples each),
-    from the measured cost of one resistance (docs/stokes.md, *The coupled reference*)."""
-    per = 0.1 if robot.n_paddles > 1 else 0.8
+    """Rough CPU seconds (one core) of one :func:`stokeslet_steady`: ~360 coarse-level resistance
+    evaluations' worth (two levels, 2-3 passes of 24 samples, a fine evaluation costing ~4 coarse
+    ones) plus ~15 s of stroke integration. One evaluation: the factorization (3m)^3 / 3 flops at
+    ~10 GFlop/s, m^2 N free-space kernel blocks at ~30 ns and, above a wall, m_c^2 N^2 image blocks
+    at ~40 ns (m points per unit, m_c image clusters), as measured (docs/stokes.md)."""
+    disc = discretize(robot, default_resolution(robot), None, wall_height_m)
+    m = disc.points
+    n = robot.n_paddles
+    per = (3 * m) ** 3 / 3.0 / 1e10 + m * m * n * 30e-9
     if wall_height_m is not None:
-        per += 4.0e-3 * robot.n_paddles ** 2 / 1600.0 * 1000.0
-    return 2 * 3 * 24 * per * 1.6 + 20.0
-
+        mc = m if disc.clusters is None else len(np.unique(disc.clusters))
+        per += mc * mc * n * n * 40e-9
+    return 360.0 * per + 15.0
