@@ -92,7 +92,10 @@ COMMANDS = {
 
 
 @pytest.mark.parametrize("command", list(COMMANDS))
-def test_each_command_runs_prints_and_refuses_the_files_model(command, files, monkeypatch):
+def test_each_command_prints_keys_and_refuses_the_files_model(command, files, monkeypatch):
+    """One per command: a model the build lacks is refused in one line before any work; otherwise the
+    printed model and the cache key follow the file (rft, calibrated, calibrated at a wall); the
+    reference is refused with its cost where the command needs many solves or a time series."""
     target, args = COMMANDS[command]
     seen: list = []
     monkeypatch.setattr("paddlebot.cluster.dask_client", lambda *a, **k: contextlib.nullcontext())  # no cluster
@@ -115,6 +118,8 @@ def test_each_command_runs_prints_and_refuses_the_files_model(command, files, mo
         assert res.exit_code == 2 and "stub: stopped before computing" in res.output, res.output
         assert label + "\n" in res.output, res.output
     assert len(seen) == 3
+    keys = [_cache_key(command, args_) for args_, _ in seen]  # what the job was given keys its caches
+    assert len(set(keys)) == 3, keys
     # the reference: runnable for one point, refused where a command needs many, with its cost
     res = runner.invoke(app, args(files["ref"]))
     if command == "sweep":
@@ -123,6 +128,23 @@ def test_each_command_runs_prints_and_refuses_the_files_model(command, files, mo
         line = res.output.strip()
         assert res.exit_code == 2 and "\n" not in line and "model = 'stokeslet'" in line and len(seen) == 3
         assert ("of CPU each" in line and " in all" in line) if command != "simulate" else "time series" in line
+
+
+def _cache_key(command: str, args: tuple) -> str:
+    """The key of the cache the stubbed job would have used, from what it was given: the netCDF's
+    robot record (simulate), the store's identity (sweep), the robots' speed-map keys (the rest)."""
+    import json
+
+    from paddlebot.control.openloop.request import load_plan_request, request_robots
+    from paddlebot.studies.speedmap import speed_map_key
+
+    if command == "simulate":
+        return json.dumps(args[0].model_dump())
+    if command == "sweep":
+        return args[0].config_hash()
+    if command == "design":
+        return speed_map_key(args[0].robot, args[0].drive.frequencies())
+    return " ".join(speed_map_key(r, [1.0]) for r in request_robots(*load_plan_request(args[0])))
 
 
 def _robot(tag: str) -> Robot:
