@@ -56,6 +56,8 @@ def run_seed(spec: Path, seed: int, args: argparse.Namespace, client: Any, cache
         upd["single_optimiser"] = args.optimiser
     if args.popsize is not None:
         upd["single_popsize"] = args.popsize
+    if args.margin is not None:
+        upd["single_margin"] = args.margin
     space = space.model_copy(update={"search": space.search.model_copy(update=upd)})
     kw: dict[str, Any] = {"client": client, "cache_dir": cache}
     t0 = time.perf_counter()
@@ -87,6 +89,7 @@ def main() -> None:
     ap.add_argument("--finalists", type=int, default=None, help="search.single_finalists (default: the spec's)")
     ap.add_argument("--stall", type=int, default=None, help="search.single_stall (default: the spec's)")
     ap.add_argument("--optimiser", choices=["de", "cma"], default=None, help="search.single_optimiser (default: the spec's)")
+    ap.add_argument("--margin", type=float, default=None, help="search.single_margin (default: the spec's)")
     ap.add_argument("--popsize", type=int, default=None, help="search.single_popsize (default: the spec's)")
     ap.add_argument("--workers", type=int, default=2, help="local Dask workers; 0: serial, in this process")
     ap.add_argument("--spec", type=Path, default=SPEC)
@@ -110,6 +113,8 @@ def main() -> None:
             r = rows[-1]
             print(f"seed {seed}: {r['speed_um_s']:.4g} um/s at {r['frequency_Hz']:.3g} Hz, {r['evaluations']} designs, "
                   f"{r['search_s']:.0f} s", flush=True)
+            if args.json:  # each seed as it ends (a long run can be read part-way)
+                args.json.write_text(json.dumps({"rows": rows, "partial": True}, indent=1, default=float))
     wall = time.perf_counter() - t0
     v = [r["speed_um_s"] for r in rows]
     spread = max(v) / min(v) - 1 if min(v) > 0 else float("inf")
@@ -140,6 +145,7 @@ def main() -> None:
     if args.json:
         args.json.write_text(json.dumps({"spec": str(args.spec), "budget": args.budget, "maxiter": args.maxiter,
                                          "stall": args.stall, "optimiser": args.optimiser, "popsize": args.popsize,
+                                         "margin": args.margin,
                                          "workers": args.workers, "library": not args.no_library, "rows": rows,
                                          "spread": spread, "wall_s": wall}, indent=1, default=float))
         con.print(f"wrote {args.json}")

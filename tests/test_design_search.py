@@ -20,7 +20,7 @@ from paddlebot.design import single
 from paddlebot.design.evaluate import Evaluated, evaluate_designs
 from paddlebot.design.single import fastest_design
 from paddlebot.design.space import DesignSpace, Drive, Search
-from paddlebot.params import get_dotted, set_dotted
+from paddlebot.params import SolverSettings, get_dotted, set_dotted
 from paddlebot.testing import SyntheticPoint
 
 VARY = {"disk.radius_m": (5e-6, 30e-6), "disk.time_constant_s": (0.01, 1.0), "cilium.magnetized_length_m": (2.5e-6, 20e-6)}
@@ -217,7 +217,8 @@ def test_without_a_budget_the_search_is_the_single_run_of_before():
     import tempfile
 
     space = DesignSpace(vary=VARY, drive=Drive(frequency_min_Hz=1.0, frequency_max_Hz=10.0, frequency_count=3),
-                        search=Search(library_size=12, single_popsize=2, single_maxiter=3, seed=1))
+                        search=Search(library_size=12, single_popsize=2, single_maxiter=3, seed=1),
+                        solver=SolverSettings(accuracy="fixed", segments=24, steps_per_stroke=24))  # the search's then
     before = {
         None: ({"disk.radius_m": 9.565316136051433e-06, "disk.time_constant_s": 0.23554674752893273,
                 "cilium.magnetized_length_m": 6.291621591052371e-06}, 5.209032129159571e-07, 3.850949297874674, 20),
@@ -294,3 +295,20 @@ def test_the_optimiser_key_is_validated(value, ok):
     else:
         with pytest.raises(pydantic.ValidationError, match=r"single_optimiser\n  Input should be 'de' or 'cma'"):
             Search(single_optimiser=value)
+
+
+def test_with_a_margin_the_search_reaches_the_bounds_exactly(in_memory, monkeypatch):
+    """search.single_margin: the optimisers move in the widened cube and a point outside it is
+    clipped onto the face, so a speed growing toward a corner is maximised on the bounds themselves
+    (their designs evaluated clipped, the budget exact); in the cube itself (margin 0) differential
+    evolution's members never land on a bound exactly."""
+    monkeypatch.setattr(sys.modules[__name__], "rastrigin_speed", lambda u: PEAK_M_S * float(np.mean(u)))
+    on_bound = {}
+    for margin in (0.0, 0.1):
+        best = _run(_space(seed=0, single_budget=150, single_margin=margin))
+        us = np.array([_space().encode(v) for v in best.evaluated.values])
+        assert best.evaluations == 150 and np.all((us >= 0.0) & (us <= 1.0))
+        on_bound[margin] = int(np.sum((us == 0.0) | (us == 1.0)))
+        if margin:
+            assert np.allclose(_space().encode(best.values), 1.0, rtol=0.0, atol=1e-12)
+    assert on_bound[0.0] == 0 and on_bound[0.1] > 50

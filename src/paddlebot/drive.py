@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .field import (
     N_COLUMNS,
@@ -110,6 +109,8 @@ def current_pieces(d: CoilDriver, I0: float, frequency_Hz: float, duty: float = 
     elif ghi >= 0.0:
         i0 = hi
     else:
+        from scipy.optimize import brentq  # here: scipy.optimize costs ~0.4 s to import, `simulate` never needs it
+
         i0 = brentq(g, lo, hi, xtol=1e-15 * I0, rtol=4 * np.finfo(float).eps, maxiter=200)
     return _period(d, I0, T, duty, i0)
 

@@ -66,17 +66,17 @@ class _EndRun(Exception):
 
 
 def _cma_run(batch: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray, npop: int, seed: int,
-             maxiter: int) -> str:
+             maxiter: int, margin: float) -> str:
     """One CMA-ES run on the unit cube from ``x0`` (step ``_CMA_SIGMA0``), ``npop`` members a
     generation, each generation one ``batch``; returns why it stopped (the ``cma`` package's test)."""
     import cma  # imported here: only this optimiser needs it
 
-    opts = {"popsize": npop, "bounds": [0.0, 1.0], "seed": seed % (2 ** 31 - 2) + 1, "maxiter": maxiter,
+    opts = {"popsize": npop, "bounds": [-margin, 1.0 + margin], "seed": seed % (2 ** 31 - 2) + 1, "maxiter": maxiter,
             "verbose": -9, "verb_log": 0, "verb_disp": 0, "tolx": _CMA_TOLX, "tolfun": 1e-9, "tolflatfitness": 3}
     es = cma.CMAEvolutionStrategy(np.clip(np.asarray(x0, float), 0.0, 1.0).tolist(), _CMA_SIGMA0, opts)
     while not es.stop():
         X = es.ask()
-        es.tell(X, batch([np.clip(np.asarray(x, float), 0.0, 1.0) for x in X]))
+        es.tell(X, batch([np.asarray(x, float) for x in X]))
     stop = es.stop()
     return "maxiter" if "maxiter" in stop else "converged (" + ", ".join(stop) + ")"
 
@@ -168,6 +168,7 @@ def fastest_design(space: DesignSpace, *, client: Any = None, cache_dir: str | P
     S = space.search
     d = space.dim
     budget = S.single_budget if S.single_maxiter > 0 else None
+    widen = S.single_margin  # the optimisers move in the cube widened by m, a point outside clipped onto its face
     history: list[dict[str, Any]] = []
     tried: list[tuple[float, np.ndarray, float]] = []  # (objective, unit-cube point, search-map speed m/s)
     best: dict[str, Any] = {"J": np.inf}
@@ -183,7 +184,8 @@ def fastest_design(space: DesignSpace, *, client: Any = None, cache_dir: str | P
             if run["stall"] >= S.single_stall:
                 run["why"] = "stalled"
                 raise _EndRun
-        todo = us if budget is None else us[: budget - len(history)]
+        todo = [np.clip(u, 0.0, 1.0) for u in us] if widen > 0 else us
+        todo = todo if budget is None else todo[: budget - len(history)]
         tag = f"restart {run['k']}, " if budget is not None else ""
         ev = evaluate_designs(space, [space.decode(u) for u in todo], client=client, cache_dir=cache_dir,
                               point_fn=point_fn, progress=progress, label=f"fastest design: {tag}generation {gen[0]}")
@@ -237,12 +239,12 @@ def fastest_design(space: DesignSpace, *, client: Any = None, cache_dir: str | P
             # restart 0 from the fastest valid library design (the DE population's first seed), later ones
             # from their Latin hypercube's first point
             try:
-                run["why"] = _cma_run(batch, init[0], npop, seed, S.single_maxiter)
+                run["why"] = _cma_run(batch, init[0], npop, seed, S.single_maxiter, widen)
             except _EndRun:
                 pass
         else:
             try:
-                differential_evolution(lambda u: 0.0, [(0.0, 1.0)] * d, workers=BatchMap(batch), updating="deferred",
+                differential_evolution(lambda u: 0.0, [(-widen, 1.0 + widen)] * d, workers=BatchMap(batch), updating="deferred",
                                        popsize=S.single_popsize, maxiter=S.single_maxiter, seed=seed, init=init,
                                        polish=False, tol=0.0, mutation=(0.5, 1.0), recombination=0.7)
                 if run["generations"] <= S.single_maxiter:  # every member alike: scipy's convergence test

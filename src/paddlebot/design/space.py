@@ -230,6 +230,10 @@ class Search(_M):
     single_restart_with_best: bool = False  # restarts also start from the best design so far (traps them there)
     # the restarted optimiser: "de" (scipy's differential evolution) or "cma" (IPOP-CMA-ES, the cma package)
     single_optimiser: Literal["de", "cma"] = "de"
+    # the optimisers move in the unit cube widened by this on every side, a point outside clipped onto the
+    # cube's face: a bound is then reached by a slab of points (scipy's DE draws a coordinate that steps
+    # out anew at random); 0: the cube itself
+    single_margin: float = PField(default=0.0, ge=0.0, le=0.5)
     refine_popsize: int = PField(default=3, ge=1, le=1000)
     refine_maxiter: int = PField(default=2, ge=0, le=10000)   # 0: no local refinement
     refine_box: float = PField(default=0.1, gt=0.0, le=1.0)   # half-width of the refinement box (unit cube)
