@@ -388,3 +388,92 @@ def test_lp_memo_returns_the_same_answer_as_a_fresh_solve_and_a_copy():
     assert again.fun == fresh.fun
     other = lp._linprog(c, A_eq=A, b_eq=1.5 * b, bounds=(0, None), method="highs")
     assert other.fun == pytest.approx(1.5 * fresh.fun, rel=1e-9)
+
+
+def _lattice_optimum(steps: np.ndarray, periods: np.ndarray, lo: int, hi: int, target: float,
+                     weight: float) -> float:
+    """Exact least ``sum n_k periods_k + weight |p - target|`` over whole cycles n_k >= 0 of signed
+    lattice steps (units), ending at p in [lo, hi]: Dijkstra over the positions. Partial sums of an
+    optimal multiset can be ordered to stay within [-max step, hi + max step], so that range is exact."""
+    import heapq
+
+    M = int(np.abs(steps).max())
+    base, size = -M, hi + 2 * M + 1
+    dist = np.full(size, np.inf)
+    dist[-base] = 0.0
+    heap = [(0.0, 0)]
+    while heap:
+        d, p = heapq.heappop(heap)
+        if d > dist[p - base]:
+            continue
+        for s, c in zip(steps, periods):
+            q = p + int(s)
+            if base <= q < base + size and d + c < dist[q - base]:
+                dist[q - base] = d + c
+                heapq.heappush(heap, (d + c, q))
+    ends = np.arange(lo, hi + 1)
+    return float(np.min(dist[ends - base] + weight * np.abs(ends - target)))
+
+
+def test_whole_cycle_milp_at_ten_robots_reaches_the_known_optimum():
+    """10 robots, 100 drive columns, signed axes: each column moves one robot by a whole number of
+    0.5 um lattice steps per cycle, so the whole-cycle problem splits into ten lattice shortest
+    paths (exact by Dijkstra). The coarse steps (up to 20 um per cycle) exceed the 11.5 um band,
+    so rounding the LP fails and the MILP must combine columns; its objective (time plus the
+    centering term) must be within its stated relative gap of the exact optimum, and the LP bound
+    printed beside it is the analytic sum of (e_i - band) / fastest speed_i."""
+    from paddlebot.control.openloop.block import _CENTERING
+    from paddlebot.control.openloop.lp import MIP_GAP
+
+    rng = np.random.default_rng(7)
+    n, F, q, tol = 10, 100, 0.5e-6, 10e-6
+    band = tol / math.sqrt(3)
+    f = np.geomspace(1.0, 25.0, F)
+    owner = np.arange(F) % n
+    m = rng.integers(3, 41, F)  # lattice steps per cycle of each column
+    U = np.zeros((n, F))
+    U[owner, np.arange(F)] = m * q * f
+    maps = [make_speed_map(f"robot{i + 1}", f, U[i]) for i in range(n)]
+    e = rng.uniform(0.5e-3, 1.5e-3, n)
+    starts = np.zeros((n, 3))
+    targets = np.column_stack([e, np.zeros(n), np.zeros(n)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlannerWarning)
+        res = plan_motion(maps, starts, targets, directions="signed-axes", whole_cycles=True, position_tol_m=tol,
+                          time_limit_s=60.0)
+    info = res.per_axis["x"]
+    assert info["solver"] == "milp" and info["status"] == "optimal"
+    assert res.plan.is_whole_cycle and res.error_norms_m.max() <= tol * (1 + 1e-9)
+    lb = float(np.sum((e - band) / U.max(axis=1)))
+    assert res.lower_bound_s == pytest.approx(lb, rel=1e-9)
+    assert "LP bound" in res.summary_markdown()
+    w = _CENTERING * info["lp_objective"] / (n * band)  # the MILP's centering weight, s per m of error
+    opt = 0.0
+    for i in range(n):
+        k = np.flatnonzero(owner == i)
+        steps, per = np.concatenate([m[k], -m[k]]), np.tile(1.0 / f[k], 2)
+        opt += _lattice_optimum(steps, per, math.ceil((e[i] - band) / q), math.floor((e[i] + band) / q), e[i] / q,
+                                w * q)
+    got = res.total_time_s + w * float(np.abs(res.errors_m[:, 0]).sum())
+    assert opt * (1 - 1e-9) <= got <= opt * (1 + 2 * MIP_GAP)
+    assert lb <= res.total_time_s
+
+
+def test_infeasible_set_of_ten_names_the_two_robots_that_cannot_separate():
+    """Ten robots, signed axes, robot7's map twice robot3's at every frequency: their relative
+    position x7 - 2 x3 never changes, so targets that need it to change are infeasible, and the
+    sparsest Farkas certificate names those two robots and the axis (not all ten), in one line."""
+    f = np.geomspace(1.0, 25.0, 60)
+    peaks = np.geomspace(1.5, 20.0, 10)
+    U = np.array([2e-6 * (np.exp(-np.log(f / p) ** 2 / (2 * 0.35**2)) - 0.05) for p in peaks])
+    U[6] = 2.0 * U[2]
+    maps = [make_speed_map(f"robot{i + 1}", f, U[i]) for i in range(10)]
+    starts = np.zeros((10, 3))
+    targets = np.zeros((10, 3))
+    targets[:, 1] = np.linspace(1.0, 2.0, 10) * 1e-3  # along y: x7 - 2 x3 must change
+    with pytest.raises(InfeasiblePlanError) as ei:
+        plan_motion(maps, starts, targets, directions="signed-axes", whole_cycles=True)
+    err = ei.value
+    assert sorted(err.robots) == ["robot3", "robot7"] and err.axis == "y"
+    assert "\n" not in str(err) and "robot3" in str(err) and "robot7" in str(err)
+    assert err.certificate["robot7"] / err.certificate["robot3"] == pytest.approx(-0.5, rel=1e-6)

@@ -58,16 +58,20 @@ def diagnose_axis(names: list[str], f: np.ndarray, A: np.ndarray, b: np.ndarray,
             return InfeasiblePlanError(
                 f"{n} must move {_fmt_mm(b[i])} along {axis} but {why}: {fix_axes}widen the frequency grid, "
                 f"or change the target", robots=[n], axis=axis)
-    # Farkas: min b.y s.t. A^T y >= 0, |y| <= 1 (scaled rows)
+    # Farkas: the sparsest certificate, min |y|_1 s.t. A^T y >= 0, b.y = -1 (scaled rows; y = p - q,
+    # p, q >= 0): a vertex, so it names only the robots that cannot be separated (2 of 10 when two
+    # robots' maps are proportional), not every robot of the set
     r = row_scale(A, np.arange(len(names)))
     As, bs = A * r[:, None], b * r
     bs = bs / (np.abs(bs).max() or 1.0)
-    res = linprog(bs, A_ub=-As.T, b_ub=np.zeros(As.shape[1]), bounds=(-1, 1), method="highs")
-    if res.status != 0 or res.fun > -1e-9:
+    n = len(names)
+    res = linprog(np.ones(2 * n), A_ub=-np.hstack([As.T, -As.T]), b_ub=np.zeros(As.shape[1]),
+                  A_eq=np.concatenate([bs, -bs])[None, :], b_eq=[-1.0], bounds=(0, None), method="highs")
+    if res.status != 0:
         return InfeasiblePlanError(
             f"along {axis}: the LP found no plan (solver: {res.message}); check the targets and speed maps",
             robots=list(names), axis=axis)
-    w = res.x * r
+    w = (res.x[:n] - res.x[n:]) * r
     w = w / np.abs(w).max()
     inv = [i for i in range(len(names)) if abs(w[i]) > 1e-6]
     combo = " ".join(f"{w[i]:+.3g}*{names[i]}.{axis}" for i in inv)

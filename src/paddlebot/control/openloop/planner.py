@@ -43,7 +43,7 @@ import xarray as xr
 
 from ... import units
 from ...speedmap_format import make_speed_map
-from .block import solve_block
+from .block import bound_text, lower_bound, solve_block
 from .directions import any_columns, fibonacci_directions, plan_any
 from .feasibility import ZERO_DISP_M, InfeasiblePlanError, diagnose_axis
 from .lp import solve_lp
@@ -128,6 +128,11 @@ class PlanResult:
         return np.linalg.norm(self.errors_m, axis=1)
 
     @property
+    def lower_bound_s(self) -> float | None:
+        """A time no plan of these columns beats (s): :func:`block.lower_bound`."""
+        return lower_bound(self.per_axis)
+
+    @property
     def max_error_m(self) -> float:
         return float(self.error_norms_m.max()) if self.error_norms_m.size else 0.0
 
@@ -164,7 +169,7 @@ class PlanResult:
         rows += [
             "",
             f"- mode: {m.get('directions')}, whole cycles: {m.get('whole_cycles')}, phases: {self.plan.n_phases}",
-            f"- total time: {self.total_time_s:.6g} s ({self.total_time_s / 3600:.4g} h)",
+            f"- total time: {self.total_time_s:.6g} s ({self.total_time_s / 3600:.4g} h)" + bound_text(self.total_time_s, self.per_axis),
             f"- heterogeneity index: {self.heterogeneity_index:.4g} (warning below {HETEROGENEITY_WARN_BELOW}),"
             f" condition: {self.condition:.4g}",
         ]
