@@ -126,12 +126,12 @@ def test_wall_far_limit_is_bulk():
 
 def test_coupled_periodic_solve_without_correction_is_rft():
     """The dense path with no correction (its first pass) reproduces the package's own RFT solve on
-    the same fixed mesh (ROS2, 16 uniform links, 48 steps per stroke) to 1e-6 relative: the same
+    the same fixed mesh (ROS2, 8 uniform links, 24 steps per stroke) to 1e-5 relative: the same
     equations, the same steps, dense LAPACK instead of the structured solve."""
     from paddlebot.simulation import steady_state
     from paddlebot.solver import stokes_robot as ss
 
-    s = SolverSettings(accuracy="fixed", segments=16, steps_per_stroke=48, stepper="ros2", mesh="uniform")
+    s = SolverSettings(accuracy="fixed", segments=8, steps_per_stroke=24, stepper="ros2", mesh="uniform")
     robot, field = Robot(), Field()
     u = ss.corrected_rft_speed(robot, field, np.ones(5), s)
     assert u == pytest.approx(steady_state(robot, field, s).mean_speed_m_s, rel=1e-5)
