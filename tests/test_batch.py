@@ -31,7 +31,10 @@ def test_a_batch_on_two_workers_equals_one_by_one_solves_bit_for_bit():
 def test_chunks_keep_the_order_and_every_item():
     items = list(range(37))
     cut = chunks(items, workers=2)
-    assert [x for c in cut for x in c] == items and len(cut) == 8
+    assert [x for c in cut for x in c] == items and len(cut) == 37  # one item a chunk
+    big = list(range(2000))
+    cut = chunks(big, workers=2)
+    assert [x for c in cut for x in c] == big and {len(c) for c in cut} == {3, 2}
 
 
 def test_a_speed_map_on_the_process_pool_equals_the_serial_one(tmp_path):

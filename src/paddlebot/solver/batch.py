@@ -14,7 +14,6 @@ one-by-one calls, whatever the worker count (tests/test_batch.py).
 from __future__ import annotations
 
 import atexit
-import math
 import multiprocessing
 import os
 import threading
@@ -89,10 +88,12 @@ def _run_chunk(fn: Callable[[T], R], chunk: Sequence[T]) -> list[R]:
     return [fn(item) for item in chunk]
 
 
-def chunks(items: Sequence[T], workers: int, per_worker: int = 4) -> list[Sequence[T]]:
-    """``items`` cut into contiguous chunks, about ``per_worker`` per worker (load balance against the
-    per-task cost of ~1 ms)."""
-    size = max(1, math.ceil(len(items) / (per_worker * workers)))
+def chunks(items: Sequence[T], workers: int, per_worker: int = 256) -> list[Sequence[T]]:
+    """``items`` cut into contiguous chunks, at least ``per_worker`` per worker (one item each up to
+    that): points differ in cost by 1000x (a speed map's hardest design held 68 % of a benchmark's
+    link-steps in 16 of its 368 points), so only fine grains balance the workers, and a task costs
+    ~0.3 ms where a point takes 1-10000 ms."""
+    size = max(1, len(items) // (per_worker * workers))
     return [items[i:i + size] for i in range(0, len(items), size)]
 
 
