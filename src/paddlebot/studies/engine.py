@@ -254,6 +254,8 @@ def _run_jobs(
         # chunks of up to 16 (about 4 chunks per worker), each stored as soon as its chunk returns.
         n_workers = max(1, len(ex.scheduler_info().get("workers", {})))
         chunk = max(1, min(16, math.ceil(len(items) / (4 * n_workers))))
+        if isinstance(ex, _LocalPool):
+            chunk = 1  # a pool task costs ~0.3 ms, and points differ 1000x in cost (solver.batch.chunks)
         try:
             for c0 in range(0, len(items), chunk):
                 group = items[c0:c0 + chunk]
