@@ -15,12 +15,13 @@ import shutil
 import threading
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
 import uvicorn
-from test_lab import REQUEST, SIM, _free_port, coarse_problem, setup  # noqa: F401 - setup is a fixture
+from test_lab import EX, REQUEST, SIM, _free_port, coarse_problem, setup  # noqa: F401 - setup is a fixture
 
 from paddlebot.control.closedloop.plant import read_phase_table
 from paddlebot.lab.serve import build_lab
@@ -256,3 +257,108 @@ def _plots_keep_most_of_their_panels(page) -> None:
     for plot, s in sizes.items():
         assert s["w"] >= 0.7 * s["W"], (plot, s)
         assert s["w"] * s["h"] >= 2 * s["lw"] * s["lh"], (plot, s)
+
+
+#: ten variants of the paper's robot 1 (magnetized length, disk radius and time constant, cilium length), whose
+#: speed maps differ in shape (two change sign), on the small request's scale: 60-110 um moves
+TEN = [(2.5e-6, 15e-6, 0.02, 60e-6), (2.5e-6, 15e-6, 0.12, 60e-6), (7.5e-6, 25e-6, 0.08, 60e-6),
+       (7.5e-6, 25e-6, 0.02, 60e-6), (7.5e-6, 25e-6, 0.3, 60e-6), (2.5e-6, 15e-6, 0.01, 45e-6),
+       (10e-6, 30e-6, 0.04, 60e-6), (5e-6, 20e-6, 0.05, 60e-6), (2.5e-6, 15e-6, 0.01, 80e-6), (10e-6, 30e-6, 0.15, 60e-6)]
+
+
+def ten_robot_request(d) -> Path:
+    """A request of ten robots (TEN; names of different lengths) with seeded 60-110 um moves, 12 frequencies."""
+    base = (EX / "robot1.toml").read_text()
+    rng = np.random.default_rng(0)
+    moves = rng.normal(size=(len(TEN), 3))
+    moves *= rng.uniform(60e-3, 110e-3, (len(TEN), 1)) / np.linalg.norm(moves, axis=1, keepdims=True)  # mm
+    text = ""
+    for k, (ml, disk, tau, length) in enumerate(TEN):
+        cfg = d / f"ten_{k}.toml"
+        cfg.write_text(base.replace("magnetized_length_m = 2.5e-6", f"magnetized_length_m = {ml}")
+                       .replace("radius_m = 15e-6", f"radius_m = {disk}").replace("time_constant_s = 0.02", f"time_constant_s = {tau}")
+                       .replace("length_m = 60e-6", f"length_m = {length}"))
+        start = np.array([0.5 * k, 0.0, 0.0])
+        name = f"robot{k + 1}" if k % 3 else f"variant_{k + 1}"
+        text += (f'[[robots]]\nname = "{name}"\nconfig = "{cfg.as_posix()}"\nstart_mm = {start.tolist()}\n'
+                 f'target_mm = {(start + moves[k]).tolist()}\n')
+    path = d / "ten.toml"
+    path.write_text(text + '[planner]\ndirections = "signed-axes"\nwhole_cycles = true\nposition_tol_m = 10e-6\n'
+                    '[planner.frequencies_Hz]\nmin = 0.3\nmax = 25.0\ncount = 12\n')
+    return path
+
+
+@pytest.fixture
+def ten_server(tmp_path):
+    req = ten_robot_request(tmp_path)
+    lab = build_lab(req, tmp_path / "log", simulate=replace(SIM, scatter=0.1, speedup=1000.0),
+                    problem=coarse_problem(req, tmp_path / "cache"))
+    served = serve_lab(lab)
+    yield next(served)
+    if not lab.session.over:  # the controller's thread would play on (a 10-robot session runs for minutes)
+        lab.session.control("abort")
+    next(served, None)
+
+
+def test_the_dashboard_reads_at_ten_robots(ten_server):
+    """Ten robots: each has its own colour and symbol, the same in the key above the plots, the robots table
+    and every plot; the plots' legends give only the line styles (small at ten robots, 900 px wide too); a
+    click on a robot in the key hides it from every plot and a second shows it again; a double click shows
+    it alone, a second every robot."""
+    from playwright.sync_api import sync_playwright
+
+    lab, url = ten_server
+    robots = lab.session.robots
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(url + "/")
+        page.wait_for_function("Number(document.body.dataset.updates || 0) >= 1", timeout=30_000)
+        page.wait_for_function("document.getElementById('xy').data.filter(t => t.name.endsWith(' target')).length === 10",
+                               timeout=30_000)
+        key = page.eval_on_selector_all("#robot-key button.robot", """bs => bs.map(b => [b.dataset.robot,
+            getComputedStyle(b.querySelector('.mark')).color, b.querySelector('.mark').textContent])""")
+        assert [k[0] for k in key] == robots and len(robots) == 10
+        assert len({k[1] for k in key}) == 10 and len({k[2] for k in key}) == 10, key  # ten colours, ten symbols
+        table = page.eval_on_selector_all("#robots tbody tr", """rs => rs.map(r => [r.dataset.robot,
+            getComputedStyle(r.querySelector('.mark')).color])""")
+        assert table == [k[:2] for k in key], table
+        fits = page.evaluate("(() => { const k = document.getElementById('robot-key'); return [k.scrollWidth, k.clientWidth, k.offsetHeight]; })()")
+        assert fits[0] <= fits[1] and fits[2] < 60, fits  # one or two lines, no overflow
+        rgb = dict(page.evaluate("""names => { const d = document.createElement('div'); document.body.appendChild(d);
+            const out = names.map(n => { const g = document.getElementById('xy').data.find(t => t.name === n);
+                d.style.color = g.line.color; return [n, getComputedStyle(d).color]; }); d.remove(); return out; }""", robots))
+        assert rgb == {k[0]: k[1] for k in key}, rgb  # a robot's line is its key's colour
+        _robot_traces(page, robots, robots)
+        legends = page.evaluate("""ids => Object.fromEntries(ids.map(id => [id,
+            [...document.querySelectorAll(`#${id} .legend .traces`)].map(e => e.textContent)]))""", list(PLOTS))
+        styles = ["tracked", "estimated", "plan ahead", "target"]
+        assert legends == {"xy": styles, "xz": styles, "near": ["tracked", "estimated", "latest estimate", "tolerance"],
+                           "errors": ["tolerance"], "maps": ["nominal", "learned", "learned ±2 sd", "measured (±2 sd)"]}, legends
+        hide = robots[3]
+        for shown in ([r for r in robots if r != hide], robots):
+            page.click(f'#robot-key button[data-robot="{hide}"]')
+            page.wait_for_function(f"document.getElementById('errors').data.length === {len(shown) + 1}", timeout=5_000)
+            _robot_traces(page, robots, shown)
+        for shown in (robots[:1], robots):  # a double click: the robot alone, then every robot again
+            page.dblclick(f'#robot-key button[data-robot="{robots[0]}"]')
+            page.wait_for_function(f"document.getElementById('errors').data.length === {len(shown) + 1}", timeout=5_000)
+            _robot_traces(page, robots, shown)
+        page.screenshot(path=str(lab.session.dir / "dashboard_ten.png"), full_page=True)
+        page.set_viewport_size({"width": 900, "height": 900})
+        _plots_keep_most_of_their_panels(page)
+        assert errors == []
+        browser.close()
+
+
+def _robot_traces(page, robots: list[str], shown: list[str]) -> None:
+    """Every plot draws the robots ``shown`` and no other of ``robots`` (the estimate in the views, the
+    latest estimate in the near plot, the error line, the nominal speed map)."""
+    names = page.evaluate("""ids => Object.fromEntries(ids.map(id => [id,
+        document.getElementById(id).data.map(t => t.name)]))""", list(PLOTS))
+    for plot, own in (("xy", "{}"), ("xz", "{}"), ("near", "{} now"), ("errors", "{}"), ("maps", "{} nominal")):
+        mine = {own.format(r) for r in robots}
+        drawn = [n for n in names[plot] if n in mine]
+        assert sorted(set(drawn)) == sorted(own.format(r) for r in shown), (plot, names[plot])

@@ -74,6 +74,10 @@ class ControllerSettings:
     # surfaces only (docs/closed_loop.md: their many unmeasured points would each be probed for the end
     # game's short phases, too short to measure a speed)
     end_game_known_only: bool | None = None
+    # ... and keeps its frequency floor unless the floor's plan, its speeds measured, cannot promise the tolerance
+    # by their errors (sum_k sd_k t_k, some robot) and the whole grid's plan halves that error: with many robots the high
+    # frequencies alone separate them only by long back-and-forth (mm of travel for 0.1 mm); False: the floor
+    end_game_floor_check: bool = True
     far_frac: float = 0.05  # far from the targets the planner band is at least this x the distance left
     known_rel: float = 0.05  # a speed is known once its sd is below this x (|U| + floor) ...
     probe_error_frac: float = 0.3  # ... or its error over the phase is below this x the tolerance
@@ -252,6 +256,14 @@ class _Loop:
             except (InfeasiblePlanError, ValueError):  # ValueError: no drive point left to plan with
                 if k == len(tries) - 1:
                     raise
+        if (fmin > 0 and s.end_game_floor_check and not any(self.unknown(p) for p in res.plan.phases)
+                and (err := self.speed_error_m(res)) > s.tolerance_m):
+            try:
+                whole = self.plan(pos, known_only=known)
+            except (InfeasiblePlanError, ValueError):
+                whole = None
+            if whole is not None and self.speed_error_m(whole) < 0.5 * err:
+                res, fmin = whole, 0.0
         unknown = [p for p in res.plan.phases if self.unknown(p)]
         if unknown:  # probe those; the others wait (played uncommitted, nothing would aim past their transients)
             return res, sorted(unknown, key=lambda p: not self.is_current(p)), False
@@ -274,6 +286,14 @@ class _Loop:
                 # the iteration swung between the two; play the plan with phases
                 res, seq = best
         return res, seq, True
+
+    def speed_error_m(self, res: PlanResult) -> float:
+        """The largest error a plan's speeds could add to a robot's position (m): sum over its phases of the
+        learned speed's sd x the phase's duration."""
+        err = np.zeros(len(self.names))
+        for ph in res.plan.phases:
+            err += ph.duration_s * np.array([m.posterior(ph.frequency_Hz, _drive(ph))[1][0] for m in self.est.speed])
+        return float(err.max(initial=0.0))
 
     def path_ahead(self, seq: Sequence[Phase]) -> np.ndarray:
         """(n, len(seq) + 1, 3) each robot's predicted positions (m) along a sequence of phases from its

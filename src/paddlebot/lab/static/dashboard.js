@@ -4,7 +4,18 @@ const params = new URLSearchParams(window.location.search);
 // the session token: the server puts it in the page (a meta tag); beyond the loopback it is also in the URL
 const token = document.querySelector('meta[name="paddlebot-token"]')?.content || params.get("token");
 const q = (path) => token ? `${path}${path.includes("?") ? "&" : "?"}token=${encodeURIComponent(token)}` : path;
-const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+// One colour and one marker symbol per robot, the same in every plot, the key and the robots table: the ten
+// of matplotlib's tab10 (in an order whose neighbours differ most), then their light tab20 partners; the
+// symbols tell robots apart where colours are hard to (colour vision, print).
+const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
+  "#aec7e8", "#ff9896", "#98df8a", "#c5b0d5", "#ffbb78", "#c49c94", "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5"];
+const SYMBOLS = [["circle", "\u25cf"], ["square", "\u25a0"], ["diamond", "\u25c6"], ["triangle-up", "\u25b2"],
+  ["triangle-down", "\u25bc"], ["star", "\u2605"], ["cross", "\u271a"], ["pentagon", "\u2b1f"], ["hexagon", "\u2b22"],
+  ["triangle-left", "\u25c0"]];
+const color = (i) => COLORS[i % COLORS.length];
+const symbol = (i) => SYMBOLS[i % SYMBOLS.length][0];
+const glyph = (i) => SYMBOLS[i % SYMBOLS.length][1];
+const hidden = new Set();  // robots the key has hidden from the plots (click a robot in the key)
 const mm = (v) => v === null ? null : v * 1e3;
 const um = (v) => v === null ? null : v * 1e6;
 let lastDrawnVersion = -1, drawing = false, lastDraw = 0, updates = 0;
@@ -31,12 +42,13 @@ function showState(st) {
     ["plan left", st.plan_time_s === null ? "— (no plan yet)" : `${fmt(st.plan_time_s / 3600, 3)} h (first plan ${fmt(st.first_plan_time_s / 3600, 3)} h)`],
   ];
   document.getElementById("summary").innerHTML = rows.map(([k, v]) => `<tr><td>${k}</td><td>${v}</td></tr>`).join("");
+  showKey(st.robots);
   const body = document.querySelector("#robots tbody");
-  body.innerHTML = st.robots.map((r) => {
+  body.innerHTML = st.robots.map((r, i) => {
     const e = st.errors_m[r], sd = st.estimate_sd_m[r], t = st.true_errors_m ? st.true_errors_m[r] : null;
     const sdn = sd && sd[0] !== null ? Math.hypot(...sd) : null;
     const cls = e !== null && e <= st.tolerance_m ? "ok" : "far";
-    return `<tr data-robot="${r}"><td>${r}</td><td class="${cls} err">${fmt(um(e), 4)}</td><td>${fmt(um(sdn), 2)}</td><td class="true">${fmt(um(t), 4)}</td></tr>`;
+    return `<tr data-robot="${r}"><td><span class="mark" style="color:${color(i)}">${glyph(i)}</span> ${r}</td><td class="${cls} err">${fmt(um(e), 4)}</td><td>${fmt(um(sdn), 2)}</td><td class="true">${fmt(um(t), 4)}</td></tr>`;
   }).join("");
   if (cur) seen.set(cur.index, { ...cur, coils: st.coils });
   showPhases(cur);
@@ -45,6 +57,30 @@ function showState(st) {
   document.getElementById("pause").disabled = st.status !== "running";
   document.getElementById("resume").disabled = st.status !== "paused";
   document.getElementById("abort").disabled = over;
+}
+
+// The robot key above the plots: one entry per robot (its colour and symbol); a click hides or shows the
+// robot in every plot, a double click shows it alone. The plots' own legends give only the line styles, so they stay small at ten robots.
+function showKey(robots) {
+  const key = document.getElementById("robot-key");
+  if (key.dataset.robots === robots.join("\n")) return;
+  key.dataset.robots = robots.join("\n");
+  key.innerHTML = robots.map((r, i) => `<button type="button" class="robot" data-robot="${r}" aria-pressed="true" title="click: show or hide ${r}; double click: ${r} alone">` +
+    `<span class="mark" style="color:${color(i)}">${glyph(i)}</span>${r}</button>`).join("");
+  key.querySelectorAll("button.robot").forEach((b) => b.addEventListener("click", () => {
+    const r = b.dataset.robot;
+    if (hidden.has(r)) hidden.delete(r); else hidden.add(r);
+    b.setAttribute("aria-pressed", String(!hidden.has(r)));
+    if (lastData) draw(lastData);
+  }));
+  // a double click (its two clicks cancel out) shows the robot alone, or every robot if it already was
+  key.querySelectorAll("button.robot").forEach((b) => b.addEventListener("dblclick", () => {
+    const alone = robots.every((r) => (r === b.dataset.robot) !== hidden.has(r));
+    hidden.clear();
+    if (!alone) robots.forEach((r) => { if (r !== b.dataset.robot) hidden.add(r); });
+    key.querySelectorAll("button.robot").forEach((x) => x.setAttribute("aria-pressed", String(!hidden.has(x.dataset.robot))));
+    if (lastData) draw(lastData);
+  }));
 }
 
 // The phases table: the phase in play, then the earlier ones this page saw, each with its drive and,
@@ -63,8 +99,8 @@ function showPhases(cur) {
 
 const GREY = "#888";
 const axis = (text, more = {}) => ({ title: { text }, ...more });
-// Legends sit above the plot, one entry per robot (its colour) and one per line style (grey), so that a
-// narrow panel keeps most of its width for the plot. Above, not below: plotly.js would lay a legend
+// Legends sit above the plot, one entry per line style (grey; the robots are in the key above the panels),
+// so that a narrow panel keeps most of its width for the plot however many robots there are. Above, not below: plotly.js would lay a legend
 // below over the x-axis title; the plots' titles are the panels' headings (HTML) for the same reason.
 const LEGEND = { orientation: "h", x: 0, xanchor: "left", y: 1.02, yanchor: "bottom", itemwidth: 30, tracegroupgap: 0, font: { size: 10 } };
 const MARGIN = { l: 55, r: 10, t: 10, b: 40 };
@@ -78,11 +114,12 @@ function view(d, a, b, names) {
   const traces = [], shapes = [];
   const tol = mm(d.state.tolerance_m);
   d.state.robots.forEach((r, i) => {
-    const c = COLORS[i % COLORS.length];
+    if (hidden.has(r)) return;
+    const c = color(i), sym = symbol(i);
     const tr = d.tracked.position_m[i];
     traces.push({ x: tr.map((p) => mm(p[a])), y: tr.map((p) => mm(p[b])), mode: "markers", marker: { size: 3, color: c, opacity: 0.35 }, name: `${r} tracked`, legendgroup: r, showlegend: false });
     const es = d.points.estimate_m[i];
-    traces.push({ x: es.map((p) => mm(p[a])), y: es.map((p) => mm(p[b])), mode: "lines+markers", line: { color: c, width: 2 }, marker: { size: 4 }, name: r, legendgroup: r });
+    traces.push({ x: es.map((p) => mm(p[a])), y: es.map((p) => mm(p[b])), mode: "lines+markers", line: { color: c, width: 2 }, marker: { size: 5, symbol: sym }, name: r, legendgroup: r, showlegend: false });
     if (d.plan_ahead_m.length) {
       const pa = d.plan_ahead_m[i];
       traces.push({ x: pa.map((p) => mm(p[a])), y: pa.map((p) => mm(p[b])), mode: "lines", line: { color: c, dash: "dash", width: 1.5 }, name: `${r} plan ahead`, legendgroup: r, showlegend: false });
@@ -107,14 +144,15 @@ function near(d) {
   const offset = (p, t, k) => (p[k] === null ? null : um(p[k] - t[k]));
   let far = 0;
   d.state.robots.forEach((r, i) => {
-    const c = COLORS[i % COLORS.length], t = d.state.targets_m[r];
+    if (hidden.has(r)) return;
+    const c = color(i), sym = symbol(i), t = d.state.targets_m[r];
     const tr = d.tracked.position_m[i], es = d.points.estimate_m[i], last = es.length ? [es[es.length - 1]] : [];
     for (const p of last) for (const k of [0, 1, 2]) if (p[k] !== null) far = Math.max(far, Math.abs(um(p[k] - t[k])));
     [["x", "y", 1], ["x2", "y2", 2]].forEach(([xa, ya, b], s) => {
       const of = (ps) => ({ x: ps.map((p) => offset(p, t, 0)), y: ps.map((p) => offset(p, t, b)), xaxis: xa, yaxis: ya, legendgroup: r });
       traces.push({ ...of(tr), mode: "markers", marker: { size: 3, color: c, opacity: 0.35 }, name: `${r} tracked`, showlegend: false },
-        { ...of(es), mode: "lines+markers", line: { color: c, width: 2 }, marker: { size: 4 }, name: r, showlegend: s === 0 },
-        { ...of(last), mode: "markers", marker: { size: 10, color: c, line: { color: "#222", width: 1 } }, name: `${r} now`, showlegend: false });
+        { ...of(es), mode: "lines+markers", line: { color: c, width: 2 }, marker: { size: 5, symbol: sym }, name: r, showlegend: false },
+        { ...of(last), mode: "markers", marker: { size: 10, color: c, symbol: sym, line: { color: "#222", width: 1 } }, name: `${r} now`, showlegend: false });
     });
   });
   traces.push(key("tracked", { mode: "markers", marker: { size: 4, color: GREY, opacity: 0.5 } }),
@@ -136,10 +174,11 @@ function draw(d) {
   Plotly.react("near", nt.traces, nt.layout, { responsive: true });
   const tol = um(d.state.tolerance_m);
   const hours = d.points.time_s.map((t) => t / 3600);
-  const et = d.state.robots.map((r, i) => ({ x: hours, y: d.points.error_m[i].map(um), mode: "lines+markers", marker: { size: 3 }, line: { color: COLORS[i % COLORS.length] }, name: r }));
+  const et = d.state.robots.map((r, i) => ({ x: hours, y: d.points.error_m[i].map(um), mode: "lines+markers",
+    marker: { size: 4, symbol: symbol(i) }, line: { color: color(i) }, name: r, showlegend: false })).filter((t) => !hidden.has(t.name));
   et.push({ x: [0, Math.max(...hours, 1e-3)], y: [tol, tol], mode: "lines", line: { color: "#555", dash: "dot" }, name: "tolerance" });
   Plotly.react("errors", et, { xaxis: axis("drive clock (h)"),
-    yaxis: axis("distance from target (µm)", { type: "log" }), margin: MARGIN, legend: LEGEND, uirevision: "e" }, { responsive: true });
+    yaxis: axis("distance from target (µm)", { type: "log" }), margin: MARGIN, legend: LEGEND, showlegend: true, uirevision: "e" }, { responsive: true });
   drawMaps(d);
   updates += 1;
   document.body.dataset.updates = String(updates);
@@ -186,8 +225,8 @@ function drawMaps(d) {
   const at = (rows) => (rows && rows[s]) || [];
   const plus = (a, b, k) => (a === null || b === null ? null : um(a + k * b));
   d.state.robots.forEach((r, i) => {
-    const c = COLORS[i % COLORS.length];
-    mt.push(key(r, { mode: "lines", line: { color: c, width: 3 }, legendgroup: r }));
+    if (hidden.has(r)) return;
+    const c = color(i);
     mt.push({ x: f, y: at(m.nominal_m_s[i]).map(um), mode: "lines", line: { color: c, dash: "dash", width: 1 }, name: `${r} nominal`, legendgroup: r, showlegend: false });
     const L = m.learned[i];
     if (L) {
@@ -197,7 +236,7 @@ function drawMaps(d) {
       mt.push({ x: f, y: mean.map(um), mode: "lines", line: { color: c, width: 2 }, name: `${r} learned`, legendgroup: r, showlegend: false });
       const ms = (m.measured[i] || []).filter((o) => o[3] === s);
       mt.push({ x: ms.map((o) => o[0]), y: ms.map((o) => um(o[1])), error_y: { type: "data", array: ms.map((o) => 2 * um(o[2])), visible: true, color: c, thickness: 1 },
-        mode: "markers", marker: { color: c, size: 7, symbol: "circle-open" }, name: `${r} measured (±2 sd)`, legendgroup: r, showlegend: false });
+        mode: "markers", marker: { color: c, size: 7, symbol: `${symbol(i)}-open` }, name: `${r} measured (±2 sd)`, legendgroup: r, showlegend: false });
     }
   });
   mt.push(key("nominal", { mode: "lines", line: { color: GREY, dash: "dash", width: 1 } }),
