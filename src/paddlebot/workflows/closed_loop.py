@@ -50,6 +50,12 @@ __all__ = ["run_control_request", "closed_loop_section", "plot_error_vs_time", "
            "plot_learned_maps", "write_tables", "control_markdown"]
 
 _LEARNED_MAP_POINTS = 40  # true speed maps for the learned-vs-true figure: this many frequencies
+_MAP_COLUMNS = 5  # the learned-vs-true figure's panels per row (ten robots: two rows)
+
+
+def robot_color(i: int) -> str:
+    """Robot i's colour in every figure: tab10's ten, then tab20's light partners (20 robots apart)."""
+    return plt.get_cmap("tab10")(i % 10) if i % 20 < 10 else plt.get_cmap("tab20")(2 * (i % 10) + 1)
 
 
 # ----------------------------------------------------------------------------- figures
@@ -58,19 +64,22 @@ def plot_error_vs_time(example: dict, targets_m: np.ndarray, nominal_time_s: flo
     """Each robot's true distance from its target against time (h, log scale): closed loop (solid,
     at every chunk's end) and the open-loop plan on the same robots (dashed, at its phase ends)."""
     ds = example["dataset"]
-    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(8.5, 4.2), constrained_layout=True)
     t = ds.time.values / 3600
     to = np.asarray(example["open_time"]) / 3600
     eo = np.linalg.norm(np.asarray(example["open_track"]) - targets_m[None], axis=2)
-    for i, r in enumerate(ds.robot.values):
-        ax.semilogy(t, units.um(np.maximum(ds.true_error.sel(robot=r).values, 1e-8)), color=f"C{i}", label=f"{r} closed loop")
-        ax.semilogy(to, units.um(np.maximum(eo[:, i], 1e-8)), color=f"C{i}", ls="--", lw=1, label=f"{r} open loop")
+    for i, r in enumerate(ds.robot.values):  # one legend entry per robot (its colour), one per line style (grey)
+        ax.semilogy(t, units.um(np.maximum(ds.true_error.sel(robot=r).values, 1e-8)), color=robot_color(i), label=str(r))
+        ax.semilogy(to, units.um(np.maximum(eo[:, i], 1e-8)), color=robot_color(i), ls="--", lw=1)
+    ax.plot([], [], color="gray", label="closed loop")
+    ax.plot([], [], color="gray", ls="--", lw=1, label="open loop")
     ax.axhline(units.um(tolerance_m), color="k", ls=":", lw=1, label="tolerance")
     ax.axvline(nominal_time_s / 3600, color="gray", ls=":", lw=1, label="nominal plan's end")
     ax.set_xlabel("robot time (h)")
     ax.set_ylabel("distance from target (um)")
     ax.set_title(title)
-    ax.legend(fontsize=7, ncol=2)
+    n = ds.sizes["robot"] + 4
+    ax.legend(fontsize=7, ncol=max(1, math.ceil(n / 8)), loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path
@@ -100,8 +109,12 @@ def plot_final_errors(ds: xr.Dataset, path: Path) -> Path:
 def plot_learned_maps(nominal: Sequence[xr.DataArray], learned: Sequence[xr.DataArray], true: Sequence[xr.DataArray],
                       visited_Hz: np.ndarray, path: Path, title: str) -> Path:
     """Per robot: nominal, true and learned speed maps (um/s; learned +- 2 sd), the frequencies played marked."""
-    fig, axes = plt.subplots(1, len(nominal), figsize=(4.2 * len(nominal), 3.6), constrained_layout=True, squeeze=False)
-    for ax, nm, lm, tm in zip(axes[0], nominal, learned, true):
+    cols = min(len(nominal), _MAP_COLUMNS)
+    rows = math.ceil(len(nominal) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), constrained_layout=True, squeeze=False)
+    for ax in axes.ravel()[len(nominal):]:
+        ax.set_visible(False)
+    for ax, nm, lm, tm in zip(axes.ravel(), nominal, learned, true):
         n, lrn, tr = read_speed_map(nm), read_speed_map(lm), read_speed_map(tm)
         ax.plot(n.frequencies_Hz, units.um(n.speeds_m_s), color="gray", ls="--", label="nominal (model)")
         ax.plot(tr.frequencies_Hz, units.um(tr.speeds_m_s), color="k", label="true")
