@@ -7,12 +7,16 @@ library first, whose fastest valid designs seed the first population) with ``sea
 --budget`` designs (restarts with populations growing ``single_pop_growth``-fold; ``--maxiter``
 caps each restart's generations, default 1000: restarts end when they stall, after ``--stall``
 generations without a 0.1 % gain (default the spec's ``single_stall``), or when the budget is spent;
-``--budget 0``: the example's single run of ``single_maxiter`` generations). It prints a table per
+``--budget 0``: the spec's own search settings). It prints a table per
 seed: the returned design's speed on the final (error-controlled) maps with its error estimate and
 frequency, its speed on the search maps, which of the finalists re-ranked on the final maps won,
 the designs evaluated, the restarts (population x generations, how each ended), the wall times of
 the library and of the search (final maps included); and the spread of the final speeds over the
-seeds, max/min - 1. ``--json FILE`` writes the same as JSON. A fresh cache directory unless
+seeds, max/min - 1; and the best search-map speed after 100, 200, ... designs per seed with its
+spread over the seeds (from one run: the budget at which the seeds come together). ``--optimiser
+de|cma``, ``--popsize``, ``--margin`` override ``search.single_optimiser``, ``single_popsize``,
+``single_margin``; ``--workers 0`` evaluates in this process (no Dask); ``--spec`` another design
+space (a cheaper proxy). ``--json FILE`` writes the same as JSON (after each seed too). A fresh cache directory unless
 ``--cache DIR`` (then warm batches are read back). ``--no-library`` starts from the Latin hypercube
 alone.
 """
@@ -83,7 +87,7 @@ def run_seed(spec: Path, seed: int, args: argparse.Namespace, client: Any, cache
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--budget", type=int, default=600, help="search.single_budget (designs); 0: the example's single run")
+    ap.add_argument("--budget", type=int, default=600, help="search.single_budget (designs); 0: the spec's own settings")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     ap.add_argument("--maxiter", type=int, default=1000, help="search.single_maxiter: generations per restart at most")
     ap.add_argument("--finalists", type=int, default=None, help="search.single_finalists (default: the spec's)")
@@ -119,7 +123,7 @@ def main() -> None:
     v = [r["speed_um_s"] for r in rows]
     spread = max(v) / min(v) - 1 if min(v) > 0 else float("inf")
 
-    budget = f"budget {args.budget}" if args.budget > 0 else "the spec's single run"
+    budget = f"budget {args.budget}" if args.budget > 0 else "the spec's search settings"
     t = Table(title=f"fastest design, {args.spec.name}, {budget}, {args.workers} workers")
     for c in ("seed", "um/s (final)", "+-", "Hz", "um/s (search)", "finalist", "designs", "restarts (pop x gens, end)",
               "library (s)", "search (s)"):

@@ -34,6 +34,7 @@ from paddlebot.design.space import (
     Targets,
     load_design_space,
 )
+from paddlebot.params import SolverSettings
 from paddlebot.speedmap_format import read_speed_map
 from paddlebot.testing import SyntheticPoint, synthetic_speed_maps
 from paddlebot.workflows.design import design_section, run_design
@@ -282,7 +283,8 @@ def test_a_co_designed_set_is_feasible_and_its_simulated_plan_meets_the_toleranc
     space = DesignSpace(n_robots=2, drive=Drive(frequency_min_Hz=1.0, frequency_max_Hz=10.0, frequency_count=8),
                         search=Search(library_size=64, single_popsize=1, single_maxiter=0, refine_maxiter=0,
                                       search_sets=2, candidates=10),
-                        targets=Targets(paper=False, random_sets=3, box_mm=0.5))
+                        targets=Targets(paper=False, random_sets=3, box_mm=0.5),
+                        solver=SolverSettings(accuracy="fixed", segments=24, steps_per_stroke=24))  # cheap search maps
     res = run_design(space, tmp_path / "out", client="serial", cache_dir=tmp_path / "cache")
     assert res["final"].valid.all()
     p = res["plan"]

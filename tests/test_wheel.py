@@ -96,3 +96,8 @@ def test_the_wheel_installs_into_a_fresh_venv_and_runs_from_anywhere(tmp_path):
     assert (work / "sim" / "simulation_default_0.7Hz.nc").is_file()
     assert sorted(p.name for p in (work / "sim").glob("fig*_default_0.7Hz.png")) == [
         "fig3_cycle_default_0.7Hz.png", "fig4_shapes_default_0.7Hz.png"]
+    # the first run cached the numba kernels where this install can write, beside its sources (or in
+    # NUMBA_CACHE_DIR when set): the next run loads them instead of compiling (README, install)
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        cached = {p.name.split(".py3")[0] for p in (site / "paddlebot").rglob("__pycache__/*.nbi")}
+        assert len(cached) >= 30, sorted(cached)

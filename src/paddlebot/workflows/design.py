@@ -41,7 +41,7 @@ from ..design.bound import ideal_set_time, speed_envelope  # noqa: E402
 from ..design.evaluate import Evaluated, evaluate_designs  # noqa: E402
 from ..design.single import fastest_design, final_space  # noqa: E402
 from ..design.space import DesignSpace, load_design_space  # noqa: E402
-from ..params import Field, Robot, get_dotted
+from ..params import Field, Robot, SolverSettings, get_dotted
 from ..resources import EXAMPLES
 from ..speedmap_format import write_speed_maps_csv  # noqa: E402
 from .design_figures import plot_history, plot_library, plot_maps, plot_tradeoff, write_scatter_csv, write_tradeoff_csv
@@ -462,8 +462,8 @@ def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dic
     """The reproduce report's section: co-design 3 robots for the paper's targets (the example's
     directions and drive grid), plan and verify by simulation, beside the paper robots' 62.8 h
     signed-axes plan. Figures go to
-    ``out/design``. Quick: the first 96 designs of the example's library (the same stores as
-    ``paddlebot design`` on the example, so cached after either), no optimiser generations or
+    ``out/design``. Quick: the first 96 designs of the example's library on the 24-link, 24-step
+    fixed search maps (not ``paddlebot design``'s screening ones), no optimiser generations or
     refinement, 20 random target sets, no exact box constraint (reported, not enforced: see
     docs/design.md; < 90 s on 2 cores from a cold cache)."""
 
@@ -475,6 +475,8 @@ def design_section(out: Path, client: Any, quick: bool = True) -> tuple[str, dic
             "scatter_candidates": 6}),
             # the exact box needs the full library and the refinement (a 96-design library's best
             # all-feasible set takes ~116 h): quick plans the paper's targets, the box is reported
-            "targets": space.targets.model_copy(update={"random_sets": 20, "exact": False})})
+            "targets": space.targets.model_copy(update={"random_sets": 20, "exact": False}),
+            # the coarse fixed maps of before (~3x cheaper than the search's screening default): a preview
+            "solver": SolverSettings(accuracy="fixed", segments=24, steps_per_stroke=24)})
     res = run_design(space, out / "design", client=client)
     return section_markdown(res, "design"), res
