@@ -93,21 +93,28 @@ COMMANDS = {
 
 @pytest.mark.parametrize("command", list(COMMANDS))
 def test_each_command_prints_keys_and_refuses_the_files_model(command, files, monkeypatch):
-    """One per command: a model the build lacks is refused in one line before any work; otherwise the
-    printed model and the cache key follow the file (rft, calibrated, calibrated at a wall); the
-    reference is refused with its cost where the command needs many solves or a time series."""
+    """One per command: a model the build lacks is refused in one line before any work; a model it
+    runs is printed and keys the caches (rft, calibrated, calibrated at a wall); what the model
+    cannot do for the command (a time series, many points of the reference) is refused in one line,
+    with the reference's cost."""
+    from paddlebot.physics import calibrated
+    from paddlebot.workflows import hydro
+
     target, args = COMMANDS[command]
     seen: list = []
     monkeypatch.setattr("paddlebot.cluster.dask_client", lambda *a, **k: contextlib.nullcontext())  # no cluster
     monkeypatch.setattr(target, _stub(seen, command))
-    # not implemented in this build (before the solver dispatches on it): refused in one line, nothing run
-    monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft",), raising=False)
+    monkeypatch.setattr(calibrated, "residual", lambda *a, **k: 0.1)  # a fitted calibration file
+    # not implemented in this build: refused in one line, nothing run
+    monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft",))
     res = runner.invoke(app, args(files["cal"]))
     assert res.exit_code == 2 and not seen, res.output
     line = res.output.strip()
     assert "\n" not in line and "model = 'calibrated'" in line and "does not implement it yet" in line
-    # runnable: the model the command prints follows the file's
-    monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft", "calibrated", "stokeslet"), raising=False)
+    # a model that runs here: the printed model and the cache key follow the file's
+    monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft", "calibrated", "stokeslet"))
+    offers = hydro._OFFERS
+    monkeypatch.setattr(hydro, "_OFFERS", {m: offers["rft"] for m in offers})  # as if every model did everything
     for tag, label in (("rft", "hydrodynamics: rft"), ("cal", "hydrodynamics: calibrated"),
                        ("wall", "hydrodynamics: calibrated (wall at 250 um)")):
         res = runner.invoke(app, args(files[tag]))
@@ -120,7 +127,8 @@ def test_each_command_prints_keys_and_refuses_the_files_model(command, files, mo
     assert len(seen) == 3
     keys = [_cache_key(command, args_) for args_, _ in seen]  # what the job was given keys its caches
     assert len(set(keys)) == 3, keys
-    # the reference: runnable for one point, refused where a command needs many, with its cost
+    # what each model really offers: the reference one steady point at a time, calibrated steady speeds
+    monkeypatch.setattr(hydro, "_OFFERS", offers)
     res = runner.invoke(app, args(files["ref"]))
     if command == "sweep":
         assert "hydrodynamics: stokeslet" in res.output and "of CPU per point" in res.output and len(seen) == 4
@@ -128,6 +136,16 @@ def test_each_command_prints_keys_and_refuses_the_files_model(command, files, mo
         line = res.output.strip()
         assert res.exit_code == 2 and "\n" not in line and "model = 'stokeslet'" in line and len(seen) == 3
         assert ("of CPU each" in line and " in all" in line) if command != "simulate" else "time series" in line
+    res = runner.invoke(app, args(files["cal"]))
+    if command == "sweep":
+        assert "hydrodynamics: calibrated" in res.output and len(seen) == 5
+        return
+    line = res.output.strip()
+    assert res.exit_code == 2 and "\n" not in line and "marches time series" in line, res.output
+    assert ("--no-verify" in line) == (command in ("plan", "design"))
+    if command in ("plan", "design"):
+        res = runner.invoke(app, args(files["cal"]) + ["--no-verify"])
+        assert "hydrodynamics: calibrated\n" in res.output and "stub: stopped" in res.output, res.output
 
 
 def _cache_key(command: str, args: tuple) -> str:
@@ -245,6 +263,9 @@ def test_reproduce_runs_the_models_this_build_runs(monkeypatch):
         h = hr.wall_height_m(robot)
         assert h >= 2 * robot.body.radius_m
         assert hr._with(robot, "calibrated", True).hydrodynamics.wall_height_m == h
+    from paddlebot.physics import calibrated
+
+    monkeypatch.setattr(calibrated, "residual", lambda *a, **k: 0.1)  # a fitted calibration file
     monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft",), raising=False)
     assert hr._cases(reference=True) == [("rft", False)]
     monkeypatch.setattr(simulation, "HYDRO_MODELS", ("rft", "calibrated", "stokeslet"), raising=False)
@@ -271,6 +292,27 @@ def test_the_reference_is_a_steady_state_of_its_own(monkeypatch):
     assert calls == [(_robot("ref").hydrodynamics, 2.0)]
     assert (st.mean_speed_m_s, st.mean_speed_error_m_s, st.method) == (4.9e-7, 2e-9, "stokeslet")
     assert math.isnan(st.tip_swing_deg) and st.displacement_per_cycle_m == pytest.approx(4.9e-7 * 0.5)
-    if "calibrated" not in simulation.HYDRO_MODELS:
-        with pytest.raises(simulation.SimulationError, match="'calibrated' is not implemented"):
-            simulation.steady_state(_robot("cal"), Field())
+
+
+def test_the_calibrated_speed_is_rfts_times_the_fitted_factor(monkeypatch):
+    """calibrated = the RFT stroke, its speed times the fit's speed factor at this drive, and the fit's
+    RMS residual joins the error bar (in quadrature); no fit in the data file: refused."""
+    import math
+
+    from paddlebot.params import Field
+    from paddlebot.physics import calibrated
+
+    field = Field(frequency_Hz=2.0)
+    rft = simulation.steady_state(Robot(), field)
+    monkeypatch.setattr(calibrated, "residual", lambda *a, **k: 0.1)
+    monkeypatch.setattr(calibrated, "factors", lambda *a, **k: [1.0] * 5)
+    monkeypatch.setattr(calibrated, "speed_factor", lambda robot, wall, f: 0.8 if wall is None else 0.7)
+    for tag, c in (("cal", 0.8), ("wall", 0.7)):
+        st = simulation.steady_state(_robot(tag), field)
+        assert st.mean_speed_m_s == pytest.approx(c * rft.mean_speed_m_s, rel=1e-12)
+        assert st.mean_speed_error_m_s == pytest.approx(math.hypot(c * rft.mean_speed_error_m_s,
+                                                                   0.1 * c * rft.mean_speed_m_s), rel=1e-12)
+        assert st.tip_swing_deg == rft.tip_swing_deg
+    monkeypatch.setattr(calibrated, "residual", lambda *a, **k: math.nan)
+    with pytest.raises(simulation.SimulationError, match="holds no fit"):
+        simulation.steady_state(_robot("cal"), field)

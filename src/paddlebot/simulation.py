@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -19,7 +19,7 @@ import xarray as xr
 
 from ._version import VERSION_STAMP
 from .field import segment_value
-from .params import Field, Robot, SolverSettings
+from .params import Field, Hydrodynamics, Robot, SolverSettings
 from .physics import geometry
 from .physics.drag import disk_tensor
 from .physics.forces import rates
@@ -118,7 +118,7 @@ class _Solved:
 
 #: The hydrodynamic models (``robot.hydrodynamics.model``) the steady solve implements in this build;
 #: ``workflows.hydro`` lets a command run a model only once it is here.
-HYDRO_MODELS = ("rft", "stokeslet")
+HYDRO_MODELS = ("rft", "calibrated", "stokeslet")
 
 
 def _solve(robot: Robot, field: Field, settings: SolverSettings) -> _Solved:
@@ -187,9 +187,12 @@ def steady_state(robot: Robot, field: Field, settings: SolverSettings | None = N
     ``robot.hydrodynamics.model = "stokeslet"``: the full-Stokes reference
     (:func:`paddlebot.solver.stokes_robot.stokeslet_steady`, on its own mesh, ``settings`` unused):
     the mean speed and its discretization error; the stroke summary is not computed (NaN).
+    ``"calibrated"``: :func:`_calibrated_steady`.
     """
     if robot.hydrodynamics.model == "stokeslet":
         return _reference_steady(robot, field)
+    if robot.hydrodynamics.model == "calibrated":
+        return _calibrated_steady(robot, field, settings or SolverSettings())
     sol = _solve(robot, field, settings or SolverSettings())
     return _summarize(sol, sol.system.record(sol.orbit.y0))
 
@@ -206,6 +209,28 @@ def _reference_steady(robot: Robot, field: Field) -> SteadyState:
     return SteadyState(ref.mean_speed_m_s, ref.mean_speed_error_m_s, REFERENCE_SETTINGS.segments,
                        REFERENCE_SETTINGS.steps_per_stroke, nan, nan, nan, nan, nan, nan, nan, 0, "stokeslet",
                        ref.mean_speed_m_s * field.period_s)
+
+
+def _calibrated_steady(robot: Robot, field: Field, settings: SolverSettings) -> SteadyState:
+    """The ``calibrated`` model's steady state: the RFT stroke (the calibration's resistance factors
+    are 1; another fit is refused here until the solve applies them) with the mean speed times the
+    calibration's speed factor at this drive, and the fit's RMS residual against the reference added
+    to the error estimate in quadrature (physics.calibrated)."""
+    from .physics import calibrated
+
+    wall, f = robot.hydrodynamics.wall_height_m, field.frequency_Hz
+    rms = calibrated.residual(robot, wall)
+    if not math.isfinite(rms):
+        raise SimulationError(f"robot {robot.name!r}: the calibration data (physics/data/calibration.json) holds no "
+                              f"fit; use model = 'rft' or 'stokeslet'")
+    if not np.allclose(calibrated.factors(robot, wall, f), 1.0):
+        raise SimulationError(f"robot {robot.name!r}: the calibration's resistance factors are not 1, and this "
+                              f"solve applies its speed factor only")
+    rft = steady_state(robot.model_copy(update={"hydrodynamics": Hydrodynamics()}), field, settings)
+    c = calibrated.speed_factor(robot, wall, f)
+    u = c * rft.mean_speed_m_s
+    return replace(rft, mean_speed_m_s=u, mean_speed_error_m_s=math.hypot(c * rft.mean_speed_error_m_s, rms * u),
+                   displacement_per_cycle_m=c * rft.displacement_per_cycle_m)
 
 
 def _steady_point(point: tuple[Robot, Field, SolverSettings]) -> SteadyState | SimulationError:

@@ -34,7 +34,7 @@ def plan(
     cluster_options(scheduler, workers)
     try:
         load_plan_request(request_toml)
-        robots = hydro.request_robots_checked(request_toml, "plan")
+        robots = hydro.request_robots_checked(request_toml, "plan" if verify else "plan --no-verify")
     except ConfigError as e:
         fail(str(e))
     checked_dir(out, create=False)
@@ -119,7 +119,8 @@ def design(
         fail(f"--seed {seed}: must lie in [0, {SEED_MAX}] (2**32 - 1)")
     try:
         space = load_design_space(spec_toml)
-        hydro.check([(space.robot, str(spec_toml))], "design", hydro.design_points(space))
+        hydro.check([(space.robot, str(spec_toml))], "design" if verify else "design --no-verify",
+                    hydro.design_points(space))
     except ConfigError as e:
         fail(str(e))
     if seed is not None:

@@ -24,18 +24,21 @@ NEEDS: dict[str, frozenset[str]] = {
     "simulate": frozenset({"steady", "march"}),
     "sweep": frozenset({"steady"}),
     "plan": frozenset({"steady", "march", "many"}),
+    "plan --no-verify": frozenset({"steady", "many"}),
     "control": frozenset({"steady", "march", "many"}),
     "lab": frozenset({"steady", "march", "many"}),
-    "design": frozenset({"steady", "many"}),
+    "design": frozenset({"steady", "march", "many"}),
+    "design --no-verify": frozenset({"steady", "many"}),
     "reproduce": frozenset({"steady", "many"}),
 }
 
-#: What a model has to offer once implemented: the reference is too slow for ``many`` points.
-_OFFERS = {"rft": frozenset({"steady", "march", "many"}), "calibrated": frozenset({"steady", "march", "many"}),
+#: What a model has to offer once implemented: the reference is too slow for ``many`` points; the
+#: calibrated model corrects steady speeds (its speed factor), not marched time series.
+_OFFERS = {"rft": frozenset({"steady", "march", "many"}), "calibrated": frozenset({"steady", "many"}),
            "stokeslet": frozenset({"steady"})}
 
 #: The solver's parts that implement each model; a model is runnable once they exist (this build).
-_IMPLEMENTED_BY = {"calibrated": "paddlebot.simulation calling paddlebot.physics.calibrated",
+_IMPLEMENTED_BY = {"calibrated": "a fit in paddlebot/physics/data/calibration.json",
                    "stokeslet": "paddlebot.simulation calling paddlebot.solver.stokes_robot.stokeslet_steady"}
 
 
@@ -46,6 +49,10 @@ def _implemented(model: str) -> bool:
         return True
     from .. import simulation
 
+    if model == "calibrated" and model in getattr(simulation, "HYDRO_MODELS", ()):
+        from ..physics.calibrated import residual
+
+        return math.isfinite(residual())  # the data file holds a fit
     return model in getattr(simulation, "HYDRO_MODELS", ("rft",))
 
 
@@ -87,8 +94,11 @@ def refusal(robot: Robot, command: str, points: int | None = None) -> str | None
                 f"use model = 'rft' (allowed: {', '.join(HYDRO_MODELS)})")
     per = reference_cost_s(robot)
     if lacking == {"march"}:
-        return (f"{head}: `paddlebot {command}` marches time series (figures, transients), which the reference "
-                f"does not; its steady mean speed is `paddlebot sweep` ({_duration(per)} CPU per point)")
+        hint = (f"its steady speeds run in `paddlebot sweep`" + (" and with --no-verify" if f"{command} --no-verify"
+                                                                   in NEEDS else ""))
+        cost = f" ({_duration(per)} of CPU per point)" if h.model == "stokeslet" else ""
+        return (f"{head}: `paddlebot {command}` marches time series (figures, a plan's verification, the closed "
+                f"loop's twin), which this model does not (it corrects steady speeds only); {hint}{cost}")
     n = f"at least {points} steady solves" if points else "many steady solves"
     total = f", {_duration(per * points)} in all" if points else ""
     return (f"{head}: `paddlebot {command}` needs {n} and the reference costs {_duration(per)} of CPU "
