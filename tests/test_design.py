@@ -202,6 +202,8 @@ CASES = [
      r"spec\.toml: design\.scatter\.objective: Input should be 'worst' or 'feasibility' \(value 'mean90'\)"),
     ("scatter weight not positive", lambda t: _write(t, EX.replace("weight = 1.0", "weight = 0.0")),
      r"spec\.toml: design\.scatter\.weight: .*greater than 0"),
+    ("unknown optimiser", lambda t: _write(t, EX.replace('single_optimiser = "de"', 'single_optimiser = "nelder-mead"')),
+     r"spec\.toml: design\.search\.single_optimiser: Input should be 'de' or 'cma' \(value 'nelder-mead'\)"),
 ]
 
 
@@ -575,3 +577,61 @@ def test_the_shipped_codesigned_plan_request_loads_with_its_robots_from_any_dire
         assert cp.is_file() and cp.parent == (ROOT / "examples" / "robots").resolve()
         assert cp.name.startswith("codesigned_sec25_design")
     assert rq.planner.directions == "signed-axes" and rq.planner.amplitudes_T is not None
+
+
+def _band_pass_library(n: int, seed: int) -> np.ndarray:
+    """(n, 32) speeds (m/s) of band-pass maps with random peaks, widths, heights and backward offsets."""
+    rng = np.random.default_rng(seed)
+    f = np.geomspace(1.0, 25.0, 32)
+    peak, width, top = rng.uniform(0, 3.3, n), rng.uniform(0.3, 1.0, n), rng.uniform(5e-6, 40e-6, n)
+    off = rng.uniform(0, 0.3, n)
+    return top[:, None] * (np.exp(-(np.log(f)[None, :] - peak[:, None]) ** 2 / (2 * width[:, None] ** 2)) - off[:, None])
+
+
+def test_greedy_subset_search_matches_enumeration_and_its_cost_grows_gently():
+    """On a 7-design synthetic library the greedy construction and swaps (design/subsets.py) find
+    the same best ordered triple as planning every triple in its best order, for the seeded 10-15 mm
+    target set with the whole forward box feasible; at 5 of 10 designs it plans fewer sets than the
+    C(10, 5) = 252 enumeration would."""
+    from paddlebot.design.coset import scale_set
+
+    U = _band_pass_library(10, 0)
+    box = Box(10e-3, "forward", signed=True)
+    sets = [scale_set(3, (10.0, 15.0), 10.0, 0, True)]
+    d = np.linalg.norm(sets[0].displacements_m, axis=1)
+    assert np.all(sets[0].displacements_m >= 0) and np.all((d >= 10e-3 - 1e-12) & (d <= 15e-3 + 1e-12))
+    S_e, J_e = choose_subset(U, range(7), 3, sets, "first", 200, box=box, method="enumerate")
+    S_g, J_g = choose_subset(U, range(7), 3, sets, "first", 10, box=box, method="greedy")
+    assert J_e < 1e9 and J_g == pytest.approx(J_e, rel=1e-9) and sorted(S_g) == sorted(S_e)
+    hist: list = []
+    S5, J5 = choose_subset(U, range(10), 5, [scale_set(5, (10.0, 15.0), 10.0, 0, True)], "first", 10, box=box,
+                           history=hist)
+    assert len(set(S5)) == 5 and J5 < 1e9  # feasible, and its whole box
+    assert len(hist) < math.comb(10, 5) / 4
+
+
+def test_box_beyond_six_robots_samples_vertices_and_checks_the_cone():
+    """Beyond VERTEX_MAX_K robots the box check plans 2K + 1 vertices and takes feasibility from the
+    cone criterion: on 7-robot subsets of a synthetic library it agrees with the exact 127-vertex
+    check, and its worst vertex is at most the exact worst (a sample of the same vertices)."""
+    import paddlebot.design.coset as cs
+
+    U = _band_pass_library(12, 1)
+    U[11] = 1.5 * U[0]  # proportional to design 0: a subset with both cannot separate them
+    box = Box(10e-3, "forward", signed=True)
+    seen = set()
+    for S in ([0, 1, 2, 3, 4, 5, 6], [5, 6, 7, 8, 9, 10, 11], [0, 2, 4, 6, 8, 10, 11], [1, 3, 5, 7, 9, 0, 11]):
+        quick = box_check(U[S], box)
+        assert not quick.exact and len(quick.vertices) == 15
+        orig = cs.VERTEX_MAX_K
+        try:
+            cs.VERTEX_MAX_K = 7
+            exact = box_check(U[S], box)
+        finally:
+            cs.VERTEX_MAX_K = orig
+        assert exact.exact and len(exact.vertices) == 127
+        assert quick.feasible == exact.feasible
+        seen.add(exact.feasible)
+        if exact.feasible:
+            assert quick.worst_axis_s <= exact.worst_axis_s * (1 + 1e-9)
+    assert seen == {True, False}  # both kinds of subset checked

@@ -11,7 +11,8 @@ Route: a library of single designs (one evaluated batch) -> (all K-subsets when 
 200) screen K-subsets of its valid designs by
 a cheap separability proxy (smallest singular value of the row-normalised speed matrix times the
 slowest robot's top speed) -> the best ``candidates`` by the LP objective on the search sets ->
-swap search from the best three (replace one member by any library design while that improves) ->
+swap search from the best three (replace one member by any library design while that improves);
+beyond ``ENUMERATE_MAX_K`` robots greedy construction and swaps instead (:mod:`paddlebot.design.subsets`) ->
 local refinement of each member in a box around it (:mod:`paddlebot.design.refine`) -> fabrication
 scatter (:mod:`paddlebot.design.scatter`).
 """
@@ -29,8 +30,9 @@ from scipy.optimize import linprog
 
 from .. import units
 from .space import DesignSpace
+from .subsets import greedy_swap
 
-__all__ = ["TargetSet", "target_sets", "axis_time", "set_times", "set_times_shortfall", "score", "choose_subset",
+__all__ = ["TargetSet", "target_sets", "scale_set", "VERTEX_MAX_K", "axis_time", "set_times", "set_times_shortfall", "score", "choose_subset",
            "set_objective", "PAPER_STARTS_MM", "PAPER_TARGETS_MM", "separability", "BAND_M", "INFEASIBLE_WEIGHT",
            "Box", "BoxCheck", "box_check", "box_vertices", "cone_contains", "space_box", "plan_columns"]
 
@@ -45,6 +47,11 @@ _SCREEN_MAX = 20000  # subsets screened by the proxy (all of them when there are
 _PLAN_MAX = 1000
 _SWAP_STARTS = 3  # swap searches, from the best screened subsets
 _EXHAUSTIVE = 200  # at most this many K-subsets: plan every one
+#: Robots up to which the box's every vertex is planned (2^K - 1: 63 LPs); beyond, 2K + 1 of them
+#: and the band-free cone criterion for feasibility (K or 2K LPs: exact, and sufficient with the band).
+VERTEX_MAX_K = 6
+ENUMERATE_MAX_K = 3  # subset enumeration up to this many robots; greedy construction and swaps beyond
+_GREEDY_STARTS = 2  # greedy constructions, from the best first designs
 
 
 @dataclass(frozen=True)
@@ -69,6 +76,8 @@ def target_sets(space: DesignSpace, n_random: int | None = None) -> list[TargetS
     out = []
     if T.paper and K == 3:
         out.append(TargetSet("paper Sec 2.5", PAPER_STARTS_MM * 1e-3, PAPER_TARGETS_MM * 1e-3, signed))
+    if T.scale_mm is not None:
+        out.append(scale_set(K, T.scale_mm, T.box_mm, T.seed, signed))
     rng = np.random.default_rng(T.seed)
     n = T.random_sets if n_random is None else n_random
     for j in range(T.random_sets):
@@ -80,6 +89,20 @@ def target_sets(space: DesignSpace, n_random: int | None = None) -> list[TargetS
         if j < n:
             out.append(TargetSet(f"random {j}", s, t, signed))
     return out
+
+
+def scale_set(k: int, scale_mm: tuple[float, float], box_mm: float, seed: int, signed: bool = False) -> TargetSet:
+    """A fixed target set of the paper's scale for ``k`` robots (its Sec 2.5 robots move 10-19 mm):
+    starts uniform in the box, each robot moved by a distance uniform in ``scale_mm`` along a
+    direction uniform on the forward octant (every component >= 0, as the paper's). Seeded by the
+    targets' seed, apart from the random sets' stream (so adding it changes none of them)."""
+    rng = np.random.default_rng([seed, k, 0x5CA1E])
+    starts = rng.uniform(0.0, box_mm, (k, 3))
+    d = np.abs(rng.standard_normal((k, 3)))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    dist = rng.uniform(scale_mm[0], scale_mm[1], k)
+    return TargetSet(f"scale {scale_mm[0]:g}-{scale_mm[1]:g} mm", units.from_mm(starts),
+                     units.from_mm(starts + d * dist[:, None]), signed)
 
 
 def axis_time(U: np.ndarray, e: np.ndarray, band_m: float | None = None) -> tuple[float, float]:
@@ -147,8 +170,17 @@ def plan_columns(U: np.ndarray, signed: bool) -> np.ndarray:
 def box_vertices(k: int, box: Box) -> np.ndarray:
     """The vertices of the displacement box [lo, hi]^K but the zero one (it needs no motion), (n, K)
     in m. Forward: the 2^K - 1 vertices b 1_S (S a nonempty subset of the robots), the K
-    single-robot ones b e_i first; box: the 2^K vertices (+-b, ..., +-b)."""
+    single-robot ones b e_i first; box: the 2^K vertices (+-b, ..., +-b). Beyond
+    :data:`VERTEX_MAX_K` robots a sample of them (:func:`box_check`): forward, the K single-robot
+    ones, the K all-but-one and all robots (2K + 1); box, all +b, all -b and each with one sign
+    flipped (2K + 2)."""
     lo, hi = box.bounds()
+    if k > VERTEX_MAX_K:
+        I = np.eye(k, dtype=bool)
+        if lo == 0:
+            return np.vstack([I, ~I, np.ones((1, k), bool)]).astype(float) * hi
+        P = np.where(I, lo, hi)
+        return np.vstack([np.full((1, k), hi), np.full((1, k), lo), P, -P]).astype(float)
     V = np.array(list(itertools.product((lo, hi), repeat=k)), float)
     V = V[np.any(V != 0, axis=1)]
     return V[np.argsort(np.count_nonzero(V == hi, axis=1) if lo == 0 else np.zeros(len(V)), kind="stable")]
@@ -191,10 +223,12 @@ class BoxCheck:
     times_s: np.ndarray
     shortfall: np.ndarray
     cone: np.ndarray | None = None  # the band-free criterion per robot (and sign), when computed
+    exact: bool = True  # every vertex planned; False beyond VERTEX_MAX_K robots (a sample, feasibility by the cone)
 
     @property
     def feasible(self) -> bool:
-        return bool(np.all(np.isfinite(self.times_s)))
+        cone_ok = self.exact or self.cone is None or bool(np.all(self.cone))
+        return cone_ok and bool(np.all(np.isfinite(self.times_s)))
 
     @property
     def n_infeasible(self) -> int:
@@ -226,15 +260,20 @@ def box_check(U: np.ndarray, box: Box, band_m: float | None = None, complete: bo
     vertices come first and, when one of them is infeasible, the others are skipped (the box is
     infeasible anyway: the search's fast path). ``cone``: also the band-free cone criterion."""
     U = plan_columns(np.asarray(U, float), box.signed)
-    V = box_vertices(U.shape[0], box)
+    k = U.shape[0]
+    exact = k <= VERTEX_MAX_K
+    cc = cone_contains(U, signed=box.mode != "forward") if cone or not exact else None
+    V = box_vertices(k, box)
     times, short = np.full(len(V), np.nan), np.full(len(V), np.nan)
     n_single = int(np.sum(np.count_nonzero(V, axis=1) == 1)) if box.mode == "forward" else len(V)
-    for j, v in enumerate(V):
+    skip = not exact and not complete and not np.all(cc)  # outside the cone: infeasible, no vertex planned
+    for j, v in enumerate([] if skip else V):
         if not complete and j == n_single and not np.all(np.isfinite(times[:n_single])):
             break
         times[j], short[j] = axis_time(U, v, band_m)
-    cc = cone_contains(U, signed=box.mode != "forward") if cone else None
-    return BoxCheck(box, V, times, short, cc)
+    if skip:  # the unit vectors outside the cone as the shortfall (pulls the search toward it)
+        short[0] = float(np.sum(~cc))
+    return BoxCheck(box, V, times, short, cc, exact)
 
 
 def set_times(U: np.ndarray, sets: Sequence[TargetSet]) -> np.ndarray:
@@ -309,12 +348,15 @@ def _proxy(U: np.ndarray, subsets: np.ndarray) -> np.ndarray:
 def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequence[TargetSet], objective: str,
                   n_screen: int, seed: int = 0, history: list | None = None,
                   log: Callable[[str], None] = lambda m: None, ranked: list | None = None,
-                  box: Box | None = None) -> tuple[list[int], float]:
+                  box: Box | None = None, method: str = "auto") -> tuple[list[int], float]:
     """The K-subset of ``candidates`` (rows of U) with the best planner objective (see module doc;
     with ``box``, every displacement of the target distribution must be feasible: :func:`box_check`),
     in the order that assigns design j to robot j of the sets with fixed robots (the paper's):
     the best of the K! assignments on those sets (K <= 4). ``ranked`` (a list) receives every
-    planned subset as (objective, ordered subset), best first."""
+    planned subset as (objective, ordered subset), best first.
+
+    ``method``: ``"enumerate"`` (the subsets above), ``"greedy"`` (:func:`paddlebot.design.subsets.greedy_swap`:
+    cost ~K^2 n plans instead of C(n, K)) or ``"auto"``: greedy beyond :data:`ENUMERATE_MAX_K` robots."""
     cand = list(candidates)
     if len(cand) < k:
         raise ValueError(f"only {len(cand)} valid designs in the library, {k} needed: enlarge search.library_size "
@@ -358,6 +400,8 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
                          "infeasible": n_inf, "time_s": agg})
         return cache[key]
 
+    if method == "greedy" or (method == "auto" and k > ENUMERATE_MAX_K):
+        return _choose_greedy(U, cand, k, sets, objective, fixed, pairs_ok, hist, log, ranked, box)
     n_all = math.comb(len(cand), k)
     rng = np.random.default_rng(seed)
     cliques = _cliques(cand, k, pairs_ok) if box is not None and k >= 3 else None
@@ -398,6 +442,48 @@ def choose_subset(U: np.ndarray, candidates: Sequence[int], k: int, sets: Sequen
     if ranked is not None:  # every planned subset, best first (ordered as assigned)
         ranked.extend((Jv, assigned[key]) for key, Jv in sorted(cache.items(), key=lambda kv: kv[1]))
     return assigned[tuple(sorted(int(i) for i in best))], bestJ
+
+
+def _restrict(ts: TargetSet, m: int) -> TargetSet:
+    return TargetSet(ts.name, ts.starts_m[:m], ts.targets_m[:m], ts.signed)
+
+
+def _choose_greedy(U: np.ndarray, cand: list, k: int, sets: Sequence[TargetSet], objective: str, fixed: list[int],
+                   pairs_ok: Callable[[Sequence[int]], bool], hist: list, log: Callable[[str], None],
+                   ranked: list | None, box: Box | None) -> tuple[list[int], float]:
+    """:func:`choose_subset` by greedy construction and swaps (design/subsets.py): a partial list
+    of m designs is scored on the target sets' first m robots (and the m-robot box)."""
+    cache: dict[tuple[int, ...], float] = {}
+    full: dict[tuple[int, ...], float] = {}
+    low: dict[tuple[int, ...], tuple] = {}  # the sets' times, and their score: a lower bound on the objective
+
+    def J(S: list[int], cutoff: float) -> float:
+        key = tuple(int(i) for i in S) if fixed else tuple(sorted(int(i) for i in S))
+        if key in cache:
+            return cache[key]
+        m = len(key)
+        if key not in low:
+            t, sh = set_times_shortfall(U[list(key)], sets if m == k else [_restrict(ts, m) for ts in sets])
+            low[key] = (t, sh, score(t, objective, sh)[2])
+        t, sh, lower = low[key]
+        if box is not None and lower >= cutoff:  # the box only adds (a penalty; "worst": a larger worst case)
+            return lower
+        bc = box_check(U[list(key)], box, complete=False) if box is not None else None
+        n_inf, agg, cache[key] = score(t, objective, sh, bc)
+        if m == k:
+            full[key] = cache[key]
+            hist.append({"stage": "subset", "evaluation": len(hist), "objective_s": cache[key],
+                         "infeasible": n_inf, "time_s": agg})
+        return cache[key]
+
+    best, bestJ, passes = greedy_swap(cand, k, J, ordered=bool(fixed), n_starts=_GREEDY_STARTS,
+                                      screen=pairs_ok, feasible_below=INFEASIBLE_WEIGHT)
+    log(f"co-design: greedy construction and swaps over {len(cand)} designs: {len(low)} lists planned on the target "
+        f"sets, {len(cache)} also on the box ({len(full)} of {k} robots), {passes} swap passes; best objective "
+        f"{bestJ:.4g}")
+    if ranked is not None:
+        ranked.extend((Jv, list(key)) for key, Jv in sorted(full.items(), key=lambda kv: kv[1]))
+    return best, bestJ
 
 
 def _cliques(cand: Sequence[int], k: int, pairs_ok: Callable[[Sequence[int]], bool]) -> list[tuple[int, ...]]:

@@ -199,6 +199,21 @@ class Targets(_M):
     mode: Literal["forward", "box"] = "forward"  # forward: target in the box ahead of the start; box: anywhere
     seed: int = PField(default=0, ge=0, le=SEED_MAX)
     exact: bool = True             # the search's constraint: every displacement of the box feasible (its vertices)
+    # a seeded fixed target set of the paper's scale for any n_robots (the search's first set, the plan
+    # request's): each robot moved by a distance uniform in [min, max] mm along a forward direction (coset.scale_set)
+    scale_mm: tuple[float, float] | None = None
+
+    @field_validator("scale_mm", mode="before")
+    @classmethod
+    def _scale(cls, v: Any) -> Any:
+        return _pair(v)
+
+    @model_validator(mode="after")
+    def _scale_order(self) -> "Targets":
+        if self.scale_mm is not None and not 0 < self.scale_mm[0] <= self.scale_mm[1] <= 1000:
+            raise ValueError(f"targets.scale_mm = {list(self.scale_mm)} must be [min, max] mm with 0 < min <= max "
+                             "<= 1000")
+        return self
 
 
 class Scatter(_M):

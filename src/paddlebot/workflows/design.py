@@ -30,6 +30,7 @@ from ..design.coset import (
     PAPER_TARGETS_MM,
     box_check,
     choose_subset,
+    scale_set,
     set_objective,
     set_times,
     space_box,
@@ -370,6 +371,9 @@ def _write_request(space: DesignSpace, out: Path, robots: list[Robot], final: Ev
     K = len(robots)
     if K == 3:
         starts, targets, what = PAPER_STARTS_MM, PAPER_TARGETS_MM, "the paper's Sec 2.5 targets"
+    elif space.targets.scale_mm is not None:  # the seeded set of the paper's scale (coset.scale_set)
+        ts = scale_set(K, space.targets.scale_mm, space.targets.box_mm, space.targets.seed)
+        starts, targets, what = units.mm(ts.starts_m), units.mm(ts.targets_m), f"the target set {ts.name!r}"
     else:
         ts = target_sets(space.model_copy(update={"targets": space.targets.model_copy(update={"paper": False})}), 1)[0]
         starts, targets, what = units.mm(ts.starts_m), units.mm(ts.targets_m), "the first random target set"

@@ -21,7 +21,7 @@ from ..design.coset import separability  # noqa: E402
 from ..design.evaluate import Evaluated  # noqa: E402
 
 __all__ = ["plot_maps", "plot_history", "plot_library", "plot_tradeoff", "write_tradeoff_csv", "write_scatter_csv",
-           "read_tradeoff_csv"]
+           "read_tradeoff_csv", "plot_scaling"]
 
 
 def plot_maps(maps: list, path: Path, plan: Any) -> Path | None:
@@ -140,5 +140,32 @@ def plot_tradeoff(series: dict[str, list[dict[str, Any]]], path: Path, title: st
         axis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
     ax.legend(fontsize=7)
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_scaling(rows: Sequence[dict[str, Any]], path: Path, verified: Sequence[dict[str, Any]] = (),
+                 title: str = "") -> Path:
+    """Time to target against the number of robots (``benchmarks/bench_scaling.py``'s rows: robots,
+    plan_h, lp_bound_h, ideal_bound_h, phases, planner_wall_s), with ``verified`` design runs' plans
+    (robots, plan_h) marked; log time axis, phases and the planner's time on the right panel."""
+    rows = sorted((r for r in rows if "plan_h" in r), key=lambda r: r["robots"])
+    K = [r["robots"] for r in rows]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    a1.plot(K, [r["plan_h"] for r in rows], "o-", label="co-designed set: whole-cycle plan")
+    a1.plot(K, [r["lp_bound_h"] for r in rows], "s--", label="its LP bound")
+    a1.plot(K, [r["ideal_bound_h"] for r in rows], "^:", label="ideal set's bound")
+    if verified:
+        a1.plot([v["robots"] for v in verified], [v["plan_h"] for v in verified], "*", ms=12,
+                label="design run (final maps, simulated)")
+    a1.set(xlabel="robots", ylabel="time to target (h)", yscale="log", xticks=K, title=title or "time to target")
+    a1.legend(fontsize=8)
+    a2.plot(K, [r["phases"] for r in rows], "o-", color="C0", label="phases")
+    a2.set(xlabel="robots", ylabel="phases", xticks=K)
+    b2 = a2.twinx()
+    b2.plot(K, [r["planner_wall_s"] for r in rows], "s--", color="C3", label="planner wall time")
+    b2.set_ylabel("planner wall time (s)", color="C3")
+    a2.set_title("plan size and planner time")
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
