@@ -125,6 +125,12 @@ def hydro_section(out: Path, client: Any, quick: bool, reference: bool = False) 
           "body's surface (`[hydrodynamics] wall_height_m`).", "", *table, ""]
     if missing:
         md += [f"Not in this build: {', '.join(missing)} (the commands refuse it in one line).", ""]
+    if "steady" in capabilities("calibrated"):
+        from ..physics import calibrated
+
+        if not calibrated.load()["residuals"].get("wall"):
+            md += ["The calibration holds no reference points at a wall: its wall column is the bulk fit "
+                   "(its error bar too).", ""]
     if not reference and "steady" in capabilities("stokeslet"):
         cost = reference_cost_s(Robot())
         md += [f"The full-Stokes reference (`stokeslet`) joins with `paddlebot reproduce --reference` "
