@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 import paddlebot.solver.accuracy as accuracy
+import paddlebot.solver.orbits as orbits
 from paddlebot.configfiles import load_config
 from paddlebot.params import Field, Robot, SolverSettings, set_dotted, validate
 from paddlebot.simulation import steady_state
@@ -57,7 +58,7 @@ def _checked(monkeypatch, moved_deg: float = 0.0) -> list[dict]:
     ``moved_deg``: the coarsest mesh at the finest steps (the first level of every estimate) reports
     its range moved by that much (a stand-in for a level on another orbit)."""
     checks: list[dict] = []
-    real_check, real_range = accuracy.orbit_check, accuracy.tip_range_deg
+    real_check, real_range = accuracy.orbit_check, orbits.tip_range_deg
 
     def check(lv, keys, finest):
         moved = lv.solved[keys[0]][0]
@@ -70,11 +71,11 @@ def _checked(monkeypatch, moved_deg: float = 0.0) -> list[dict]:
             ranges[(system.n, system.settings.steps_per_stroke)] = (lo, hi)
             return lo, hi
 
-        monkeypatch.setattr(accuracy, "tip_range_deg", tip_range)
+        monkeypatch.setattr(orbits, "tip_range_deg", tip_range)
         try:
             result = real_check(lv, keys, finest)
         finally:
-            monkeypatch.setattr(accuracy, "tip_range_deg", real_range)
+            monkeypatch.setattr(orbits, "tip_range_deg", real_range)
         ref = ranges[(lv.segments(finest[0]), finest[1])]
         dist = {k: max(abs(r[0] - ref[0]), abs(r[1] - ref[1])) for k, r in ranges.items()}
         checks.append({"ranges": ranges, "finest": (lv.segments(finest[0]), finest[1]), "dist": dist,
@@ -96,9 +97,9 @@ def test_levels_on_different_orbits_are_flagged_and_warned(monkeypatch):
     checks = _checked(monkeypatch, MOVED_DEG)
     st, msgs = _solve(robot, field)
     (c,) = checks
-    (moved,) = [k for k, d in c["dist"].items() if d > accuracy.ORBIT_TOL_DEG]
-    assert min(c["dist"][moved] - accuracy.ORBIT_TOL_DEG,
-               *(accuracy.ORBIT_TOL_DEG - d for k, d in c["dist"].items() if k != moved)) >= 15.0, c["dist"]
+    (moved,) = [k for k, d in c["dist"].items() if d > orbits.ORBIT_TOL_DEG]
+    assert min(c["dist"][moved] - orbits.ORBIT_TOL_DEG,
+               *(orbits.ORBIT_TOL_DEG - d for k, d in c["dist"].items() if k != moved)) >= 15.0, c["dist"]
     assert not st.orbit_consistent
     (lo, hi), (mlo, mhi) = c["ranges"][c["finest"]], c["ranges"][moved]
     assert (f"tip {lo:.1f} <-> {hi:.1f} deg on {c['finest'][0]} links at {c['finest'][1]} steps per stroke, "
@@ -116,8 +117,8 @@ def test_a_design_with_two_orbits_is_flagged_exactly_when_they_both_enter(monkey
     checks = _checked(monkeypatch)
     st, msgs = _solve(set_dotted(Robot(), TWO_ORBITS), validate(Field, {"amplitude_T": 20e-3, "frequency_Hz": 0.57}))
     (c,) = checks
-    assert abs(c["far"] - accuracy.ORBIT_TOL_DEG) >= 10.0, c["dist"]
-    assert st.orbit_consistent == (c["far"] <= accuracy.ORBIT_TOL_DEG)
+    assert abs(c["far"] - orbits.ORBIT_TOL_DEG) >= 10.0, c["dist"]
+    assert st.orbit_consistent == (c["far"] <= orbits.ORBIT_TOL_DEG)
     assert (st.orbit_note == "") == st.orbit_consistent and len(msgs) == (0 if st.orbit_consistent else 1)
 
 
@@ -130,7 +131,7 @@ def test_the_example_robots_are_on_one_orbit(monkeypatch, name, frequency_Hz):
     robot, field, _ = load_config(ROOT / "examples" / "robots" / f"{name}.toml")
     st, msgs = _solve(robot, field.model_copy(update={"frequency_Hz": frequency_Hz}))
     (c,) = checks
-    assert c["far"] <= accuracy.ORBIT_TOL_DEG / 2, c["dist"]
+    assert c["far"] <= orbits.ORBIT_TOL_DEG / 2, c["dist"]
     assert st.orbit_consistent and st.orbit_note == "" and not msgs
 
 
@@ -144,7 +145,7 @@ def test_levels_on_another_orbit_than_the_march_from_rest_are_solved_again_from_
     robot, field, _ = load_config(ROOT / "examples" / "robots" / "default.toml")
     settings = SolverSettings()
     plain = accuracy.solve_controlled(robot, field, settings)
-    real_range, real_solve = accuracy.tip_range_deg, accuracy._Levels._solve
+    real_range, real_solve = orbits.tip_range_deg, accuracy._Levels._solve
     cold: set[int] = set()
 
     def solve(self, k, s):
@@ -158,7 +159,7 @@ def test_levels_on_another_orbit_than_the_march_from_rest_are_solved_again_from_
         return (lo - 130.0, hi - 130.0) if id(system) in cold else (lo, hi)
 
     monkeypatch.setattr(accuracy._Levels, "_solve", solve)
-    monkeypatch.setattr(accuracy, "tip_range_deg", tip_range)
+    monkeypatch.setattr(orbits, "tip_range_deg", tip_range)
     c = accuracy.solve_controlled(robot, field, settings)
     assert c.resolved_from_rest and c.orbit_consistent and c.orbit_note == ""
     assert id(c.system) not in cold
@@ -177,5 +178,5 @@ def test_the_march_from_rest_reaches_the_orbit_the_solve_returns_on_the_two_orbi
     lv = accuracy._Levels(robot, field, SolverSettings())
     k = round(math.log2(c.segments / lv.segments(0)))
     rest = lv.from_rest(k, c.steps_per_stroke)
-    a, b = accuracy.tip_range_deg(c.system, c.orbit), accuracy.tip_range_deg(*rest)
+    a, b = orbits.tip_range_deg(c.system, c.orbit), orbits.tip_range_deg(*rest)
     assert max(abs(a[0] - b[0]), abs(a[1] - b[1])) <= 0.01, (a, b)

@@ -24,8 +24,9 @@ from .physics import geometry
 from .physics.drag import disk_tensor
 from .physics.forces import rates
 from .physics.packing import I_TIPW
-from .solver.accuracy import displacement_tolerance, solve_controlled, tip_touches_body
+from .solver.accuracy import displacement_tolerance, solve_controlled
 from .solver.batch import process_map
+from .solver.orbits import tip_touches_body
 from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit
 
 __all__ = ["simulate", "steady_state", "solve_batch", "mean_speed", "SteadyState", "Result", "SimulationError",

@@ -37,6 +37,7 @@ from ..params import Field, Robot, SolverSettings
 from ..physics import packing
 from ..physics.geometry import end_angles as geometry_end_angles
 from ..physics.geometry import joint_positions
+from .orbits import REST_MARCH_MAX, REST_MARCH_TOL, FromRest, orbit_check, orbit_rule
 from .periodic import (
     DIVERGED,
     DivergenceError,
@@ -336,45 +337,6 @@ def displacement_tolerance(settings: SolverSettings, frequency_Hz: float, displa
     return max(settings.accuracy_atol_m_s / frequency_Hz, relative_tolerance(settings) * abs(displacement_m))
 
 
-#: Levels whose tip-angle ranges (min or max over the period) differ by more than this (deg) are
-#: on different periodic orbits. On one orbit the levels agree within 3.7 deg (example robots,
-#: 0.3-25 Hz, every level solved) and 8.8 deg (40 random short-cilium designs, coarse steps
-#: included); different orbits were 40-146 deg apart (docs/model.md, *More than one orbit*).
-ORBIT_TOL_DEG = 20.0
-#: The march from rest of the orbit rule goes on until one period moves the state by less than this
-#: fraction of the tip swing; the shooting then converges to the orbit the march was heading for.
-REST_MARCH_TOL = 1e-2
-#: ... or for at most this many periods (a slow mode can take thousands; by then the march has chosen
-#: its orbit's basin, and the shooting finishes it).
-REST_MARCH_MAX = 50
-
-
-def tip_touches_body(tip_angle_min_deg: float, tip_angle_max_deg: float) -> bool:
-    """Whether a stroke whose cilium tip swings over [min, max] deg (the tangent angle, from the swim
-    axis) leaves (0, 180) deg, so that the cilium would touch the body: contact is not modelled, the
-    stroke's numbers are then not physical."""
-    return bool(tip_angle_min_deg <= 0.0 or tip_angle_max_deg >= 180.0)
-
-
-class _FromRest(Exception):
-    """The orbit reached from rest is not the levels' orbit: solve again from it."""
-
-    def __init__(self, rest: tuple[PaddleSystem, PeriodicOrbit], lv: _Levels) -> None:
-        self.rest, self.lv = rest, lv
-
-
-def _same_orbit(a: tuple[float, float], b: tuple[float, float]) -> bool:
-    return max(abs(a[0] - b[0]), abs(a[1] - b[1])) <= ORBIT_TOL_DEG
-
-
-def tip_range_deg(system: PaddleSystem, orbit: PeriodicOrbit) -> tuple[float, float]:
-    """The tip angle's (min, max) over the orbit's period (deg). A shooting orbit's check period is
-    cached (PaddleSystem.record), so this integrates nothing; a marched one costs one period, not
-    counted in ``periods_integrated``."""
-    tip = np.degrees(geometry_end_angles(system.P, system.record(orbit.y0)["theta"]))
-    return float(tip.min()), float(tip.max())
-
-
 def estimate_keys(lv: _Levels, ks: list[int], k_step: int, steps: int, quarter_min: int = 1) -> list[tuple[int, int]]:
     """The (mesh, steps) levels whose displacements enter the value and the estimate: meshes ``ks``
     at ``steps``, mesh ``k_step`` at steps/2 and, when solved (>= quarter_min), steps/4."""
@@ -382,24 +344,6 @@ def estimate_keys(lv: _Levels, ks: list[int], k_step: int, steps: int, quarter_m
     if steps % 4 == 0 and steps // 4 >= quarter_min and (k_step, steps // 4) in lv.solved:
         keys.append((k_step, steps // 4))
     return keys
-
-
-def orbit_check(lv: _Levels, keys: list[tuple[int, int]], finest: tuple[int, int]) -> tuple[bool, str]:
-    """Whether the levels ``keys`` are on one periodic orbit (tip ranges within ORBIT_TOL_DEG of
-    the finest level's), and else a note naming the finest level's range and the farthest one."""
-    if not all(isinstance(lv.solved[key][0], PaddleSystem) for key in keys):
-        return True, ""  # (stand-in levels without a period to record: test doubles of _Levels._solve)
-    ranges = {key: tip_range_deg(*lv.solved[key]) for key in keys}
-    ref = ranges[finest]
-    far = max(ranges, key=lambda key: max(abs(ranges[key][0] - ref[0]), abs(ranges[key][1] - ref[1])))
-    lo, hi = ranges[far]
-    if max(abs(lo - ref[0]), abs(hi - ref[1])) <= ORBIT_TOL_DEG:
-        return True, ""
-    return False, (f"the meshes settle on different periodic orbits: tip {ref[0]:.1f} <-> {ref[1]:.1f} deg on "
-                   f"{lv.segments(finest[0])} links at {finest[1]} steps per stroke, {lo:.1f} <-> {hi:.1f} deg on "
-                   f"{lv.segments(far[0])} links at {far[1]}; the speed is that of the {lv.segments(finest[0])}-link "
-                   f"orbit, and its error estimate mixes orbits; check with solver.accuracy = 'fixed' at finer "
-                   f"resolutions")
 
 
 def _accepted(lv: _Levels, top: int, steps: int, r_fine: float, e_space: float, e_step: float,
@@ -410,45 +354,12 @@ def _accepted(lv: _Levels, top: int, steps: int, r_fine: float, e_space: float, 
     levels = [(sys_.n, sys_.settings.steps_per_stroke, o.displacement_m) for sys_, o in lv.solved.values()]
     consistent, note = orbit_check(lv, keys, (top, steps))
     if isinstance(system, PaddleSystem):  # (test doubles of _Levels._solve have no period to record)
-        note = _orbit_rule(lv, top, steps, consistent, note)
+        note = orbit_rule(lv, top, steps, consistent, note)
     if not consistent:
         warnings.warn(f"robot {lv.robot.name!r} at {lv.field.frequency_Hz:g} Hz, {lv.field.amplitude_T:g} T: {note}",
                       RuntimeWarning, stacklevel=3)
     return ControlledOrbit(system, orbit, r_fine, e_space + e_step, e_space, e_step, lv.periods, levels,
                            lv.link_steps, consistent, note)
-
-
-def _orbit_rule(lv: _Levels, top: int, steps: int, consistent: bool, note: str) -> str:
-    """The orbit rule (docs/model.md, *More than one orbit*): where the levels disagree, or the finest
-    one's tip touches the body (the orbit a coarse level's Newton can fall onto, seen on one CPU and
-    not another), the finest mesh is marched from rest (:meth:`_Levels.from_rest`). On that orbit:
-    kept, the note says so. On another: :class:`_FromRest` (the solve starts again from it). In a
-    re-solve (``lv.seed`` set) the finest level is compared with the seed only."""
-    finest = tip_range_deg(*lv.get(top, steps))
-    if lv.seed is not None:
-        if _same_orbit(finest, tip_range_deg(*lv.seed)):
-            return note
-        return (note + "; " if note else "") + ("the meshes started from the orbit a march from rest reaches "
-                                                "settle on another one")
-    if consistent and not tip_touches_body(*finest):
-        return note
-    confirmed = (f"the {lv.segments(top)}-link mesh marched from rest reaches the orbit returned"
-                 if not consistent else "")
-    system, y, marched, settled = lv.march_from_rest(top, steps)
-    if _same_orbit(finest, marched):  # the march is on the returned orbit: no need to shoot it
-        return "; ".join(x for x in (note, confirmed) if x)
-    unsettled = (f"the {lv.segments(top)}-link mesh marched from rest does not settle within "
-                 f"{REST_MARCH_MAX} periods (tip {marched[0]:.1f} <-> {marched[1]:.1f} deg at the last), so "
-                 f"which orbit rest leads to is not known")
-    if not settled:  # a Newton from far away is what the rule distrusts: the levels' orbit is kept
-        return "; ".join(x for x in (note, unsettled) if x)
-    try:
-        rest = (system, periodic_orbit(system, y))
-    except SimulationError:  # no orbit from the march's end within the periods allowed
-        return "; ".join(x for x in (note, unsettled) if x)
-    if not _same_orbit(finest, tip_range_deg(*rest)):
-        raise _FromRest(rest, lv)
-    return "; ".join(x for x in (note, confirmed) if x)
 
 
 def _displacements(lv: _Levels, ks: list[int], top: int, steps: int,
@@ -486,11 +397,11 @@ def _unmet(where: str, lv: _Levels, s: SolverSettings, top: int, steps: int, f: 
 
 def _with_orbit_rule(solve, robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
     """``solve(robot, field, settings, seed)`` from rest; where the orbit rule finds the finest mesh
-    marched from rest on another orbit (:func:`_orbit_rule`), again with every mesh started from that
+    marched from rest on another orbit (:func:`~.orbits.orbit_rule`), again with every mesh started from that
     orbit (its cost added)."""
     try:
         return solve(robot, field, settings, None)
-    except _FromRest as first:
+    except FromRest as first:
         c = solve(robot, field, settings, first.rest)
         c.periods += first.lv.periods
         c.link_steps += first.lv.link_steps
@@ -501,7 +412,7 @@ def _with_orbit_rule(solve, robot: Robot, field: Field, settings: SolverSettings
 def solve_controlled(robot: Robot, field: Field, settings: SolverSettings) -> ControlledOrbit:
     """The steady state of ``robot`` under ``field`` with its displacement per period extrapolated to
     within :func:`displacement_tolerance` by its own estimate (see the module doc), on the orbit a
-    march from rest reaches where that is in doubt (:func:`_orbit_rule`);
+    march from rest reaches where that is in doubt (:func:`orbits.orbit_rule`);
     raises SimulationError when ``max_segments`` / ``max_steps_per_stroke`` do not suffice.
     ``settings.accuracy = "screening"``: :func:`solve_screening`."""
     if settings.accuracy == "screening":
