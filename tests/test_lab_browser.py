@@ -260,18 +260,19 @@ def _plots_keep_most_of_their_panels(page) -> None:
 
 
 #: ten variants of the paper's robot 1 (magnetized length, disk radius and time constant, cilium length), whose
-#: speed maps differ in shape (two change sign), on the small request's scale: 60-110 um moves
+#: speed maps differ in shape (several change sign); 0.3-0.5 mm moves, beyond the end game's 0.2 mm (whose tight
+#: whole-cycle plans of ten robots take the MILP seconds), so that the session starts with the far stage's probes
 TEN = [(2.5e-6, 15e-6, 0.02, 60e-6), (2.5e-6, 15e-6, 0.12, 60e-6), (7.5e-6, 25e-6, 0.08, 60e-6),
        (7.5e-6, 25e-6, 0.02, 60e-6), (7.5e-6, 25e-6, 0.3, 60e-6), (2.5e-6, 15e-6, 0.01, 45e-6),
        (10e-6, 30e-6, 0.04, 60e-6), (5e-6, 20e-6, 0.05, 60e-6), (2.5e-6, 15e-6, 0.01, 80e-6), (10e-6, 30e-6, 0.15, 60e-6)]
 
 
 def ten_robot_request(d) -> Path:
-    """A request of ten robots (TEN; names of different lengths) with seeded 60-110 um moves, 12 frequencies."""
+    """A request of ten robots (TEN; names of different lengths) with seeded 0.3-0.5 mm moves, 12 frequencies."""
     base = (EX / "robot1.toml").read_text()
     rng = np.random.default_rng(0)
     moves = rng.normal(size=(len(TEN), 3))
-    moves *= rng.uniform(60e-3, 110e-3, (len(TEN), 1)) / np.linalg.norm(moves, axis=1, keepdims=True)  # mm
+    moves *= rng.uniform(0.3, 0.5, (len(TEN), 1)) / np.linalg.norm(moves, axis=1, keepdims=True)  # mm
     text = ""
     for k, (ml, disk, tau, length) in enumerate(TEN):
         cfg = d / f"ten_{k}.toml"
