@@ -218,3 +218,22 @@ def test_the_twin_marches_on_the_coarser_mesh_the_controller_asks_for():
     assert (s.segments, s.steps_per_stroke) == (32, 16)
     assert _twin_settings(COARSE, 32, 16) == COARSE  # never finer than the solver's own
     assert _twin_settings(None, None, None) == SolverSettings()
+
+
+@pytest.mark.slow  # five robots' probes and end game on the coarse model: ~25 s of CPU
+def test_five_robots_reach_their_targets_in_closed_loop(tmp_path):
+    """The five robots of examples/plans/five_robots_live.toml, 0.3-0.45 mm moves (seeded) on 8 frequencies,
+    10 % scatter and 2 um noise: every robot within the tolerance (the phase cap five per axis; the end
+    game's 3 Hz floor gives way where its plan cannot promise the tolerance: ControllerSettings.end_game_floor_check)."""
+    req, configs = load_plan_request(ROOT / "examples" / "plans" / "five_robots_live.toml")
+    robots = request_robots(req, configs)
+    f = np.geomspace(0.3, 25.0, 8)
+    maps = [speed_map(r, f, settings=COARSE, client="serial", cache_dir=tmp_path) for r in robots]
+    rng = np.random.default_rng(0)
+    moves = rng.normal(size=(5, 3))
+    moves *= rng.uniform(0.3e-3, 0.45e-3, (5, 1)) / np.linalg.norm(moves, axis=1, keepdims=True)
+    starts = req.starts_m()
+    plant = SimulatedPlant(robots, starts, scatter=0.1, noise_m=2e-6, settings=COARSE, seed=0)
+    res = run_closed_loop(plant, robots, maps, starts + moves, ControllerSettings(tolerance_m=TOL, max_phases=5),
+                          solver=COARSE)
+    assert res.converged and np.all(res.true_errors_m() <= TOL), (res.status, res.true_errors_m())
