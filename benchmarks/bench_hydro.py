@@ -83,8 +83,13 @@ def main() -> None:
             st = stokeslet_steady(robot, Field(frequency_Hz=0.7))
             refs.append({"name": robot.name, "robot": robot.model_dump(mode="json"), "frequency_Hz": 0.7,
                          "wall_height_m": None, "speed_m_s": st.mean_speed_m_s, "cpu_s": st.cpu_s})
+    seen = set()
     for f in args.refs:
-        refs += [json.loads(line) for line in Path(f).read_text().splitlines() if line.strip()]
+        for line in Path(f).read_text().splitlines():
+            r = json.loads(line) if line.strip() else None
+            if r and r.get("key") not in seen:  # once per point
+                seen.add(r.get("key"))
+                refs.append(r)
     if not refs:
         raise SystemExit("no reference points: give --refs FILE... or --compute")
     rft_speed(Robot(), Field())  # compile

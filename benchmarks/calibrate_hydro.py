@@ -190,7 +190,18 @@ def cmd_fit(args: argparse.Namespace) -> None:
     from paddlebot.physics import calibrated
     from paddlebot.solver import stokes_robot as ss
 
-    recs = [r for r in load_refs(args.files) if r["speed_m_s"] and r["rft_dense_m_s"]]
+    recs, excluded = [], []
+    for r in load_refs(args.files):
+        err = r.get("error_m_s")
+        if not (r["speed_m_s"] and r["rft_dense_m_s"]):
+            continue
+        if err is not None and math.isfinite(err) and err > args.max_error * abs(r["speed_m_s"]):
+            excluded.append({"name": r["name"], "frequency_Hz": r["frequency_Hz"], "wall_height_m": r["wall_height_m"],
+                             "reference_m_s": r["speed_m_s"], "error_m_s": err})
+            print(f"excluded {r['name']} {r['frequency_Hz']:g} Hz: reference {r['speed_m_s'] * 1e6:.4g} +- "
+                  f"{err * 1e6:.2g} um/s is not converged")
+            continue
+        recs.append(r)
     fit = recs if args.all else [r for r in recs if is_fit_point(r)]
     X = np.array([_features(r) for r in fit])
     Y = np.array([design_factors(r) for r in fit]) if args.factors == "fit" else np.zeros((len(fit), 2))
@@ -254,7 +265,7 @@ def cmd_fit(args: argparse.Namespace) -> None:
                      "stokeslet references in points (calibrated_m_s: the shipped fit's speed on the "
                      "reference's mesh; relative_error: leave-one-out for fitted points, the shipped fit's "
                      "for the others; residuals: those relative errors)",
-            "ridge": args.ridge, "resistance_factors": args.factors,
+            "ridge": args.ridge, "resistance_factors": args.factors, "excluded_unconverged": excluded,
             "terms": [t for t, _ in calibrated.TERMS], "features": list(calibrated.FEATURES),
             "weights": W.tolist(), "speed_weights": ws.tolist(), "residuals": resid,
             "points": [{"name": a, "n_paddles": b, "frequency_Hz": c, "wall_height_m": d, "reference_m_s": e,
@@ -289,6 +300,8 @@ def main() -> None:
     f.add_argument("files", nargs="+")
     f.add_argument("--ridge", type=float, default=-1.0, help="ridge weight (< 0: chosen by leave-one-out)")
     f.add_argument("--dry", action="store_true")
+    f.add_argument("--max-error", type=float, default=0.5,
+                   help="leave out references whose error estimate exceeds this fraction of their speed")
     f.add_argument("--all", action="store_true", help="fit on every point (default: the fit set's)")
     f.add_argument("--factors", choices=("fit", "none"), default="none",
                    help="fit the resistance factors c_p, c_b per point (fit) or keep them 1 (none, the default: "
