@@ -147,7 +147,7 @@ def plot_tradeoff(series: dict[str, list[dict[str, Any]]], path: Path, title: st
 def plot_scaling(rows: Sequence[dict[str, Any]], path: Path, verified: Sequence[dict[str, Any]] = (),
                  title: str = "") -> Path:
     """Time to target against the number of robots (``benchmarks/bench_scaling.py``'s rows: robots,
-    plan_h, lp_bound_h, ideal_bound_h, phases, planner_wall_s), with ``verified`` design runs' plans
+    plan_h, lp_bound_h, ideal_bound_h, phases, planner_cpu_s), with ``verified`` design runs' plans
     (robots, plan_h) marked; log time axis, phases and the planner's time on the right panel."""
     rows = sorted((r for r in rows if "plan_h" in r), key=lambda r: r["robots"])
     K = [r["robots"] for r in rows]
@@ -163,8 +163,8 @@ def plot_scaling(rows: Sequence[dict[str, Any]], path: Path, verified: Sequence[
     a2.plot(K, [r["phases"] for r in rows], "o-", color="C0", label="phases")
     a2.set(xlabel="robots", ylabel="phases", xticks=K)
     b2 = a2.twinx()
-    b2.plot(K, [r["planner_wall_s"] for r in rows], "s--", color="C3", label="planner wall time")
-    b2.set_ylabel("planner wall time (s)", color="C3")
+    b2.plot(K, [r["planner_cpu_s"] for r in rows], "s--", color="C3", label="planner CPU time")
+    b2.set_ylabel("planner CPU time (s; wall is load-dependent)", color="C3")
     a2.set_title("plan size and planner time")
     fig.savefig(path, dpi=110)
     plt.close(fig)
