@@ -92,7 +92,7 @@ class ControllerSettings:
     max_budget_factor: float = 10.0
     min_budget_s: float = 7200.0  # the end game's slow high frequencies can take this long for 0.2 mm
     time_budget_s: float | None = None
-    max_steps: int = 400
+    max_steps: int = 400  # chunks, per three robots (more robots: more phases and probes per plan)
     # (low, high) corners of the workspace box (m); None: no box
     workspace_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     safety_sigmas: float = 4.0  # a chunk is cut so that every predicted position, +- this many sd ...
@@ -426,7 +426,8 @@ def run_closed_loop(plant: Plant, robots: Sequence[Robot], nominal_maps: Sequenc
     steps: list[dict] = []
     points = [_point(L, plant)]
     status = "max steps"
-    while len(steps) < s.max_steps:
+    max_steps = s.max_steps * max(1.0, len(L.names) / 3)
+    while len(steps) < max_steps:
         err = np.linalg.norm(L.targets - L.est.positions_m, axis=1)
         if np.all(err + 2 * np.linalg.norm(L.est.position_sd_m, axis=1) <= s.stop_frac * s.tolerance_m):
             status = "converged"
