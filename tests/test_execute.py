@@ -96,3 +96,37 @@ def test_tail_rule_stops_within_its_tolerance_on_two_decaying_modes(r1, r2, a2):
             break
     assert stopped is not None and stopped < n // 2
     assert abs(est[-1] - true) < 2 * tol
+
+
+def test_a_robot_whose_integration_diverges_is_reported_not_raised(monkeypatch, tmp_path):
+    """A robot that diverges in phase 1 keeps its phase-0 displacement, NaN from phase 1 on, and the
+    verification names it and the phase; the other robot is simulated as before."""
+    from paddlebot.control.openloop import execute as ex_mod
+    from paddlebot.control.openloop.verify import Verification
+    from paddlebot.solver.periodic import DivergenceError
+
+    robots = [load_robot(ROBOTS / "robot1.toml"), load_robot(ROBOTS / "robot3.toml")]
+    plan = Plan(robots=[r.name for r in robots], phases=[
+        Phase(axis="x", frequency_Hz=3.0, n_cycles=30), Phase(axis="y", frequency_Hz=5.0, n_cycles=30)])
+    starts = np.zeros((2, 3))
+    ref = execute(plan, robots, starts)
+    real = ex_mod._run_phase
+
+    def flaky(robot, field, *a, **k):
+        if robot.name == "robot3" and field.frequency_Hz == 5.0:
+            raise DivergenceError("integration diverged (test)")
+        return real(robot, field, *a, **k)
+
+    monkeypatch.setattr(ex_mod, "_run_phase", flaky)
+    got = execute(plan, robots, starts)
+    disp, ref_disp = got.dataset.phase_displacement.values, ref.dataset.phase_displacement.values
+    np.testing.assert_array_equal(disp[0], ref_disp[0])
+    assert disp[1, 0] == ref_disp[1, 0] and np.isnan(disp[1, 1])
+    assert got.diverged() == [("robot3", 1, "integration diverged (test)")]
+    assert ref.diverged() == []
+    v = Verification(robots=list(plan.robots), targets_m=ref.final_positions_m, predicted_m=ref.final_positions_m,
+                     simulated_m=got.final_positions_m, tolerance_m=1e-5, execution=got, plan=plan)
+    assert v.met.tolist() == [True, False]
+    text = v.markdown(starts)
+    assert "| diverged |" in text and "robot3: the simulation diverged in phase 1" in text
+    got.dataset.to_netcdf(tmp_path / "execution.nc", engine="h5netcdf")  # the message column is writable

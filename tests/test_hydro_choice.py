@@ -123,7 +123,10 @@ def test_each_command_prints_keys_and_refuses_the_files_model(command, files, mo
             assert res.exit_code == 0 and len(row) == 1 and label.removeprefix("hydrodynamics: ") + " " in row[0]
             continue
         assert res.exit_code == 2 and "stub: stopped before computing" in res.output, res.output
-        assert label + "\n" in res.output, res.output
+        if command == "sweep" and tag == "rft":  # the default is named in the summary only (not run here)
+            assert "hydrodynamics" not in res.output, res.output
+        else:
+            assert label + "\n" in res.output, res.output
     assert len(seen) == 3
     keys = [_cache_key(command, args_) for args_, _ in seen]  # what the job was given keys its caches
     assert len(set(keys)) == 3, keys

@@ -28,6 +28,8 @@ from .solver.accuracy import displacement_tolerance, solve_controlled
 from .solver.batch import process_map
 from .solver.orbits import tip_touches_body
 from .solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit
+from .physics import calibrated
+from .solver import stokes_robot
 
 __all__ = ["simulate", "steady_state", "solve_batch", "mean_speed", "SteadyState", "Result", "SimulationError",
            "FORWARD", "tip_touches_body"]
@@ -200,15 +202,14 @@ def steady_state(robot: Robot, field: Field, settings: SolverSettings | None = N
 
 def _reference_steady(robot: Robot, field: Field) -> SteadyState:
     """The ``stokeslet`` model's steady state as a :class:`SteadyState` (no stroke summary: NaN)."""
-    from .solver.stokes_robot import REFERENCE_SETTINGS, stokeslet_steady
 
     try:
-        ref = stokeslet_steady(robot, field)
+        ref = stokes_robot.stokeslet_steady(robot, field)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:  # one error type, as for RFT
         raise SimulationError(f"robot {robot.name!r} at {field.frequency_Hz:g} Hz (stokeslet): {err}") from err
     nan = math.nan
-    return SteadyState(ref.mean_speed_m_s, ref.mean_speed_error_m_s, REFERENCE_SETTINGS.segments,
-                       REFERENCE_SETTINGS.steps_per_stroke, nan, nan, nan, nan, nan, nan, nan, 0, "stokeslet",
+    return SteadyState(ref.mean_speed_m_s, ref.mean_speed_error_m_s, stokes_robot.REFERENCE_SETTINGS.segments,
+                       stokes_robot.REFERENCE_SETTINGS.steps_per_stroke, nan, nan, nan, nan, nan, nan, nan, 0, "stokeslet",
                        ref.mean_speed_m_s * field.period_s)
 
 
@@ -217,7 +218,6 @@ def _calibrated_steady(robot: Robot, field: Field, settings: SolverSettings) -> 
     are 1; another fit is refused here until the solve applies them) with the mean speed times the
     calibration's speed factor at this drive, and the fit's RMS residual against the reference added
     to the error estimate in quadrature (physics.calibrated)."""
-    from .physics import calibrated
 
     wall, f = robot.hydrodynamics.wall_height_m, field.frequency_Hz
     rms = calibrated.residual(robot, wall)

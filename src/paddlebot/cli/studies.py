@@ -111,7 +111,10 @@ def sweep(
     out_dir = checked_dir(out or Path("out"), create=False)
     with cluster_errors(), one_line_warnings(), scheduler_client(scheduler) as client:
         store = checked_dir(out_dir) / f"{spec.name}.zarr"
-        console.print(hydro.describe(models), soft_wrap=True, markup=False)
+        # a model other than the default is named before the run (the summary names it either way), so
+        # that a store error on a default sweep is still the output's one line
+        if any(r.hydrodynamics.model != "rft" for r in models):
+            console.print(hydro.describe(models), soft_wrap=True, markup=False)
         note = hydro.cost_note(models, spec.n_points)
         if note:
             console.print(note, soft_wrap=True, markup=False)

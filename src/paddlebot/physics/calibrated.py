@@ -31,6 +31,7 @@ from ..params import Robot
 from .drag import disk_components
 from .geometry import end_angle
 from .packing import I_BFIXED, I_CN, I_CT, I_MU, I_N, I_NPAD, I_ROT, I_TIPW, I_ZETA, N_PARAMS
+from .resistance import rft_coefficients
 
 __all__ = ["TERMS", "FEATURES", "rft_generalized", "features", "factors", "speed_factor", "calibrate", "residual",
            "CALIBRATION_ID", "load"]
@@ -89,7 +90,6 @@ def features(robot: Robot, wall_height_m: float | None = None, frequency_Hz: flo
     spacing half way up); slenderness 1 / ln(L / d); disk size r_d / L; wall closeness
     (r_m + L + r_d) / h (0 in bulk); log10 of the sperm number L (C_N 2 pi f / EI)^(1/4); the disk's
     lag tau_d f."""
-    from .resistance import rft_coefficients
 
     c, d, b = robot.cilium, robot.disk, robot.body
     crowd = robot.n_paddles * 2.0 * d.radius_m / (2.0 * math.pi * (b.radius_m + 0.5 * c.length_m))

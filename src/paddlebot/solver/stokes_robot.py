@@ -34,6 +34,7 @@ from ..physics.stokes_robot import Layout, Resolution, discretize, eliminate_bod
 from ..physics.stokeslet import richardson_first_order
 from .periodic import PaddleSystem, SimulationError
 from .stepper import R2_A, R2_C, R2_GAMMA, R2_M, field_at, seg_steps
+from ..physics.calibrated import TERMS
 
 __all__ = ["StokesSteady", "stokeslet_steady", "estimated_cost_s", "solve_corrected", "corrected_rft_speed"]
 
@@ -309,7 +310,6 @@ def corrected_rft_speed(robot: Robot, field: Field, factors: np.ndarray,
                         settings: SolverSettings | None = None) -> float:
     """RFT's mean speed (m/s, forward) with the five calibration factors (physics.calibrated.TERMS)
     on the reference's own mesh and stepper (the calibration's residuals compare like with like)."""
-    from ..physics.calibrated import TERMS
 
     s = settings or REFERENCE_SETTINGS
     system = PaddleSystem(robot, field, s, magnetized=0)

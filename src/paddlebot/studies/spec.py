@@ -29,6 +29,7 @@ from pydantic import Field as PField
 
 from ..configfiles import load_robot_tables, load_toml
 from ..params import ConfigError, Field, Robot, SolverSettings, describe_error, validate
+from ..physics import calibrated
 
 __all__ = ["SweepSpec", "SweepSpecError", "Scalar", "MODELS", "canonical_json", "json_sha256", "hydro_data_key",
            "MAX_AXIS_VALUES", "MAX_POINTS"]
@@ -57,9 +58,8 @@ def hydro_data_key(models: Iterable[str]) -> dict[str, str]:
     calibrated model's data file (``physics.calibrated.CALIBRATION_ID``); empty for the others."""
     if "calibrated" not in set(models):
         return {}
-    from ..physics.calibrated import CALIBRATION_ID
 
-    return {"calibration": CALIBRATION_ID}
+    return {"calibration": calibrated.CALIBRATION_ID}
 
 
 def json_sha256(obj: Any) -> str:

@@ -15,7 +15,11 @@ import math
 from collections.abc import Sequence
 
 from ..errors import ConfigError
-from ..params import HYDRO_MODELS, Robot
+from .. import simulation
+from ..control.openloop.request import load_plan_request, request_frequencies, request_robots
+from ..params import HYDRO_MODELS, Robot, validate
+from ..physics import calibrated
+from ..solver.stokes_robot import estimated_cost_s
 
 __all__ = ["NEEDS", "capabilities", "check", "refusal", "describe", "reference_cost_s"]
 
@@ -47,12 +51,8 @@ def _implemented(model: str) -> bool:
     models its steady solve dispatches on; rft alone before the others were wired)."""
     if model == "rft":
         return True
-    from .. import simulation
-
     if model == "calibrated" and model in getattr(simulation, "HYDRO_MODELS", ()):
-        from ..physics.calibrated import residual
-
-        return math.isfinite(residual())  # the data file holds a fit
+        return math.isfinite(calibrated.residual())  # the data file holds a fit
     return model in getattr(simulation, "HYDRO_MODELS", ("rft",))
 
 
@@ -63,10 +63,6 @@ def capabilities(model: str) -> frozenset[str]:
 
 def reference_cost_s(robot: Robot) -> float:
     """Estimated CPU seconds of one steady solve of the reference (``stokeslet``) for ``robot``."""
-    try:
-        from ..solver.stokes_robot import estimated_cost_s
-    except ImportError:  # pragma: no cover - the reference's solver is part of the package
-        return math.nan
     return float(estimated_cost_s(robot, robot.hydrodynamics.wall_height_m))
 
 
@@ -126,8 +122,6 @@ def describe(robots: Sequence[Robot]) -> str:
 def sweep_robots(spec: "SweepSpec") -> list[Robot]:  # noqa: F821 (studies.spec.SweepSpec)
     """One robot per distinct hydrodynamic model among a sweep's points (the base robot's, or each
     value of an axis under ``robot.hydrodynamics``), for :func:`check` and :func:`describe`."""
-    from ..params import validate
-
     if not any(name.startswith("robot.hydrodynamics") for name in spec.axes):
         return [spec.robot]
     seen: dict[str, Robot] = {}
@@ -140,8 +134,6 @@ def sweep_robots(spec: "SweepSpec") -> list[Robot]:  # noqa: F821 (studies.spec.
 def request_robots_checked(request_toml: "str | Path", command: str) -> list[Robot]:  # noqa: F821
     """A plan request's robots (named as in the request) after :func:`check` for ``command``, each
     needing one steady solve per drive point of the request's grid."""
-    from ..control.openloop.request import load_plan_request, request_frequencies, request_robots
-
     req, configs = load_plan_request(request_toml)
     robots = request_robots(req, configs)
     amps, duties = req.planner.drive_grid or ((req.planner.amplitude_T,), (0.5,))

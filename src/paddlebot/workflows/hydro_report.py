@@ -22,6 +22,7 @@ from ..resources import EXAMPLES
 from ..simulation import SimulationError, steady_state
 from .hydro import capabilities, reference_cost_s
 from .plan import plan_and_verify
+from ..physics import calibrated
 
 __all__ = ["hydro_section", "wall_height_m", "ROBOTS", "FREQUENCIES_HZ"]
 
@@ -126,7 +127,6 @@ def hydro_section(out: Path, client: Any, quick: bool, reference: bool = False) 
     if missing:
         md += [f"Not in this build: {', '.join(missing)} (the commands refuse it in one line).", ""]
     if "steady" in capabilities("calibrated"):
-        from ..physics import calibrated
 
         if not calibrated.load()["residuals"].get("wall"):
             md += ["The calibration holds no reference points at a wall: its wall column is the bulk fit "

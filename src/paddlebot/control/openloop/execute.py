@@ -24,7 +24,7 @@ import xarray as xr
 from ...params import Field, Robot, SolverSettings
 from ...simulation import FORWARD
 from ...solver.accuracy import solve_controlled
-from ...solver.periodic import PaddleSystem, PeriodicOrbit, solve_orbit
+from ...solver.periodic import PaddleSystem, PeriodicOrbit, SimulationError, solve_orbit
 from .plan import Plan
 
 __all__ = ["execute", "Execution", "PhaseRun", "advance", "start_state", "steady_correction"]
@@ -39,6 +39,14 @@ class Execution:
     @property
     def final_positions_m(self) -> np.ndarray:
         return self.dataset.position.isel(point=-1).values
+
+    def diverged(self) -> list[tuple[str, int, str]]:
+        """Robots whose integration diverged: (robot, phase index, the solver's message)."""
+        ds = self.dataset
+        if "diverged_phase" not in ds:
+            return []
+        return [(str(r), int(k), str(m)) for r, k, m in zip(ds.robot.values, ds.diverged_phase.values,
+                                                           ds.divergence.values) if k >= 0]
 
     def errors_m(self, targets_m: np.ndarray) -> np.ndarray:
         """Euclidean distance of each robot's final position from its target (m)."""
@@ -250,8 +258,9 @@ MIDPOINT_RTOL = 1e-5
 
 def _execute_robot(robot: Robot, plan: Plan, settings: SolverSettings, mode: str,
                    settle_tol: float, start_m: np.ndarray | None = None,
-                   field_fn: Callable | None = None) -> tuple[list[float], list[int]]:
-    """One robot through every phase: forward displacement and cycles simulated per phase.
+                   field_fn: Callable | None = None) -> tuple[list[float], list[int], tuple[int, str]]:
+    """One robot through every phase: forward displacement and cycles simulated per phase, and
+    (phase, message) where its integration diverged ((-1, "") when it did not; NaN from there on).
 
     ``field_fn(phase, position_m)`` (e.g. coils.planning.CoilDrive) gives the field the robot feels
     in a phase: first at its start position; when the amplitude at the midpoint of the path it then
@@ -259,20 +268,24 @@ def _execute_robot(robot: Robot, plan: Plan, settings: SolverSettings, mode: str
     y = None
     pos = np.zeros(3) if start_m is None else np.asarray(start_m, dtype=float)
     disp, simulated = [], []
-    for phase in plan.phases:
-        field = phase.drive if field_fn is None else field_fn(phase, pos)
-        if y is None:
-            y = start_state(robot, field, settings)
-        y_in = y
-        y, d, done = _run_phase(robot, field, settings, y, int(phase.n_cycles), mode, settle_tol)
-        if field_fn is not None:
-            mid = field_fn(phase, pos + 0.5 * d * phase.axis_vector)
-            if abs(mid.amplitude_T - field.amplitude_T) > MIDPOINT_RTOL * field.amplitude_T:
-                y, d, done = _run_phase(robot, mid, settings, y_in, int(phase.n_cycles), mode, settle_tol)
+    for k, phase in enumerate(plan.phases):
+        try:
+            field = phase.drive if field_fn is None else field_fn(phase, pos)
+            if y is None:
+                y = start_state(robot, field, settings)
+            y_in = y
+            y, d, done = _run_phase(robot, field, settings, y, int(phase.n_cycles), mode, settle_tol)
+            if field_fn is not None:
+                mid = field_fn(phase, pos + 0.5 * d * phase.axis_vector)
+                if abs(mid.amplitude_T - field.amplitude_T) > MIDPOINT_RTOL * field.amplitude_T:
+                    y, d, done = _run_phase(robot, mid, settings, y_in, int(phase.n_cycles), mode, settle_tol)
+        except SimulationError as e:  # the robot's position is unknown from here on: a result, not a crash
+            n_left = plan.n_phases - k
+            return disp + [float("nan")] * n_left, simulated + [0] * n_left, (k, str(e))
         pos = pos + d * phase.axis_vector
         disp.append(d)
         simulated.append(done)
-    return disp, simulated
+    return disp, simulated, (-1, "")
 
 
 def execute(
@@ -305,8 +318,9 @@ def execute(
         per_robot = client.gather(futures)
     else:
         per_robot = [_execute_robot(r, plan, settings, mode, settle_tol, starts[i], field_fn) for i, r in enumerate(robots)]
-    disp = np.array([d for d, _ in per_robot]).reshape(len(robots), plan.n_phases)
-    simulated = np.array([c for _, c in per_robot], dtype=int).reshape(len(robots), plan.n_phases)
+    disp = np.array([d for d, _, _ in per_robot]).reshape(len(robots), plan.n_phases)
+    simulated = np.array([c for _, c, _ in per_robot], dtype=int).reshape(len(robots), plan.n_phases)
+    failed = [f for _, _, f in per_robot]
     axes = np.array([p.axis_vector for p in plan.phases]).reshape(plan.n_phases, 3)
     steps = disp[:, :, None] * axes[None, :, :]
     pos = np.concatenate([starts[:, None, :], starts[:, None, :] + np.cumsum(steps, axis=1)], axis=1)
@@ -317,6 +331,11 @@ def execute(
             "phase_displacement": (("robot", "phase"), disp, {"units": "m", "long_name": "forward displacement in each phase"}),
             "cycles_simulated": (("robot", "phase"), simulated,
                                  {"long_name": "cycles simulated before the periodic orbit took over"}),
+            "diverged_phase": (("robot",), np.array([k for k, _ in failed], dtype=int),
+                               {"long_name": "phase in which the robot's integration diverged (-1: none; "
+                                             "positions from that phase on are NaN)"}),
+            "divergence": (("robot",), np.array([m for _, m in failed], dtype=str),
+                           {"long_name": "the solver's message where the integration diverged"}),
         },
         coords={
             "robot": list(plan.robots),

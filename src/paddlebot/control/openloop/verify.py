@@ -100,7 +100,7 @@ class Verification:
                  "| met | speed-map error bound (um) | error / displacement |", "|---|---|---|---|---|---|---|---|---|"]
         for r in self.rows(starts_m):
             lines.append(f"| {r['robot']} | {fmt(r['target_mm'])} | {fmt(r['predicted_mm'])} | {fmt(r['simulated_mm'])} "
-                         f"| {r['error_um']:.1f} | {r['tolerance_um']:.3g} | {'yes' if r['met'] else '**no**'} "
+                         f"| {_error(r['error_um'])} | {r['tolerance_um']:.3g} | {'yes' if r['met'] else '**no**'} "
                          f"| {_um(r['map_error_bound_um'])} | {r['error_over_displacement']:.2%} |")
         lines += ["", self.verdict()]
         return "\n".join(lines)
@@ -112,11 +112,14 @@ class Verification:
             f"{units.mT(self.plan.phases[k].amplitude_T):.3g} mT, duty {self.plan.phases[k].duty:.2g}): "
             f"{', '.join(who)} never settled onto a periodic stroke in its {int(round(self.plan.phases[k].cycles))} "
             f"cycles; {UNSETTLED_WHY}." for k, who in self.unsettled())
+        notes += "".join(
+            f" {r}: the simulation diverged in phase {k} ({self.plan.phases[k].label if self.plan else k}), so its "
+            f"position after it is unknown (NaN): {msg}." for r, k, msg in self.execution.diverged())
         if self.all_met:
             return f"Every robot ends within the request's tolerance of {tol:.3g} um." + notes
         missed = [r for r, m in zip(self.robots, self.met) if not m]
         return (f"{len(missed)} of {len(self.robots)} robots ({', '.join(missed)}) end outside the request's tolerance "
-                f"of {tol:.3g} um (worst {units.um(self.errors_m.max()):.1f} um): {WHY_MISSED}." + notes)
+                f"of {tol:.3g} um (worst {_worst(self.errors_m)}): {WHY_MISSED}." + notes)
 
     def write(self, out: Path, starts_m: np.ndarray) -> dict[str, Path]:
         """verification.csv (one row per robot) and verification.md in ``out``."""
@@ -132,6 +135,16 @@ class Verification:
                             f"{r['map_error_bound_um']:.6g}"])
         md_path.write_text("# Verification by simulating the whole plan\n\n" + self.markdown(starts_m) + "\n")
         return {"verification_csv": csv_path, "verification_md": md_path}
+
+
+def _error(um: float) -> str:
+    return f"{um:.1f}" if np.isfinite(um) else "diverged"
+
+
+def _worst(errors_m: np.ndarray) -> str:
+    """The largest finite error in um, or 'unknown' when every robot diverged."""
+    finite = errors_m[np.isfinite(errors_m)]
+    return f"{units.um(finite.max()):.1f} um" if finite.size else "unknown"
 
 
 def _um(v: float) -> str:
