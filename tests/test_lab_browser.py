@@ -323,8 +323,10 @@ def test_the_dashboard_reads_at_ten_robots(ten_server):
             getComputedStyle(b.querySelector('.mark')).color, b.querySelector('.mark').textContent])""")
         assert [k[0] for k in key] == robots and len(robots) == 10
         assert len({k[1] for k in key}) == 10 and len({k[2] for k in key}) == 10, key  # ten colours, ten symbols
+        # the table is re-rendered on every update: its marks' declared colour (computed styles of a row
+        # just replaced can read empty under load)
         table = page.eval_on_selector_all("#robots tbody tr", """rs => rs.map(r => [r.dataset.robot,
-            getComputedStyle(r.querySelector('.mark')).color])""")
+            r.querySelector('.mark').style.color])""")
         assert table == [k[:2] for k in key], table
         fits = page.evaluate("(() => { const k = document.getElementById('robot-key'); return [k.scrollWidth, k.clientWidth, k.offsetHeight]; })()")
         assert fits[0] <= fits[1] and fits[2] < 60, fits  # one or two lines, no overflow

@@ -18,6 +18,7 @@ from its current state), so that the planner can aim past them.
 
 from __future__ import annotations
 
+from concurrent.futures.process import BrokenProcessPool
 from typing import Callable, Hashable, Sequence
 
 import numpy as np
@@ -117,7 +118,10 @@ class RobotSet:
         if len(missing) < 2:
             return
         plant = type(self)._correction is RobotSet._correction
-        out = process_map(_orbit_point, [(self.robots[i], field, self.settings, plant) for i in missing])
+        try:
+            out = process_map(_orbit_point, [(self.robots[i], field, self.settings, plant) for i in missing])
+        except (BrokenProcessPool, OSError):  # a worker died or none could start: solved() solves them here
+            return
         for i, res in zip(missing, out):
             if isinstance(res, tuple):  # a failure is raised (or retried) by solved() when it is asked for
                 system, orbit, corr = res
