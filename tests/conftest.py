@@ -1,8 +1,12 @@
+import os
 import warnings
 
 import pytest
 
 from paddlebot.params import Robot, set_dotted
+
+if os.environ.get("PYTEST_XDIST_WORKER"):  # the runner already has a process per core: no pools of their own
+    os.environ.setdefault("PADDLEBOT_WORKERS", "1")  # (tests of the pool pass workers= themselves)
 
 #: The test modules whose numbers or flags ride on the floating-point path (adaptive stops, mesh
 #: levels, orbit flags, convergence orders, analytic limits): marked ``numeric``, which `make test`

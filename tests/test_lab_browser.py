@@ -342,12 +342,14 @@ def test_the_dashboard_reads_at_ten_robots(ten_server):
                            "errors": ["tolerance"], "maps": ["nominal", "learned", "learned ±2 sd", "measured (±2 sd)"]}, legends
         hide = robots[3]
         for shown in ([r for r in robots if r != hide], robots):
+            page.wait_for_timeout(700)  # two clicks on one button within the double-click interval are a dblclick
             page.click(f'#robot-key button[data-robot="{hide}"]')
-            page.wait_for_function(f"document.getElementById('errors').data.length === {len(shown) + 1}", timeout=5_000)
+            page.wait_for_function(f"document.getElementById('errors').data.length === {len(shown) + 1}", timeout=20_000)
             _robot_traces(page, robots, shown)
         for shown in (robots[:1], robots):  # a double click: the robot alone, then every robot again
+            page.wait_for_timeout(700)
             page.dblclick(f'#robot-key button[data-robot="{robots[0]}"]')
-            page.wait_for_function(f"document.getElementById('errors').data.length === {len(shown) + 1}", timeout=5_000)
+            page.wait_for_function(f"document.getElementById('errors').data.length === {len(shown) + 1}", timeout=20_000)
             _robot_traces(page, robots, shown)
         page.screenshot(path=str(lab.session.dir / "dashboard_ten.png"), full_page=True)
         page.set_viewport_size({"width": 900, "height": 900})

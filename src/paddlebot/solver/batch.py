@@ -32,7 +32,11 @@ _METHOD: list[str] = []  # the start method, chosen when the first pool starts
 
 
 def default_workers() -> int:
-    """One worker per core this process may run on."""
+    """One worker per core this process may run on, or ``PADDLEBOT_WORKERS`` where set (e.g. 1 under a
+    test runner that already runs one process per core)."""
+    env = os.environ.get("PADDLEBOT_WORKERS", "")
+    if env.isdigit() and int(env) >= 1:
+        return int(env)
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # (not Linux)

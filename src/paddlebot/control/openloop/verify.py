@@ -114,7 +114,7 @@ class Verification:
             f"cycles; {UNSETTLED_WHY}." for k, who in self.unsettled())
         notes += "".join(
             f" {r}: the simulation diverged in phase {k} ({self.plan.phases[k].label if self.plan else k}), so its "
-            f"position after it is unknown (NaN): {msg}." for r, k, msg in self.execution.diverged())
+            f"position after it is unknown (NaN): {msg}." for r, k, msg in (self.execution.diverged() if self.execution is not None else []))
         if self.all_met:
             return f"Every robot ends within the request's tolerance of {tol:.3g} um." + notes
         missed = [r for r, m in zip(self.robots, self.met) if not m]
