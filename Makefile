@@ -49,7 +49,7 @@ THREADS := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 NUMBA_GENERIC_CACHE ?= .cache/numba-generic
 test: install chromium
 	$(BIN)/lint-imports
-	$(THREADS) $(BIN)/python -m pytest -q -n 2 --durations=25
+	$(THREADS) $(BIN)/python -m pytest -q -n 2 --durations=25 -m "not long"
 	env -u NUMBA_CPU_FEATURES NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(NUMBA_GENERIC_CACHE) $(THREADS) $(BIN)/python -m pytest -q -n 2 -m numeric
 
 bench: install

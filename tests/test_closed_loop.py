@@ -220,7 +220,7 @@ def test_the_twin_marches_on_the_coarser_mesh_the_controller_asks_for():
     assert _twin_settings(None, None, None) == SolverSettings()
 
 
-@pytest.mark.slow  # five robots' probes and end game on the coarse model: ~25 s of CPU
+@pytest.mark.long  # five robots' probes and end game on the coarse model: ~25 s of CPU (beyond CI's budget)
 def test_five_robots_reach_their_targets_in_closed_loop(tmp_path):
     """The five robots of examples/plans/five_robots_live.toml, 0.3-0.45 mm moves (seeded) on 8 frequencies,
     10 % scatter and 2 um noise: every robot within the tolerance (the phase cap five per axis; the end

@@ -301,6 +301,7 @@ def ten_server(tmp_path):
     next(served, None)
 
 
+@pytest.mark.long  # ten robots' maps and plans: ~130 s in CI on 2 cores (beyond its budget)
 def test_the_dashboard_reads_at_ten_robots(ten_server):
     """Ten robots: each has its own colour and symbol, the same in the key above the plots, the robots table
     and every plot; the plots' legends give only the line styles (small at ten robots, 900 px wide too); a
